@@ -1,0 +1,5 @@
+import sys
+
+from ramvsnet.cli import main
+
+sys.exit(main())

@@ -1,0 +1,77 @@
+"""The ``ramvsnet`` console script: one entry point, one module per subcommand.
+
+Each subcommand module defines ``register(subparsers)`` which adds its parser and sets ``func`` to a callable taking
+the parsed namespace and returning an exit status. User mistakes raise :class:`ramvsnet.errors.InputError`; they are
+printed as one line on stderr and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from ramvsnet import __version__
+from ramvsnet.errors import InputError
+
+# Subcommand modules, in the order ``--help`` lists them. A module that is not written yet is skipped.
+COMMAND_MODULES = (
+    "synth",
+    "sample",
+    "check",
+    "train",
+    "infer",
+    "fuse",
+    "mesh",
+    "eval",
+    "record",
+    "view",
+    "replay",
+    "demo",
+)
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argparse parser whose usage errors are one line and exit 2 (argparse prints usage too; keep it short)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="ramvsnet",
+        description="Region-Aware MVSNet: synthesise scenes, train, infer, fuse, mesh, evaluate and inspect.",
+    )
+    parser.add_argument("--version", action="version", version=f"ramvsnet {__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(f"ramvsnet.cli.{name}_command")
+        except ModuleNotFoundError as error:
+            if error.name == f"ramvsnet.cli.{name}_command":
+                continue
+            raise
+        module.register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except InputError as error:
+        print(f"ramvsnet {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"ramvsnet {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
