@@ -1,0 +1,64 @@
+"""``ramvsnet infer SCENE --out RUN``: per-view depth, confidence and (optionally) volumes."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ramvsnet.errors import InputError
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "infer", help="depth and confidence for every view of a scene folder",
+        description="Runs RA-MVSNet (or the CasMVSNet baseline) on every reference view of SCENE and writes a run "
+                    "folder: depth/, confidence/, cams/, images/, pair.txt, run.json and with --save-volumes the "
+                    "per-stage probability, distance and hypothesis volumes.")
+    parser.add_argument("scene", type=Path, help="scene folder (images/, cams/, pair.txt; see CONTRACTS.md)")
+    parser.add_argument("--out", type=Path, required=True, help="run folder to write (refused if it exists, "
+                        "unless --overwrite)")
+    parser.add_argument("--model", choices=("ramvsnet", "casmvsnet"), default="ramvsnet",
+                        help="which network; its bundled weights are used unless --weights (default: ramvsnet)")
+    parser.add_argument("--weights", type=Path, help="a .safetensors file written by `ramvsnet train`")
+    parser.add_argument("--views", type=int, default=5, help="views per reference view, itself included (default 5)")
+    parser.add_argument("--theta", type=float, help="fusion threshold on |S| in (0, 1] (default: the model's, 0.1)")
+    parser.add_argument("--max-size", type=int, help="resize so the longer image side is at most this many pixels")
+    parser.add_argument("--save-volumes", action="store_true", help="write volumes/<id>.npz (float16) for the "
+                        "workbench, re-fusion with another θ and SDF meshing")
+    parser.add_argument("--precision", choices=("auto", "bf16", "fp32"), default="auto",
+                        help="auto: bf16 convolutions on CPUs with native bf16, else fp32 (default auto)")
+    parser.add_argument("--device", default="cuda" if _cuda() else "cpu", help="torch device (default: cuda if "
+                        "available, else cpu)")
+    parser.add_argument("--only", type=int, nargs="+", metavar="ID", help="run only these reference views")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run)
+
+
+def _cuda() -> bool:
+    import torch
+
+    return torch.cuda.is_available()
+
+
+def run(args: argparse.Namespace) -> int:
+    from ramvsnet.data.scene_folder import load_scene_folder
+    from ramvsnet.inference.bundled import bundled_weights
+    from ramvsnet.inference.runner import InferenceConfig, infer_scene
+    from ramvsnet.io.atomic import atomic_directory
+    from ramvsnet.models.weights import load_model
+
+    config = InferenceConfig(num_views=args.views, theta=args.theta, max_size=args.max_size,
+                             save_volumes=args.save_volumes, precision=args.precision,
+                             views=tuple(args.only) if args.only else None, progress=not args.quiet)
+    if args.out.exists() and not args.overwrite:
+        raise InputError(args.out, "", "already exists; pass --overwrite to replace it")
+    scene = load_scene_folder(args.scene)
+    weights = args.weights if args.weights is not None else bundled_weights(args.model)
+    model = load_model(weights, device=args.device)
+    name = "ramvsnet" if model.config.distance_branch else "casmvsnet"
+    with atomic_directory(args.out) as tmp:
+        info = infer_scene(scene, model, weights, tmp, config, name)
+    print(f"wrote {args.out}: {len(info.view_ids)} views at {info.size[0]}×{info.size[1]}, "
+          f"{info.timings_s['forward_s_per_view']:.2f} s per view ({info.precision})")
+    return 0

@@ -1,0 +1,204 @@
+"""Per-view inference over a scene folder, written as a run folder (CONTRACTS.md, ``run_folder.py``).
+
+One reference view at a time (peak memory bounded by one forward pass), sources from pair.txt, best first.
+Images whose sides are not multiples of 32 are padded at the bottom and right by edge replication, which leaves the
+intrinsics unchanged; every output is cropped back to the image grid (stage s volumes to ceil(H / stride)). With
+``max_size`` the views are first resized so their longer side is at most that many pixels (intrinsics rescaled with
+the half-pixel convention), and the depth maps are at that resolution.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm import tqdm
+
+from ramvsnet import __version__
+from ramvsnet.data.scene_folder import SceneFolder
+from ramvsnet.data.transforms import ViewArrays, resize_view
+from ramvsnet.errors import InputError
+from ramvsnet.inference.run_folder import RunFolder, RunInfo, StageVolumes, write_volumes
+from ramvsnet.io.atomic import atomic_path
+from ramvsnet.io.cam_file import CamFile, write_cam_file
+from ramvsnet.io.images import write_image
+from ramvsnet.io.pair_file import write_pair_file
+from ramvsnet.io.pfm import write_pfm
+from ramvsnet.models.cascade import SIZE_MULTIPLE, STAGE_STRIDES, CascadeMVSNet
+from ramvsnet.models.outputs import MVSOutput
+
+__all__ = ["InferenceConfig", "infer_scene", "sha256_of"]
+
+
+@dataclass(frozen=True)
+class InferenceConfig:
+    """Options of one inference run.
+
+    Attributes:
+        num_views: views per forward pass, the reference included (N ≥ 2); fewer when pair.txt lists fewer sources.
+        theta: fusion threshold, or None for the model's own (``ModelConfig.theta``).
+        max_size: longest image side in pixels after resizing, or None to keep the scene's size.
+        save_volumes: also write volumes/<id>.npz (float16 probabilities and distances).
+        precision: "auto" (bf16 on CPUs with native bf16), "bf16" or "fp32".
+        views: reference views to run, or None for all.
+        progress: show a progress bar.
+    """
+
+    num_views: int = 5
+    theta: float | None = None
+    max_size: int | None = None
+    save_volumes: bool = False
+    precision: str = "auto"
+    views: tuple[int, ...] | None = None
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.num_views < 2:
+            raise InputError("--views", "", f"needs at least 2 views (a reference and a source), got {self.num_views}")
+        if self.theta is not None and not 0.0 < self.theta <= 1.0:
+            raise InputError("--theta", "", f"must lie in (0, 1], got {self.theta}")
+        if self.max_size is not None and self.max_size < SIZE_MULTIPLE:
+            raise InputError("--max-size", "", f"must be at least {SIZE_MULTIPLE} pixels, got {self.max_size}")
+        if self.precision not in ("auto", "bf16", "fp32"):
+            raise InputError("--precision", "", f"must be auto, bf16 or fp32, got {self.precision!r}")
+
+
+def sha256_of(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _target_size(size: tuple[int, int], max_size: int | None) -> tuple[int, int]:
+    if max_size is None or max(size) <= max_size:
+        return size
+    scale = max_size / max(size)
+    return max(1, round(size[0] * scale)), max(1, round(size[1] * scale))
+
+
+class _ViewCache:
+    """Loads each view once (image resized, intrinsics adjusted); views recur as sources of many references."""
+
+    def __init__(self, scene: SceneFolder, size: tuple[int, int]) -> None:
+        self.scene = scene
+        self.size = size
+        self._views: dict[int, ViewArrays] = {}
+
+    def get(self, view_id: int) -> ViewArrays:
+        if view_id not in self._views:
+            view = self.scene.views[view_id]
+            arrays = ViewArrays(image=view.load_image(), intrinsic=np.asarray(view.cam.intrinsic))
+            self._views[view_id] = resize_view(arrays, *self.size)
+        return self._views[view_id]
+
+
+def _padded_batch(views: list[ViewArrays], cams: list[CamFile], padded: tuple[int, int]) -> tuple[torch.Tensor, ...]:
+    """Stacks views into (1, V, 3, Hp, Wp) images, (1, V, 3, 3) intrinsics and (1, V, 4, 4) extrinsics."""
+    height, width = views[0].size
+    images = torch.from_numpy(np.stack([v.image for v in views])).permute(0, 3, 1, 2).float() / 255.0
+    if (height, width) != padded:
+        images = F.pad(images, (0, padded[1] - width, 0, padded[0] - height), mode="replicate")
+    intrinsics = torch.from_numpy(np.stack([v.intrinsic for v in views])).float()
+    extrinsics = torch.from_numpy(np.stack([c.extrinsic for c in cams])).float()
+    return images[None], intrinsics[None], extrinsics[None]
+
+
+def _stage_volumes(output: MVSOutput, size: tuple[int, int]) -> list[StageVolumes]:
+    volumes = []
+    for stage, stride in zip(output.stages, STAGE_STRIDES):
+        h, w = math.ceil(size[0] / stride), math.ceil(size[1] / stride)
+        sdf = stage.distance_volume
+        volumes.append(StageVolumes(
+            prob=stage.prob_volume[0, :, :h, :w].float().cpu().numpy(),
+            sdf=None if sdf is None else sdf[0, :, :h, :w].float().cpu().numpy(),
+            hypotheses=stage.hypotheses[0, :, :h, :w].float().cpu().numpy(),
+        ))
+    return volumes
+
+
+def _effective_precision(model: CascadeMVSNet, device: torch.device) -> str:
+    """The precision the convolutions actually ran in under inference mode."""
+    with torch.inference_mode():
+        return "bf16" if model._use_bf16(device) else "fp32"
+
+
+def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Path, config: InferenceConfig,
+                model_name: str) -> RunInfo:
+    """Runs ``model`` on every reference view of ``scene`` and writes the run folder ``out``.
+
+    Args:
+        scene: the validated scene.
+        model: the network (eval mode is set here).
+        weights: the weights file the model was loaded from (recorded with its sha256).
+        out: the run folder to fill (an empty, usually temporary, folder).
+        config: the run's options.
+        model_name: "ramvsnet" or "casmvsnet", for run.json.
+
+    Returns:
+        The RunInfo written to ``out/run.json``.
+    """
+    model.eval()
+    model.inference_precision = config.precision  # type: ignore[assignment]
+    device = next(model.parameters()).device
+    size = _target_size(scene.image_size, config.max_size)
+    padded = tuple(math.ceil(s / SIZE_MULTIPLE) * SIZE_MULTIPLE for s in size)
+    theta = model.config.theta if config.theta is None else config.theta
+    references = list(config.views) if config.views is not None else scene.view_ids
+    for view_id in references:
+        if view_id not in scene.views:
+            raise InputError(scene.root / "pair.txt", f"view {view_id}", "is not a view of this scene")
+
+    run = RunFolder(out)
+    cache = _ViewCache(scene, size)
+    timings = {"forward_s": 0.0, "write_s": 0.0}
+    start = time.perf_counter()
+    for view_id in tqdm(references, desc="infer", unit="view", disable=not config.progress):
+        sources = [src for src, _ in scene.pairs[view_id]][: config.num_views - 1]
+        if not sources:
+            raise InputError(scene.root / "pair.txt", f"view {view_id}", "has no source views")
+        ids = [view_id, *sources]
+        arrays = [cache.get(i) for i in ids]
+        cams = [scene.views[i].cam for i in ids]
+        images, intrinsics, extrinsics = _padded_batch(arrays, cams, padded)
+        depth_min, depth_max = cams[0].depth_range
+        tick = time.perf_counter()
+        with torch.inference_mode():
+            output = model(images.to(device), intrinsics.to(device), extrinsics.to(device),
+                           torch.tensor([depth_min], device=device), torch.tensor([depth_max], device=device),
+                           theta=theta)
+        timings["forward_s"] += time.perf_counter() - tick
+        tick = time.perf_counter()
+        final = output.final
+        write_pfm(run.depth_path(view_id), final.depth[0, : size[0], : size[1]].float().cpu().numpy())
+        write_pfm(run.confidence_path(view_id), final.confidence[0, : size[0], : size[1]].float().cpu().numpy())
+        cam = cams[0]
+        write_cam_file(run.cam_path(view_id), CamFile(cam.extrinsic, arrays[0].intrinsic, cam.depth_min,
+                                                      cam.depth_interval, cam.depth_num, cam.depth_max))
+        write_image(run.image_path(view_id), arrays[0].image)
+        if config.save_volumes:
+            write_volumes(run.volumes_path(view_id), _stage_volumes(output, size))
+        timings["write_s"] += time.perf_counter() - tick
+        del output
+    write_pair_file(run.pair_path, {v: scene.pairs[v] for v in scene.view_ids})
+    timings["total_s"] = time.perf_counter() - start
+    timings["forward_s_per_view"] = timings["forward_s"] / max(1, len(references))
+
+    info = RunInfo(
+        model=model_name, weights=str(weights), weights_sha256=sha256_of(weights),
+        model_config=asdict(model.config), theta=float(theta), num_views=config.num_views, scene=str(scene.root),
+        input_size=scene.image_size, size=size, view_ids=references, timings_s=timings,
+        package_version=__version__, torch_version=torch.__version__, device=str(device),
+        precision=_effective_precision(model, device),
+        save_volumes=config.save_volumes,
+    )
+    with atomic_path(out / "run.json") as tmp:
+        tmp.write_text(info.to_json())
+    return info
