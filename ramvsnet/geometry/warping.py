@@ -1,0 +1,133 @@
+"""Differentiable plane-sweep warping of source feature maps into the reference view.
+
+For reference pixel (u, v) and hypothesis depth d, the reference-camera point ``d · K_ref⁻¹ [u, v, 1]ᵀ`` is
+moved to the source camera (``R · p + t`` with ``[R | t] = E_src · E_ref⁻¹``) and projected with ``K_src``.
+The ray direction does not depend on d, so ``a = K_src · R · K_ref⁻¹ [u, v, 1]ᵀ`` is computed once per
+pixel and the source pixel is ``a · d + b`` dehomogenised, with ``b = K_src · t``: the homography
+``H(d) = K_src (R + t nᵀ / d) K_ref⁻¹`` of the fronto-parallel plane at depth d, written per pixel.
+
+Sampling convention (docs/ARCHITECTURE.md): ``grid_sample(align_corners=True, padding_mode="zeros")`` with
+``x_n = 2u / (Ws − 1) − 1``, so a source point at integer (u, v) returns that feature pixel exactly.
+
+Masking: a hypothesis is valid when its source depth z > eps and its source pixel lies inside
+``[0, Ws − 1] × [0, Hs − 1]`` (up to :data:`BORDER_TOLERANCE` pixels). Invalid hypotheses get features
+exactly 0; in particular points behind the source camera are never sampled at the mirrored position that a
+plain division by a negative z gives.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from ramvsnet.geometry.projection import pixel_grid, relative_transform
+
+__all__ = ["BORDER_TOLERANCE", "WarpResult", "homography_warp", "source_pixel_coordinates"]
+
+#: A projection up to this many pixels outside the source image still counts as inside (it is clamped onto the
+#: border), so round-off on an exact border pixel does not drop it.
+BORDER_TOLERANCE = 1e-3
+
+
+@dataclass
+class WarpResult:
+    """Source features resampled on the reference pixel grid at every hypothesis depth.
+
+    Attributes:
+        features: (B, C, D, H, W) in the source features' dtype; exactly 0 where ``valid`` is False.
+        valid: (B, D, H, W) bool; True where the hypothesis point is in front of the source camera and
+            projects inside the source feature map.
+    """
+
+    features: Tensor
+    valid: Tensor
+
+
+def _compute_dtype(*tensors: Tensor) -> torch.dtype:
+    return torch.float64 if any(t.dtype == torch.float64 for t in tensors) else torch.float32
+
+
+def source_pixel_coordinates(src_intrinsics: Tensor, src_extrinsics: Tensor, ref_intrinsics: Tensor,
+                             ref_extrinsics: Tensor, depth_hypotheses: Tensor,
+                             eps: float = 1e-6) -> tuple[Tensor, Tensor]:
+    """Source-image pixel of every (reference pixel, hypothesis depth) pair.
+
+    Args:
+        src_intrinsics, ref_intrinsics: (B, 3, 3) intrinsics of the source / reference feature maps.
+        src_extrinsics, ref_extrinsics: (B, 4, 4) world→camera.
+        depth_hypotheses: (B, D, H, W) reference-camera depths, scene units.
+        eps: source depths z ≤ eps count as behind the source camera.
+
+    Returns:
+        uv: (B, 2, D, H·W) source pixel coordinates (u = column, v = row), float32 (float64 if any input is).
+            Where z ≤ eps the value is finite but meaningless (the division uses 1 instead of z).
+        z: (B, D, H·W) source-camera depth of each hypothesis point.
+    """
+    b, d, h, w = depth_hypotheses.shape
+    dtype = _compute_dtype(src_intrinsics, src_extrinsics, ref_intrinsics, ref_extrinsics, depth_hypotheses)
+    k_src = src_intrinsics.to(dtype)
+    rel = relative_transform(ref_extrinsics.to(dtype), src_extrinsics.to(dtype))
+    grid = pixel_grid(h, w, device=depth_hypotheses.device, dtype=dtype)
+    # (B, 3, H·W): K_src · R · K_ref⁻¹ · [u, v, 1]ᵀ, once for all depths.
+    rays = (k_src @ rel[:, :3, :3] @ torch.linalg.inv(ref_intrinsics.to(dtype))) @ grid
+    offset = k_src @ rel[:, :3, 3:4]  # (B, 3, 1)
+    depth = depth_hypotheses.to(dtype).reshape(b, 1, d, h * w)
+    pix = rays.unsqueeze(2) * depth + offset.unsqueeze(-1)  # (B, 3, D, H·W)
+    z = pix[:, 2]
+    safe_z = torch.where(z > eps, z, torch.ones_like(z))
+    return pix[:, :2] / safe_z.unsqueeze(1), z
+
+
+def homography_warp(src_features: Tensor, src_intrinsics: Tensor, src_extrinsics: Tensor,
+                    ref_intrinsics: Tensor, ref_extrinsics: Tensor, depth_hypotheses: Tensor,
+                    eps: float = 1e-6) -> WarpResult:
+    """Warp source features onto the reference pixel grid at each hypothesis depth (plane sweep).
+
+    Views can be folded into B by the caller. Geometry is computed in float32 (float64 if any input is)
+    even under autocast; sampling runs in ``src_features.dtype``. Gradients flow to ``src_features`` (and
+    to the depths, unless the caller detaches them).
+
+    Args:
+        src_features: (B, C, Hs, Ws) source feature map.
+        src_intrinsics: (B, 3, 3) intrinsics of the source feature map (already scaled for its stride).
+        src_extrinsics: (B, 4, 4) world→source camera.
+        ref_intrinsics: (B, 3, 3) intrinsics of the reference pixel grid (size H, W of ``depth_hypotheses``).
+        ref_extrinsics: (B, 4, 4) world→reference camera.
+        depth_hypotheses: (B, D, H, W) reference-camera depths, scene units.
+        eps: source depths z ≤ eps count as behind the source camera.
+
+    Returns:
+        :class:`WarpResult` with features (B, C, D, H, W) and valid (B, D, H, W).
+    """
+    if src_features.dim() != 4 or depth_hypotheses.dim() != 4:
+        raise ValueError(f"expected src_features (B, C, Hs, Ws) and depth_hypotheses (B, D, H, W), got "
+                         f"{tuple(src_features.shape)} and {tuple(depth_hypotheses.shape)}")
+    b, c, hs, ws = src_features.shape
+    _, d, h, w = depth_hypotheses.shape
+    checks = (("src_intrinsics", src_intrinsics, (3, 3)), ("ref_intrinsics", ref_intrinsics, (3, 3)),
+              ("src_extrinsics", src_extrinsics, (4, 4)), ("ref_extrinsics", ref_extrinsics, (4, 4)))
+    for name, t, shape in checks:
+        if tuple(t.shape) != (b, *shape):
+            raise ValueError(f"{name} must be {(b, *shape)}, got {tuple(t.shape)}")
+    if depth_hypotheses.shape[0] != b:
+        raise ValueError(f"depth_hypotheses batch {depth_hypotheses.shape[0]} != src_features batch {b}")
+
+    with torch.autocast(device_type=src_features.device.type, enabled=False):
+        uv, z = source_pixel_coordinates(src_intrinsics, src_extrinsics, ref_intrinsics, ref_extrinsics,
+                                         depth_hypotheses, eps)
+        u, v = uv[:, 0], uv[:, 1]  # (B, D, H·W)
+        tol = BORDER_TOLERANCE
+        valid = (z > eps) & (u >= -tol) & (u <= ws - 1 + tol) & (v >= -tol) & (v <= hs - 1 + tol)
+        # Valid points are clamped onto the image (round-off at the border); invalid ones are sent two pixels
+        # outside, where all four bilinear taps fall in the zero padding, so their features are exactly 0.
+        outside = torch.full_like(u, -2.0)
+        u = torch.where(valid, u.clamp(0, ws - 1), outside)
+        v = torch.where(valid, v.clamp(0, hs - 1), outside)
+        x_n = 2.0 * u / max(ws - 1, 1) - 1.0
+        y_n = 2.0 * v / max(hs - 1, 1) - 1.0
+        grid = torch.stack([x_n, y_n], dim=-1).reshape(b, d * h, w, 2).to(src_features.dtype)
+        sampled = F.grid_sample(src_features, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+    return WarpResult(features=sampled.view(b, c, d, h, w), valid=valid.view(b, d, h, w))

@@ -1,0 +1,116 @@
+"""Inference writes a self-contained run folder whose depth obeys the θ-fusion contract of CONTRACTS.md."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from ramvsnet.cli import main
+from ramvsnet.inference.run_folder import RunFolder
+from ramvsnet.io.pfm import read_pfm
+from ramvsnet.models.cascade import CascadeMVSNet
+from ramvsnet.models.config import ModelConfig
+from ramvsnet.models.fusion import theta_fusion
+from ramvsnet.models.weights import save_weights
+from tests.scene_factory import write_plane_scene
+
+TINY = dict(num_hypotheses=(8, 4, 4))
+
+
+@pytest.fixture(scope="module")
+def tiny_weights(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("weights")
+    torch.manual_seed(0)
+    paths = {}
+    for name, config in (("ramvsnet", ModelConfig.ramvsnet(**TINY)), ("casmvsnet", ModelConfig.casmvsnet(**TINY))):
+        paths[name] = save_weights(CascadeMVSNet(config), root / f"{name}.safetensors", {"note": "untrained"})
+    return paths
+
+
+@pytest.fixture(scope="module")
+def odd_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 3-view scene of 70×90 pixels: neither side is a multiple of 32."""
+    return write_plane_scene(tmp_path_factory.mktemp("scene") / "plane", num_views=3, height=70, width=90)
+
+
+def _infer(scene: Path, out: Path, weights: Path, *extra: str) -> int:
+    return main(["infer", str(scene), "--out", str(out), "--weights", str(weights), "--views", "3", "--quiet",
+                 *extra])
+
+
+def test_run_folder_layout_and_depth_contract(odd_scene: Path, tiny_weights: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    assert _infer(odd_scene, out, tiny_weights["ramvsnet"], "--save-volumes", "--theta", "0.3") == 0
+    run = RunFolder.open(out)
+    info = run.info()
+    assert info.theta == pytest.approx(0.3)
+    assert info.size == (70, 90) and info.input_size == (70, 90)
+    assert len(info.weights_sha256) == 64
+    assert sorted(info.view_ids) == [0, 1, 2]
+    for view in info.view_ids:
+        depth = run.read_depth(view)
+        confidence = run.read_confidence(view)
+        assert depth.shape == confidence.shape == (70, 90)
+        assert np.all((confidence >= 0) & (confidence <= 1 + 1e-6))
+        stages = run.read_volumes(view)
+        assert [s.prob.shape for s in stages] == [(8, 18, 23), (4, 35, 45), (4, 70, 90)]
+        for stage in stages:
+            np.testing.assert_allclose(stage.prob.sum(axis=0), 1.0, atol=5e-3)  # float16 storage
+            assert stage.sdf is not None and np.all(np.abs(stage.sdf) <= 1)
+        last = stages[-1]
+        fused = theta_fusion(*(torch.from_numpy(a)[None] for a in (last.prob, last.sdf, last.hypotheses)),
+                             info.theta)[0].numpy()
+        # The stored probabilities are float16 (relative error ~5e-4); the depth itself is float32.
+        np.testing.assert_allclose(fused, depth, rtol=2e-4)
+        assert run.read_cam(view).intrinsic.shape == (3, 3)
+        assert run.image_path(view).is_file()
+    assert run.pair_path.is_file()
+
+
+def test_casmvsnet_volumes_have_no_distance(odd_scene: Path, tiny_weights: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    assert _infer(odd_scene, out, tiny_weights["casmvsnet"], "--save-volumes", "--only", "1") == 0
+    run = RunFolder.open(out)
+    assert run.info().model == "casmvsnet" and run.info().view_ids == [1]
+    with np.load(run.volumes_path(1)) as data:
+        assert "sdf_stage3" not in data and "prob_stage3" in data
+
+
+def test_max_size_rescales_depth_and_camera(odd_scene: Path, tiny_weights: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    assert _infer(odd_scene, out, tiny_weights["ramvsnet"], "--max-size", "45") == 0
+    run = RunFolder.open(out)
+    assert read_pfm(run.depth_path(0)).shape == (35, 45)
+    original = json.loads((out / "run.json").read_text())
+    assert original["input_size"] == [70, 90] and original["size"] == [35, 45]
+    # The half-pixel convention: cx' = s (cx + 0.5) - 0.5 with s = 0.5.
+    from ramvsnet.io.cam_file import read_cam_file
+
+    k_full = read_cam_file(odd_scene / "cams" / "00000000_cam.txt").intrinsic
+    k_half = run.read_cam(0).intrinsic
+    assert k_half[0, 2] == pytest.approx(0.5 * (k_full[0, 2] + 0.5) - 0.5)
+    assert k_half[0, 0] == pytest.approx(0.5 * k_full[0, 0])
+
+
+def test_existing_output_is_refused(odd_scene: Path, tiny_weights: dict[str, Path], tmp_path: Path,
+                                    capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "run"
+    out.mkdir()
+    assert _infer(odd_scene, out, tiny_weights["ramvsnet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "already exists" in err[0] and str(out) in err[0]
+
+
+def test_bad_options_exit_2_with_one_line(odd_scene: Path, tiny_weights: dict[str, Path], tmp_path: Path,
+                                          capsys: pytest.CaptureFixture[str]) -> None:
+    for extra in (["--views", "1"], ["--theta", "1.5"]):
+        assert _infer(odd_scene, tmp_path / "run", tiny_weights["ramvsnet"], *extra) == 2
+        assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert _infer(odd_scene, tmp_path / "run", tmp_path / "missing.safetensors") == 2
+    err = capsys.readouterr().err
+    assert "missing.safetensors" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "run").exists()  # nothing half-written
