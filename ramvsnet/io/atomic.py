@@ -1,0 +1,74 @@
+"""Atomic file and folder writes: readers never see a half-written output.
+
+A writer gets a temporary path next to the target (same folder, so ``os.replace`` is a rename on one file
+system; same suffix, so writers that choose a format from the suffix, like ``cv2.imwrite``, still work). On
+success the temporary path replaces the target; on an exception it is removed and the target is left
+as it was.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+__all__ = ["atomic_directory", "atomic_path"]
+
+
+@contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary file path in ``path``'s folder; rename it onto ``path`` when the block succeeds.
+
+    The parent folder is created if needed. The temporary file exists (empty) when yielded; writers may
+    overwrite or replace it.
+
+    Args:
+        path: the final file path.
+
+    Yields:
+        The temporary path, with the same suffix as ``path``.
+    """
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.stem}.tmp-", suffix=target.suffix, dir=target.parent)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        yield tmp
+        os.replace(tmp, target)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+@contextmanager
+def atomic_directory(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary folder ``<path>.tmp-XXXX`` next to ``path``; move it onto ``path`` on success.
+
+    An existing ``path`` is replaced only once the new folder is complete (it is renamed aside, the new folder
+    renamed in, then the old one deleted). On an exception the temporary folder is deleted.
+
+    Args:
+        path: the final folder path.
+
+    Yields:
+        The temporary folder (created, empty).
+    """
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f"{target.name}.tmp-", dir=target.parent))
+    try:
+        yield tmp
+        if target.exists():
+            old = Path(tempfile.mkdtemp(prefix=f"{target.name}.old-", dir=target.parent))
+            os.replace(target, old / target.name)
+            os.replace(tmp, target)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, target)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
