@@ -15,7 +15,8 @@ class InputError(Exception):
 
     Args:
         source: the file (or option, e.g. ``"--views"``) the problem is in.
-        field: the field inside it (``"extrinsic"``, ``"DEPTH_MIN"``, ``"line 3"``); empty when the whole source is wrong.
+        field: the field inside it (``"extrinsic"``, ``"DEPTH_MIN"``, ``"line 3"``); empty when the whole source
+            is wrong.
         message: what is wrong, in words a user can act on.
     """
 
