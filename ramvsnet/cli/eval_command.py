@@ -1,0 +1,176 @@
+"""``ramvsnet eval RUN [--gt SCENE]``: depth, point-cloud and mesh metrics; JSON on stdout and RUN/metrics.json."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "eval", help="depth, point-cloud and mesh metrics against a scene's ground truth",
+        description="Depth metrics per view and region (boundary, textureless, other), point-cloud accuracy / "
+                    "completeness / overall (DTU protocol) and precision / recall / F-score at --tau (Tanks and "
+                    "Temples protocol), mesh accuracy and completeness. Prints JSON and writes RUN/metrics.json.")
+    parser.add_argument("run", type=Path, help="run folder")
+    parser.add_argument("--gt", type=Path, help="scene folder with ground truth (default: run.json's scene)")
+    parser.add_argument("--tau", type=float, default=1.0, help="F-score threshold, scene units (default 1)")
+    parser.add_argument("--downsample", type=float, default=0.2, help="DTU voxel downsampling (default 0.2)")
+    parser.add_argument("--max-dist", type=float, default=20.0, help="DTU distance cut (default 20)")
+    parser.add_argument("--obs-mask", type=Path, help=".npz with mask (X,Y,Z), origin (3,), resolution")
+    parser.add_argument("--ground-plane", type=float, nargs=4, metavar=("A", "B", "C", "D"),
+                        help="DTU ground plane; GT kept where A·x + B·y + C·z + D > 0")
+    parser.add_argument("--alignment", type=Path, help="Tanks and Temples 4×4 alignment text file")
+    parser.add_argument("--crop", type=Path, help="Tanks and Temples crop volume .json")
+    parser.add_argument("--theta", type=str, help="comma list, e.g. 0.1,0.2,0.5,1.0: θ ablation (re-fuse, fuse, "
+                        "DTU metrics per θ; needs volumes/)")
+    parser.set_defaults(func=run)
+
+
+def _thetas(text: str) -> list[float]:
+    from ramvsnet.errors import InputError
+
+    try:
+        values = [float(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise InputError("--theta", "", f"expected numbers separated by commas, got {text!r}") from None
+    if not values or any(not 0 < v <= 1 for v in values):
+        raise InputError("--theta", "", f"each θ must lie in (0, 1], got {text!r}")
+    return values
+
+
+def _check_frame(gt: np.ndarray, views, source: Path) -> None:
+    """InputError when almost no GT point lies in front of any camera inside its image (another unit/frame)."""
+    from ramvsnet.errors import InputError
+
+    sample = gt[:: max(1, len(gt) // 20000)]
+    seen = np.zeros(len(sample), dtype=bool)
+    h, w = views.depths.shape[1:]
+    for k, e in zip(views.intrinsics, views.extrinsics):
+        cam = sample @ e[:3, :3].T + e[:3, 3]
+        z = cam[:, 2]
+        pix = cam @ k.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u, v = pix[:, 0] / z, pix[:, 1] / z
+        seen |= (z > 0) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
+    if seen.mean() < 0.01:
+        raise InputError(source, "", f"only {seen.mean():.1%} of the GT points lie inside any camera's view; "
+                                     "is it in another unit or frame?")
+
+
+def _depth_section(run_folder, scene, info) -> dict:
+    from ramvsnet.evaluation.depth_metrics import depth_metrics
+
+    preds, gts, regions = [], [], {"boundary": [], "textureless": []}
+    for view in info.view_ids:
+        scene_view = scene.views.get(view)
+        gt = None if scene_view is None else scene_view.load_depth()
+        if gt is None:
+            continue
+        pred = run_folder.read_depth(view)
+        if gt.shape != pred.shape:
+            warnings.warn(f"view {view}: GT depth is {gt.shape}, prediction {pred.shape}; skipped in depth metrics",
+                          stacklevel=2)
+            continue
+        preds.append(pred)
+        gts.append(gt)
+        for name, loader in (("boundary", scene_view.load_boundary), ("textureless", scene_view.load_textureless)):
+            mask = loader()
+            regions[name].append(mask if mask is not None else None)
+    if not preds:
+        return {}
+    pred, gt = np.stack(preds), np.stack(gts)
+    out = {"all": asdict(depth_metrics(pred, gt))}
+    if all(m is not None for m in regions["boundary"] + regions["textureless"]):
+        boundary, textureless = np.stack(regions["boundary"]), np.stack(regions["textureless"])
+        out["boundary"] = asdict(depth_metrics(pred, gt, boundary))
+        out["textureless"] = asdict(depth_metrics(pred, gt, textureless))
+        out["other"] = asdict(depth_metrics(pred, gt, ~boundary & ~textureless))
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from ramvsnet.cli.fuse_command import short_warnings
+    from ramvsnet.data.scene_folder import load_scene_folder
+    from ramvsnet.errors import InputError
+    from ramvsnet.evaluation.mesh_metrics import mesh_metrics
+    from ramvsnet.evaluation.point_metrics import ObservabilityMask, dtu_metrics, read_crop_volume, tanks_metrics
+    from ramvsnet.inference.run_folder import RunFolder
+    from ramvsnet.io.atomic import atomic_path
+    from ramvsnet.pointcloud.fusion import fuse_views
+    from ramvsnet.pointcloud.ply import read_points
+    from ramvsnet.pointcloud.refusion import refuse_view
+    from ramvsnet.pointcloud.run_views import load_run_views
+
+    short_warnings()
+    run_folder = RunFolder.open(args.run)
+    info = run_folder.info()
+    thetas = _thetas(args.theta) if args.theta else []
+    gt_root = args.gt if args.gt is not None else Path(info.scene)
+    if not str(gt_root):
+        raise InputError(run_folder.root / "run.json", "scene", "no scene recorded; pass --gt SCENE")
+    scene = load_scene_folder(gt_root)
+    views = load_run_views(run_folder)
+    obs = None
+    if args.obs_mask is not None:
+        try:
+            with np.load(args.obs_mask) as data:
+                obs = ObservabilityMask(data["mask"].astype(bool), np.asarray(data["origin"], float),
+                                        float(data["resolution"]))
+        except (OSError, KeyError, ValueError) as error:
+            raise InputError(args.obs_mask, "", f"not an observability mask ({error})") from None
+    plane = None if args.ground_plane is None else np.asarray(args.ground_plane, dtype=np.float64)
+    alignment = None
+    if args.alignment is not None:
+        try:
+            alignment = np.loadtxt(args.alignment).reshape(4, 4)
+        except (OSError, ValueError) as error:
+            raise InputError(args.alignment, "", f"expected a 4×4 matrix ({error})") from None
+    crop = read_crop_volume(args.crop) if args.crop is not None else None
+
+    metrics: dict = {"run": str(run_folder.root), "scene": str(gt_root), "depth": _depth_section(run_folder, scene,
+                                                                                                info)}
+    gt_points = read_points(scene.gt_points_path) if scene.gt_points_path is not None else None
+    if gt_points is not None:
+        _check_frame(gt_points, views, scene.gt_points_path)
+    if gt_points is not None and run_folder.points_path.is_file():
+        pred = read_points(run_folder.points_path)
+        metrics["points_dtu"] = asdict(dtu_metrics(pred, gt_points, obs, plane, args.downsample, args.max_dist))
+        metrics["points_tanks"] = asdict(tanks_metrics(pred, gt_points, args.tau, alignment=alignment, crop=crop))
+    if scene.gt_mesh_path is not None:
+        import trimesh
+
+        gt_mesh = trimesh.load(scene.gt_mesh_path, process=False)
+        for name in ("mesh.ply", "mesh_tsdf.ply"):
+            path = run_folder.root / name
+            if path.is_file():
+                pred_mesh = trimesh.load(path, process=False)
+                metrics[name.replace(".ply", "")] = asdict(mesh_metrics(
+                    np.asarray(pred_mesh.vertices), np.asarray(pred_mesh.faces), np.asarray(gt_mesh.vertices),
+                    np.asarray(gt_mesh.faces), max_dist=args.max_dist))
+    if thetas:
+        if gt_points is None:
+            raise InputError(gt_root, "gt/points.ply", "the θ ablation needs GT points")
+        rows = []
+        for theta in thetas:
+            refused = load_run_views(run_folder, lambda view, t=theta: refuse_view(run_folder, view, t))
+            cloud = fuse_views(refused)
+            row = asdict(dtu_metrics(cloud.points.astype(np.float64), gt_points, obs, plane, args.downsample,
+                                     args.max_dist))
+            rows.append({"theta": theta, **row})
+        metrics["theta_ablation"] = rows
+        print("theta  accuracy  completeness  overall", file=sys.stderr)
+        for row in rows:
+            print(f"{row['theta']:<6g} {row['accuracy']:<9.4f} {row['completeness']:<13.4f} {row['overall']:.4f}",
+                  file=sys.stderr)
+    text = json.dumps(metrics, indent=2)
+    with atomic_path(run_folder.metrics_path) as tmp:
+        tmp.write_text(text + "\n")
+    print(text)
+    return 0

@@ -1,0 +1,1 @@
+"""Metrics: depth maps, point clouds (DTU and Tanks and Temples protocols) and meshes."""

@@ -1,0 +1,147 @@
+"""Point-cloud metrics: the DTU protocol (accuracy, completeness, overall) and Tanks and Temples (P, R, F).
+
+DTU (scene units = mm): both clouds voxel-downsampled to ``downsample`` (0.2 mm); predicted points outside the
+observability mask are dropped before accuracy; GT points below the ground plane are dropped before
+completeness; accuracy = mean prediction→GT nearest distance and completeness = mean GT→prediction distance, each
+over distances ≤ ``max_dist`` (20 mm); overall = their mean.
+
+Tanks and Temples: the prediction is transformed by the alignment (4×4), both clouds are cropped to the crop
+volume and voxel-downsampled, precision = fraction of predicted points within τ of GT, recall = fraction of GT points
+within τ of the prediction, F = 2PR / (P + R).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ramvsnet.errors import InputError
+
+__all__ = ["CropVolume", "DtuMetrics", "ObservabilityMask", "TanksMetrics", "dtu_metrics", "nearest_distances",
+           "read_crop_volume", "tanks_metrics", "voxel_downsample"]
+
+
+def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
+    """(N, 3) → (M, 3): the first point of each occupied voxel of edge ``voxel`` (order of first occurrence)."""
+    if len(points) == 0 or voxel <= 0:
+        return points
+    keys = np.floor(points / voxel).astype(np.int64)
+    _, first = np.unique(keys, axis=0, return_index=True)
+    return points[np.sort(first)]
+
+
+def nearest_distances(query: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """(N,) Euclidean distance of each query point to its nearest reference point (inf if none)."""
+    if len(reference) == 0:
+        return np.full(len(query), np.inf)
+    return cKDTree(reference).query(query, k=1)[0]
+
+
+@dataclass(frozen=True)
+class ObservabilityMask:
+    """DTU's ObsMask: mask (X, Y, Z) bool; voxel (i, j, k) spans [origin + res·(i, j, k), … + res)."""
+
+    mask: np.ndarray
+    origin: np.ndarray
+    resolution: float
+
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        index = np.floor((points - self.origin) / self.resolution).astype(np.int64)
+        inside = np.all((index >= 0) & (index < np.array(self.mask.shape)), axis=1)
+        out = np.zeros(len(points), dtype=bool)
+        i = index[inside]
+        out[inside] = self.mask[i[:, 0], i[:, 1], i[:, 2]]
+        return out
+
+
+@dataclass(frozen=True)
+class DtuMetrics:
+    """accuracy, completeness, overall in scene units; points counted on each side after filtering."""
+
+    accuracy: float
+    completeness: float
+    overall: float
+    pred_points: int
+    gt_points: int
+
+
+def dtu_metrics(pred: np.ndarray, gt: np.ndarray, obs_mask: ObservabilityMask | None = None,
+                ground_plane: np.ndarray | None = None, downsample: float = 0.2, max_dist: float = 20.0
+                ) -> DtuMetrics:
+    """The DTU protocol (module docstring). ground_plane: (4,) (a, b, c, d), GT kept where a·x + b·y + c·z + d > 0."""
+    pred = voxel_downsample(pred, downsample)
+    gt = voxel_downsample(gt, downsample)
+    if obs_mask is not None:
+        pred = pred[obs_mask.contains(pred)]
+    if ground_plane is not None:
+        gt = gt[gt @ ground_plane[:3] + ground_plane[3] > 0]
+    acc_d = nearest_distances(pred, gt)
+    comp_d = nearest_distances(gt, pred)
+    acc_d, comp_d = acc_d[acc_d <= max_dist], comp_d[comp_d <= max_dist]
+    acc = float(acc_d.mean()) if len(acc_d) else float("nan")
+    comp = float(comp_d.mean()) if len(comp_d) else float("nan")
+    return DtuMetrics(accuracy=acc, completeness=comp, overall=(acc + comp) / 2, pred_points=len(pred),
+                      gt_points=len(gt))
+
+
+@dataclass(frozen=True)
+class CropVolume:
+    """Tanks and Temples crop: a polygon in the plane of two axes, extruded along ``axis`` over [low, high]."""
+
+    polygon: np.ndarray  # (P, 3) points; the coordinates other than ``axis`` are used
+    axis: int
+    low: float
+    high: float
+
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        a, b = [i for i in range(3) if i != self.axis]
+        x, y = points[:, a], points[:, b]
+        px, py = self.polygon[:, a], self.polygon[:, b]
+        inside = np.zeros(len(points), dtype=bool)
+        for i in range(len(px)):  # loop over polygon edges (few), vectorised over points: even-odd rule
+            j = i - 1
+            crosses = ((py[i] > y) != (py[j] > y)) & (
+                x < (px[j] - px[i]) * (y - py[i]) / np.where(py[j] == py[i], 1e-300, py[j] - py[i]) + px[i])
+            inside ^= crosses
+        along = points[:, self.axis]
+        return inside & (along >= self.low) & (along <= self.high)
+
+
+def read_crop_volume(path: Path) -> CropVolume:
+    """Read a Tanks and Temples ``*.json`` crop file (open3d SelectionPolygonVolume layout)."""
+    try:
+        data = json.loads(Path(path).read_text())
+        axis = {"x": 0, "y": 1, "z": 2}[str(data["orthogonal_axis"]).lower()]
+        return CropVolume(np.asarray(data["bounding_polygon"], dtype=np.float64), axis, float(data["axis_min"]),
+                          float(data["axis_max"]))
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        raise InputError(path, "", f"not a crop volume file ({error})") from None
+
+
+@dataclass(frozen=True)
+class TanksMetrics:
+    """precision, recall, fscore in [0, 1] at threshold tau (scene units)."""
+
+    tau: float
+    precision: float
+    recall: float
+    fscore: float
+
+
+def tanks_metrics(pred: np.ndarray, gt: np.ndarray, tau: float, voxel: float | None = None,
+                  alignment: np.ndarray | None = None, crop: CropVolume | None = None) -> TanksMetrics:
+    """The Tanks and Temples protocol (module docstring); voxel defaults to τ / 2."""
+    if alignment is not None:
+        pred = pred @ alignment[:3, :3].T + alignment[:3, 3]
+    if crop is not None:
+        pred, gt = pred[crop.contains(pred)], gt[crop.contains(gt)]
+    voxel = tau / 2 if voxel is None else voxel
+    pred, gt = voxel_downsample(pred, voxel), voxel_downsample(gt, voxel)
+    precision = float((nearest_distances(pred, gt) < tau).mean()) if len(pred) else 0.0
+    recall = float((nearest_distances(gt, pred) < tau).mean()) if len(gt) else 0.0
+    f = 2 * precision * recall / (precision + recall) if precision + recall > 0 else 0.0
+    return TanksMetrics(tau=tau, precision=precision, recall=recall, fscore=f)

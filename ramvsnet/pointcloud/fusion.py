@@ -1,0 +1,136 @@
+"""Depth-map fusion: photometric mask, geometric (static or dynamic) consistency, averaging, back-projection.
+
+For each reference view (a loop over views: each step is a batched computation over all pixels and sources):
+keep pixels with confidence ≥ ``min_confidence`` and depth > 0, reproject them through the best ``num_sources``
+source views (:mod:`ramvsnet.pointcloud.consistency`), apply the consistency levels
+(:mod:`ramvsnet.pointcloud.levels`), and back-project the averaged depth of the kept pixels to world points coloured
+by the reference image.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ramvsnet.geometry.projection import backproject, camera_to_world
+from ramvsnet.pointcloud.consistency import pad_source_depths, reproject_through_sources
+from ramvsnet.pointcloud.levels import ConsistencyLevel, apply_levels, dynamic_levels, static_levels
+from ramvsnet.pointcloud.run_views import RunViews
+
+__all__ = ["FusedCloud", "FusionConfig", "fuse_views"]
+
+
+@dataclass(frozen=True)
+class FusionConfig:
+    """Thresholds of depth-map fusion.
+
+    Attributes:
+        min_confidence: photometric mask, keep confidence ≥ this (0 keeps all).
+        num_sources: use at most this many source views per reference (pair.txt order).
+        dynamic: D2HC-RMVSNet dynamic levels instead of one static level.
+        min_views, max_reproj_px, max_rel_depth: the static level (issue: 1 px, 0.01, n views).
+        levels: explicit levels (tight to loose), overriding both of the above when given.
+    """
+
+    min_confidence: float = 0.5
+    num_sources: int = 10
+    dynamic: bool = False
+    min_views: int = 3
+    max_reproj_px: float = 1.0
+    max_rel_depth: float = 0.01
+    levels: tuple[ConsistencyLevel, ...] | None = None
+
+    def resolved_levels(self) -> tuple[ConsistencyLevel, ...]:
+        if self.levels is not None:
+            return self.levels
+        if self.dynamic:
+            return dynamic_levels()
+        return static_levels(self.min_views, self.max_reproj_px, self.max_rel_depth)
+
+
+@dataclass(frozen=True)
+class FusedCloud:
+    """The fused point cloud and the per-view masks and depths that made it.
+
+    Attributes:
+        points: (N, 3) float32 world points, scene units.
+        colors: (N, 3) uint8 RGB.
+        view_index: (N,) int64 index (into RunViews.view_ids) of the reference view of each point.
+        masks: (V, H, W) bool kept pixels per view.
+        depths: (V, H, W) float32 fused (averaged) depth per view, 0 where not kept.
+    """
+
+    points: np.ndarray
+    colors: np.ndarray
+    view_index: np.ndarray
+    masks: np.ndarray
+    depths: np.ndarray
+
+
+def _usable_levels(levels: tuple[ConsistencyLevel, ...], num_sources: int) -> tuple[ConsistencyLevel, ...]:
+    """The levels whose view count can hold with ``num_sources`` sources."""
+    return tuple(lvl for lvl in levels if lvl.min_views <= num_sources)
+
+
+def fuse_views(views: RunViews, config: FusionConfig = FusionConfig(), device: str | torch.device = "cpu",
+               progress: bool = False) -> FusedCloud:
+    """Fuse all depth maps of a run into one point cloud.
+
+    Args:
+        views: the run's views (:func:`ramvsnet.pointcloud.run_views.load_run_views`).
+        config: thresholds.
+        device: torch device for the computation.
+        progress: show a progress bar over views.
+
+    Returns:
+        The :class:`FusedCloud`. Views whose levels cannot hold (fewer sources than any level's ``min_views``)
+        contribute nothing and are named in a warning.
+    """
+    levels = config.resolved_levels()
+    v, h, w = views.depths.shape
+    depths = torch.from_numpy(views.depths).to(device)
+    confs = torch.from_numpy(views.confidences).to(device)
+    ks = torch.from_numpy(views.intrinsics).to(device)
+    es = torch.from_numpy(views.extrinsics).to(device)
+    padded = pad_source_depths(depths)
+    masks = torch.zeros((v, h, w), dtype=torch.bool, device=device)
+    fused = torch.zeros((v, h, w), dtype=torch.float32, device=device)
+    skipped: list[int] = []
+    partial: list[int] = []
+    order = range(v)
+    if progress:
+        from tqdm import tqdm
+
+        order = tqdm(order, desc="fuse", unit="view")
+    for ref in order:  # loop over reference views; everything inside is batched over pixels and sources
+        sources = views.sources[ref][: config.num_sources]
+        usable = _usable_levels(levels, len(sources))
+        if usable and len(usable) < len(levels):
+            partial.append(views.view_ids[ref])
+        if not usable:
+            skipped.append(views.view_ids[ref])
+            continue
+        photometric = (confs[ref] >= config.min_confidence) & (depths[ref] > 0)
+        pixels = torch.nonzero(photometric.reshape(-1))[:, 0]
+        reproj = reproject_through_sources(depths[ref], ks[ref], es[ref], padded[sources], ks[sources], es[sources],
+                                           pixels)
+        result = apply_levels(depths[ref].reshape(-1)[pixels], reproj, usable)
+        masks[ref].view(-1)[pixels] = result.mask
+        fused[ref].view(-1)[pixels] = result.depth.to(fused.dtype)
+    if skipped:
+        warnings.warn(f"views {skipped} have too few source views for any consistency level "
+                      f"(need ≥ {min(lvl.min_views for lvl in levels)}); they contribute no points", stacklevel=2)
+    if partial:
+        warnings.warn(f"views {partial} have fewer than {max(lvl.min_views for lvl in levels)} source views; "
+                      "the levels needing more can never hold there and were skipped", stacklevel=2)
+    cam_points = backproject(fused, ks.to(fused.dtype))  # (V, 3, H, W)
+    world = camera_to_world(cam_points.reshape(v, 3, -1), es.to(fused.dtype)).permute(0, 2, 1)  # (V, H·W, 3)
+    flat_mask = masks.reshape(v, -1)
+    points = world[flat_mask].cpu().numpy().astype(np.float32)
+    colors = views.images.reshape(v, -1, 3)[flat_mask.cpu().numpy()]
+    view_index = np.nonzero(flat_mask.cpu().numpy())[0].astype(np.int64)
+    return FusedCloud(points=points, colors=colors, view_index=view_index, masks=masks.cpu().numpy(),
+                      depths=fused.cpu().numpy())

@@ -1,0 +1,31 @@
+"""An analytic sphere distance volume seen from a few views integrates into a mesh near the sphere."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ramvsnet.cli import main
+from ramvsnet.meshing.distance_integration import integrate_distance_volumes
+from ramvsnet.meshing.surface import extract_surface
+from ramvsnet.meshing.voxel_grid import grid_around
+from tests.pointcloud.sphere_rig import SPHERE_RADIUS, make_rig, sphere_volumes, write_run
+
+
+def test_sphere_volumes_mesh_near_sphere() -> None:
+    rig = make_rig(6, 40, 48, arc=2 * np.pi * 5 / 6)
+    volumes = [sphere_volumes(rig, i) for i in range(6)]
+    grid = grid_around(np.array([[-110.0] * 3, [110.0] * 3]), 5.0, 0.0, 10**6)
+    distance = integrate_distance_volumes(volumes, rig.intrinsics, rig.extrinsics, grid, truncation=8.0)
+    mesh = extract_surface(distance)
+    radius = np.linalg.norm(mesh.vertices, axis=1)
+    assert len(mesh.faces) > 500
+    assert np.median(np.abs(radius - SPHERE_RADIUS)) < 2.0  # below half a voxel
+
+
+def test_mesh_command(tmp_path, capsys) -> None:
+    run = write_run(tmp_path / "run", make_rig(4, 32, 40), volumes=True)
+    assert main(["mesh", str(run), "--voxel", "4", "--quiet"]) == 0
+    assert (run / "mesh.ply").is_file() and (run / "mesh_tsdf.ply").is_file()
+    run2 = write_run(tmp_path / "run2", make_rig(3, 24, 32))
+    assert main(["mesh", str(run2), "--quiet"]) == 2
+    assert "--save-volumes" in capsys.readouterr().err
