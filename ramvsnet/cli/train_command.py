@@ -1,0 +1,84 @@
+"""``ramvsnet train``: train RA-MVSNet or CasMVSNet from a preset, with ``--set`` overrides, resumable."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import fields
+from pathlib import Path
+
+from ramvsnet.models.config import ModelConfig
+from ramvsnet.supervision.losses import LossConfig
+from ramvsnet.training.config import TrainConfig, apply_overrides
+from ramvsnet.training.presets import MODEL_NAMES, PRESETS, build_model_config, get_preset
+
+_EPILOG_HEAD = """\
+--set keys (the dataclass fields; values as JSON, e.g. --set lr=5e-4 --set lr_milestones=[4,6]
+--set loss.distance_weight=0.2 --set model.num_hypotheses=[48,32,8]):
+"""
+
+
+def _epilog() -> str:
+    lines = [_EPILOG_HEAD]
+    lines.append("  schedule: " + ", ".join(f.name for f in fields(TrainConfig) if f.name != "loss"))
+    lines.append("  loss.*:   " + ", ".join(f.name for f in fields(LossConfig)))
+    lines.append("  model.*:  " + ", ".join(f.name for f in fields(ModelConfig)))
+    lines.append("")
+    lines.append("presets:")
+    lines.extend(f"  {name}: {preset.description}" for name, preset in PRESETS.items())
+    lines.append("")
+    lines.append("Writes RUN/checkpoint.safetensors (atomic, resumable), RUN/log.jsonl, and at the end "
+                 "RUN/model.safetensors + RUN/card.json. Distributed: torchrun --nproc_per_node N -m ramvsnet "
+                 "train ... (DDP; gloo on CPU, nccl on CUDA; --set batch_size is per process).")
+    return "\n".join(lines)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "train", help="train a model from a preset schedule",
+        description="Train RA-MVSNet (or the CasMVSNet baseline) on scene folders with GT depth.",
+        epilog=_epilog(), formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--preset", default="synthetic-cpu", choices=list(PRESETS),
+                        help="training schedule (default: synthetic-cpu)")
+    parser.add_argument("--data", nargs="+", type=Path, required=True, metavar="DIR",
+                        help="scene folders with depths/, folders of scene folders, or DTU training roots")
+    parser.add_argument("--out", type=Path, required=True, metavar="RUN_DIR",
+                        help="run folder for checkpoints, log, weights and card")
+    parser.add_argument("--model", default="ramvsnet", choices=MODEL_NAMES,
+                        help="architecture (default: ramvsnet); ignored with --resume (the checkpoint's is used)")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue RUN_DIR/checkpoint.safetensors exactly (its stored config is used)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a config field (repeatable; see the keys below); not with --resume")
+    parser.add_argument("--max-steps", type=int, default=None, metavar="N",
+                        help="stop after N optimiser steps in total (checkpoint written; resume later)")
+    parser.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd",
+                        help="also record losses (and volumes every rerun_volume_every steps) to a Rerun file")
+    parser.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"),
+                        help="auto = CUDA when available (default: auto)")
+    parser.add_argument("--export-on-stop", action="store_true",
+                        help="also export model.safetensors and card.json when --max-steps stops the run early")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ramvsnet.errors import InputError
+    from ramvsnet.training.loop import TrainRequest, train
+
+    preset = get_preset(args.preset)
+    model_config = build_model_config(args.model, preset)
+    config, model_config = apply_overrides(preset.train, model_config, args.overrides)
+    if args.resume and args.overrides:
+        raise InputError("--set", "", "cannot change the config of a resumed run (its checkpoint's is used)")
+    if args.max_steps is not None and args.max_steps < 1:
+        raise InputError("--max-steps", "", f"must be a positive integer, got {args.max_steps}")
+    result = train(TrainRequest(
+        config=config, model_config=model_config, data=list(args.data), out=args.out, resume=args.resume,
+        max_steps=args.max_steps, rerun=args.rerun, device=args.device, progress=not args.no_progress,
+        command=["ramvsnet", *sys.argv[1:]] if sys.argv and "ramvsnet" in sys.argv[0] else list(sys.argv),
+        preset=args.preset, model_name=args.model, export_on_stop=args.export_on_stop))
+    state = "finished" if result.finished else "stopped"
+    where = f", weights {result.weights}" if result.weights else f", checkpoint {result.checkpoint}"
+    print(f"train: {state} at step {result.step} ({result.skipped} skipped) in {result.wall_s:.1f} s{where}")
+    return 0

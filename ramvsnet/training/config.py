@@ -1,0 +1,273 @@
+"""Training configuration: one dataclass whose fields are the source of truth for ``ramvsnet train --set``.
+
+Keys of ``--set key=value``:
+
+* a field of :class:`TrainConfig` (``epochs``, ``lr``, ``crop_height`` ...);
+* ``loss.<field>`` for :class:`ramvsnet.supervision.losses.LossConfig` (``loss.distance_weight`` ...);
+* ``model.<field>`` for :class:`ramvsnet.models.config.ModelConfig` (``model.num_hypotheses`` ...).
+
+Values are parsed as JSON when they parse (``3``, ``1e-3``, ``true``, ``[32, 16, 8]``) and as plain strings
+otherwise, then checked against the field's type. Epochs are counted from 0: ``lr_milestones = (10, 12, 14)``
+halves the rate at the start of the 11th, 13th and 15th epoch, and ``distance_start_epoch = 10`` switches the
+distance term on for epochs 10, 11, ... (the paper's "from epoch 10" of 16).
+"""
+
+from __future__ import annotations
+
+import json
+import types
+import typing
+from dataclasses import MISSING, asdict, dataclass, field, fields, replace
+from typing import Any, Literal
+
+from ramvsnet.errors import InputError
+from ramvsnet.models.config import ModelConfig
+from ramvsnet.supervision.losses import LossConfig
+
+__all__ = ["AmpMode", "TrainConfig", "apply_overrides", "config_to_json", "config_from_json", "parse_override"]
+
+AmpMode = Literal["auto", "bf16", "fp16", "off"]
+_AMP_MODES = ("auto", "bf16", "fp16", "off")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a training run depends on besides the data folders and the model architecture.
+
+    Attributes:
+        epochs: passes over the training samples.
+        lr: Adam learning rate after warm-up.
+        lr_milestones: epochs (0-based) at whose start the rate is multiplied by ``lr_gamma``.
+        lr_gamma: the factor at each milestone (the paper: 0.5).
+        warmup_steps: optimiser steps of linear warm-up from ``warmup_start_factor × lr`` to ``lr``.
+        warmup_start_factor: the first step's fraction of ``lr``.
+        adam_betas: Adam's (β1, β2).
+        weight_decay: Adam's L2 weight decay.
+        distance_start_epoch: first epoch (0-based) with the distance term in the loss.
+        num_views: N, views per sample (reference + N−1 sources).
+        crop_height, crop_width: training crop, pixels (multiples of 32).
+        batch_size: samples per process per micro-batch.
+        grad_accumulation: micro-batches per optimiser step (the global batch is
+            ``batch_size × grad_accumulation × world size``).
+        max_grad_norm: gradient-norm clip, or 0 for none.
+        sync_batchnorm: under DDP, convert BatchNorm to SyncBatchNorm (batch statistics over all ranks).
+        amp: ``auto`` (CUDA: bf16 where supported, else fp16 with GradScaler; CPU: off), ``bf16``, ``fp16``
+            (CUDA only) or ``off``. CPU training is always float32 (bf16 Conv3d backward is unreliable there).
+        seed: seeds python, numpy, torch, the data order and the crops.
+        num_workers: DataLoader worker processes (0 = load in the main process).
+        checkpoint_every: optimiser steps between checkpoints (one is also written at each epoch end and at exit).
+        rerun_volume_every: optimiser steps between volume snapshots in the Rerun recording (0 = none).
+    """
+
+    epochs: int = 16
+    lr: float = 1e-3
+    lr_milestones: tuple[int, ...] = (10, 12, 14)
+    lr_gamma: float = 0.5
+    warmup_steps: int = 500
+    warmup_start_factor: float = 1.0 / 3.0
+    adam_betas: tuple[float, float] = (0.9, 0.999)
+    weight_decay: float = 0.0
+    distance_start_epoch: int = 10
+    num_views: int = 5
+    crop_height: int = 512
+    crop_width: int = 640
+    batch_size: int = 2
+    grad_accumulation: int = 1
+    max_grad_norm: float = 0.0
+    sync_batchnorm: bool = False
+    amp: AmpMode = "auto"
+    seed: int = 0
+    num_workers: int = 0
+    checkpoint_every: int = 500
+    rerun_volume_every: int = 0
+    loss: LossConfig = field(default_factory=LossConfig)
+
+    def __post_init__(self) -> None:
+        src = "TrainConfig"
+        for name in ("lr_milestones", "adam_betas"):
+            value = getattr(self, name)
+            if not isinstance(value, (tuple, list)):
+                raise InputError(src, name, f"must be a list, got {value!r}")
+            object.__setattr__(self, name, tuple(value))
+        positive_ints = ("epochs", "num_views", "crop_height", "crop_width", "batch_size", "grad_accumulation",
+                         "checkpoint_every")
+        for name in positive_ints:
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise InputError(src, name, f"must be a positive integer, got {value!r}")
+        for name in ("warmup_steps", "distance_start_epoch", "seed", "num_workers", "rerun_volume_every"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                raise InputError(src, name, f"must be a non-negative integer, got {value!r}")
+        if self.num_views < 2:
+            raise InputError(src, "num_views", f"needs a reference and at least one source (≥ 2), got {self.num_views}")
+        for name in ("crop_height", "crop_width"):
+            if getattr(self, name) % 32:
+                raise InputError(src, name, f"must be a multiple of 32, got {getattr(self, name)}")
+        if not float(self.lr) > 0:
+            raise InputError(src, "lr", f"must be positive, got {self.lr}")
+        if not 0 < float(self.lr_gamma) <= 1:
+            raise InputError(src, "lr_gamma", f"must lie in (0, 1], got {self.lr_gamma}")
+        if not 0 < float(self.warmup_start_factor) <= 1:
+            raise InputError(src, "warmup_start_factor", f"must lie in (0, 1], got {self.warmup_start_factor}")
+        if any(not isinstance(m, int) or isinstance(m, bool) or m < 0 for m in self.lr_milestones):
+            raise InputError(src, "lr_milestones", f"must be non-negative epoch numbers, got {self.lr_milestones}")
+        object.__setattr__(self, "lr_milestones", tuple(sorted(self.lr_milestones)))
+        if len(self.adam_betas) != 2 or any(not 0 <= float(b) < 1 for b in self.adam_betas):
+            raise InputError(src, "adam_betas", f"needs two numbers in [0, 1), got {self.adam_betas}")
+        object.__setattr__(self, "adam_betas", tuple(float(b) for b in self.adam_betas))
+        for name in ("lr", "lr_gamma", "warmup_start_factor", "weight_decay", "max_grad_norm"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise InputError(src, name, f"must be a number, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        if self.weight_decay < 0 or self.max_grad_norm < 0:
+            raise InputError(src, "weight_decay" if self.weight_decay < 0 else "max_grad_norm", "must be ≥ 0")
+        if self.amp not in _AMP_MODES:
+            raise InputError(src, "amp", f"must be one of {_AMP_MODES}, got {self.amp!r}")
+        if not isinstance(self.sync_batchnorm, bool):
+            raise InputError(src, "sync_batchnorm", f"must be true or false, got {self.sync_batchnorm!r}")
+        if isinstance(self.loss, dict):
+            object.__setattr__(self, "loss", _build(LossConfig, self.loss, "TrainConfig.loss"))
+
+
+def _build(cls: type, data: dict[str, Any], source: str) -> Any:
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise InputError(source, "config", f"unknown fields {unknown}")
+    values = {k: _coerce(cls, k, v, source) for k, v in data.items()}
+    return cls(**values)
+
+
+def _field_type(cls: type, name: str) -> Any:
+    return typing.get_type_hints(cls)[name]
+
+
+def _coerce(cls: type, name: str, value: Any, source: str) -> Any:
+    """``value`` (from JSON) converted to the annotated type of ``cls.name``; InputError when it does not fit."""
+    hint = _field_type(cls, name)
+    try:
+        return _convert(hint, value)
+    except (TypeError, ValueError):
+        raise InputError(source, name, f"expects {_type_name(hint)}, got {value!r}") from None
+
+
+def _type_name(hint: Any) -> str:
+    return getattr(hint, "__name__", None) or str(hint).replace("typing.", "")
+
+
+def _convert(hint: Any, value: Any) -> Any:
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin is Literal:
+        if value not in args:
+            raise ValueError(value)
+        return value
+    if origin in (typing.Union, types.UnionType):
+        for arg in args:
+            try:
+                return _convert(arg, value)
+            except (TypeError, ValueError):
+                continue
+        raise ValueError(value)
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise TypeError(value)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v) for v in value)
+        if len(args) != len(value):
+            raise ValueError(value)
+        return tuple(_convert(a, v) for a, v in zip(args, value))
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise TypeError(value)
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise TypeError(value)
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise TypeError(value)
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise TypeError(value)
+        return value
+    if isinstance(hint, type) and hasattr(hint, "__dataclass_fields__"):
+        if isinstance(value, hint):
+            return value
+        if not isinstance(value, dict):
+            raise TypeError(value)
+        return _build(hint, value, hint.__name__)
+    return value
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``"key=value"`` → (key, value parsed as JSON, or the raw string when it is not JSON)."""
+    if "=" not in text:
+        raise InputError("--set", text, "expects key=value")
+    key, raw = text.split("=", 1)
+    key = key.strip()
+    try:
+        value = json.loads(raw)
+    except json.JSONDecodeError:
+        value = raw
+    return key, value
+
+
+def _settable_keys() -> list[str]:
+    train = [f.name for f in fields(TrainConfig) if f.name != "loss"]
+    return (train + [f"loss.{f.name}" for f in fields(LossConfig)]
+            + [f"model.{f.name}" for f in fields(ModelConfig)])
+
+
+def apply_overrides(train: TrainConfig, model: ModelConfig, overrides: list[str]) -> tuple[TrainConfig, ModelConfig]:
+    """Applies ``--set key=value`` overrides, validating every key against the dataclasses.
+
+    Raises:
+        InputError: an unknown key (the message lists the valid ones) or a value of the wrong type.
+    """
+    for text in overrides:
+        key, value = parse_override(text)
+        section, _, name = key.rpartition(".")
+        try:
+            if section == "" and name in {f.name for f in fields(TrainConfig)} and name != "loss":
+                train = replace(train, **{name: _coerce(TrainConfig, name, value, "--set")})
+            elif section == "loss" and name in {f.name for f in fields(LossConfig)}:
+                loss = replace(train.loss, **{name: _coerce(LossConfig, name, value, "--set")})
+                train = replace(train, loss=loss)
+            elif section == "model" and name in {f.name for f in fields(ModelConfig)}:
+                model = replace(model, **{name: _coerce(ModelConfig, name, value, "--set")})
+            else:
+                raise InputError("--set", key, f"unknown key; valid keys: {', '.join(_settable_keys())}")
+        except InputError as exc:
+            if exc.source == "--set":
+                raise
+            raise InputError("--set", key, exc.message) from None
+    return train, model
+
+
+def config_to_json(config: TrainConfig) -> str:
+    """The config as a JSON object string (tuples become lists)."""
+    return json.dumps(asdict(config), sort_keys=True)
+
+
+def config_from_json(text: str, source: str = "TrainConfig") -> TrainConfig:
+    """Rebuilds a config from :func:`config_to_json` output; unknown or malformed fields raise InputError."""
+    try:
+        data = json.loads(text)
+    except (json.JSONDecodeError, TypeError) as exc:
+        raise InputError(source, "config", f"is not valid JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise InputError(source, "config", "must be a JSON object")
+    return _build(TrainConfig, data, source)
+
+
+def field_defaults() -> dict[str, Any]:
+    """Default value of each :class:`TrainConfig` field (for ``--help``)."""
+    out = {}
+    for f in fields(TrainConfig):
+        out[f.name] = f.default if f.default is not MISSING else f.default_factory()  # type: ignore[misc]
+    return out

@@ -1,0 +1,347 @@
+"""The training loop: data order, schedule, steps, checkpoints, logs and the final export.
+
+A run folder holds::
+
+    RUN/checkpoint.safetensors   the last good checkpoint (atomic; see ramvsnet.training.checkpoint)
+    RUN/log.jsonl                one JSON line per optimiser step (step, epoch, lr, loss, per-stage terms, skips)
+    RUN/model.safetensors        the final weights (ramvsnet.models.weights format, card in its metadata)
+    RUN/card.json                the same card: command, seeds, steps, wall time, machine, metrics
+
+``max_steps`` stops the run after that many optimiser steps in total (a checkpoint is written; the export only
+when the schedule is complete or ``export_on_stop``). Resuming continues from the checkpoint's step with the
+stored configuration: the loss curve continues exactly as if never stopped (same data order, crops, RNG,
+optimiser state, learning rate).
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from ramvsnet import __version__
+from ramvsnet.data.dataset import DatasetConfig, MVSDataset, collate_samples
+from ramvsnet.errors import InputError
+from ramvsnet.io.atomic import atomic_path
+from ramvsnet.models.cascade import CascadeMVSNet
+from ramvsnet.models.config import ModelConfig
+from ramvsnet.models.weights import save_weights
+from ramvsnet.training.checkpoint import CHECKPOINT_NAME, Checkpoint, load_checkpoint, save_checkpoint
+from ramvsnet.training.config import TrainConfig, config_to_json
+from ramvsnet.training.data_order import epoch_order, load_training_scenes, rank_micro_batches, steps_per_epoch
+from ramvsnet.training.distributed import (
+    DistributedContext,
+    broadcast_module_state,
+    init_distributed,
+    shutdown_distributed,
+)
+from ramvsnet.training.precision import resolve_precision
+from ramvsnet.training.schedule import distance_enabled, learning_rate, set_learning_rate
+from ramvsnet.training.seeding import capture_rng, restore_rng, seed_everything
+from ramvsnet.training.step import StepResult, optimisation_step
+
+__all__ = ["StepRecord", "TrainRequest", "TrainResult", "train"]
+
+LOG_NAME = "log.jsonl"
+WEIGHTS_NAME = "model.safetensors"
+CARD_NAME = "card.json"
+
+
+@dataclass
+class TrainRequest:
+    """One call of :func:`train`.
+
+    Attributes:
+        config: the schedule (ignored on resume: the checkpoint's is used, with ``resume_overrides`` applied).
+        model_config: the architecture (ignored on resume).
+        data: scene folders, DTU roots or folders of scenes.
+        out: the run folder.
+        resume: continue from ``out/checkpoint.safetensors``.
+        max_steps: stop after this many optimiser steps in total (None = the whole schedule).
+        rerun: write a Rerun recording to this file.
+        device: ``auto``, ``cpu`` or ``cuda``.
+        progress: show a tqdm bar (rank 0).
+        command: the command line, for the card.
+        preset, model_name: for the card.
+        export_on_stop: also export weights when ``max_steps`` stops the run early.
+    """
+
+    config: TrainConfig
+    model_config: ModelConfig
+    data: list[Path]
+    out: Path
+    resume: bool = False
+    max_steps: int | None = None
+    rerun: Path | None = None
+    device: str = "auto"
+    progress: bool = True
+    command: list[str] = field(default_factory=list)
+    preset: str = ""
+    model_name: str = ""
+    export_on_stop: bool = False
+
+
+@dataclass
+class StepRecord:
+    """One line of ``log.jsonl``."""
+
+    step: int
+    epoch: int
+    lr: float
+    loss: float
+    depth: list[float]
+    distance: list[float] | None
+    grad_norm: float
+    skipped: bool
+    reason: str
+
+
+@dataclass
+class TrainResult:
+    """What :func:`train` did in this call.
+
+    Attributes:
+        records: the steps run by this call (rank 0's view of its own micro-batches).
+        step: optimiser steps done in total.
+        finished: the whole schedule is done.
+        weights: the exported weights file, or None.
+        checkpoint: the last checkpoint written.
+        wall_s: training wall time in total (all calls), seconds.
+        skipped: steps skipped by the non-finite guard in this call.
+        model: this process's network (unwrapped from DDP) as it ended.
+    """
+
+    records: list[StepRecord]
+    step: int
+    finished: bool
+    weights: Path | None
+    checkpoint: Path
+    wall_s: float
+    skipped: int
+    model: CascadeMVSNet | None = None
+
+
+def _machine(ctx: DistributedContext) -> dict[str, Any]:
+    info: dict[str, Any] = {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+                            "python": platform.python_version(), "torch": torch.__version__,
+                            "cpu_threads": torch.get_num_threads(), "device": str(ctx.device),
+                            "world_size": ctx.world_size}
+    if ctx.device.type == "cuda":
+        info["gpu"] = torch.cuda.get_device_name(ctx.device)
+    return info
+
+
+def _build_model(model_config: ModelConfig, config: TrainConfig, ctx: DistributedContext) -> tuple[
+        CascadeMVSNet, torch.nn.Module]:
+    core = CascadeMVSNet(model_config)
+    if ctx.enabled and config.sync_batchnorm:
+        core = torch.nn.SyncBatchNorm.convert_sync_batchnorm(core)
+    core = core.to(ctx.device).train()
+    if not ctx.enabled:
+        return core, core
+    ids = [ctx.device.index] if ctx.device.type == "cuda" else None
+    return core, torch.nn.parallel.DistributedDataParallel(core, device_ids=ids)
+
+
+def _append_log(path: Path, records: list[StepRecord]) -> None:
+    with path.open("a") as handle:
+        for record in records:
+            handle.write(json.dumps(asdict(record)) + "\n")
+
+
+def _truncate_log(path: Path, step: int) -> None:
+    """Keeps the log lines of steps before ``step`` (a resume re-runs the later ones)."""
+    if not path.is_file():
+        return
+    kept = [line for line in path.read_text().splitlines() if line.strip() and json.loads(line)["step"] < step]
+    with atomic_path(path) as tmp:
+        tmp.write_text("".join(line + "\n" for line in kept))
+
+
+def _metrics(log_path: Path) -> dict[str, float]:
+    records = [json.loads(line) for line in log_path.read_text().splitlines() if line.strip()]
+    done = [r for r in records if not r["skipped"]]
+    tail = done[-max(1, len(done) // 10):] if done else []
+    metrics: dict[str, float] = {"steps_logged": float(len(records)),
+                                 "steps_skipped": float(sum(r["skipped"] for r in records))}
+    if tail:
+        metrics["loss_last10pct"] = sum(r["loss"] for r in tail) / len(tail)
+        for s in range(len(tail[0]["depth"])):
+            metrics[f"depth_l1_stage{s + 1}_last10pct"] = sum(r["depth"][s] for r in tail) / len(tail)
+        with_distance = [r for r in tail if r["distance"]]
+        if with_distance:
+            metrics["distance_l1_stage3_last10pct"] = (sum(r["distance"][-1] for r in with_distance)
+                                                       / len(with_distance))
+        metrics["loss_first"] = done[0]["loss"]
+    return metrics
+
+
+def train(request: TrainRequest) -> TrainResult:
+    """Runs (or resumes) training as ``request`` says; see the module docstring for the run folder.
+
+    Raises:
+        InputError: unreadable data or checkpoint, a scene without GT depth, too few items for one batch.
+    """
+    ctx = init_distributed(request.device)
+    try:
+        return _train(request, ctx)
+    finally:
+        shutdown_distributed(ctx)
+
+
+def _train(request: TrainRequest, ctx: DistributedContext) -> TrainResult:
+    out = Path(request.out)
+    checkpoint_path = out / CHECKPOINT_NAME
+    log_path = out / LOG_NAME
+    resumed: Checkpoint | None = load_checkpoint(checkpoint_path) if request.resume else None
+    config = resumed.train_config if resumed else request.config
+    model_config = resumed.model_config if resumed else request.model_config
+    precision = resolve_precision(config.amp, ctx.device)
+
+    scenes = load_training_scenes([Path(p) for p in request.data])
+    dataset = MVSDataset(scenes, DatasetConfig(num_views=config.num_views, height=config.crop_height,
+                                               width=config.crop_width, mode="train", seed=config.seed))
+    global_batch = config.batch_size * config.grad_accumulation * ctx.world_size
+    per_epoch = steps_per_epoch(len(dataset), global_batch)
+    total_steps = per_epoch * config.epochs
+    stop_at = total_steps if request.max_steps is None else min(total_steps, request.max_steps)
+
+    seed_everything(config.seed)
+    core, model = _build_model(model_config, config, ctx)
+    optimizer = torch.optim.Adam(core.parameters(), lr=config.lr, betas=config.adam_betas,
+                                 weight_decay=config.weight_decay)
+    scaler = precision.scaler()
+    step, wall_before, skipped_before = 0, 0.0, 0
+    if resumed is not None:
+        try:
+            core.load_state_dict(resumed.model, strict=True)
+            optimizer.load_state_dict(resumed.optimizer)
+        except (RuntimeError, ValueError, KeyError) as exc:
+            raise InputError(checkpoint_path, "model", f"does not fit the stored config ({exc})") from None
+        if scaler is not None and resumed.scaler:
+            scaler.load_state_dict(resumed.scaler)
+        restore_rng(resumed.rng)
+        step, wall_before = resumed.step, resumed.wall_s
+        skipped_before = int(resumed.extra.get("skipped", 0))
+    if ctx.is_main:
+        out.mkdir(parents=True, exist_ok=True)
+        if resumed is None:
+            log_path.unlink(missing_ok=True)
+            (out / "config.json").write_text(json.dumps({"train": json.loads(config_to_json(config)),
+                                                         "model": json.loads(model_config.to_json())},
+                                                        indent=2) + "\n")
+        else:
+            _truncate_log(log_path, step)
+
+    rerun = None
+    if request.rerun is not None and ctx.is_main:
+        from ramvsnet.training.rerun_log import RerunTrainingLog
+
+        rerun = RerunTrainingLog(request.rerun)
+
+    records: list[StepRecord] = []
+    pending: list[StepRecord] = []
+    skipped = 0
+    started = time.perf_counter()
+
+    def write_checkpoint() -> None:
+        broadcast_module_state(core, ctx)
+        if not ctx.is_main:
+            return
+        _append_log(log_path, pending)
+        pending.clear()
+        epoch_now, position = divmod(step, per_epoch)
+        save_checkpoint(checkpoint_path, Checkpoint(
+            train_config=config, model_config=model_config, step=step, epoch=epoch_now, position=position,
+            model=core.state_dict(), optimizer=optimizer.state_dict(),
+            scaler=scaler.state_dict() if scaler is not None else None, rng=capture_rng(),
+            wall_s=wall_before + time.perf_counter() - started,
+            extra={"skipped": skipped_before + skipped, "world_size": ctx.world_size}))
+
+    bar = tqdm(total=stop_at, initial=step, disable=not (request.progress and ctx.is_main), unit="step",
+               dynamic_ncols=True, desc="train")
+    try:
+        while step < stop_at:
+            epoch, position = divmod(step, per_epoch)
+            dataset.set_epoch(epoch)
+            order = epoch_order(len(dataset), config.seed, epoch)
+            last_in_epoch = min(per_epoch, stop_at - epoch * per_epoch)
+            batches = [b for t in range(position, last_in_epoch)
+                       for b in rank_micro_batches(order, t, config.batch_size, config.grad_accumulation,
+                                                   ctx.rank, ctx.world_size)]
+            loader = DataLoader(dataset, batch_sampler=batches, collate_fn=collate_samples,
+                                num_workers=config.num_workers, pin_memory=ctx.device.type == "cuda")
+            iterator = iter(loader)
+            for _ in range(position, last_in_epoch):
+                micro = [next(iterator).to(ctx.device) for _ in range(config.grad_accumulation)]
+                lr = learning_rate(config, step, per_epoch)
+                set_learning_rate(optimizer, lr)
+                result: StepResult = optimisation_step(model, optimizer, micro, config.loss,
+                                                       distance_enabled(config, epoch), precision, scaler, ctx,
+                                                       config.max_grad_norm)
+                record = StepRecord(step=step, epoch=epoch, lr=lr, loss=result.loss, depth=result.depth,
+                                    distance=result.distance, grad_norm=result.grad_norm,
+                                    skipped=result.skipped, reason=result.reason)
+                records.append(record)
+                pending.append(record)
+                if result.skipped:
+                    skipped += 1
+                    bar.write(f"step {step}: skipped ({result.reason})")
+                if rerun is not None:
+                    rerun.log_step(step, lr, result)
+                    if config.rerun_volume_every and step % config.rerun_volume_every == 0:
+                        core.eval()
+                        with torch.no_grad():
+                            rerun.log_volumes(step, core.forward_batch(micro[0]))
+                        core.train()
+                step += 1
+                if not result.skipped:
+                    bar.set_postfix(loss=f"{result.loss:.4g}", lr=f"{lr:.2e}", refresh=False)
+                bar.update(1)
+                if step % config.checkpoint_every == 0 or step == stop_at or step % per_epoch == 0:
+                    write_checkpoint()
+    finally:
+        bar.close()
+        if rerun is not None:
+            rerun.close()
+
+    finished = step >= total_steps
+    wall = wall_before + time.perf_counter() - started
+    weights = None
+    if ctx.is_main and (finished or request.export_on_stop):
+        weights = _export(request, core, config, model_config, ctx, step, wall, per_epoch, len(dataset), out)
+    return TrainResult(records=records, step=step, finished=finished, weights=weights, checkpoint=checkpoint_path,
+                       wall_s=wall, skipped=skipped, model=core)
+
+
+def _export(request: TrainRequest, core: CascadeMVSNet, config: TrainConfig, model_config: ModelConfig,
+            ctx: DistributedContext, step: int, wall: float, per_epoch: int, num_items: int, out: Path) -> Path:
+    card = {
+        "trainer": f"ramvsnet {__version__}",
+        "command": request.command,
+        "preset": request.preset,
+        "model": request.model_name or ("ramvsnet" if model_config.distance_branch else "casmvsnet"),
+        "data": [str(p) for p in request.data],
+        "training_items": num_items,
+        "seed": config.seed,
+        "steps": step,
+        "epochs": step / per_epoch,
+        "steps_per_epoch": per_epoch,
+        "global_batch": config.batch_size * config.grad_accumulation * ctx.world_size,
+        "wall_s": round(wall, 3),
+        "machine": _machine(ctx),
+        "precision": resolve_precision(config.amp, ctx.device).name,
+        "train_config": json.loads(config_to_json(config)),
+        "metrics": _metrics(out / LOG_NAME),
+    }
+    weights = save_weights(core, out / WEIGHTS_NAME, card=card)
+    with atomic_path(out / CARD_NAME) as tmp:
+        tmp.write_text(json.dumps(card, indent=2) + "\n")
+    return weights

@@ -1,0 +1,44 @@
+from __future__ import annotations
+
+import json
+
+import torch
+
+from ramvsnet.models.weights import load_model, read_card
+from ramvsnet.training.loop import TrainRequest, train
+from ramvsnet.training.presets import build_model_config, get_preset
+
+
+def _request(scene, out, **kwargs) -> TrainRequest:
+    preset = get_preset("tiny")
+    return TrainRequest(config=preset.train, model_config=build_model_config("ramvsnet", preset), data=[scene],
+                        out=out, progress=False, preset="tiny", **kwargs)
+
+
+def _losses(records):
+    return [(r.step, r.loss, tuple(r.depth), r.distance and tuple(r.distance)) for r in records]
+
+
+def test_same_seed_same_losses_and_resume_continues_exactly(tiny_scene, tmp_path):
+    # tiny preset: 3 items → 3 steps per epoch, 2 epochs; the distance term turns on at epoch 1 (step 3).
+    full = train(_request(tiny_scene, tmp_path / "full"))
+    assert full.finished and full.step == 6 and full.weights is not None
+    assert full.records[2].distance is None and full.records[3].distance is not None
+
+    stopped = train(_request(tiny_scene, tmp_path / "split", max_steps=4))
+    assert not stopped.finished and stopped.weights is None
+    assert _losses(stopped.records) == _losses(full.records[:4])  # same seed → identical numbers
+
+    resumed = train(_request(tiny_scene, tmp_path / "split", resume=True))
+    assert resumed.finished and [r.step for r in resumed.records] == [4, 5]
+    assert _losses(resumed.records) == _losses(full.records[4:])
+    for name, value in full.model.state_dict().items():
+        assert torch.equal(value, resumed.model.state_dict()[name]), name
+
+    log = [json.loads(line) for line in (tmp_path / "split" / "log.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in log] == list(range(6))
+    card = read_card(full.weights)
+    assert card["steps"] == 6 and card["seed"] == 0 and "loss_last10pct" in card["metrics"]
+    assert json.loads((tmp_path / "full" / "card.json").read_text()) == card
+    model = load_model(full.weights)
+    assert model.config == full.model.config
