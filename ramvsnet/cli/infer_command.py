@@ -27,18 +27,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "workbench, re-fusion with another θ and SDF meshing")
     parser.add_argument("--precision", choices=("auto", "bf16", "fp32"), default="auto",
                         help="auto: bf16 convolutions on CPUs with native bf16, else fp32 (default auto)")
-    parser.add_argument("--device", default="cuda" if _cuda() else "cpu", help="torch device (default: cuda if "
-                        "available, else cpu)")
+    parser.add_argument("--device", default="auto", help="torch device, or auto: cuda if available, else cpu "
+                        "(default auto)")
     parser.add_argument("--only", type=int, nargs="+", metavar="ID", help="run only these reference views")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
-
-
-def _cuda() -> bool:
-    import torch
-
-    return torch.cuda.is_available()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -55,7 +49,12 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(args.out, "", "already exists; pass --overwrite to replace it")
     scene = load_scene_folder(args.scene)
     weights = args.weights if args.weights is not None else bundled_weights(args.model)
-    model = load_model(weights, device=args.device)
+    device = args.device
+    if device == "auto":
+        import torch
+
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    model = load_model(weights, device=device)
     name = "ramvsnet" if model.config.distance_branch else "casmvsnet"
     with atomic_directory(args.out) as tmp:
         info = infer_scene(scene, model, weights, tmp, config, name)

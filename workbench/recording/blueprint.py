@@ -1,0 +1,74 @@
+"""The default blueprints saved in ramvsnet recordings (what the viewer shows when the file is opened).
+
+A run recording opens on the ``stage`` timeline with, side by side, the 3D world (fused points, mesh, cameras with
+their images) and one tab per reference view (up to :data:`MAX_VIEW_TABS`; the others are one click away in the
+viewer's entity tree): the image with its region masks, the final depth, confidence and error, and the stage's
+probability and distance volumes sliced along the hypothesis axis.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import rerun as rr
+import rerun.blueprint as rrb
+
+from workbench.recording import layout
+
+__all__ = ["MAX_VIEW_TABS", "annotation_context", "run_blueprint", "training_blueprint"]
+
+#: Reference views that get their own tab in the default blueprint (a DTU scan has 49; the viewer slows down).
+MAX_VIEW_TABS = 8
+
+# Images under a camera that the 3D view leaves out: depth-like maps would be back-projected into point clouds.
+_HIDDEN_IN_3D = ("depth", "gt_depth", "error", "confidence", "regions")
+
+
+def _volume_view(view: int, name: str, title: str) -> rrb.TensorView:
+    """A TensorView on a (hypothesis, height, width) volume: the image plane shown, the hypothesis on a slider."""
+    return rrb.TensorView(
+        origin=layout.volume(view, name), name=title,
+        slice_selection=rrb.TensorSliceSelection(width=2, height=1, slider=[0]),
+    )
+
+
+def _view_tab(view: int, has_sdf: bool) -> rrb.Container:
+    images = rrb.Spatial2DView(
+        origin=layout.camera(view), name=f"{view:08d} image",
+        contents=[f"+ {layout.camera_child(view, 'image')}", f"+ {layout.camera_child(view, 'regions')}/**"],
+    )
+    maps = [rrb.Spatial2DView(origin=layout.camera(view), name=f"{view:08d} {name}",
+                              contents=[f"+ {layout.camera_child(view, name)}"])
+            for name in ("depth", "confidence", "error")]
+    stage_depth = rrb.Spatial2DView(origin=layout.volume(view, "depth"), name=f"{view:08d} stage depth")
+    volumes = [_volume_view(view, "prob", f"{view:08d} probability")]
+    if has_sdf:
+        volumes.append(_volume_view(view, "sdf", f"{view:08d} distance"))
+    return rrb.Grid(images, *maps, stage_depth, *volumes, name=f"view {view}")
+
+
+def run_blueprint(view_ids: Sequence[int], has_sdf: bool) -> rrb.Blueprint:
+    """The default blueprint of a run recording.
+
+    Args:
+        view_ids: the recorded reference views, in order.
+        has_sdf: whether distance volumes were recorded (ramvsnet, not casmvsnet).
+    """
+    hidden = [f"- {layout.camera_child(v, name)}/**" for v in view_ids for name in _HIDDEN_IN_3D]
+    world = rrb.Spatial3DView(origin=layout.WORLD, name="world", contents=[f"+ {layout.WORLD}/**", *hidden])
+    tabs = [_view_tab(v, has_sdf) for v in view_ids[:MAX_VIEW_TABS]]
+    body = rrb.Horizontal(world, rrb.Tabs(*tabs), column_shares=[2, 3]) if tabs else world
+    return rrb.Blueprint(body, rrb.TimePanel(timeline=layout.STAGE), collapse_panels=False)
+
+
+def training_blueprint() -> rrb.Blueprint:
+    """The default blueprint of a training recording: every ``train/*`` series in one plot over ``step``."""
+    return rrb.Blueprint(rrb.TimeSeriesView(origin=layout.TRAIN, name="losses"),
+                         rrb.TimePanel(timeline=layout.STEP))
+
+
+def annotation_context() -> rr.AnnotationContext:
+    """Labels and colours of the region-mask classes (class 0 is transparent)."""
+    colours = {"boundary": (255, 64, 32, 160), "textureless": (32, 128, 255, 160)}
+    return rr.AnnotationContext([(0, "other", (0, 0, 0, 0))]
+                                + [(cid, name, colours[name]) for name, cid in layout.REGION_CLASSES.items()])

@@ -1,0 +1,91 @@
+"""Ground truth for a recording: GT depth and region masks of a run's views, on the run's pixel grid.
+
+The run's ``run.json`` names its scene folder. When the folder is still there and its images are the size the run
+read (``input_size``), each view's GT depth and region masks are loaded and, if the run resized its input
+(``--max-size``), resized with nearest-neighbour sampling to the run's size (no blending of depths across edges).
+Otherwise the recording has no error maps, and :attr:`SceneTruth.note` says why.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ramvsnet.data.scene_folder import SceneFolder, load_scene_folder
+from ramvsnet.errors import InputError
+from ramvsnet.inference.run_folder import RunInfo
+
+__all__ = ["SceneTruth", "ViewTruth", "on_stage_grid"]
+
+
+@dataclass(frozen=True)
+class ViewTruth:
+    """GT of one view on the run's grid (H, W); None where the scene has none.
+
+    Attributes:
+        depth: (H, W) float32 GT depth, scene units, 0 where unknown.
+        boundary: (H, W) bool boundary-region mask.
+        textureless: (H, W) bool textureless-region mask.
+    """
+
+    depth: np.ndarray | None = None
+    boundary: np.ndarray | None = None
+    textureless: np.ndarray | None = None
+
+
+def _to_size(array: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Nearest-neighbour resize of an (H₀, W₀) map to ``size`` = (H, W) (bool maps stay bool)."""
+    if array.shape == size:
+        return array
+    resized = cv2.resize(array.astype(np.float32), (size[1], size[0]), interpolation=cv2.INTER_NEAREST)
+    return resized.astype(array.dtype)
+
+
+def on_stage_grid(full: np.ndarray, stage_shape: tuple[int, int]) -> np.ndarray | None:
+    """A full-resolution (H, W) map subsampled to a stage grid (H_s, W_s): stage pixel j sits at full pixel s·j.
+
+    The stride s = H / H_s rounded (the cascade's stages are 1/4, 1/2 and 1 of the input; a stage grid is the
+    ceiling of the input size over s). Returns None when the shapes do not fit that pattern.
+    """
+    height, width = full.shape
+    stride = max(1, round(height / stage_shape[0]))
+    sub = full[::stride, ::stride][: stage_shape[0], : stage_shape[1]]
+    return sub if sub.shape == tuple(stage_shape) and -(-width // stride) == stage_shape[1] else None
+
+
+class SceneTruth:
+    """The GT of a run's scene, or none (with the reason in :attr:`note`)."""
+
+    def __init__(self, info: RunInfo) -> None:
+        self.size: tuple[int, int] = tuple(info.size)
+        self.scene: SceneFolder | None = None
+        self.note: str | None = None
+        scene_dir = Path(info.scene)
+        if not scene_dir.is_dir():
+            self.note = f"no ground truth: the run's scene folder {scene_dir} is gone"
+            return
+        try:
+            scene = load_scene_folder(scene_dir)
+        except InputError as error:
+            self.note = f"no ground truth: {error}"
+            return
+        if tuple(scene.image_size) != tuple(info.input_size):
+            self.note = (f"no ground truth: {scene_dir} now has {scene.image_size[0]}×{scene.image_size[1]} images, "
+                         f"the run read {info.input_size[0]}×{info.input_size[1]}")
+            return
+        self.scene = scene
+
+    def view(self, view_id: int) -> ViewTruth:
+        """The GT of one view on the run's grid (empty when the scene lacks the view or any GT)."""
+        if self.scene is None or view_id not in self.scene.views:
+            return ViewTruth()
+        view = self.scene.views[view_id]
+        depth, boundary, textureless = view.load_depth(), view.load_boundary(), view.load_textureless()
+        return ViewTruth(
+            depth=None if depth is None else _to_size(depth, self.size),
+            boundary=None if boundary is None else _to_size(boundary, self.size),
+            textureless=None if textureless is None else _to_size(textureless, self.size),
+        )

@@ -1,0 +1,248 @@
+"""``record_run``: one Rerun recording (.rrd) of a run folder, with its default blueprint saved in the file.
+
+What is logged, and where, is in :mod:`workbench.recording.layout` and docs/RECORDING.md. Every per-view entity
+carries the ``view`` timeline (the view id) and the ``stage`` timeline: stage s for the stage-s volumes and maps,
+1 for the camera and image (visible from the first stage on), the last stage for the final depth, confidence and
+error. The fused points and the mesh are static (visible on every timeline).
+
+Per-stage depth and confidence are recomputed from the cached volumes exactly as the network computes them
+(θ-fusion with the run's θ when there is a distance volume, else the probability-weighted expectation; photometric
+confidence around the expected index of the weights used). The loop over views remains (each view's volumes are
+read, logged and freed before the next, to bound memory); everything inside is vectorised.
+
+The file is written under a temporary name next to ``out`` and renamed onto it once complete.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import torch
+
+from ramvsnet.errors import InputError
+from ramvsnet.inference.run_folder import RunFolder, RunInfo, StageVolumes
+from ramvsnet.io.atomic import atomic_path
+from ramvsnet.models.confidence import expected_index, photometric_confidence
+from ramvsnet.models.fusion import fusion_weights
+from workbench.recording import layout
+from workbench.recording.blueprint import annotation_context, run_blueprint
+from workbench.recording.geometry_files import read_mesh_file, read_points_file
+from workbench.recording.ground_truth import SceneTruth, ViewTruth, on_stage_grid
+
+__all__ = ["RecordConfig", "RecordSummary", "record_run", "stage_maps"]
+
+_DIM_NAMES = ("hypothesis", "height", "width")
+
+
+@dataclass(frozen=True)
+class RecordConfig:
+    """Options of :func:`record_run`.
+
+    Attributes:
+        views: record only these reference views (default: every view of the run).
+        volume_dtype: "float16" (default: half the size) or "float32" for the probability and distance tensors.
+    """
+
+    views: tuple[int, ...] | None = None
+    volume_dtype: str = "float16"
+
+
+@dataclass(frozen=True)
+class RecordSummary:
+    """What :func:`record_run` wrote.
+
+    Attributes:
+        path: the .rrd file.
+        view_ids: the recorded views.
+        num_stages: stages per view.
+        has_sdf: distance volumes recorded (ramvsnet) or not (casmvsnet).
+        has_truth: GT depth (hence error maps) recorded.
+        has_points, has_mesh: points.ply / mesh.ply recorded.
+        size_bytes: the file's size.
+        seconds: wall time of the recording.
+        notes: what was left out and why (e.g. no GT).
+    """
+
+    path: Path
+    view_ids: list[int]
+    num_stages: int
+    has_sdf: bool
+    has_truth: bool
+    has_points: bool
+    has_mesh: bool
+    size_bytes: int
+    seconds: float
+    notes: list[str] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class StageMaps:
+    """depth (H_s, W_s) float32, scene units; confidence (H_s, W_s) float32 in [0, 1]."""
+
+    depth: np.ndarray
+    confidence: np.ndarray
+
+
+def stage_maps(stage: StageVolumes, theta: float) -> StageMaps:
+    """A stage's depth and confidence from its volumes, as the network computes them (see the module docstring)."""
+    prob = torch.from_numpy(np.ascontiguousarray(stage.prob, dtype=np.float32))[None]
+    hyp = torch.from_numpy(np.ascontiguousarray(stage.hypotheses, dtype=np.float32))[None]
+    if stage.sdf is not None:
+        weights = fusion_weights(prob, torch.from_numpy(np.ascontiguousarray(stage.sdf, dtype=np.float32))[None],
+                                 theta)
+    else:
+        weights = prob / prob.sum(dim=1, keepdim=True)
+    depth = (weights * hyp).sum(dim=1)
+    confidence = photometric_confidence(prob, expected_index(weights))
+    return StageMaps(depth=depth[0].numpy(), confidence=confidence[0].numpy())
+
+
+def _check_views(run: RunFolder, info: RunInfo, views: tuple[int, ...] | None) -> list[int]:
+    view_ids = list(info.view_ids)
+    if views is not None:
+        unknown = [v for v in views if v not in view_ids]
+        if unknown:
+            raise InputError("--only", "", f"view(s) {unknown} are not in the run (it has {view_ids})")
+        view_ids = [v for v in view_ids if v in views]
+    if not view_ids:
+        raise InputError(run.root / "run.json", "view_ids", "the run has no views")
+    missing = [v for v in view_ids if not run.volumes_path(v).is_file()]
+    if missing:
+        raise InputError(run.volumes_path(missing[0]), "", f"the run has no cached volumes ({len(missing)} of "
+                         f"{len(view_ids)} views); re-run `ramvsnet infer {info.scene} --out {run.root} "
+                         "--save-volumes --overwrite`")
+    return view_ids
+
+
+def _log_camera(rec: rr.RecordingStream, run: RunFolder, view: int, size: tuple[int, int]) -> None:
+    cam = run.read_cam(view)
+    extrinsic = np.asarray(cam.extrinsic, dtype=np.float64)
+    rotation = extrinsic[:3, :3].T  # camera → world
+    translation = -rotation @ extrinsic[:3, 3]
+    rec.log(layout.camera(view),
+            rr.Transform3D(translation=translation, mat3x3=rotation, relation=rr.TransformRelation.ParentFromChild),
+            rr.Pinhole(image_from_camera=np.asarray(cam.intrinsic, dtype=np.float64), resolution=[size[1], size[0]],
+                       camera_xyz=rr.ViewCoordinates.RDF))
+    if not run.image_path(view).is_file():
+        raise InputError(run.image_path(view), "", "missing reference image; re-run `ramvsnet infer`")
+    rec.log(layout.camera_child(view, "image"), rr.EncodedImage(path=run.image_path(view)))
+
+
+def _error(depth: np.ndarray, gt: np.ndarray) -> np.ndarray:
+    """|depth − gt| where gt > 0, else 0: (H, W) float32, scene units."""
+    return np.where(gt > 0, np.abs(depth - gt), 0.0).astype(np.float32)
+
+
+def _log_stage(rec: rr.RecordingStream, view: int, stage: StageVolumes, maps: StageMaps, truth: ViewTruth,
+               dtype: np.dtype) -> None:
+    rec.log(layout.volume(view, "prob"), rr.Tensor(stage.prob.astype(dtype), dim_names=_DIM_NAMES))
+    if stage.sdf is not None:
+        rec.log(layout.volume(view, "sdf"), rr.Tensor(stage.sdf.astype(dtype), dim_names=_DIM_NAMES))
+    rec.log(layout.volume(view, "depth"), rr.DepthImage(maps.depth, meter=1.0))
+    rec.log(layout.volume(view, "confidence"), rr.Image(maps.confidence))
+    gt = None if truth.depth is None else on_stage_grid(truth.depth, maps.depth.shape)
+    if gt is not None:
+        rec.log(layout.volume(view, "error"), rr.DepthImage(_error(maps.depth, gt), meter=1.0, colormap="turbo"))
+
+
+def _log_final(rec: rr.RecordingStream, run: RunFolder, view: int, truth: ViewTruth) -> None:
+    depth = run.read_depth(view)
+    rec.log(layout.camera_child(view, "depth"), rr.DepthImage(depth, meter=1.0))
+    rec.log(layout.camera_child(view, "confidence"), rr.Image(run.read_confidence(view).astype(np.float32)))
+    if truth.depth is not None:
+        rec.log(layout.camera_child(view, "gt_depth"), rr.DepthImage(truth.depth, meter=1.0))
+        rec.log(layout.camera_child(view, "error"),
+                rr.DepthImage(_error(depth, truth.depth), meter=1.0, colormap="turbo"))
+    for name, mask in (("boundary", truth.boundary), ("textureless", truth.textureless)):
+        if mask is not None:
+            classes = np.where(mask, layout.REGION_CLASSES[name], 0).astype(np.uint8)
+            rec.log(layout.camera_child(view, f"regions/{name}"), rr.SegmentationImage(classes))
+
+
+def _log_world(rec: rr.RecordingStream, run: RunFolder) -> tuple[bool, bool]:
+    rec.log(layout.WORLD, rr.ViewCoordinates.RDF, static=True)
+    rec.log(layout.CAMERAS, annotation_context(), static=True)
+    has_points = run.points_path.is_file()
+    if has_points:
+        points = read_points_file(run.points_path)
+        rec.log(layout.POINTS, rr.Points3D(points.positions, colors=points.colors), static=True)
+    has_mesh = run.mesh_path.is_file()
+    if has_mesh:
+        mesh = read_mesh_file(run.mesh_path)
+        rec.log(layout.MESH, rr.Mesh3D(vertex_positions=mesh.vertices, triangle_indices=mesh.triangles,
+                                       vertex_colors=mesh.colors, vertex_normals=mesh.normals), static=True)
+    return has_points, has_mesh
+
+
+def _log_properties(rec: rr.RecordingStream, run: RunFolder, info: RunInfo) -> None:
+    rec.send_recording_name(f"{info.model} run {run.root.resolve().name}")
+    rec.send_property("run", rr.AnyValues(
+        model=info.model, theta=info.theta, num_views=info.num_views, scene=str(info.scene),
+        size=list(info.size), weights=info.weights, weights_sha256=info.weights_sha256,
+        package_version=info.package_version, run_folder=str(run.root.resolve()),
+    ))
+
+
+def record_run(run_dir: str | Path, out: str | Path, config: RecordConfig = RecordConfig()) -> RecordSummary:
+    """Write the recording of a run folder (written by ``ramvsnet infer --save-volumes``) to ``out``.
+
+    Args:
+        run_dir: the run folder.
+        out: the .rrd file to write (replaced atomically if it exists).
+        config: which views, which volume precision.
+
+    Returns:
+        A :class:`RecordSummary`.
+
+    Raises:
+        InputError: not a run folder, no cached volumes (says what to re-run), unknown ``--only`` views, a missing
+            or unreadable depth map, cam file, image, points.ply or mesh.ply.
+    """
+    start = time.perf_counter()
+    if config.volume_dtype not in ("float16", "float32"):
+        raise InputError("--volume-dtype", "", f"must be float16 or float32, got {config.volume_dtype!r}")
+    dtype = np.dtype(config.volume_dtype)
+    run = RunFolder.open(run_dir)
+    info = run.info()
+    view_ids = _check_views(run, info, config.views)
+    truth = SceneTruth(info)
+    notes = [truth.note] if truth.note else []
+    out = Path(out)
+    has_truth = has_sdf = False
+    num_stages = 0
+    with atomic_path(out) as tmp:
+        rec = rr.RecordingStream(layout.APPLICATION_ID)
+        try:
+            first = run.read_volumes(view_ids[0])
+            has_sdf = first[0].sdf is not None
+            rec.save(tmp, default_blueprint=run_blueprint(view_ids, has_sdf))
+            _log_properties(rec, run, info)
+            has_points, has_mesh = _log_world(rec, run)
+            for view in view_ids:
+                stages = first if view == view_ids[0] else run.read_volumes(view)
+                num_stages = len(stages)
+                view_truth = truth.view(view)
+                has_truth |= view_truth.depth is not None
+                rec.set_time(layout.VIEW, sequence=view)
+                rec.set_time(layout.STAGE, sequence=1)
+                _log_camera(rec, run, view, tuple(info.size))
+                for index, stage in enumerate(stages, start=1):
+                    rec.set_time(layout.STAGE, sequence=index)
+                    _log_stage(rec, view, stage, stage_maps(stage, info.theta), view_truth, dtype)
+                _log_final(rec, run, view, view_truth)
+                del stages
+            first = None
+            rec.flush()
+        finally:
+            rec.disconnect()
+    if not has_points:
+        notes.append(f"no fused points ({run.points_path.name}; run `ramvsnet fuse`)")
+    if not has_mesh:
+        notes.append(f"no mesh ({run.mesh_path.name}; run `ramvsnet mesh`)")
+    return RecordSummary(path=out, view_ids=view_ids, num_stages=num_stages, has_sdf=has_sdf, has_truth=has_truth,
+                         has_points=has_points, has_mesh=has_mesh, size_bytes=out.stat().st_size,
+                         seconds=time.perf_counter() - start, notes=notes)
