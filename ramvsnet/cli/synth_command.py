@@ -1,0 +1,71 @@
+"""``ramvsnet synth OUT --scenes N --views V --height H --width W --seed S``: synthetic scenes with GT."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ramvsnet.synth.config import SynthConfig
+
+DESCRIPTION = """\
+Render synthetic MVS scenes with exact ground truth on the CPU (open3d ray casting): a textured ground and
+6-8 objects (primitives, noise-displaced blobs, thin parts, concavities), real photographs and materials from
+scikit-image, deliberate textureless patches, several lightings, a DTU-like rig (cameras on a spherical cap,
+depths about 425-935 mm, units mm). Each scene is written as OUT/scene_0000, OUT/scene_0001, ...: images/,
+lightings/<k>/, cams/, pair.txt, depths/ (GT), gt/mesh.ply, gt/points.ply, regions/ (textureless and
+boundary masks) and scene.json. The same seed and options give the same bytes. Scenes appear only when all
+are complete.
+"""
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("synth", help="render synthetic scenes with ground truth",
+                                   description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+    defaults = SynthConfig()
+    parser.add_argument("out", metavar="OUT", help="output folder; scenes go in OUT/scene_XXXX")
+    parser.add_argument("--scenes", type=int, default=1, help="number of scenes (default 1)")
+    parser.add_argument("--views", type=int, default=defaults.views, help=f"views per scene (default "
+                                                                          f"{defaults.views}, as DTU)")
+    parser.add_argument("--height", type=int, default=defaults.height, help=f"image height in pixels "
+                                                                            f"(default {defaults.height})")
+    parser.add_argument("--width", type=int, default=defaults.width, help=f"image width in pixels "
+                                                                          f"(default {defaults.width})")
+    parser.add_argument("--seed", type=int, default=defaults.seed, help="random seed (default 0)")
+    parser.add_argument("--lightings", type=int, default=defaults.lightings,
+                        help=f"lighting conditions per view (default {defaults.lightings}, as DTU); images/ holds "
+                             f"lighting L//2, lightings/<k>/ all of them when L > 1")
+    parser.add_argument("--depth-num", type=int, default=defaults.depth_num,
+                        help=f"DEPTH_NUM written in the cam files (default {defaults.depth_num})")
+    parser.add_argument("--noise", type=float, default=defaults.noise_sigma,
+                        help=f"sensor noise standard deviation, fraction of full scale (default "
+                             f"{defaults.noise_sigma})")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="allow OUT to hold scenes already; the ones with the same names are replaced")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from ramvsnet.synth.scene_writer import generate_scenes
+
+    config = SynthConfig(views=args.views, height=args.height, width=args.width, lightings=args.lightings,
+                         seed=args.seed, depth_num=args.depth_num, noise_sigma=args.noise)
+    config.validate()
+    bars: list[tqdm] = []
+
+    def tick(count: int) -> None:  # the bar starts with the first rendered view, after the checks on OUT
+        if not bars:
+            bars.append(tqdm(total=args.scenes * args.views, unit="view", desc="synth", disable=args.no_progress,
+                             file=sys.stderr))
+        bars[0].update(count)
+
+    try:
+        paths = generate_scenes(args.out, config, args.scenes, overwrite=args.overwrite, progress=tick)
+    finally:
+        for bar in bars:
+            bar.close()
+    for path in paths:
+        print(path)
+    return 0

@@ -1,0 +1,68 @@
+"""Settings of the synthetic scene generator, validated as user input."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ramvsnet.errors import InputError
+
+__all__ = ["MAX_PIXELS", "SynthConfig"]
+
+#: Upper bound on views · height · width of one scene (the GT depths of all views are held in memory).
+MAX_PIXELS = 400_000_000
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    """What to render for each scene.
+
+    Attributes:
+        views: cameras per scene (DTU: 49).
+        height, width: image size in pixels.
+        lightings: lighting conditions rendered per view (DTU: 7); ``images/`` holds the middle one
+            (``lightings // 2``), ``lightings/<k>/`` all of them when there are more than one.
+        seed: the seed; the same seed and settings give byte-identical scenes.
+        depth_num: planes of the depth line in the cam files (DEPTH_NUM).
+        sources: source views listed per view in pair.txt.
+        noise_sigma: sensor-noise standard deviation in display units (1/255 = one grey level).
+        points_per_mm2: density of ``gt/points.ply`` before keeping the points some view sees.
+    """
+
+    views: int = 49
+    height: int = 512
+    width: int = 640
+    lightings: int = 7
+    seed: int = 0
+    depth_num: int = 192
+    sources: int = 10
+    noise_sigma: float = 0.01
+    points_per_mm2: float = 1.0
+
+    @property
+    def default_lighting(self) -> int:
+        """Index of the lighting written to ``images/`` (DTU's light 3 of 0–6 for 7 lightings)."""
+        return self.lightings // 2
+
+    def validate(self) -> None:
+        """Raise :class:`InputError` naming the option (``--views``, ...) of any impossible setting."""
+        def integer(name: str, value: object, low: int, high: int) -> None:
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise InputError(name, "", f"must be an integer, got {value!r}")
+            if not low <= value <= high:
+                raise InputError(name, "", f"must be between {low} and {high}, got {value}")
+
+        integer("--views", self.views, 2, 1000)
+        integer("--height", self.height, 16, 8192)
+        integer("--width", self.width, 16, 8192)
+        integer("--lightings", self.lightings, 1, 16)
+        integer("--seed", self.seed, 0, 2**63 - 1)
+        integer("--depth-num", self.depth_num, 2, 4096)
+        integer("--sources", self.sources, 1, 1000)
+        if not 0.0 <= float(self.noise_sigma) <= 0.5:
+            raise InputError("--noise", "", f"must be between 0 and 0.5, got {self.noise_sigma}")
+        if not 0.01 <= float(self.points_per_mm2) <= 100.0:
+            raise InputError("--points-per-mm2", "", f"must be between 0.01 and 100, got {self.points_per_mm2}")
+        pixels = self.views * self.height * self.width
+        if pixels > MAX_PIXELS:
+            raise InputError("--views", "", f"{self.views} views of {self.height}×{self.width} are "
+                                            f"{pixels:,} pixels per scene, more than the {MAX_PIXELS:,} allowed")
