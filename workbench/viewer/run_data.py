@@ -1,0 +1,155 @@
+"""What the workbench reads from a run folder: per view its image, depth, confidence, camera, GT and regions.
+
+Everything but the volumes is read once at start (a few MB per view); the volumes (tens of MB per view at 512×640)
+are read on demand and cached by :class:`workbench.viewer.state.RunViewer`.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ramvsnet.errors import InputError
+from ramvsnet.inference.run_folder import RunFolder, StageVolumes
+from ramvsnet.io.images import read_image
+
+__all__ = ["RunData", "ViewData", "load_run_data"]
+
+
+@dataclass(frozen=True)
+class ViewData:
+    """One reference view of a run.
+
+    Attributes:
+        view_id: the view id.
+        image: (H, W, 3) uint8 RGB at the depth map's resolution.
+        depth: (H, W) float32 depth as written by ``infer`` (θ of run.json), scene units.
+        confidence: (H, W) float32 in [0, 1].
+        intrinsic: (3, 3) float64 K of the (H, W) grid.
+        extrinsic: (4, 4) float64 world→camera.
+        gt_depth: (H, W) float32 GT depth (0 = unknown), or None.
+        textureless, boundary: (H, W) bool region masks, or None.
+    """
+
+    view_id: int
+    image: np.ndarray
+    depth: np.ndarray
+    confidence: np.ndarray
+    intrinsic: np.ndarray
+    extrinsic: np.ndarray
+    gt_depth: np.ndarray | None = None
+    textureless: np.ndarray | None = None
+    boundary: np.ndarray | None = None
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return int(self.depth.shape[0]), int(self.depth.shape[1])
+
+    @property
+    def center(self) -> np.ndarray:
+        """(3,) camera centre in world coordinates."""
+        rot = self.extrinsic[:3, :3]
+        return -rot.T @ self.extrinsic[:3, 3]
+
+
+@dataclass
+class RunData:
+    """A run as the workbench sees it.
+
+    Attributes:
+        name: label shown in the GUI (model name and folder).
+        model: "ramvsnet" or "casmvsnet".
+        theta: θ of run.json.
+        views: the reference views, run.json order.
+        volumes_of: view id → its per-stage volumes (read from ``volumes/``).
+        points_path, mesh_path: ``points.ply`` / ``mesh.ply`` when they exist.
+        gt_note: why there is no GT (empty when there is).
+    """
+
+    name: str
+    model: str
+    theta: float
+    views: list[ViewData]
+    volumes_of: Callable[[int], list[StageVolumes]]
+    points_path: Path | None = None
+    mesh_path: Path | None = None
+    gt_note: str = ""
+
+    def view(self, view_id: int) -> ViewData:
+        for view in self.views:
+            if view.view_id == view_id:
+                return view
+        raise KeyError(view_id)
+
+    @property
+    def view_ids(self) -> list[int]:
+        return [v.view_id for v in self.views]
+
+
+def _to_grid(array: np.ndarray | None, size: tuple[int, int]) -> np.ndarray | None:
+    """GT maps live at the scene's resolution; the run may be resized (``--max-size``): nearest resampling."""
+    if array is None or array.shape[:2] == size:
+        return array
+    dtype = array.dtype
+    out = cv2.resize(array.astype(np.float32), (size[1], size[0]), interpolation=cv2.INTER_NEAREST_EXACT)
+    return out > 0.5 if dtype.kind == "b" else out.astype(dtype)
+
+
+def _ground_truth(scene: str, view_ids: list[int], size: tuple[int, int]
+                  ) -> tuple[dict[int, tuple[np.ndarray | None, ...]], str]:
+    from ramvsnet.data.scene_folder import load_scene_folder
+
+    try:
+        folder = load_scene_folder(scene)
+    except InputError as error:
+        return {}, f"no ground truth: {error}"
+    out = {}
+    for view_id in view_ids:
+        scene_view = folder.views.get(view_id)
+        if scene_view is None:
+            continue
+        out[view_id] = (_to_grid(scene_view.load_depth(), size), _to_grid(scene_view.load_textureless(), size),
+                        _to_grid(scene_view.load_boundary(), size))
+    note = "" if any(gt[0] is not None for gt in out.values()) else f"no GT depth in {scene}"
+    return out, note
+
+
+def load_run_data(root: str | Path) -> RunData:
+    """Read a run folder for the workbench.
+
+    Raises:
+        InputError: not a run folder, or one without ``volumes/`` (names what to re-run), or a missing file of a
+            listed view.
+    """
+    run = RunFolder.open(root)
+    info = run.info()
+    if not info.view_ids:
+        raise InputError(run.root / "run.json", "view_ids", "the run has no views")
+    first = run.volumes_path(info.view_ids[0])
+    if not first.is_file():
+        raise InputError(first, "", f"no cached volumes; the workbench needs them: re-run `ramvsnet infer "
+                                    f"{info.scene} --out {run.root} --save-volumes`")
+    gt, note = _ground_truth(info.scene, info.view_ids, tuple(info.size))
+    views = []
+    for view_id in info.view_ids:
+        image_path = run.image_path(view_id)
+        if not image_path.is_file():
+            raise InputError(image_path, "", "missing image of the run; re-run `ramvsnet infer`")
+        cam = run.read_cam(view_id)
+        depth = run.read_depth(view_id)
+        gt_depth, textureless, boundary = gt.get(view_id, (None, None, None))
+        views.append(ViewData(view_id=view_id, image=read_image(image_path), depth=depth.astype(np.float32),
+                              confidence=np.nan_to_num(run.read_confidence(view_id)).astype(np.float32),
+                              intrinsic=np.array(cam.intrinsic), extrinsic=np.array(cam.extrinsic),
+                              gt_depth=gt_depth, textureless=textureless, boundary=boundary))
+    if note:
+        warnings.warn(note, stacklevel=2)
+    return RunData(name=f"{info.model} ({run.root.name})", model=info.model, theta=float(info.theta), views=views,
+                   volumes_of=run.read_volumes,
+                   points_path=run.points_path if run.points_path.is_file() else None,
+                   mesh_path=run.mesh_path if run.mesh_path.is_file() else None, gt_note=note)

@@ -1,0 +1,461 @@
+"""The workbench's view-model: everything the GUI shows, computed without a server (pure and tested).
+
+:class:`RunViewer` wraps one run (:class:`workbench.viewer.run_data.RunData`): it caches each view's volumes as
+torch tensors (an LRU of :attr:`RunViewer.cache_views` views), re-fuses a stage's depth for a θ, turns depth maps
+into coloured world points, and extracts the curves, planes and slices of the volumes. The free functions are the
+numerical pieces, each tested against a direct numpy computation.
+
+Stage resolution: stage s of S has stride 2^(S−s) (the last stage is at the run's resolution); stage pixel j sits
+at full-resolution pixel stride·j (ARCHITECTURE.md), so full-res pixel (u, v) maps to stage pixel
+(round(u/stride), round(v/stride)) and a full-res map is taken to stage s by ``map[::stride, ::stride]``.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+
+from ramvsnet.geometry.projection import scale_intrinsics_for_stride
+from ramvsnet.pointcloud.refusion import refuse_depth
+from workbench.viewer.picking import FrustumPlane, frustum_fov_aspect, frustum_plane_depth
+from workbench.viewer.run_data import RunData, ViewData
+
+__all__ = [
+    "REGION_NAMES",
+    "ColorMode",
+    "PixelCurve",
+    "RegionStats",
+    "RunViewer",
+    "StageTensors",
+    "ViewCloud",
+    "VolumeSlice",
+    "colorize",
+    "depth_error",
+    "keep_fraction",
+    "plane_index_of_depth",
+    "region_labels",
+    "region_statistics",
+    "stage_depth",
+    "world_rays",
+]
+
+#: Region label → name: 0 = other (textured interior), 1 = textureless, 2 = boundary (boundary wins on overlap).
+REGION_NAMES = ("other", "textureless", "boundary")
+_REGION_COLORS = np.array([[160, 160, 160], [40, 120, 255], [255, 170, 0]], dtype=np.uint8)
+_OUTLIER_COLOR = np.array([255, 0, 40], dtype=np.uint8)
+
+
+class ColorMode(str, enum.Enum):
+    """How points are coloured."""
+
+    RGB = "rgb"
+    CONFIDENCE = "confidence"
+    ERROR = "error"
+    REGION = "region"
+
+
+@dataclass(frozen=True)
+class StageTensors:
+    """One stage's volumes of one view as float32 torch tensors (D, H_s, W_s); ``sdf`` is None for casmvsnet."""
+
+    prob: torch.Tensor
+    sdf: torch.Tensor | None
+    hypotheses: torch.Tensor
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        d, h, w = self.prob.shape
+        return int(d), int(h), int(w)
+
+
+@dataclass(frozen=True)
+class PixelCurve:
+    """P and S over the hypotheses of one stage at one pixel.
+
+    Attributes:
+        stage: 1-based stage number.
+        pixel: (u, v) at the stage's resolution.
+        hypotheses: (D_s,) depths, scene units.
+        prob: (D_s,) probabilities.
+        sdf: (D_s,) signed distance (tanh range), or None.
+        depth: θ-fused depth of the stage at the pixel, scene units.
+    """
+
+    stage: int
+    pixel: tuple[int, int]
+    hypotheses: np.ndarray
+    prob: np.ndarray
+    sdf: np.ndarray | None
+    depth: float
+
+
+@dataclass(frozen=True)
+class VolumeSlice:
+    """The volumes along one image row or column of one stage.
+
+    Attributes:
+        axis: "row" or "column".
+        index: the row (or column) at the stage's resolution.
+        prob, sdf, hypotheses: (D_s, N) over hypothesis × pixel along the line (sdf None for casmvsnet).
+        depth: (N,) θ-fused depth along the line; gt_depth: (N,) GT (0 = unknown) or None.
+        depth_index, gt_index: (N,) the two depths as fractional plane indices (NaN outside the hypotheses).
+    """
+
+    axis: str
+    index: int
+    prob: np.ndarray
+    sdf: np.ndarray | None
+    hypotheses: np.ndarray
+    depth: np.ndarray
+    gt_depth: np.ndarray | None
+    depth_index: np.ndarray
+    gt_index: np.ndarray | None
+
+
+@dataclass(frozen=True)
+class RegionStats:
+    """Depth error of one region of one view (pixels with GT and a prediction).
+
+    Attributes:
+        region: a name of :data:`REGION_NAMES`, or "all".
+        pixels: number of pixels with GT.
+        mean_error, median_error: of |depth − GT|, scene units (NaN when ``pixels`` is 0).
+        outlier_fraction: share of those pixels with error > the threshold.
+    """
+
+    region: str
+    pixels: int
+    mean_error: float
+    median_error: float
+    outlier_fraction: float
+
+
+@dataclass(frozen=True)
+class ViewCloud:
+    """Coloured world points of one view's depth map.
+
+    Attributes:
+        points: (N, 3) float32 world points, scene units.
+        colors: (N, 3) uint8 RGB.
+        pixels: (N,) int64 flat pixel index (v·W_s + u) at the stage's resolution.
+    """
+
+    points: np.ndarray
+    colors: np.ndarray
+    pixels: np.ndarray
+
+
+# ---------------------------------------------------------------------------------------------- numerical pieces
+
+
+def stage_depth(stage: StageTensors, theta: float) -> torch.Tensor:
+    """(H_s, W_s) θ-fused depth of a stage (:func:`ramvsnet.pointcloud.refusion.refuse_depth`, which equals
+    :func:`ramvsnet.models.fusion.theta_fusion`); without a distance volume the plain expectation."""
+    if stage.sdf is None:
+        return (stage.prob * stage.hypotheses).sum(0) / stage.prob.sum(0)
+    return refuse_depth(stage.prob, stage.sdf, stage.hypotheses, theta)
+
+
+def world_rays(intrinsic: np.ndarray, extrinsic: np.ndarray, size: tuple[int, int]) -> torch.Tensor:
+    """(H·W, 3) float32 world-space ray per pixel, row-major, scaled so that point = centre + depth · ray.
+
+    ray = Rᵀ K⁻¹ [u, v, 1]ᵀ (camera z = 1), the same back-projection as
+    :func:`ramvsnet.geometry.projection.backproject` followed by ``camera_to_world``.
+    """
+    height, width = size
+    v, u = np.meshgrid(np.arange(height, dtype=np.float64), np.arange(width, dtype=np.float64), indexing="ij")
+    pixels = np.stack([u.ravel(), v.ravel(), np.ones(height * width)])  # (3, H·W)
+    rays = extrinsic[:3, :3].T @ np.linalg.inv(intrinsic) @ pixels
+    return torch.from_numpy(np.ascontiguousarray(rays.T, dtype=np.float32))
+
+
+def depth_error(depth: np.ndarray, gt: np.ndarray | None) -> np.ndarray | None:
+    """(H, W) |depth − GT| where GT > 0 and depth > 0, NaN elsewhere; None without GT."""
+    if gt is None:
+        return None
+    valid = (gt > 0) & (depth > 0)
+    return np.where(valid, np.abs(depth - gt), np.nan).astype(np.float32)
+
+
+def region_labels(textureless: np.ndarray | None, boundary: np.ndarray | None, size: tuple[int, int]
+                  ) -> np.ndarray:
+    """(H, W) uint8 label per pixel (:data:`REGION_NAMES`); all "other" without masks."""
+    labels = np.zeros(size, dtype=np.uint8)
+    if textureless is not None:
+        labels[textureless] = 1
+    if boundary is not None:
+        labels[boundary] = 2
+    return labels
+
+
+def region_statistics(error: np.ndarray, labels: np.ndarray, threshold: float) -> list[RegionStats]:
+    """Per-region error statistics ("all" first, then each of :data:`REGION_NAMES`).
+
+    Args:
+        error: (H, W) |depth − GT|, NaN where unknown.
+        labels: (H, W) region labels.
+        threshold: outlier threshold, scene units.
+    """
+    valid = np.isfinite(error)
+    out = []
+    for name, mask in [("all", valid)] + [(n, valid & (labels == i)) for i, n in enumerate(REGION_NAMES)]:
+        values = error[mask]
+        if values.size == 0:
+            out.append(RegionStats(name, 0, float("nan"), float("nan"), float("nan")))
+            continue
+        out.append(RegionStats(name, int(values.size), float(values.mean()), float(np.median(values)),
+                               float((values > threshold).mean())))
+    return out
+
+
+def plane_index_of_depth(hypotheses: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    """Fractional plane index of a depth per pixel: i + t where depth = (1−t)·h_i + t·h_(i+1).
+
+    Args:
+        hypotheses: (D, N) increasing depths along D per pixel.
+        depth: (N,) depths.
+
+    Returns:
+        (N,) float32 in [0, D−1]; NaN where depth ≤ 0 or outside [h_0, h_(D−1)].
+    """
+    d = hypotheses.shape[0]
+    below = (hypotheses <= depth[None]).sum(0)  # planes at or before the depth
+    lower = np.clip(below - 1, 0, max(d - 2, 0))
+    cols = np.arange(depth.shape[0])
+    h0 = hypotheses[lower, cols]
+    h1 = hypotheses[np.minimum(lower + 1, d - 1), cols]
+    gap = np.where(h1 > h0, h1 - h0, 1.0)
+    index = lower + np.clip((depth - h0) / gap, 0.0, 1.0)
+    inside = (depth > 0) & (depth >= hypotheses[0]) & (depth <= hypotheses[-1])
+    return np.where(inside, index, np.nan).astype(np.float32)
+
+
+def keep_fraction(count: int, max_points: int) -> float:
+    """Fraction of points to keep so at most about ``max_points`` of ``count`` are shown."""
+    return 1.0 if count <= max_points else max_points / count
+
+
+def _colormap(values: np.ndarray, vmin: float, vmax: float) -> np.ndarray:
+    """(N,) values → (N, 3) uint8 RGB with the turbo colormap (NaN → black)."""
+    span = max(vmax - vmin, 1e-12)
+    scaled = np.clip((np.nan_to_num(values, nan=vmin) - vmin) / span, 0.0, 1.0)
+    lut = cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None], cv2.COLORMAP_TURBO)[:, 0, ::-1]
+    out = lut[(scaled * 255).astype(np.uint8)]
+    out[~np.isfinite(values)] = 0
+    return out
+
+
+def colorize(mode: ColorMode, pixels: np.ndarray, image: np.ndarray, confidence: np.ndarray,
+             error: np.ndarray | None, labels: np.ndarray, outlier_threshold: float | None = None) -> np.ndarray:
+    """(N, 3) uint8 colours of the points at flat ``pixels`` of a view's maps (all (H_s, W_s[, 3])).
+
+    RGB: the image; CONFIDENCE: turbo over [0, 1]; ERROR: turbo over [0, 2·threshold] (grey without GT);
+    REGION: grey / blue / orange for other / textureless / boundary. Points whose error exceeds
+    ``outlier_threshold`` are red in every mode.
+    """
+    if mode is ColorMode.RGB:
+        colors = image.reshape(-1, 3)[pixels]
+    elif mode is ColorMode.CONFIDENCE:
+        colors = _colormap(confidence.reshape(-1)[pixels], 0.0, 1.0)
+    elif mode is ColorMode.ERROR and error is not None:
+        top = 2.0 * outlier_threshold if outlier_threshold else float(np.nanmax(error, initial=1.0))
+        colors = _colormap(error.reshape(-1)[pixels], 0.0, top)
+        colors[~np.isfinite(error.reshape(-1)[pixels])] = 128
+    elif mode is ColorMode.ERROR:
+        colors = np.full((pixels.size, 3), 128, dtype=np.uint8)
+    else:
+        colors = _REGION_COLORS[labels.reshape(-1)[pixels]]
+    if outlier_threshold is not None and error is not None:
+        colors = colors.copy()
+        colors[error.reshape(-1)[pixels] > outlier_threshold] = _OUTLIER_COLOR
+    return np.ascontiguousarray(colors, dtype=np.uint8)
+
+
+def image_of(values: np.ndarray, vmin: float | None = None, vmax: float | None = None) -> np.ndarray:
+    """(H, W) values → (H, W, 3) uint8 turbo image over [vmin, vmax] (defaults: finite min and max)."""
+    finite = values[np.isfinite(values)]
+    lo = float(finite.min()) if vmin is None and finite.size else (vmin or 0.0)
+    hi = float(finite.max()) if vmax is None and finite.size else (vmax if vmax is not None else 1.0)
+    return _colormap(values.reshape(-1), lo, hi).reshape(*values.shape, 3)
+
+
+# --------------------------------------------------------------------------------------------------- the run model
+
+
+class RunViewer:
+    """Computations on one run for the workbench; holds caches, no GUI.
+
+    Args:
+        data: the run (:func:`workbench.viewer.run_data.load_run_data`).
+        cache_views: how many views' volumes stay in memory (LRU).
+    """
+
+    def __init__(self, data: RunData, cache_views: int = 4) -> None:
+        self.data = data
+        self.cache_views = cache_views
+        self._volumes: OrderedDict[int, list[StageTensors]] = OrderedDict()
+        self._rays: dict[tuple[int, int], torch.Tensor] = {}
+        self._labels: dict[int, np.ndarray] = {}
+        median_depth = float(np.median([np.median(v.depth[v.depth > 0]) if (v.depth > 0).any() else 1.0
+                                        for v in data.views]))
+        self.frustum_scale = 0.08 * median_depth
+
+    # ------------------------------------------------------------------ caches
+
+    @property
+    def view_ids(self) -> list[int]:
+        return self.data.view_ids
+
+    def view(self, view_id: int) -> ViewData:
+        return self.data.view(view_id)
+
+    def stages(self, view_id: int) -> list[StageTensors]:
+        """The view's volumes, all stages, as float32 tensors (read once, then cached)."""
+        if view_id in self._volumes:
+            self._volumes.move_to_end(view_id)
+            return self._volumes[view_id]
+        stages = [StageTensors(torch.from_numpy(np.ascontiguousarray(s.prob, dtype=np.float32)),
+                               None if s.sdf is None else torch.from_numpy(np.ascontiguousarray(s.sdf,
+                                                                                                dtype=np.float32)),
+                               torch.from_numpy(np.ascontiguousarray(s.hypotheses, dtype=np.float32)))
+                  for s in self.data.volumes_of(view_id)]
+        self._volumes[view_id] = stages
+        while len(self._volumes) > self.cache_views:
+            self._volumes.popitem(last=False)
+        return stages
+
+    def num_stages(self, view_id: int) -> int:
+        return len(self.stages(view_id))
+
+    def stride(self, view_id: int, stage: int) -> int:
+        """Pixel stride of 1-based ``stage`` relative to the run's resolution."""
+        return 2 ** (self.num_stages(view_id) - stage)
+
+    def labels(self, view_id: int) -> np.ndarray:
+        if view_id not in self._labels:
+            view = self.view(view_id)
+            self._labels[view_id] = region_labels(view.textureless, view.boundary, view.size)
+        return self._labels[view_id]
+
+    def rays(self, view_id: int, stage: int) -> torch.Tensor:
+        """(H_s·W_s, 3) world rays of the stage's pixel grid (cached)."""
+        key = (view_id, stage)
+        if key not in self._rays:
+            view = self.view(view_id)
+            s = self.stride(view_id, stage)
+            _, h, w = self.stages(view_id)[stage - 1].shape
+            k = scale_intrinsics_for_stride(view.intrinsic, s) if s > 1 else view.intrinsic
+            self._rays[key] = world_rays(k, view.extrinsic, (h, w))
+        return self._rays[key]
+
+    def stage_map(self, view_id: int, stage: int, array: np.ndarray | None) -> np.ndarray | None:
+        """A full-resolution (H, W[, C]) map at the stage's resolution (every stride-th pixel)."""
+        if array is None:
+            return None
+        s = self.stride(view_id, stage)
+        _, h, w = self.stages(view_id)[stage - 1].shape
+        return array[::s, ::s][:h, :w]
+
+    # --------------------------------------------------------------- depth and points
+
+    def depth(self, view_id: int, stage: int, theta: float) -> np.ndarray:
+        """(H_s, W_s) float32 θ-fused depth of the stage, scene units."""
+        return stage_depth(self.stages(view_id)[stage - 1], theta).numpy()
+
+    def error(self, view_id: int, stage: int, depth: np.ndarray) -> np.ndarray | None:
+        return depth_error(depth, self.stage_map(view_id, stage, self.view(view_id).gt_depth))
+
+    def cloud(self, view_id: int, stage: int, depth: np.ndarray | torch.Tensor, min_confidence: float,
+              mode: ColorMode, outlier_threshold: float | None) -> ViewCloud:
+        """Coloured world points of a stage depth map, keeping depth > 0 and confidence ≥ ``min_confidence``."""
+        view = self.view(view_id)
+        depth_t = torch.as_tensor(depth).reshape(-1)
+        confidence = self.stage_map(view_id, stage, view.confidence)
+        keep = (depth_t > 0) & (torch.from_numpy(np.ascontiguousarray(confidence)).reshape(-1) >= min_confidence)
+        pixels = torch.nonzero(keep).squeeze(1)
+        center = torch.from_numpy(view.center.astype(np.float32))
+        points = torch.addcmul(center, self.rays(view_id, stage)[pixels], depth_t[pixels, None])
+        pixels_np = pixels.numpy()
+        depth_np = depth_t.numpy().reshape(confidence.shape)
+        colors = colorize(mode, pixels_np, self.stage_map(view_id, stage, view.image), confidence,
+                          self.error(view_id, stage, depth_np), self.stage_map(view_id, stage, self.labels(view_id)),
+                          outlier_threshold)
+        return ViewCloud(points=points.numpy(), colors=colors, pixels=pixels_np)
+
+    def stored_cloud(self, view_id: int, min_confidence: float, mode: ColorMode,
+                     outlier_threshold: float | None) -> ViewCloud:
+        """Points of the depth map ``infer`` wrote (θ of run.json), last stage."""
+        return self.cloud(view_id, self.num_stages(view_id), self.view(view_id).depth, min_confidence, mode,
+                          outlier_threshold)
+
+    # --------------------------------------------------------------- curves, planes, slices
+
+    def stage_pixel(self, view_id: int, stage: int, u: float, v: float) -> tuple[int, int]:
+        """Full-resolution pixel (u, v) → the nearest pixel of the stage grid."""
+        s = self.stride(view_id, stage)
+        _, h, w = self.stages(view_id)[stage - 1].shape
+        return int(np.clip(round(u / s), 0, w - 1)), int(np.clip(round(v / s), 0, h - 1))
+
+    def curves(self, view_id: int, u: float, v: float, theta: float) -> list[PixelCurve]:
+        """P and S over the hypotheses of every stage at full-resolution pixel (u, v)."""
+        out = []
+        for index, stage in enumerate(self.stages(view_id), start=1):
+            su, sv = self.stage_pixel(view_id, index, u, v)
+            prob = stage.prob[:, sv, su]
+            hyp = stage.hypotheses[:, sv, su]
+            sdf = None if stage.sdf is None else stage.sdf[:, sv, su]
+            fused = stage_depth(StageTensors(prob[:, None, None], None if sdf is None else sdf[:, None, None],
+                                             hyp[:, None, None]), theta)
+            out.append(PixelCurve(stage=index, pixel=(su, sv), hypotheses=hyp.numpy().copy(),
+                                  prob=prob.numpy().copy(), sdf=None if sdf is None else sdf.numpy().copy(),
+                                  depth=float(fused.reshape(()))))
+        return out
+
+    def gt_at(self, view_id: int, u: float, v: float) -> float | None:
+        gt = self.view(view_id).gt_depth
+        if gt is None:
+            return None
+        h, w = gt.shape
+        value = float(gt[int(np.clip(round(v), 0, h - 1)), int(np.clip(round(u), 0, w - 1))])
+        return value if value > 0 else None
+
+    def plane(self, view_id: int, stage: int, index: int) -> tuple[np.ndarray, np.ndarray | None]:
+        """(H_s, W_s) P and S of plane ``index`` (0-based) of the stage."""
+        volumes = self.stages(view_id)[stage - 1]
+        return volumes.prob[index].numpy(), None if volumes.sdf is None else volumes.sdf[index].numpy()
+
+    def volume_slice(self, view_id: int, stage: int, axis: str, index: int, theta: float) -> VolumeSlice:
+        """P, S and hypotheses over hypothesis × pixel along a row or column of the stage."""
+        if axis not in ("row", "column"):
+            raise ValueError(f"axis must be 'row' or 'column', got {axis!r}")
+        volumes = self.stages(view_id)[stage - 1]
+        pick = (slice(None), index, slice(None)) if axis == "row" else (slice(None), slice(None), index)
+        depth_map = self.depth(view_id, stage, theta)
+        depth = depth_map[pick[1:]]
+        hyp = volumes.hypotheses[pick].numpy()
+        gt_map = self.stage_map(view_id, stage, self.view(view_id).gt_depth)
+        gt = None if gt_map is None else gt_map[pick[1:]]
+        return VolumeSlice(axis=axis, index=index, prob=volumes.prob[pick].numpy(),
+                           sdf=None if volumes.sdf is None else volumes.sdf[pick].numpy(), hypotheses=hyp,
+                           depth=depth, gt_depth=gt, depth_index=plane_index_of_depth(hyp, depth),
+                           gt_index=None if gt is None else plane_index_of_depth(hyp, gt))
+
+    def region_stats(self, view_id: int, depth: np.ndarray, threshold: float) -> list[RegionStats] | None:
+        """Statistics of the last-stage ``depth`` against GT; None without GT."""
+        stage = self.num_stages(view_id)
+        error = self.error(view_id, stage, depth)
+        if error is None:
+            return None
+        return region_statistics(error, self.stage_map(view_id, stage, self.labels(view_id)), threshold)
+
+    def frustum(self, view_id: int) -> FrustumPlane:
+        """Where the view's image is drawn (camera pose, fov, aspect, image-plane depth)."""
+        view = self.view(view_id)
+        fov, aspect = frustum_fov_aspect(view.intrinsic, view.size)
+        return FrustumPlane(rotation=view.extrinsic[:3, :3].T.copy(), position=view.center, fov=fov, aspect=aspect,
+                            plane_depth=frustum_plane_depth(fov, aspect, self.frustum_scale), size=view.size)
