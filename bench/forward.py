@@ -1,0 +1,152 @@
+"""Inference time and peak memory of one reference view: RA-MVSNet vs CasMVSNet at 512×640, N = 5.
+
+Method:
+
+- Inputs: a synthetic DTU-like rig (5 cameras 50 mm apart on a line, looking at a scene at 425–935 mm, f = 800 px at
+  640 px width), random images; random-initialised weights (timing and memory do not depend on the values).
+- Both models are in eval mode under ``torch.inference_mode`` with the default ``inference_precision = "auto"``
+  (bf16 autocast on CPUs with native bf16), as ``ramvsnet infer`` runs them.
+- Time: one subprocess builds both models, runs one warm-up forward each, then alternates the two models for
+  ``REPEATS`` (3) timed forwards each; the figure is the median per model. Alternating keeps slow phases of a shared
+  machine from favouring one model, so the ratio is more stable than either time.
+- Peak memory: a fresh subprocess per model (nothing cached from another model). It builds the model and inputs,
+  reads VmRSS, resets the kernel's peak-RSS counter (``echo 5 > /proc/self/clear_refs``), runs one forward and
+  reads VmHWM; the figure is VmHWM − VmRSS before the forward, in MiB (2²⁰ bytes): what the forward itself adds,
+  without the Python/torch runtime, the weights or the inputs. Where clear_refs is not writable it falls back to
+  ``ru_maxrss`` minus the RSS before (an upper bound including the start-up).
+
+``python -m bench.forward`` prints the JSON; ``run()`` returns the dict (``bench/run.py`` merges it).
+
+Where the time goes (Xeon with AMX-bf16, 2 cores, torch 2.13 CPU; torch.profiler and per-module timers, one forward):
+CasMVSNet ≈ 3.0 s = plane-sweep warps 1.56 s (12 ``grid_sample`` calls ≈ 1.1 s — the CPU kernel does not
+parallelise at batch 1: the same 0.14 s per stage-1 warp on 1 or 2 threads — plus ≈ 0.45 s of projection
+arithmetic), variance accumulation 0.72 s (memory-bound add/addcmul on 168 MB float32 volumes), 3D U-Nets 0.31 s
+(bf16, channels-last, BN folded), FPN 0.11 s, heads 0.06 s, the rest (bf16 copies of the cost volumes, fusion,
+confidence) ≈ 0.25 s. RA-MVSNet adds the adaptive weight nets (≈ 0.4 s) and the distance heads (≈ 0.15 s).
+Full float32 inference takes ≈ 8 s; bf16 autocast is the largest single gain (convs ≈ 10× faster on AMX).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+HEIGHT, WIDTH, VIEWS = 512, 640, 5
+REPEATS = 3
+MODELS = ("ramvsnet", "casmvsnet")
+_SUFFIX = f"{HEIGHT}x{WIDTH}_n{VIEWS}"
+
+
+def make_inputs(height: int = HEIGHT, width: int = WIDTH, views: int = VIEWS, batch: int = 1
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(images, intrinsics, extrinsics, depth_min, depth_max) of a synthetic rig; see the module docstring."""
+    gen = torch.Generator().manual_seed(0)
+    images = torch.rand(batch, views, 3, height, width, generator=gen)
+    f = 800.0 * width / 640.0
+    k = torch.tensor([[f, 0.0, (width - 1) / 2], [0.0, f, (height - 1) / 2], [0.0, 0.0, 1.0]])
+    intrinsics = k.expand(batch, views, 3, 3).clone()
+    extrinsics = torch.eye(4).expand(batch, views, 4, 4).clone()
+    for v in range(views):
+        offset = (v - (views - 1) / 2) * 50.0
+        angle = math.atan2(offset, 680.0)  # turn towards the scene centre at 680 mm
+        c, s = math.cos(angle), math.sin(angle)
+        rot = torch.tensor([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
+        centre = torch.tensor([offset, 0.0, 0.0])
+        extrinsics[:, v, :3, :3] = rot
+        extrinsics[:, v, :3, 3] = -rot @ centre
+    depth_min = torch.full((batch,), 425.0)
+    depth_max = torch.full((batch,), 935.0)
+    return images, intrinsics, extrinsics, depth_min, depth_max
+
+
+def build(name: str):
+    from ramvsnet.models.cascade import CascadeMVSNet
+    from ramvsnet.models.config import ModelConfig
+
+    torch.manual_seed(0)
+    config = ModelConfig.ramvsnet() if name == "ramvsnet" else ModelConfig.casmvsnet()
+    return CascadeMVSNet(config).eval()
+
+
+def _status_kib(field: str) -> int:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1])
+    raise RuntimeError(f"{field} not in /proc/self/status")
+
+
+def _worker_memory(name: str) -> dict[str, float]:
+    model = build(name)
+    inputs = make_inputs()
+    before = _status_kib("VmRSS")
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+        reset = True
+    except OSError:
+        reset = False
+    with torch.inference_mode():
+        out = model(*inputs)
+    peak = _status_kib("VmHWM") if reset else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    del out
+    return {f"peak_mb_{name}_{_SUFFIX}": (peak - before) / 1024.0}
+
+
+def _worker_time() -> dict[str, float]:
+    models = {name: build(name) for name in MODELS}
+    inputs = make_inputs()
+    times: dict[str, list[float]] = {name: [] for name in MODELS}
+    with torch.inference_mode():
+        for name in MODELS:  # warm-up: oneDNN primitive creation, allocator
+            models[name](*inputs)
+        for _ in range(REPEATS):
+            for name in MODELS:
+                start = time.perf_counter()
+                models[name](*inputs)
+                times[name].append(time.perf_counter() - start)
+    return {f"forward_s_{name}_{_SUFFIX}": statistics.median(times[name]) for name in MODELS}
+
+
+def _spawn(*args: str) -> dict[str, float]:
+    root = Path(__file__).resolve().parents[1]
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(root) + os.pathsep + env.get("PYTHONPATH", "")
+    proc = subprocess.run([sys.executable, "-m", "bench.forward", "--worker", *args], cwd=root, env=env,
+                          capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(f"bench.forward worker {args} failed:\n{proc.stderr}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def run() -> dict[str, float]:
+    """Both models' forward time (s) and peak memory (MiB) at 512×640, N = 5, and the RA/Cas ratios."""
+    results: dict[str, float] = {}
+    results.update(_spawn("time"))
+    for name in MODELS:
+        results.update(_spawn("memory", name))
+    results["ratio_time_ra_over_cas"] = (results[f"forward_s_ramvsnet_{_SUFFIX}"]
+                                         / results[f"forward_s_casmvsnet_{_SUFFIX}"])
+    results["ratio_mem_ra_over_cas"] = (results[f"peak_mb_ramvsnet_{_SUFFIX}"]
+                                        / results[f"peak_mb_casmvsnet_{_SUFFIX}"])
+    return results
+
+
+def main(argv: list[str]) -> int:
+    if argv[:1] == ["--worker"]:
+        result = _worker_time() if argv[1] == "time" else _worker_memory(argv[2])
+        print(json.dumps(result))
+        return 0
+    print(json.dumps(run(), indent=2, sort_keys=True))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,244 @@
+"""The three-stage cascade: CasMVSNet, and RA-MVSNet with its signed-distance branch and θ-fusion.
+
+Per stage s (strides 4, 2, 1; ``config.num_hypotheses[s]`` planes):
+
+1. features of every view at the stage's scale (one shared FPN or RFP; intrinsics ``scale_intrinsics_for_stride``);
+2. hypotheses: stage 1 spans [depth_min, depth_max]; stages 2 and 3 centre their planes on the previous stage's
+   final depth (detached, upsampled) with spacing ``interval_ratios[s] × base_interval``;
+3. plane-sweep warp of each source view and aggregation into a cost volume (variance or adaptive);
+4. the 3D U-Net trunk, the probability head and (with the distance branch) the distance head;
+5. depth: θ-fusion of P and S when ``config.fusion`` and the model is in eval mode (or ``fusion_in_training``), at
+   every stage, so the next stage is centred on the fused depth; otherwise the plain expectation. The plain
+   expectation is always returned as ``depth_expectation``;
+6. photometric confidence around the expected plane index of the weights the depth used.
+
+Images are normalised inside the model with the ImageNet mean and standard deviation (inputs are RGB in [0, 1]),
+so callers never normalise.
+
+Inference precision (eval mode without autograd): with ``inference_precision = "auto"`` (default) the 2D and 3D
+convolutions run under bf16 autocast on CPUs with native bf16 (AVX-512-BF16/AMX), channels-last for the 3D U-Net;
+warping (geometry and sampling), cost accumulation, softmax, tanh, fusion, depth and confidence stay float32. Set
+``model.inference_precision = "fp32"`` for full float32. Training (or any pass with autograd) is always float32:
+bf16 Conv3d backward is unreliable on this torch's CPU kernels.
+
+Loops: over the 3 stages and over views (FPN per view, warp-and-accumulate per source view) — each bounds the peak
+memory to one view's intermediates; no loop touches pixels or hypotheses.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+from typing import Literal
+
+import torch
+from torch import Tensor, nn
+
+from ramvsnet.data.batch import MVSBatch
+from ramvsnet.errors import InputError
+from ramvsnet.geometry.hypotheses import base_interval, refined_hypotheses, stage1_hypotheses
+from ramvsnet.geometry.projection import scale_intrinsics_for_stride
+from ramvsnet.geometry.warping import WarpResult, homography_warp
+from ramvsnet.models.confidence import expected_index, photometric_confidence
+from ramvsnet.models.config import ModelConfig
+from ramvsnet.models.cost_volume import build_aggregation
+from ramvsnet.models.fpn import FeaturePyramid
+from ramvsnet.models.fusion import fusion_weights, weighted_depth
+from ramvsnet.models.heads import DistanceHead, ProbabilityHead
+from ramvsnet.models.outputs import MVSOutput, StageOutput
+from ramvsnet.models.regularization import CostRegularization
+from ramvsnet.models.rfp import RecursiveFeaturePyramid
+
+#: Total stride of each stage's feature map relative to the input image.
+STAGE_STRIDES = (4, 2, 1)
+#: Input height and width must be multiples of this (1/4 features through three stride-2 U-Net levels).
+SIZE_MULTIPLE = 32
+
+_IMAGENET_MEAN = (0.485, 0.456, 0.406)
+_IMAGENET_STD = (0.229, 0.224, 0.225)
+
+Precision = Literal["auto", "bf16", "fp32"]
+
+
+def _bf16_supported(device: torch.device) -> bool:
+    if device.type != "cpu":
+        return False
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
+
+
+class CascadeMVSNet(nn.Module):
+    """Three-stage cascade MVS network (CasMVSNet, or RA-MVSNet with the distance branch).
+
+    Args:
+        config: the architecture (``ModelConfig.ramvsnet()`` or ``ModelConfig.casmvsnet()``, or any ablation).
+
+    Attributes:
+        inference_precision: ``"auto"`` (bf16 autocast on CPUs with native bf16, else float32), ``"bf16"`` or
+            ``"fp32"``; only used in eval mode without autograd.
+    """
+
+    def __init__(self, config: ModelConfig | None = None) -> None:
+        super().__init__()
+        self.config = config if config is not None else ModelConfig.ramvsnet()
+        cfg = self.config
+        channels = cfg.feature_channels
+        self.features = RecursiveFeaturePyramid(channels) if cfg.rfp else FeaturePyramid(channels)
+        self.aggregations = nn.ModuleList([build_aggregation(cfg.aggregation, c) for c in channels])
+        self.regularizations = nn.ModuleList([CostRegularization(c, cfg.unet_base_channels) for c in channels])
+        trunk = cfg.unet_base_channels
+        self.prob_heads = nn.ModuleList([ProbabilityHead(trunk) for _ in channels])
+        self.distance_heads = (nn.ModuleList([DistanceHead(trunk) for _ in channels])
+                               if cfg.distance_branch else None)
+        self.register_buffer("image_mean", torch.tensor(_IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("image_std", torch.tensor(_IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        self.inference_precision: Precision = "auto"
+
+    # ------------------------------------------------------------------ inputs
+    @staticmethod
+    def _validate(images: Tensor, intrinsics: Tensor, extrinsics: Tensor, depth_min: Tensor,
+                  depth_max: Tensor) -> None:
+        src = "CascadeMVSNet.forward"
+        if images.dim() != 5 or images.shape[2] != 3:
+            raise InputError(src, "images", f"must be (B, V, 3, H, W), got {tuple(images.shape)}")
+        b, v, _, h, w = images.shape
+        if v < 2:
+            raise InputError(src, "images", f"needs a reference and at least one source view (V ≥ 2), got V = {v}")
+        if h % SIZE_MULTIPLE or w % SIZE_MULTIPLE or h == 0 or w == 0:
+            raise InputError(src, "images", f"height and width must be positive multiples of {SIZE_MULTIPLE}, "
+                             f"got {h}×{w} (pad or crop the images)")
+        if tuple(intrinsics.shape) != (b, v, 3, 3):
+            raise InputError(src, "intrinsics", f"must be {(b, v, 3, 3)}, got {tuple(intrinsics.shape)}")
+        if tuple(extrinsics.shape) != (b, v, 4, 4):
+            raise InputError(src, "extrinsics", f"must be {(b, v, 4, 4)}, got {tuple(extrinsics.shape)}")
+        for name, t in (("depth_min", depth_min), ("depth_max", depth_max)):
+            if tuple(t.shape) != (b,):
+                raise InputError(src, name, f"must be ({b},), got {tuple(t.shape)}")
+            if not bool(torch.isfinite(t).all()):
+                raise InputError(src, name, "must be finite")
+        if not bool((depth_min > 0).all()):
+            raise InputError(src, "depth_min", "must be positive")
+        if not bool((depth_max > depth_min).all()):
+            raise InputError(src, "depth_max", "must be greater than depth_min")
+
+    def _use_bf16(self, device: torch.device) -> bool:
+        if self.training or torch.is_grad_enabled():
+            return False
+        if self.inference_precision == "fp32":
+            return False
+        if self.inference_precision == "bf16":
+            return True
+        return _bf16_supported(device)
+
+    def _fuses(self) -> bool:
+        return self.config.fusion and (not self.training or self.config.fusion_in_training)
+
+    # ------------------------------------------------------------------ forward
+    def forward(self, images: Tensor, intrinsics: Tensor, extrinsics: Tensor, depth_min: Tensor,
+                depth_max: Tensor, *, theta: float | None = None) -> MVSOutput:
+        """Depth of the reference view (view 0) at three scales.
+
+        Args:
+            images: (B, V, 3, H, W) RGB in [0, 1]; view 0 is the reference. V ≥ 2; H and W multiples of 32.
+            intrinsics: (B, V, 3, 3) pixel intrinsics of the images as given.
+            extrinsics: (B, V, 4, 4) world→camera, scene units.
+            depth_min, depth_max: (B,) reference depth range, scene units.
+            theta: fusion threshold overriding ``config.theta`` (only used when the model fuses).
+
+        Returns:
+            :class:`MVSOutput` with three :class:`StageOutput` (1/4, 1/2, full resolution).
+        """
+        self._validate(images, intrinsics, extrinsics, depth_min, depth_max)
+        theta = self.config.theta if theta is None else float(theta)
+        if not 0.0 < theta <= 1.0:
+            raise InputError("CascadeMVSNet.forward", "theta", f"must lie in (0, 1], got {theta}")
+        device = images.device
+        intrinsics = intrinsics.to(torch.float32)
+        extrinsics = extrinsics.to(torch.float32)
+        depth_min = depth_min.to(torch.float32)
+        depth_max = depth_max.to(torch.float32)
+        use_bf16 = self._use_bf16(device)
+        autocast = (torch.autocast(device_type=device.type, dtype=torch.bfloat16) if use_bf16
+                    else contextlib.nullcontext())
+
+        num_views = images.shape[1]
+        # Features per stage and view; a loop over views keeps the FPN's full-resolution intermediates to one view.
+        stage_features: list[list[Tensor]] = [[], [], []]
+        inference = not torch.is_grad_enabled()
+        with autocast:
+            for v in range(num_views):
+                image = (images[:, v].to(torch.float32) - self.image_mean) / self.image_std
+                if inference:  # oneDNN's preferred layout for 2D convs; no layout reorders between layers
+                    image = image.contiguous(memory_format=torch.channels_last)
+                for s, feat in enumerate(self.features(image)):
+                    # The warp samples float32 features (bf16 would also round its sampling grid). At inference
+                    # they stay channels-last: CPU grid_sample is faster on NHWC input (its output is NCHW).
+                    layout = torch.channels_last if inference else torch.contiguous_format
+                    stage_features[s].append(feat.to(torch.float32, memory_format=layout))
+        del images
+
+        cfg = self.config
+        base = base_interval(depth_min, depth_max, cfg.num_hypotheses[0], cfg.interval_ratios[0])
+        stages: list[StageOutput] = []
+        prev_depth: Tensor | None = None
+        for s, stride in enumerate(STAGE_STRIDES):
+            feats = stage_features[s]
+            stage_features[s] = []  # drop the list's references once this stage is done
+            h, w = feats[0].shape[-2:]
+            k_stage = scale_intrinsics_for_stride(intrinsics, stride)
+            num = cfg.num_hypotheses[s]
+            interval = cfg.interval_ratios[s] * base
+            if prev_depth is None:
+                hypotheses = stage1_hypotheses(depth_min, depth_max, num, h, w)
+            else:
+                hypotheses = refined_hypotheses(prev_depth, num, interval, depth_min, depth_max, h, w)
+            warps = self._warp_sources(feats, k_stage, extrinsics, hypotheses)
+            with autocast:
+                # The reference enters elementwise ops with the NCDHW warped volumes: same layout (fast path).
+                cost = self.aggregations[s](feats[0].contiguous(), warps)
+                del feats, warps
+                stage = self._regularize_and_predict(s, cost, hypotheses, interval, theta, use_bf16)
+            stages.append(stage)
+            prev_depth = stage.depth.detach()
+        return MVSOutput(stages=tuple(stages))
+
+    def forward_batch(self, batch: MVSBatch, *, theta: float | None = None) -> MVSOutput:
+        """:meth:`forward` on an :class:`MVSBatch` (its ground truth is ignored)."""
+        return self.forward(batch.images, batch.intrinsics, batch.extrinsics, batch.depth_min, batch.depth_max,
+                            theta=theta)
+
+    # ------------------------------------------------------------------ stage parts
+    @staticmethod
+    def _warp_sources(feats: list[Tensor], intrinsics: Tensor, extrinsics: Tensor,
+                      hypotheses: Tensor) -> Iterator[WarpResult]:
+        """Lazily warps each source view (1..V-1) into the reference view, one at a time (bounded memory)."""
+        for v in range(1, len(feats)):
+            yield homography_warp(feats[v], intrinsics[:, v], extrinsics[:, v], intrinsics[:, 0], extrinsics[:, 0],
+                                  hypotheses)
+
+    def _regularize_and_predict(self, s: int, cost: Tensor, hypotheses: Tensor, interval: Tensor, theta: float,
+                                use_bf16: bool) -> StageOutput:
+        if not torch.is_grad_enabled():
+            # One copy into the conv dtype and oneDNN's preferred channels-last layout; the float32 volume is freed.
+            dtype = torch.bfloat16 if use_bf16 else cost.dtype
+            cost = cost.to(dtype=dtype, memory_format=torch.channels_last_3d)
+        trunk = self.regularizations[s](cost)
+        del cost
+        prob = self.prob_heads[s](trunk)
+        distance = self.distance_heads[s](trunk) if self.distance_heads is not None else None
+        del trunk
+        with torch.autocast(device_type=prob.device.type, enabled=False):
+            hyp = hypotheses.to(torch.float32)
+            plain_weights = prob / prob.sum(dim=1, keepdim=True)
+            depth_expectation = weighted_depth(plain_weights, hyp)
+            if self._fuses() and distance is not None:
+                weights = fusion_weights(prob, distance, theta)
+                depth = weighted_depth(weights, hyp)
+            else:
+                weights, depth = plain_weights, depth_expectation
+            confidence = photometric_confidence(prob, expected_index(weights))
+        return StageOutput(depth=depth, depth_expectation=depth_expectation, confidence=confidence,
+                           prob_volume=prob, distance_volume=distance, hypotheses=hypotheses, interval=interval,
+                           stage=s + 1)

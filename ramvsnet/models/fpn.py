@@ -1,0 +1,114 @@
+"""2D feature pyramid shared by all views (CasMVSNet layout).
+
+Bottom-up: conv-BN-ReLU blocks 3→8 (full resolution), 8→16 (a stride-2 5×5 conv, 1/2), 16→32 (a stride-2 5×5
+conv, 1/4). Top-down: the 1/4 map is upsampled (nearest, ×2) and added to a 1×1 lateral projection of the finer
+bottom-up map, twice. Output heads give 32 channels at 1/4, 16 at 1/2 and 8 at full resolution (PAPER.md).
+
+Stride convention (docs/ARCHITECTURE.md): stride-2 convolutions with padding k//2 put feature pixel j at input
+pixel 2j, so the 1/s maps use ``scale_intrinsics_for_stride(K, s)``.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from ramvsnet.models.regularization import fold_batch_norm
+
+
+class ConvBnReLU2d(nn.Sequential):
+    """Conv2d (no bias) → BatchNorm2d → ReLU; padding k//2 keeps the stride convention.
+
+    In eval mode without autograd the BatchNorm is folded into the conv and the ReLU runs in place.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, kernel_size: int = 3, stride: int = 1) -> None:
+        super().__init__(
+            nn.Conv2d(in_channels, out_channels, kernel_size, stride=stride, padding=kernel_size // 2, bias=False),
+            nn.BatchNorm2d(out_channels),
+            nn.ReLU(inplace=True),
+        )
+
+    def forward(self, x: Tensor) -> Tensor:
+        if self.training or torch.is_grad_enabled():
+            return super().forward(x)
+        conv = self[0]
+        weight, bias = fold_batch_norm(conv.weight, self[1])
+        return F.relu_(F.conv2d(x, weight, bias, conv.stride, conv.padding))
+
+
+class BottomUpEncoder(nn.Module):
+    """The bottom-up path: (B, 3, H, W) → 8 ch at 1, 16 ch at 1/2, 32 ch at 1/4.
+
+    ``feedback`` (used by the Recursive Feature Pyramid) is an optional tuple of three tensors added to the output of
+    each level's first block before the rest of the level runs (shapes of the level outputs).
+    """
+
+    channels = (8, 16, 32)
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.level0 = nn.ModuleList([ConvBnReLU2d(3, 8), ConvBnReLU2d(8, 8)])
+        self.level1 = nn.ModuleList([ConvBnReLU2d(8, 16, 5, stride=2), ConvBnReLU2d(16, 16), ConvBnReLU2d(16, 16)])
+        self.level2 = nn.ModuleList([ConvBnReLU2d(16, 32, 5, stride=2), ConvBnReLU2d(32, 32), ConvBnReLU2d(32, 32)])
+
+    def forward(self, image: Tensor, feedback: tuple[Tensor, Tensor, Tensor] | None = None
+                ) -> tuple[Tensor, Tensor, Tensor]:
+        """Returns (full: (B, 8, H, W), half: (B, 16, H/2, W/2), quarter: (B, 32, H/4, W/4))."""
+        outputs = []
+        x = image
+        for i, level in enumerate((self.level0, self.level1, self.level2)):
+            x = level[0](x)
+            if feedback is not None:
+                x = x + feedback[i]
+            for block in level[1:]:
+                x = block(x)
+            outputs.append(x)
+        return outputs[0], outputs[1], outputs[2]
+
+
+class TopDown(nn.Module):
+    """The top-down path with lateral 1×1 connections and per-level output convolutions.
+
+    Works at 32 internal channels; outputs ``feature_channels`` (coarse to fine) and also the internal 32-channel
+    maps (the RFP feeds these back into a second bottom-up pass).
+    """
+
+    inner_channels = 32
+
+    def __init__(self, feature_channels: tuple[int, int, int] = (32, 16, 8)) -> None:
+        super().__init__()
+        c = self.inner_channels
+        self.lateral_half = nn.Conv2d(16, c, 1)
+        self.lateral_full = nn.Conv2d(8, c, 1)
+        self.out_quarter = nn.Conv2d(c, feature_channels[0], 1, bias=False)
+        self.out_half = nn.Conv2d(c, feature_channels[1], 3, padding=1, bias=False)
+        self.out_full = nn.Conv2d(c, feature_channels[2], 3, padding=1, bias=False)
+
+    def forward(self, full: Tensor, half: Tensor, quarter: Tensor
+                ) -> tuple[tuple[Tensor, Tensor, Tensor], tuple[Tensor, Tensor, Tensor]]:
+        """Args: the bottom-up maps. Returns (outputs coarse→fine, internal maps full→coarse)."""
+        inner_quarter = quarter
+        inner_half = F.interpolate(inner_quarter, size=half.shape[-2:], mode="nearest") + self.lateral_half(half)
+        inner_full = F.interpolate(inner_half, size=full.shape[-2:], mode="nearest") + self.lateral_full(full)
+        outputs = (self.out_quarter(inner_quarter), self.out_half(inner_half), self.out_full(inner_full))
+        return outputs, (inner_full, inner_half, inner_quarter)
+
+
+class FeaturePyramid(nn.Module):
+    """CasMVSNet's FPN: one image → features at 1/4, 1/2 and 1 of its resolution.
+
+    Args:
+        feature_channels: output channels coarse to fine (paper: 32, 16, 8).
+    """
+
+    def __init__(self, feature_channels: tuple[int, int, int] = (32, 16, 8)) -> None:
+        super().__init__()
+        self.encoder = BottomUpEncoder()
+        self.top_down = TopDown(feature_channels)
+
+    def forward(self, image: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Args: image (B, 3, H, W) normalised. Returns ((B, C1, H/4, W/4), (B, C2, H/2, W/2), (B, C3, H, W))."""
+        outputs, _ = self.top_down(*self.encoder(image))
+        return outputs

@@ -1,0 +1,178 @@
+"""The cascade: shapes for any N and non-square sizes, ablation switches, fusion, gradients, precision."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+import torch
+
+from ramvsnet.errors import InputError
+from ramvsnet.models.cascade import CascadeMVSNet
+from ramvsnet.models.config import ModelConfig
+from ramvsnet.models.fusion import theta_fusion
+from tests.models.helpers import TINY_HYPOTHESES, plane_batch, tiny_config
+
+
+def _check_shapes(out, b, h, w, distance: bool):
+    assert len(out.stages) == 3
+    for s, (stage, stride) in enumerate(zip(out.stages, (4, 2, 1))):
+        hs, ws, d = h // stride, w // stride, TINY_HYPOTHESES[s]
+        assert stage.stage == s + 1
+        assert stage.depth.shape == stage.depth_expectation.shape == stage.confidence.shape == (b, hs, ws)
+        assert stage.prob_volume.shape == stage.hypotheses.shape == (b, d, hs, ws)
+        assert stage.interval.shape == (b,)
+        torch.testing.assert_close(stage.prob_volume.sum(1), torch.ones(b, hs, ws))
+        assert bool((stage.confidence >= 0).all()) and bool((stage.confidence <= 1).all())
+        assert bool(torch.isfinite(stage.depth).all())
+        if distance:
+            assert stage.distance_volume.shape == (b, d, hs, ws)
+            assert bool((stage.distance_volume.abs() <= 1).all())
+        else:
+            assert stage.distance_volume is None
+    assert out.final is out.stages[-1]
+
+
+@pytest.mark.parametrize("views", [2, 3, 5])
+def test_any_number_of_views_and_non_square(views):
+    torch.manual_seed(0)
+    batch = plane_batch(views=views, height=64, width=96)
+    model = CascadeMVSNet(tiny_config()).eval()
+    with torch.inference_mode():
+        out = model.forward_batch(batch)
+    _check_shapes(out, 1, 64, 96, distance=True)
+
+
+def test_casmvsnet_has_no_distance_volume_and_batch_of_two():
+    batch = plane_batch(views=3, height=32, width=64, batch=2)
+    model = CascadeMVSNet(tiny_config(ModelConfig.casmvsnet()))
+    assert model.distance_heads is None
+    out = model.forward_batch(batch)  # training mode, with autograd
+    _check_shapes(out, 2, 32, 64, distance=False)
+
+
+ABLATIONS = {
+    "baseline": ModelConfig.casmvsnet(),
+    "two_branch_no_fusion": replace(ModelConfig.ramvsnet(), fusion=False),
+    "two_branch_fusion": ModelConfig.ramvsnet(),
+    "two_branch_fusion_rfp": replace(ModelConfig.ramvsnet(), rfp=True),
+    "baseline_adaptive": replace(ModelConfig.casmvsnet(), aggregation="adaptive"),
+    "ramvsnet_variance": replace(ModelConfig.ramvsnet(), aggregation="variance"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(ABLATIONS))
+def test_every_ablation_switch_builds_and_runs(name):
+    config = tiny_config(ABLATIONS[name])
+    model = CascadeMVSNet(config).eval()
+    with torch.inference_mode():
+        out = model.forward_batch(plane_batch(views=2, height=32, width=32))
+    _check_shapes(out, 1, 32, 32, distance=config.distance_branch)
+
+
+def test_inference_depth_is_theta_fusion_of_stored_volumes_and_theta_one_is_expectation():
+    torch.manual_seed(1)
+    batch = plane_batch(views=3, height=32, width=64)
+    model = CascadeMVSNet(tiny_config()).eval()
+    with torch.inference_mode():
+        fused = model.forward_batch(batch)
+        plain = model.forward_batch(batch, theta=1.0)
+    for stage in fused.stages:  # the run-folder contract: depth = fusion of the stored P, S, hypotheses
+        expect = theta_fusion(stage.prob_volume, stage.distance_volume, stage.hypotheses, 0.1)
+        torch.testing.assert_close(stage.depth, expect)
+    for stage in plain.stages:
+        assert torch.equal(stage.depth, stage.depth_expectation)
+
+
+def test_training_mode_uses_the_plain_expectation():
+    model = CascadeMVSNet(tiny_config())
+    out = model.forward_batch(plane_batch(views=2, height=32, width=32))
+    for stage in out.stages:
+        assert torch.equal(stage.depth, stage.depth_expectation)
+
+
+def test_stage_hypotheses_follow_the_cascade():
+    batch = plane_batch(views=2, height=32, width=64)
+    model = CascadeMVSNet(tiny_config()).eval()
+    with torch.inference_mode():
+        out = model.forward_batch(batch)
+    dmin, dmax = float(batch.depth_min), float(batch.depth_max)
+    first = out.stages[0].hypotheses
+    assert float(first[:, 0].min()) == pytest.approx(dmin) and float(first[:, -1].max()) == pytest.approx(dmax)
+    base = (dmax - dmin) / ((TINY_HYPOTHESES[0] - 1) * 4.0)
+    for stage, ratio in zip(out.stages, (4.0, 2.0, 1.0)):
+        assert float(stage.interval) == pytest.approx(ratio * base)
+        hyp = stage.hypotheses
+        assert bool((hyp >= dmin - 1e-3).all()) and bool((hyp <= dmax + 1e-3).all())
+        assert bool((stage.depth >= hyp.amin(1) - 1e-3).all()) and bool((stage.depth <= hyp.amax(1) + 1e-3).all())
+    # Stage 2 planes are spaced ratio_2 × base and centred on stage 1's upsampled depth (away from range ends).
+    spacing = out.stages[1].hypotheses.diff(dim=1)
+    inside = (spacing > 0).all(1)
+    torch.testing.assert_close(spacing[:, :, inside[0]], torch.full_like(spacing[:, :, inside[0]], 2.0 * base))
+
+
+def test_gradients_reach_both_heads_and_the_fpn():
+    torch.manual_seed(0)
+    model = CascadeMVSNet(tiny_config())
+    batch = plane_batch(views=3, height=32, width=64)
+    out = model.forward_batch(batch)
+    loss = sum((s.depth - 600.0).abs().mean() + s.distance_volume.abs().mean() for s in out.stages)
+    loss.backward()
+    groups = {
+        "fpn": model.features.encoder.level0[0][0].weight,
+        "aggregation": model.aggregations[0].project.weight,
+        "unet": model.regularizations[0].conv0[0].weight,
+        "aggregation_conv": model.aggregations[2].weight_conv.weight,
+        "prob_head": model.prob_heads[2].conv.weight,
+        "distance_head": model.distance_heads[2].conv.weight,
+    }
+    for name, param in groups.items():
+        assert param.grad is not None and float(param.grad.abs().sum()) > 0, name
+
+
+def test_bf16_inference_stays_close_to_fp32():
+    torch.manual_seed(0)
+    batch = plane_batch(views=3, height=64, width=96)
+    model = CascadeMVSNet(tiny_config()).eval()
+    with torch.inference_mode():
+        model.inference_precision = "fp32"
+        ref = model.forward_batch(batch)
+        model.inference_precision = "bf16"
+        low = model.forward_batch(batch)
+    for a, b in zip(ref.stages, low.stages):
+        torch.testing.assert_close(b.prob_volume, a.prob_volume, atol=0.02, rtol=0)
+        diff = (b.depth_expectation - a.depth_expectation).abs()
+        assert float(diff.mean()) < 0.05 * float(a.interval)  # well under one hypothesis spacing
+
+
+@pytest.mark.parametrize("change, field", [
+    (dict(height=48), "images"),
+    (dict(views=1), "images"),
+])
+def test_bad_inputs_raise_input_error(change, field):
+    batch = plane_batch(**{**dict(views=2, height=32, width=32), **change})
+    model = CascadeMVSNet(tiny_config()).eval()
+    with pytest.raises(InputError) as info, torch.inference_mode():
+        model.forward_batch(batch)
+    assert info.value.field == field
+
+
+def test_bad_depth_range_and_theta_raise_input_error():
+    batch = plane_batch(views=2, height=32, width=32)
+    model = CascadeMVSNet(tiny_config()).eval()
+    with pytest.raises(InputError), torch.inference_mode():
+        model(batch.images, batch.intrinsics, batch.extrinsics, batch.depth_max, batch.depth_min)
+    with pytest.raises(InputError), torch.inference_mode():
+        model.forward_batch(batch, theta=0.0)
+    with pytest.raises(InputError), torch.inference_mode():
+        model(batch.images, batch.intrinsics[:, :1], batch.extrinsics, batch.depth_min, batch.depth_max)
+
+
+def test_fusion_in_training_switch_fuses_in_train_mode():
+    torch.manual_seed(0)
+    model = CascadeMVSNet(tiny_config(fusion_in_training=True, theta=0.5))
+    out = model.forward_batch(plane_batch(views=2, height=32, width=32))
+    for stage in out.stages:
+        expect = theta_fusion(stage.prob_volume, stage.distance_volume, stage.hypotheses, 0.5)
+        torch.testing.assert_close(stage.depth, expect)
+        assert stage.depth.requires_grad

@@ -1,0 +1,41 @@
+"""FPN, RFP, U-Net and heads: output shapes, odd sizes, value ranges."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from ramvsnet.models.fpn import FeaturePyramid
+from ramvsnet.models.heads import DistanceHead, ProbabilityHead
+from ramvsnet.models.regularization import CostRegularization
+from ramvsnet.models.rfp import RecursiveFeaturePyramid
+
+
+@pytest.mark.parametrize("cls", [FeaturePyramid, RecursiveFeaturePyramid])
+def test_pyramids_give_three_scales(cls):
+    net = cls((32, 16, 8))
+    q, h, f = net(torch.randn(2, 3, 32, 64))
+    assert q.shape == (2, 32, 8, 16) and h.shape == (2, 16, 16, 32) and f.shape == (2, 8, 32, 64)
+
+
+def test_rfp_feedback_changes_the_features():
+    torch.manual_seed(0)
+    rfp = RecursiveFeaturePyramid().eval()
+    image = torch.randn(1, 3, 32, 32)
+    with torch.no_grad():
+        plain = rfp.top_down(*rfp.encoder(image))[0]
+        fused = rfp(image)
+    assert not torch.allclose(plain[0], fused[0])
+
+
+@pytest.mark.parametrize("size", [(8, 8, 16), (4, 8, 8), (5, 7, 9), (1, 4, 4)])
+def test_unet_any_volume_size(size):
+    unet = CostRegularization(in_channels=6, base_channels=4).eval()  # BN needs >1 voxel in training
+    x = torch.randn(1, 6, *size)
+    trunk = unet(x)
+    assert trunk.shape == (1, 4, *size)
+    prob = ProbabilityHead(4)(trunk)
+    dist = DistanceHead(4)(trunk)
+    assert prob.shape == dist.shape == (1, *size)
+    torch.testing.assert_close(prob.sum(1), torch.ones(1, *size[1:]))
+    assert bool((dist.abs() < 1).all())
