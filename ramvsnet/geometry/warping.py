@@ -9,6 +9,12 @@ pixel and the source pixel is ``a · d + b`` dehomogenised, with ``b = K_src · 
 Sampling convention (docs/ARCHITECTURE.md): ``grid_sample(align_corners=True, padding_mode="zeros")`` with
 ``x_n = 2u / (Ws − 1) − 1``, so a source point at integer (u, v) returns that feature pixel exactly.
 
+Samplers: ``"torch"`` (``F.grid_sample``; differentiable, any device, exact bilinear weights) and ``"opencv"``
+(``cv2.remap`` on the channels-last feature map; CPU float32 without autograd only). OpenCV's kernel is SIMD and
+multi-threaded and 2–4× faster on this workload, but it quantises the bilinear weights to 1/32 pixel (its
+``INTER_TAB_SIZE``), so values differ from ``grid_sample`` by at most the feature change over 1/64 pixel. Training
+always uses ``"torch"``; ``"auto"`` picks ``"opencv"`` where it applies.
+
 Masking: a hypothesis is valid when its source depth z > eps and its source pixel lies inside
 ``[0, Ws − 1] × [0, Hs − 1]`` (up to :data:`BORDER_TOLERANCE` pixels). Invalid hypotheses get features
 exactly 0; in particular points behind the source camera are never sampled at the mirrored position that a
@@ -18,14 +24,19 @@ plain division by a negative z gives.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
+import cv2
 import torch
 import torch.nn.functional as F
 from torch import Tensor
 
 from ramvsnet.geometry.projection import pixel_grid, relative_transform
 
-__all__ = ["BORDER_TOLERANCE", "WarpResult", "homography_warp", "source_pixel_coordinates"]
+__all__ = ["BORDER_TOLERANCE", "Sampler", "WarpResult", "homography_warp", "resolve_sampler",
+           "source_pixel_coordinates"]
+
+Sampler = Literal["auto", "torch", "opencv"]
 
 #: A projection up to this many pixels outside the source image still counts as inside (it is clamped onto the
 #: border), so round-off on an exact border pixel does not drop it.
@@ -81,9 +92,38 @@ def source_pixel_coordinates(src_intrinsics: Tensor, src_extrinsics: Tensor, ref
     return pix[:, :2] / safe_z.unsqueeze(1), z
 
 
+def resolve_sampler(sampler: Sampler, features: Tensor) -> Literal["torch", "opencv"]:
+    """The sampler ``homography_warp`` uses for ``features``: "opencv" only for CPU float32 without autograd."""
+    eligible = (features.device.type == "cpu" and features.dtype == torch.float32
+                and not (torch.is_grad_enabled() and features.requires_grad))
+    if sampler == "opencv" and not eligible:
+        raise ValueError("the opencv sampler needs CPU float32 features without autograd")
+    return "opencv" if sampler == "opencv" or (sampler == "auto" and eligible) else "torch"
+
+
+def _remap(src_features: Tensor, u: Tensor, v: Tensor, d: int, h: int, w: int) -> Tensor:
+    """cv2.remap of (B, C, Hs, Ws) features at pixel coordinates u, v (B, D, H·W) → (B, C, D, H, W).
+
+    The output is channels-last-3d (what the 3D U-Net wants); the input is made channels-last if it is not.
+    """
+    b, c = src_features.shape[:2]
+    src = src_features.permute(0, 2, 3, 1).contiguous()  # (B, Hs, Ws, C): a view when already channels-last
+    out = torch.empty((b, d, h, w, c), dtype=torch.float32)
+    src_np, out_np = src.numpy(), out.numpy()
+    u_np = u.reshape(b, d * h, w).contiguous().numpy()
+    v_np = v.reshape(b, d * h, w).contiguous().numpy()
+    for i in range(b):  # a loop over batch items; each call is multi-threaded inside OpenCV
+        dst = out_np[i].reshape(d * h, w, c)
+        result = cv2.remap(src_np[i], u_np[i], v_np[i], cv2.INTER_LINEAR, dst=dst,
+                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        if result.ctypes.data != dst.ctypes.data:  # OpenCV reallocates for odd layouts; keep the result
+            dst[...] = result.reshape(dst.shape)
+    return out.permute(0, 4, 1, 2, 3)
+
+
 def homography_warp(src_features: Tensor, src_intrinsics: Tensor, src_extrinsics: Tensor,
                     ref_intrinsics: Tensor, ref_extrinsics: Tensor, depth_hypotheses: Tensor,
-                    eps: float = 1e-6) -> WarpResult:
+                    eps: float = 1e-6, sampler: Sampler = "torch") -> WarpResult:
     """Warp source features onto the reference pixel grid at each hypothesis depth (plane sweep).
 
     Views can be folded into B by the caller. Geometry is computed in float32 (float64 if any input is)
@@ -98,6 +138,8 @@ def homography_warp(src_features: Tensor, src_intrinsics: Tensor, src_extrinsics
         ref_extrinsics: (B, 4, 4) world→reference camera.
         depth_hypotheses: (B, D, H, W) reference-camera depths, scene units.
         eps: source depths z ≤ eps count as behind the source camera.
+        sampler: "torch" (grid_sample), "opencv" (cv2.remap, CPU float32 inference only) or "auto" (opencv where
+            it applies); see the module docstring.
 
     Returns:
         :class:`WarpResult` with features (B, C, D, H, W) and valid (B, D, H, W).
@@ -126,6 +168,9 @@ def homography_warp(src_features: Tensor, src_intrinsics: Tensor, src_extrinsics
         outside = torch.full_like(u, -2.0)
         u = torch.where(valid, u.clamp(0, ws - 1), outside)
         v = torch.where(valid, v.clamp(0, hs - 1), outside)
+        if resolve_sampler(sampler, src_features) == "opencv":
+            return WarpResult(features=_remap(src_features, u.float(), v.float(), d, h, w),
+                              valid=valid.view(b, d, h, w))
         x_n = 2.0 * u / max(ws - 1, 1) - 1.0
         y_n = 2.0 * v / max(hs - 1, 1) - 1.0
         grid = torch.stack([x_n, y_n], dim=-1).reshape(b, d * h, w, 2).to(src_features.dtype)

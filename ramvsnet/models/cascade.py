@@ -38,7 +38,7 @@ from ramvsnet.data.batch import MVSBatch
 from ramvsnet.errors import InputError
 from ramvsnet.geometry.hypotheses import base_interval, refined_hypotheses, stage1_hypotheses
 from ramvsnet.geometry.projection import scale_intrinsics_for_stride
-from ramvsnet.geometry.warping import WarpResult, homography_warp
+from ramvsnet.geometry.warping import Sampler, WarpResult, homography_warp, resolve_sampler
 from ramvsnet.models.confidence import expected_index, photometric_confidence
 from ramvsnet.models.config import ModelConfig
 from ramvsnet.models.cost_volume import build_aggregation
@@ -51,6 +51,8 @@ from ramvsnet.models.rfp import RecursiveFeaturePyramid
 
 #: Total stride of each stage's feature map relative to the input image.
 STAGE_STRIDES = (4, 2, 1)
+#: Elements of one warped volume chunk at inference (see ``CascadeMVSNet._chunked_cost``): 4 MB of float32.
+COST_CHUNK_ELEMENTS = 1 << 20
 #: Input height and width must be multiples of this (1/4 features through three stride-2 U-Net levels).
 SIZE_MULTIPLE = 32
 
@@ -78,6 +80,9 @@ class CascadeMVSNet(nn.Module):
     Attributes:
         inference_precision: ``"auto"`` (bf16 autocast on CPUs with native bf16, else float32), ``"bf16"`` or
             ``"fp32"``; only used in eval mode without autograd.
+        warp_sampler: ``"auto"`` (OpenCV's remap for CPU float32 inference, 2–4× faster than grid_sample, bilinear
+            weights quantised to 1/32 pixel), ``"torch"`` (grid_sample, exact) or ``"opencv"``; only used in eval
+            mode without autograd (training always samples with grid_sample).
     """
 
     def __init__(self, config: ModelConfig | None = None) -> None:
@@ -95,6 +100,7 @@ class CascadeMVSNet(nn.Module):
         self.register_buffer("image_mean", torch.tensor(_IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("image_std", torch.tensor(_IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
         self.inference_precision: Precision = "auto"
+        self.warp_sampler: Sampler = "auto"
 
     # ------------------------------------------------------------------ inputs
     @staticmethod
@@ -131,6 +137,12 @@ class CascadeMVSNet(nn.Module):
         if self.inference_precision == "bf16":
             return True
         return _bf16_supported(device)
+
+    def _sampler(self) -> Sampler:
+        """The warp's sampler: OpenCV's remap for CPU inference (``warp_sampler = "auto"``), grid_sample otherwise."""
+        if self.training or torch.is_grad_enabled():
+            return "torch"
+        return self.warp_sampler
 
     def _fuses(self) -> bool:
         return self.config.fusion and (not self.training or self.config.fusion_in_training)
@@ -194,11 +206,15 @@ class CascadeMVSNet(nn.Module):
                 hypotheses = stage1_hypotheses(depth_min, depth_max, num, h, w)
             else:
                 hypotheses = refined_hypotheses(prev_depth, num, interval, depth_min, depth_max, h, w)
-            warps = self._warp_sources(feats, k_stage, extrinsics, hypotheses)
             with autocast:
-                # The reference enters elementwise ops with the NCDHW warped volumes: same layout (fast path).
-                cost = self.aggregations[s](feats[0].contiguous(), warps)
-                del feats, warps
+                if torch.is_grad_enabled():
+                    warps = self._warp_sources(feats, k_stage, extrinsics, hypotheses, "torch")
+                    # The reference enters elementwise ops with the NCDHW warped volumes: same layout (fast path).
+                    cost = self.aggregations[s](feats[0].contiguous(), warps)
+                    del warps
+                else:
+                    cost = self._chunked_cost(s, feats, k_stage, extrinsics, hypotheses, use_bf16)
+                del feats
                 stage = self._regularize_and_predict(s, cost, hypotheses, interval, theta, use_bf16)
             stages.append(stage)
             prev_depth = stage.depth.detach()
@@ -212,11 +228,39 @@ class CascadeMVSNet(nn.Module):
     # ------------------------------------------------------------------ stage parts
     @staticmethod
     def _warp_sources(feats: list[Tensor], intrinsics: Tensor, extrinsics: Tensor,
-                      hypotheses: Tensor) -> Iterator[WarpResult]:
+                      hypotheses: Tensor, sampler: Sampler) -> Iterator[WarpResult]:
         """Lazily warps each source view (1..V-1) into the reference view, one at a time (bounded memory)."""
         for v in range(1, len(feats)):
             yield homography_warp(feats[v], intrinsics[:, v], extrinsics[:, v], intrinsics[:, 0], extrinsics[:, 0],
-                                  hypotheses)
+                                  hypotheses, sampler=sampler)
+
+    def _chunked_cost(self, s: int, feats: list[Tensor], intrinsics: Tensor, extrinsics: Tensor,
+                      hypotheses: Tensor, use_bf16: bool) -> Tensor:
+        """Inference: the cost volume built a few hypothesis planes at a time, straight into the U-Net's layout.
+
+        Warping and aggregating a whole stage at once streams several 168 MB float32 volumes through memory per
+        source view (the accumulation is memory-bound); in chunks of about ``COST_CHUNK_ELEMENTS`` per volume
+        the warped features and the running sums stay in cache across the source views. Each chunk is written
+        into the (B, C, D, H, W) cost in the U-Net's dtype (bf16 under autocast) and channels-last-3d layout, so
+        no full float32 cost volume exists. Both aggregations are independent across hypothesis planes (variance
+        per voxel; the adaptive weight net's kernels span no neighbouring planes), so chunks are exact.
+        """
+        b, d, h, w = hypotheses.shape
+        c = feats[0].shape[1]
+        dtype = torch.bfloat16 if use_bf16 else torch.float32
+        cost = torch.empty((b, d, h, w, c), dtype=dtype, device=hypotheses.device).permute(0, 4, 1, 2, 3)
+        # The reference must share the warped chunks' layout, or every elementwise op falls off its fast path:
+        # OpenCV's remap returns channels-last chunks (C innermost), grid_sample contiguous NCDHW ones.
+        sampler = self.warp_sampler
+        opencv = resolve_sampler(sampler, feats[0]) == "opencv"
+        ref = feats[0].contiguous(memory_format=torch.channels_last if opencv else torch.contiguous_format)
+        step = max(1, COST_CHUNK_ELEMENTS // (b * c * h * w))
+        for start in range(0, d, step):
+            stop = min(d, start + step)
+            warps = self._warp_sources(feats, intrinsics, extrinsics, hypotheses[:, start:stop], sampler)
+            cost[:, :, start:stop] = self.aggregations[s](ref, warps)
+            del warps
+        return cost
 
     def _regularize_and_predict(self, s: int, cost: Tensor, hypotheses: Tensor, interval: Tensor, theta: float,
                                 use_bf16: bool) -> StageOutput:

@@ -104,10 +104,12 @@ class AdaptiveAggregation(nn.Module):
     """The paper's eq. (3): C = Σᵢ 1/(N − 1) Wᵢ ⊙ (Vᵢ − V₀)², with pixel-wise (voxel-wise) weights Wᵢ ∈ (0, 1).
 
     Wᵢ is predicted from (Vᵢ − V₀)² by a light 3D network: a 1×1×1 conv (C → ``hidden``) and a ReLU, masked to the
-    valid voxels, then a 3×3×3 conv (``hidden`` → 1) and a sigmoid; the one weight channel is broadcast over the C
-    feature channels. The sizes are ours (the paper only says "a few 3D conv layers"); they keep the cost to a few
-    percent of the network. The 1×1×1 conv runs as a float32 matrix product on the (B, C, D·H·W) layout of the
-    warped volume, which needs no layout or dtype copy of the C-channel volume.
+    valid voxels, then a 1×3×3 conv (``hidden`` → 1, spatial context within each hypothesis plane) and a sigmoid;
+    the one weight channel is broadcast over the C feature channels. The sizes are ours (the paper only says "a few
+    3D conv layers"); they keep the cost to a few percent of the network. The kernel spans no neighbouring planes,
+    so each plane's weight depends on that plane only: inference can build the cost volume a few planes at a time
+    (``CascadeMVSNet._chunked_cost``) exactly. The 1×1×1 conv runs as a float32 matrix product on the
+    (B, C, D·H·W) layout of the warped volume, which needs no layout or dtype copy of the C-channel volume.
 
     Args:
         channels: feature channels C of the stage.
@@ -117,7 +119,7 @@ class AdaptiveAggregation(nn.Module):
     def __init__(self, channels: int, hidden: int = 4) -> None:
         super().__init__()
         self.project = nn.Conv3d(channels, hidden, 1)
-        self.weight_conv = nn.Conv3d(hidden, 1, 3, padding=1)
+        self.weight_conv = nn.Conv3d(hidden, 1, (1, 3, 3), padding=(0, 1, 1))
 
     def view_weights(self, squared_difference: Tensor, valid: Tensor | None = None) -> Tensor:
         """Wᵢ from (Vᵢ − V₀)².

@@ -256,3 +256,38 @@ def test_shape_mismatch_raises() -> None:
     with pytest.raises(ValueError):
         homography_warp(torch.zeros(2, 1, 4, 4), torch.eye(3)[None], torch.eye(4)[None], torch.eye(3)[None],
                         torch.eye(4)[None], torch.ones(2, 3, 4, 4))
+
+
+def test_opencv_sampler_matches_grid_sample_within_its_weight_quantisation() -> None:
+    """cv2.remap quantises bilinear weights to 1/32 px: values agree with grid_sample to the feature change over
+    1/64 px; validity and the zeros outside (behind the camera, off the image) are identical."""
+    from ramvsnet.geometry.warping import homography_warp as warp
+
+    gen = torch.Generator().manual_seed(3)
+    b, c, h, w, d = 2, 8, 24, 40, 5
+    # Smooth features (a few cycles across the map), so the 1/64-px bound is meaningful.
+    yy, xx = torch.meshgrid(torch.arange(h, dtype=torch.float32), torch.arange(w, dtype=torch.float32),
+                            indexing="ij")
+    phases = torch.rand(b, c, 1, 1, generator=gen) * 6.28
+    feats = torch.sin(xx / 4.0 + phases) * torch.cos(yy / 5.0 + phases)
+    k = torch.tensor([[30.0, 0.0, 19.5], [0.0, 30.0, 11.5], [0.0, 0.0, 1.0]]).expand(b, 3, 3)
+    ref_e = torch.eye(4).expand(b, 4, 4).clone()
+    src_e = torch.eye(4).expand(b, 4, 4).clone()
+    src_e[:, 0, 3] = torch.tensor([-40.0, 25.0])
+    depth = torch.linspace(300.0, 900.0, d).view(1, d, 1, 1).expand(b, d, h, w)
+    with torch.inference_mode():
+        exact = warp(feats, k, src_e, k, ref_e, depth, sampler="torch")
+        fast = warp(feats.contiguous(memory_format=torch.channels_last), k, src_e, k, ref_e, depth, sampler="opencv")
+    assert torch.equal(exact.valid, fast.valid)
+    assert exact.valid.float().mean() > 0.3
+    max_slope = 1.0 / 4.0 + 1.0 / 5.0  # |∂f/∂x| + |∂f/∂y| bound of the features above, per pixel
+    assert (fast.features - exact.features).abs().max() <= max_slope / 64 + 1e-4
+    assert torch.all(fast.features[~exact.valid.unsqueeze(1).expand_as(fast.features)] == 0)
+
+
+def test_opencv_sampler_refuses_autograd() -> None:
+    feats = torch.rand(1, 2, 8, 8, requires_grad=True)
+    k = torch.tensor([[8.0, 0, 3.5], [0, 8.0, 3.5], [0, 0, 1]])[None]
+    e = torch.eye(4)[None]
+    with pytest.raises(ValueError, match="opencv"):
+        homography_warp(feats, k, e, k, e, torch.full((1, 2, 8, 8), 10.0), sampler="opencv")

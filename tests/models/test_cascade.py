@@ -176,3 +176,37 @@ def test_fusion_in_training_switch_fuses_in_train_mode():
         expect = theta_fusion(stage.prob_volume, stage.distance_volume, stage.hypotheses, 0.5)
         torch.testing.assert_close(stage.depth, expect)
         assert stage.depth.requires_grad
+
+
+@pytest.mark.parametrize("preset", ["ramvsnet", "casmvsnet"])
+def test_chunked_opencv_inference_matches_the_exact_path(preset: str) -> None:
+    """Inference builds the cost a few planes at a time with OpenCV's sampler; with the exact sampler and in
+    float32 the chunked cost equals the one-shot cost of training mode, and the fast default stays close."""
+    from ramvsnet.models import cascade as cascade_module
+
+    torch.manual_seed(0)
+    config = getattr(ModelConfig, preset)(num_hypotheses=(8, 4, 4))
+    model = CascadeMVSNet(config).eval()
+    model.inference_precision = "fp32"
+    gen = torch.Generator().manual_seed(1)
+    images = torch.rand(1, 3, 3, 64, 96, generator=gen)
+    k = torch.tensor([[80.0, 0.0, 47.5], [0.0, 80.0, 31.5], [0.0, 0.0, 1.0]]).expand(1, 3, 3, 3).clone()
+    e = torch.eye(4).expand(1, 3, 4, 4).clone()
+    e[0, 1, 0, 3], e[0, 2, 0, 3] = 20.0, -20.0
+    args = (images, k, e, torch.tensor([400.0]), torch.tensor([800.0]))
+    with torch.no_grad():  # autograd off but not inference mode: the exact one-shot path is reachable below
+        model.warp_sampler = "torch"
+        chunk_before = cascade_module.COST_CHUNK_ELEMENTS
+        try:
+            cascade_module.COST_CHUNK_ELEMENTS = 1  # one plane per chunk
+            chunked = model(*args)
+        finally:
+            cascade_module.COST_CHUNK_ELEMENTS = chunk_before
+        with torch.enable_grad():
+            one_shot = model(*args)
+        model.warp_sampler = "auto"
+        fast = model(*args)
+    for a, b in zip(chunked.stages, one_shot.stages):
+        torch.testing.assert_close(a.prob_volume, b.prob_volume.detach(), atol=1e-5, rtol=1e-4)
+    spacing = float(fast.final.interval)
+    assert (fast.final.depth_expectation - one_shot.final.depth_expectation.detach()).abs().median() < 0.05 * spacing
