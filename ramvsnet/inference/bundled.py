@@ -1,7 +1,12 @@
-"""Where the weights that ship inside the package live."""
+"""Where the weights that ship inside the package live.
+
+``RAMVSNET_WEIGHTS_DIR`` points the lookup at another folder holding ``ramvsnet.safetensors`` and
+``casmvsnet.safetensors`` (e.g. weights trained on DTU), for every command that uses the bundled weights.
+"""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from ramvsnet.errors import InputError
@@ -18,7 +23,8 @@ def bundled_weights(model: str) -> Path:
     """
     if model not in MODEL_NAMES:
         raise InputError("--model", "", f"must be one of {', '.join(MODEL_NAMES)}, got {model!r}")
-    path = WEIGHTS_DIR / f"{model}.safetensors"
+    folder = Path(os.environ.get("RAMVSNET_WEIGHTS_DIR") or WEIGHTS_DIR)
+    path = folder / f"{model}.safetensors"
     if not path.is_file():
         raise InputError(path, "", f"no bundled weights for {model}; pass --weights PATH "
                          "(train some with `ramvsnet train`)")
