@@ -11,12 +11,14 @@ __all__ = ["DepthMetrics", "depth_metrics"]
 
 @dataclass(frozen=True)
 class DepthMetrics:
-    """pixels: valid GT pixels counted; abs_rel: mean |p − g| / g; mae: mean |p − g| (scene units);
+    """pixels: valid GT pixels counted; abs_rel: mean |p − g| / g; mae: mean |p − g| (scene units); median_ae: median
+    |p − g| (scene units);
     within_1/2/4: fraction with |p − g| < 1, 2, 4 scene units; within_1pct/2pct: |p − g| / g < 1 %, 2 %."""
 
     pixels: int
     abs_rel: float
     mae: float
+    median_ae: float
     within_1: float
     within_2: float
     within_4: float
@@ -35,10 +37,10 @@ def depth_metrics(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray | None = No
     n = int(valid.sum())
     if n == 0:
         nan = float("nan")
-        return DepthMetrics(0, nan, nan, nan, nan, nan, nan, nan)
+        return DepthMetrics(0, nan, nan, nan, nan, nan, nan, nan, nan)
     err = np.abs(pred[valid].astype(np.float64) - gt[valid])
     rel = err / gt[valid]
-    return DepthMetrics(pixels=n, abs_rel=float(rel.mean()), mae=float(err.mean()),
+    return DepthMetrics(pixels=n, abs_rel=float(rel.mean()), mae=float(err.mean()), median_ae=float(np.median(err)),
                         within_1=float((err < 1).mean()), within_2=float((err < 2).mean()),
                         within_4=float((err < 4).mean()), within_1pct=float((rel < 0.01).mean()),
                         within_2pct=float((rel < 0.02).mean()))
