@@ -21,7 +21,7 @@ demo: setup
 	$(BIN)/ramvsnet demo --out demo_run
 
 lint: setup
-	$(BIN)/ruff check ramvsnet workbench tests bench
+	$(BIN)/ruff check ramvsnet workbench tests bench notebooks
 
 test: setup lint
 	$(BIN)/python -m pytest -n 2 tests

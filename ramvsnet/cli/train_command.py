@@ -44,7 +44,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="scene folders with depths/, folders of scene folders, or DTU training roots")
     parser.add_argument("--out", type=Path, required=True, metavar="RUN_DIR",
                         help="run folder for checkpoints, log, weights and card")
-    parser.add_argument("--model", default="ramvsnet", choices=MODEL_NAMES,
+    parser.add_argument("--model", default=None, choices=MODEL_NAMES,
                         help="architecture (default: ramvsnet); ignored with --resume (the checkpoint's is used)")
     parser.add_argument("--resume", action="store_true",
                         help="continue RUN_DIR/checkpoint.safetensors exactly (its stored config is used)")
@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     from ramvsnet.training.loop import TrainRequest, train
 
     preset = get_preset(args.preset)
-    model_config = build_model_config(args.model, preset)
+    model_config = build_model_config(args.model or "ramvsnet", preset)
     config, model_config = apply_overrides(preset.train, model_config, args.overrides)
     if args.resume and args.overrides:
         raise InputError("--set", "", "cannot change the config of a resumed run (its checkpoint's is used)")
@@ -77,7 +77,9 @@ def run(args: argparse.Namespace) -> int:
         config=config, model_config=model_config, data=list(args.data), out=args.out, resume=args.resume,
         max_steps=args.max_steps, rerun=args.rerun, device=args.device, progress=not args.no_progress,
         command=["ramvsnet", *sys.argv[1:]] if sys.argv and "ramvsnet" in sys.argv[0] else list(sys.argv),
-        preset=args.preset, model_name=args.model, export_on_stop=args.export_on_stop))
+        # A resumed run takes its architecture from the checkpoint; its card names the model from that config.
+        preset=args.preset, model_name="" if args.resume else (args.model or "ramvsnet"),
+        export_on_stop=args.export_on_stop))
     state = "finished" if result.finished else "stopped"
     where = f", weights {result.weights}" if result.weights else f", checkpoint {result.checkpoint}"
     print(f"train: {state} at step {result.step} ({result.skipped} skipped) in {result.wall_s:.1f} s{where}")
