@@ -4,8 +4,9 @@ Held-out synthetic scenes: ``ramvsnet synth`` with seed 1000 (the shipped weight
 ``SCENES`` scenes of ``VIEWS`` views at 128×160 (the training resolution) and at 256×320; and the real Middlebury
 motorcycle pair (``ramvsnet sample motorcycle``; 2 views, 500×741, depths about 0.6–3 m, so both far outside the
 synthetic training data). Both models run with their bundled weights, N = 5 views (2 on the motorcycle), θ as in
-their config; depth metrics over all GT pixels and per region (boundary, textureless, other; the motorcycle's masks
-come from its GT disparity and image gradient).
+their config, plus RA-MVSNet at the paper's θ = 0.1 (row ``ramvsnet_theta0.1``); depth metrics over all GT pixels
+and per region (boundary, textureless, other; the motorcycle's masks come from its GT disparity and image gradient).
+The validation scenes that chose the shipped θ (seed 500) are neither these nor the training scenes.
 
 ``python -m bench.ablation`` prints a markdown table and the JSON of the flat keys ``ablation_<data>_<model>_<metric>``
 (``abs_rel``, ``within_1pct``, ``within_2pct``, ``median_ae``, and ``abs_rel`` per region); ``run()`` returns the
@@ -23,7 +24,10 @@ from pathlib import Path
 import numpy as np
 
 SCENES, VIEWS, SEED = 3, 10, 1000
-MODELS = ("ramvsnet", "casmvsnet")
+#: (row name, model, extra infer options): the shipped RA-MVSNet (θ from its card), the same weights at the
+#: paper's θ = 0.1, and the baseline.
+VARIANTS = (("ramvsnet", "ramvsnet", []), ("ramvsnet_theta0.1", "ramvsnet", ["--theta", "0.1"]),
+            ("casmvsnet", "casmvsnet", []))
 REGIONS = ("boundary", "textureless", "other")
 
 
@@ -63,14 +67,14 @@ def _scene_metrics(scenes: list[Path], runs: list[Path]) -> dict[str, dict]:
 
 def _evaluate(name: str, scenes: list[Path], work: Path, views: int, extra: list[str]) -> dict[str, dict]:
     results = {}
-    for model in MODELS:
+    for row, model, options in VARIANTS:
         runs = []
         for scene in scenes:
-            out = work / f"{name}_{model}_{scene.name}"
+            out = work / f"{name}_{row}_{scene.name}"
             _cli(["infer", str(scene), "--out", str(out), "--model", model, "--views", str(views), "--quiet",
-                  "--overwrite", *extra])
+                  "--overwrite", *options, *extra])
             runs.append(out)
-        results[model] = _scene_metrics(scenes, runs)
+        results[row] = _scene_metrics(scenes, runs)
     return results
 
 
