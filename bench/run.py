@@ -19,7 +19,8 @@ from pathlib import Path
 
 import torch
 
-BENCHMARKS = ("forward", "warping", "sdf_gt", "synth", "fuse", "theta_refusion", "theta_latency", "record", "train", "ablation")
+BENCHMARKS = ("forward", "warping", "sdf_gt", "synth", "fuse", "theta_refusion", "theta_latency", "record", "train",
+              "ablation")
 RESULTS = Path(__file__).with_name("results.json")
 
 

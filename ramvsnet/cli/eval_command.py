@@ -23,7 +23,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--tau", type=float, default=1.0, help="F-score threshold, scene units (default 1)")
     parser.add_argument("--downsample", type=float, default=0.2, help="DTU voxel downsampling (default 0.2)")
     parser.add_argument("--max-dist", type=float, default=20.0, help="DTU distance cut (default 20)")
-    parser.add_argument("--obs-mask", type=Path, help=".npz with mask (X,Y,Z), origin (3,), resolution")
+    parser.add_argument("--obs-mask", type=Path, help="DTU's ObsMask .mat (ObsMask, BB, Res) or an .npz with "
+                        "mask (X,Y,Z), origin (3,), resolution")
     parser.add_argument("--ground-plane", type=float, nargs=4, metavar=("A", "B", "C", "D"),
                         help="DTU ground plane; GT kept where A·x + B·y + C·z + D > 0")
     parser.add_argument("--alignment", type=Path, help="Tanks and Temples 4×4 alignment text file")
@@ -100,7 +101,12 @@ def run(args: argparse.Namespace) -> int:
     from ramvsnet.data.scene_folder import load_scene_folder
     from ramvsnet.errors import InputError
     from ramvsnet.evaluation.mesh_metrics import mesh_metrics
-    from ramvsnet.evaluation.point_metrics import ObservabilityMask, dtu_metrics, read_crop_volume, tanks_metrics
+    from ramvsnet.evaluation.point_metrics import (
+        dtu_metrics,
+        read_crop_volume,
+        read_observability_mask,
+        tanks_metrics,
+    )
     from ramvsnet.inference.run_folder import RunFolder
     from ramvsnet.io.atomic import atomic_path
     from ramvsnet.pointcloud.fusion import fuse_views
@@ -119,12 +125,7 @@ def run(args: argparse.Namespace) -> int:
     views = load_run_views(run_folder)
     obs = None
     if args.obs_mask is not None:
-        try:
-            with np.load(args.obs_mask) as data:
-                obs = ObservabilityMask(data["mask"].astype(bool), np.asarray(data["origin"], float),
-                                        float(data["resolution"]))
-        except (OSError, KeyError, ValueError) as error:
-            raise InputError(args.obs_mask, "", f"not an observability mask ({error})") from None
+        obs = read_observability_mask(args.obs_mask)
     plane = None if args.ground_plane is None else np.asarray(args.ground_plane, dtype=np.float64)
     alignment = None
     if args.alignment is not None:

@@ -58,6 +58,30 @@ class ObservabilityMask:
         return out
 
 
+def read_observability_mask(path: Path) -> ObservabilityMask:
+    """An observability mask from DTU's ``ObsMask/ObsMask{scan}_10.mat`` (``ObsMask``, ``BB``, ``Res``: voxel
+    (i, j, k) starts at ``BB[0] + Res·(i, j, k)``, as the official MATLAB evaluation indexes it) or from an
+    ``.npz`` with ``mask`` (X, Y, Z), ``origin`` (3,) and ``resolution``.
+
+    Raises:
+        InputError: unreadable file or missing fields.
+    """
+    path = Path(path)
+    try:
+        if path.suffix.lower() == ".mat":
+            from scipy.io import loadmat
+
+            data = loadmat(path)
+            return ObservabilityMask(np.asarray(data["ObsMask"]).astype(bool),
+                                     np.asarray(data["BB"], dtype=np.float64).reshape(2, 3)[0],
+                                     float(np.asarray(data["Res"]).ravel()[0]))
+        with np.load(path) as data:
+            return ObservabilityMask(data["mask"].astype(bool), np.asarray(data["origin"], dtype=np.float64),
+                                     float(data["resolution"]))
+    except (OSError, KeyError, ValueError, NotImplementedError) as error:
+        raise InputError(path, "", f"not an observability mask ({error})") from None
+
+
 @dataclass(frozen=True)
 class DtuMetrics:
     """accuracy, completeness, overall in scene units; points counted on each side after filtering."""
