@@ -7,11 +7,12 @@ Method:
 - Both models are in eval mode under ``torch.inference_mode`` with the default ``inference_precision = "auto"``
   (bf16 autocast on CPUs with native bf16), as ``ramvsnet infer`` runs them.
 - Time: one subprocess builds both models, runs one warm-up forward each, then alternates the two models for
-  ``REPEATS`` (3) timed forwards each; the figure is the median per model. Alternating keeps slow phases of a shared
+  ``REPEATS`` (5) timed forwards each; the figure is the median per model. Alternating keeps slow phases of a shared
   machine from favouring one model, so the ratio is more stable than either time.
 - Peak memory: a fresh subprocess per model (nothing cached from another model). It builds the model and inputs,
   reads VmRSS, resets the kernel's peak-RSS counter (``echo 5 > /proc/self/clear_refs``), runs one forward and
-  reads VmHWM; the figure is VmHWM − VmRSS before the forward, in MiB (2²⁰ bytes): what the forward itself adds,
+  reads VmHWM; the figure is VmHWM − VmRSS before the forward, in MiB (2²⁰ bytes), the median over 3 such
+  processes (single runs scatter by ±30 MiB): what the forward itself adds,
   without the Python/torch runtime, the weights or the inputs. Where clear_refs is not writable it falls back to
   ``ru_maxrss`` minus the RSS before (an upper bound including the start-up).
 
@@ -41,8 +42,11 @@ from pathlib import Path
 import torch
 
 HEIGHT, WIDTH, VIEWS = 512, 640, 5
-REPEATS = 3
-MODELS = ("ramvsnet", "casmvsnet")
+REPEATS = 5
+MEMORY_REPEATS = 3
+#: ``casdist`` is the baseline plus the distance branch and θ-fusion only (variance aggregation): the cost of the
+#: distance branch alone, next to the full RA-MVSNet (which also has the adaptive aggregation).
+MODELS = ("ramvsnet", "casmvsnet", "casdist")
 _SUFFIX = f"{HEIGHT}x{WIDTH}_n{VIEWS}"
 
 
@@ -73,7 +77,9 @@ def build(name: str):
     from ramvsnet.models.config import ModelConfig
 
     torch.manual_seed(0)
-    config = ModelConfig.ramvsnet() if name == "ramvsnet" else ModelConfig.casmvsnet()
+    configs = {"ramvsnet": ModelConfig.ramvsnet(), "casmvsnet": ModelConfig.casmvsnet(),
+               "casdist": ModelConfig.casmvsnet(distance_branch=True, fusion=True)}
+    config = configs[name]
     return CascadeMVSNet(config).eval()
 
 
@@ -127,15 +133,20 @@ def _spawn(*args: str) -> dict[str, float]:
 
 
 def run() -> dict[str, float]:
-    """Both models' forward time (s) and peak memory (MiB) at 512×640, N = 5, and the RA/Cas ratios."""
+    """The models' forward time (s) and peak memory (MiB) at 512×640, N = 5, and the ratios to the baseline."""
     results: dict[str, float] = {}
     results.update(_spawn("time"))
-    for name in MODELS:
-        results.update(_spawn("memory", name))
+    for name in MODELS:  # RSS peaks vary by tens of MB between processes (allocator): median of 3 fresh ones
+        key = f"peak_mb_{name}_{_SUFFIX}"
+        results[key] = statistics.median(_spawn("memory", name)[key] for _ in range(MEMORY_REPEATS))
     results["ratio_time_ra_over_cas"] = (results[f"forward_s_ramvsnet_{_SUFFIX}"]
                                          / results[f"forward_s_casmvsnet_{_SUFFIX}"])
     results["ratio_mem_ra_over_cas"] = (results[f"peak_mb_ramvsnet_{_SUFFIX}"]
                                         / results[f"peak_mb_casmvsnet_{_SUFFIX}"])
+    results["ratio_time_distance_branch_over_cas"] = (results[f"forward_s_casdist_{_SUFFIX}"]
+                                                      / results[f"forward_s_casmvsnet_{_SUFFIX}"])
+    results["ratio_mem_distance_branch_over_cas"] = (results[f"peak_mb_casdist_{_SUFFIX}"]
+                                                     / results[f"peak_mb_casmvsnet_{_SUFFIX}"])
     return results
 
 
