@@ -21,8 +21,13 @@ warping (geometry and sampling), cost accumulation, softmax, tanh, fusion, depth
 ``model.inference_precision = "fp32"`` for full float32. Training (or any pass with autograd) is always float32:
 bf16 Conv3d backward is unreliable on this torch's CPU kernels.
 
+Inference cost volumes (``_chunked_cost``): built a few hypothesis planes at a time (about ``COST_CHUNK_ELEMENTS``
+per warped chunk), sampled with OpenCV's remap (``warp_sampler``), straight into the U-Net's bf16 channels-last-3d
+layout, so the accumulation runs in cache and no full float32 cost volume exists. Training warps whole stages with
+``grid_sample`` so autograd sees one graph.
+
 Loops: over the 3 stages and over views (FPN per view, warp-and-accumulate per source view) — each bounds the peak
-memory to one view's intermediates; no loop touches pixels or hypotheses.
+memory to one view's intermediates; at inference also over plane chunks (see above); no loop touches pixels.
 """
 
 from __future__ import annotations
@@ -137,12 +142,6 @@ class CascadeMVSNet(nn.Module):
         if self.inference_precision == "bf16":
             return True
         return _bf16_supported(device)
-
-    def _sampler(self) -> Sampler:
-        """The warp's sampler: OpenCV's remap for CPU inference (``warp_sampler = "auto"``), grid_sample otherwise."""
-        if self.training or torch.is_grad_enabled():
-            return "torch"
-        return self.warp_sampler
 
     def _fuses(self) -> bool:
         return self.config.fusion and (not self.training or self.config.fusion_in_training)
@@ -265,7 +264,7 @@ class CascadeMVSNet(nn.Module):
     def _regularize_and_predict(self, s: int, cost: Tensor, hypotheses: Tensor, interval: Tensor, theta: float,
                                 use_bf16: bool) -> StageOutput:
         if not torch.is_grad_enabled():
-            # One copy into the conv dtype and oneDNN's preferred channels-last layout; the float32 volume is freed.
+            # The conv dtype and oneDNN's channels-last layout (a no-op for the chunked cost, built that way).
             dtype = torch.bfloat16 if use_bf16 else cost.dtype
             cost = cost.to(dtype=dtype, memory_format=torch.channels_last_3d)
         trunk = self.regularizations[s](cost)
