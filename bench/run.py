@@ -19,6 +19,8 @@ from pathlib import Path
 
 import torch
 
+from ramvsnet.io.atomic import atomic_path
+
 BENCHMARKS = ("forward", "warping", "sdf_gt", "synth", "fuse", "theta_refusion", "theta_latency", "record", "train",
               "ablation")
 RESULTS = Path(__file__).with_name("results.json")
@@ -60,9 +62,8 @@ def main(names: list[str]) -> int:
         results.update({key: float(value) for key, value in figures.items()})
     results["machine"] = machine_description()
     results["torch"] = torch.__version__
-    tmp = RESULTS.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
-    tmp.replace(RESULTS)
+    with atomic_path(RESULTS) as tmp:
+        tmp.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
     print(json.dumps(results, indent=2, sort_keys=True))
     return 1 if failed else 0
 

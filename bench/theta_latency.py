@@ -15,6 +15,7 @@ Browser-side upload to WebGL is not included.
 
 from __future__ import annotations
 
+import json
 import statistics
 import time
 
@@ -89,4 +90,4 @@ def run() -> dict[str, float]:
 
 
 if __name__ == "__main__":
-    print(run())
+    print(json.dumps(run()))

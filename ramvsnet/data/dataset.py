@@ -181,12 +181,6 @@ class MVSDataset(Dataset):
         sources = [s for s, _ in self.scenes[scene_index].pairs[ref]]
         return [ref, *select_sources(sources, self.config.num_views - 1, self.config.source_candidates, rng)]
 
-    def output_size(self, scene: SceneFolder) -> tuple[int, int]:
-        """(H, W) of this scene's items."""
-        if self.config.height is not None and self.config.width is not None:
-            return self.config.height, self.config.width
-        return fit_to_multiple(scene.image_size, self.config.max_size)
-
     def __getitem__(self, index: int) -> MVSSample:
         rng = self._rng(index)
         scene_index, _ = self.items[index]

@@ -13,6 +13,7 @@ within τ of the prediction, F = 2PR / (P + R).
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -78,7 +79,7 @@ def read_observability_mask(path: Path) -> ObservabilityMask:
         with np.load(path) as data:
             return ObservabilityMask(data["mask"].astype(bool), np.asarray(data["origin"], dtype=np.float64),
                                      float(data["resolution"]))
-    except (OSError, KeyError, ValueError, NotImplementedError) as error:
+    except (OSError, KeyError, ValueError, NotImplementedError, EOFError, zipfile.BadZipFile) as error:
         raise InputError(path, "", f"not an observability mask ({error})") from None
 
 

@@ -18,6 +18,7 @@ the scene folder again (evaluation does, for ground truth).
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -136,7 +137,7 @@ def read_volumes(path: Path) -> list[StageVolumes]:
                     hypotheses=data[f"hypo_stage{index}"].astype(np.float32),
                 ))
                 index += 1
-    except (OSError, ValueError, KeyError) as error:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as error:
         raise InputError(path, "", f"cannot read volumes ({error})") from None
     if not stages:
         raise InputError(path, "prob_stage1", "no volumes in this file")

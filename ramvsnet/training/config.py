@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import types
 import typing
-from dataclasses import MISSING, asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any, Literal
 
 from ramvsnet.errors import InputError
@@ -263,11 +263,3 @@ def config_from_json(text: str, source: str = "TrainConfig") -> TrainConfig:
     if not isinstance(data, dict):
         raise InputError(source, "config", "must be a JSON object")
     return _build(TrainConfig, data, source)
-
-
-def field_defaults() -> dict[str, Any]:
-    """Default value of each :class:`TrainConfig` field (for ``--help``)."""
-    out = {}
-    for f in fields(TrainConfig):
-        out[f.name] = f.default if f.default is not MISSING else f.default_factory()  # type: ignore[misc]
-    return out

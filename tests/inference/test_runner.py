@@ -114,3 +114,13 @@ def test_bad_options_exit_2_with_one_line(odd_scene: Path, tiny_weights: dict[st
     err = capsys.readouterr().err
     assert "missing.safetensors" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "run").exists()  # nothing half-written
+
+
+def test_corrupt_volumes_file_is_one_line_error(tmp_path: Path) -> None:
+    from ramvsnet.errors import InputError
+    from ramvsnet.inference.run_folder import read_volumes
+
+    path = tmp_path / "00000000.npz"
+    path.write_bytes(b"PK\x03\x04 truncated")
+    with pytest.raises(InputError, match="cannot read volumes"):
+        read_volumes(path)

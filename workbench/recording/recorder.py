@@ -223,7 +223,7 @@ def record_run(run_dir: str | Path, out: str | Path, config: RecordConfig = Reco
             _log_properties(rec, run, info)
             has_points, has_mesh = _log_world(rec, run)
             for view in view_ids:
-                stages = first if view == view_ids[0] else run.read_volumes(view)
+                stages, first = (first, None) if first is not None else (run.read_volumes(view), None)
                 num_stages = len(stages)
                 view_truth = truth.view(view)
                 has_truth |= view_truth.depth is not None
@@ -235,7 +235,6 @@ def record_run(run_dir: str | Path, out: str | Path, config: RecordConfig = Reco
                     _log_stage(rec, view, stage, stage_maps(stage, info.theta), view_truth, dtype)
                 _log_final(rec, run, view, view_truth)
                 del stages
-            first = None
             rec.flush()
         finally:
             rec.disconnect()

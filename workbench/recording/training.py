@@ -24,6 +24,7 @@ from typing import Any
 
 import rerun as rr
 
+from ramvsnet.io.atomic import default_file_mode
 from workbench.recording import layout
 from workbench.recording.blueprint import training_blueprint
 
@@ -99,6 +100,7 @@ class TrainingRecorder:
                 self._rec.flush()
             finally:
                 self._rec.disconnect()
+            os.chmod(self._tmp, default_file_mode())  # mkstemp made it 0600
             os.replace(self._tmp, self.path)
         return self.path
 

@@ -301,6 +301,7 @@ class RunViewer:
         self._volumes: OrderedDict[int, list[StageTensors]] = OrderedDict()
         self._rays: dict[tuple[int, int], torch.Tensor] = {}
         self._labels: dict[int, np.ndarray] = {}
+        self._stage_counts: dict[int, int] = {}
         median_depth = float(np.median([np.median(v.depth[v.depth > 0]) if (v.depth > 0).any() else 1.0
                                         for v in data.views]))
         self.frustum_scale = 0.08 * median_depth
@@ -330,7 +331,11 @@ class RunViewer:
         return stages
 
     def num_stages(self, view_id: int) -> int:
-        return len(self.stages(view_id))
+        """Stages of the view's volumes; read once and remembered, so callers that only need the count (e.g. the
+        other views' point layer) never reload evicted volumes from disk."""
+        if view_id not in self._stage_counts:
+            self._stage_counts[view_id] = len(self.stages(view_id))
+        return self._stage_counts[view_id]
 
     def stride(self, view_id: int, stage: int) -> int:
         """Pixel stride of 1-based ``stage`` relative to the run's resolution."""
