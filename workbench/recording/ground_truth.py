@@ -40,8 +40,9 @@ def _to_size(array: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """Nearest-neighbour resize of an (H₀, W₀) map to ``size`` = (H, W) (bool maps stay bool)."""
     if array.shape == size:
         return array
-    resized = cv2.resize(array.astype(np.float32), (size[1], size[0]), interpolation=cv2.INTER_NEAREST)
-    return resized.astype(array.dtype)
+    # INTER_NEAREST_EXACT follows the half-pixel convention of the data transforms (plain INTER_NEAREST does not).
+    resized = cv2.resize(array.astype(np.float32), (size[1], size[0]), interpolation=cv2.INTER_NEAREST_EXACT)
+    return resized > 0.5 if array.dtype == bool else resized.astype(array.dtype)
 
 
 def on_stage_grid(full: np.ndarray, stage_shape: tuple[int, int]) -> np.ndarray | None:

@@ -11,12 +11,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from ramvsnet.errors import InputError
 from ramvsnet.inference.run_folder import RunFolder, StageVolumes
 from ramvsnet.io.images import read_image
+from workbench.recording.ground_truth import SceneTruth
 
 __all__ = ["RunData", "ViewData", "load_run_data"]
 
@@ -91,34 +91,6 @@ class RunData:
         return [v.view_id for v in self.views]
 
 
-def _to_grid(array: np.ndarray | None, size: tuple[int, int]) -> np.ndarray | None:
-    """GT maps live at the scene's resolution; the run may be resized (``--max-size``): nearest resampling."""
-    if array is None or array.shape[:2] == size:
-        return array
-    dtype = array.dtype
-    out = cv2.resize(array.astype(np.float32), (size[1], size[0]), interpolation=cv2.INTER_NEAREST_EXACT)
-    return out > 0.5 if dtype.kind == "b" else out.astype(dtype)
-
-
-def _ground_truth(scene: str, view_ids: list[int], size: tuple[int, int]
-                  ) -> tuple[dict[int, tuple[np.ndarray | None, ...]], str]:
-    from ramvsnet.data.scene_folder import load_scene_folder
-
-    try:
-        folder = load_scene_folder(scene)
-    except InputError as error:
-        return {}, f"no ground truth: {error}"
-    out = {}
-    for view_id in view_ids:
-        scene_view = folder.views.get(view_id)
-        if scene_view is None:
-            continue
-        out[view_id] = (_to_grid(scene_view.load_depth(), size), _to_grid(scene_view.load_textureless(), size),
-                        _to_grid(scene_view.load_boundary(), size))
-    note = "" if any(gt[0] is not None for gt in out.values()) else f"no GT depth in {scene}"
-    return out, note
-
-
 def load_run_data(root: str | Path) -> RunData:
     """Read a run folder for the workbench.
 
@@ -134,7 +106,8 @@ def load_run_data(root: str | Path) -> RunData:
     if not first.is_file():
         raise InputError(first, "", f"no cached volumes; the workbench needs them: re-run `ramvsnet infer "
                                     f"{info.scene} --out {run.root} --save-volumes`")
-    gt, note = _ground_truth(info.scene, info.view_ids, tuple(info.size))
+    truth = SceneTruth(info)  # the same GT on the run's grid as the recordings use
+    note = truth.note or ""
     views = []
     for view_id in info.view_ids:
         image_path = run.image_path(view_id)
@@ -142,11 +115,13 @@ def load_run_data(root: str | Path) -> RunData:
             raise InputError(image_path, "", "missing image of the run; re-run `ramvsnet infer`")
         cam = run.read_cam(view_id)
         depth = run.read_depth(view_id)
-        gt_depth, textureless, boundary = gt.get(view_id, (None, None, None))
+        gt = truth.view(view_id)
         views.append(ViewData(view_id=view_id, image=read_image(image_path), depth=depth.astype(np.float32),
                               confidence=np.nan_to_num(run.read_confidence(view_id)).astype(np.float32),
                               intrinsic=np.array(cam.intrinsic), extrinsic=np.array(cam.extrinsic),
-                              gt_depth=gt_depth, textureless=textureless, boundary=boundary))
+                              gt_depth=gt.depth, textureless=gt.textureless, boundary=gt.boundary))
+    if not note and not any(v.gt_depth is not None for v in views):
+        note = f"no GT depth in {info.scene}"
     if note:
         warnings.warn(note, stacklevel=2)
     return RunData(name=f"{info.model} ({run.root.name})", model=info.model, theta=float(info.theta), views=views,
