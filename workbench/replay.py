@@ -9,13 +9,13 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 from ramvsnet.errors import InputError
+from workbench.network import check_port_free, url_host
 from workbench.recording.reader import check_recording
 
 __all__ = ["DEFAULT_GRPC_PORT", "DEFAULT_PORT", "ReplayConfig", "rerun_binary", "serve_recording", "viewer_command"]
@@ -46,20 +46,6 @@ def rerun_binary() -> Path:
     return binary
 
 
-def _check_port(host: str, port: int, option: str) -> None:
-    if not 0 < port < 65536:
-        raise InputError(option, "", f"{port} is not a port number (1–65535)")
-    try:
-        family = socket.AF_INET6 if ":" in host else socket.AF_INET
-        with socket.socket(family, socket.SOCK_STREAM) as probe:
-            probe.bind((host, port))
-    except socket.gaierror:
-        raise InputError("--host", "", f"{host!r} is not an address of this machine") from None
-    except OSError as error:
-        raise InputError(option, "", f"{host}:{port} is not available ({error.strerror}); pick another with "
-                                     f"{option}") from None
-
-
 def viewer_command(path: Path, config: ReplayConfig) -> list[str]:
     """The command line of the viewer process."""
     return [str(rerun_binary()), str(path), "--serve-web", "--bind", config.host, "--port", str(config.grpc_port),
@@ -67,7 +53,7 @@ def viewer_command(path: Path, config: ReplayConfig) -> list[str]:
 
 
 def viewer_url(config: ReplayConfig) -> str:
-    host = f"[{config.host}]" if ":" in config.host else config.host
+    host = url_host(config.host)
     return f"http://{host}:{config.port}/?url=rerun%2Bhttp%3A%2F%2F{host}%3A{config.grpc_port}%2Fproxy"
 
 
@@ -90,8 +76,8 @@ def serve_recording(path: str | Path, config: ReplayConfig = ReplayConfig()) -> 
     check_recording(path)
     if config.port == config.grpc_port:
         raise InputError("--grpc-port", "", f"must differ from --port ({config.port})")
-    _check_port(config.host, config.port, "--port")
-    _check_port(config.host, config.grpc_port, "--grpc-port")
+    check_port_free(config.host, config.port, "--port")
+    check_port_free(config.host, config.grpc_port, "--grpc-port")
     child = subprocess.Popen(viewer_command(path, config), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                              env={**os.environ, "RUST_LOG": os.environ.get("RUST_LOG", "warn")})
     previous = signal.signal(signal.SIGTERM, _interrupt)

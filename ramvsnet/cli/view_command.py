@@ -59,8 +59,6 @@ def run(args: argparse.Namespace) -> int:
     from workbench.viewer.run_data import load_run_data
     from workbench.viewer.state import RunViewer
 
-    if not 0 <= args.port <= 65535:
-        raise InputError("--port", str(args.port), "must be in 0..65535")
     paths = [_resolve_run(p) for p in [args.run] + ([args.compare] if args.compare is not None else [])]
     viewers = [RunViewer(load_run_data(path)) for path in paths]
     app = WorkbenchApp(viewers, host=args.host, port=args.port)

@@ -12,7 +12,6 @@ viser runs callbacks of several clients concurrently.
 
 from __future__ import annotations
 
-import socket
 import threading
 import time
 from dataclasses import dataclass, field
@@ -21,11 +20,12 @@ from pathlib import Path
 import numpy as np
 
 from ramvsnet.errors import InputError
+from workbench.network import check_port_free, url_host
 from workbench.viewer.picking import pixel_from_click
 from workbench.viewer.plots import curves_figure, slice_figure
 from workbench.viewer.state import ColorMode, RunViewer, ViewCloud, image_of
 
-__all__ = ["Settings", "WorkbenchApp", "check_port_free"]
+__all__ = ["Settings", "WorkbenchApp", "check_port_free"]  # check_port_free: re-exported
 
 _MAX_FRUSTUM_IMAGE_PX = 320
 _DOWNSAMPLE_KEY = np.uint64(2654435761)
@@ -51,18 +51,6 @@ class Settings:
     slice_index: int = 0
     pixel: tuple[float, float] = (0.0, 0.0)
     point_count: int = field(default=0)
-
-
-def check_port_free(host: str, port: int) -> None:
-    """Raise InputError when ``host:port`` cannot be bound (viser would silently move to the next port)."""
-    if port == 0:
-        return
-    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM) as probe:
-        try:
-            probe.bind((host, port))
-        except OSError as error:
-            raise InputError("--port", str(port), f"cannot listen on {host}:{port} ({error.strerror or error}); "
-                                                  "pick another port with --port") from None
 
 
 def _downsample(cloud: ViewCloud, view_id: int, fraction: float) -> ViewCloud:
@@ -135,7 +123,7 @@ class WorkbenchApp:
 
     @property
     def url(self) -> str:
-        return f"http://{self.host}:{self.port}"
+        return f"http://{url_host(self.host)}:{self.port}"
 
     @property
     def viewer(self) -> RunViewer:
