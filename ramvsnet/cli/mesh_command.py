@@ -42,10 +42,10 @@ def run(args: argparse.Namespace) -> int:
     views = load_run_views(run_folder)
     stages = []
     for view in info.view_ids:
-        last = run_folder.read_volumes(view)[-1]
+        last = run_folder.read_volumes(view, last_only=True)[0]
         if last.sdf is None:
-            raise InputError(run_folder.volumes_path(view), f"sdf_stage{len(run_folder.read_volumes(view))}",
-                             "no distance volume (a casmvsnet run?); mesh needs a ramvsnet run")
+            raise InputError(run_folder.volumes_path(view), "sdf", "no distance volume (a casmvsnet run?); mesh "
+                                                                  "needs a ramvsnet run")
         if last.sdf.shape[1:] != views.depths.shape[1:] or last.sdf.shape[0] < 2:
             raise InputError(run_folder.volumes_path(view), "sdf", f"shape {last.sdf.shape} does not match the "
                                                                    f"depth maps {views.depths.shape[1:]}")

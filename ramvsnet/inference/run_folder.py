@@ -123,20 +123,22 @@ def write_volumes(path: Path, stages: list[StageVolumes], dtype: np.dtype = np.f
             np.savez(handle, **arrays)
 
 
-def read_volumes(path: Path) -> list[StageVolumes]:
-    """Reads what :func:`write_volumes` wrote, as float32 arrays."""
+def read_volumes(path: Path, last_only: bool = False) -> list[StageVolumes]:
+    """Reads what :func:`write_volumes` wrote, as float32 arrays; with ``last_only`` just the final stage (a
+    one-element list; the npz members of the other stages are never decompressed)."""
     try:
         with np.load(path) as data:
+            count = 0
+            while f"prob_stage{count + 1}" in data:
+                count += 1
             stages = []
-            index = 1
-            while f"prob_stage{index}" in data:
+            for index in range(count if last_only else 1, count + 1):
                 sdf_key = f"sdf_stage{index}"
                 stages.append(StageVolumes(
                     prob=data[f"prob_stage{index}"].astype(np.float32),
                     sdf=data[sdf_key].astype(np.float32) if sdf_key in data else None,
                     hypotheses=data[f"hypo_stage{index}"].astype(np.float32),
                 ))
-                index += 1
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as error:
         raise InputError(path, "", f"cannot read volumes ({error})") from None
     if not stages:
@@ -213,8 +215,9 @@ class RunFolder:
     def read_cam(self, view: int) -> CamFile:
         return read_cam_file(self.cam_path(view))
 
-    def read_volumes(self, view: int) -> list[StageVolumes]:
+    def read_volumes(self, view: int, last_only: bool = False) -> list[StageVolumes]:
+        """All stages of the view's cached volumes (or only the last, see :func:`read_volumes`)."""
         path = self.volumes_path(view)
         if not path.is_file():
             raise InputError(path, "", "no cached volumes; re-run `ramvsnet infer --save-volumes`")
-        return read_volumes(path)
+        return read_volumes(path, last_only=last_only)

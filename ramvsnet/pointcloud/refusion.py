@@ -7,14 +7,12 @@ over the planes and (H, W) accumulators, so 8 planes at 512×640 take a few mill
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import torch
 from torch import Tensor
 
 from ramvsnet.errors import InputError
-from ramvsnet.inference.run_folder import RunFolder, StageVolumes
+from ramvsnet.inference.run_folder import RunFolder
 
 __all__ = ["refuse_depth", "refuse_view"]
 
@@ -54,14 +52,6 @@ def refuse_depth(prob: Tensor, distance: Tensor, hypotheses: Tensor, theta: floa
     return torch.where(use_kept, kept_num / torch.where(use_kept, kept_den, 1.0), all_num / all_den)
 
 
-def _last_stage(path: Path, stages: list[StageVolumes]) -> StageVolumes:
-    last = stages[-1]
-    if last.sdf is None:
-        raise InputError(path, f"sdf_stage{len(stages)}", "no distance volume (a casmvsnet run?); θ re-fusion "
-                                                          "needs a ramvsnet run")
-    return last
-
-
 def refuse_view(run: RunFolder, view: int, theta: float) -> np.ndarray:
     """(H, W) float32 depth of ``view`` re-fused with ``theta`` from ``RUN/volumes/<view>.npz``.
 
@@ -69,10 +59,9 @@ def refuse_view(run: RunFolder, view: int, theta: float) -> np.ndarray:
         InputError: when the volumes are missing (re-run ``ramvsnet infer --save-volumes``) or have no distance.
     """
     path = run.volumes_path(view)
-    if not path.is_file():
-        raise InputError(path, "", f"no cached volumes for θ re-fusion (--theta {theta:g}); re-run "
-                                   "`ramvsnet infer --save-volumes`")
-    last = _last_stage(path, run.read_volumes(view))
+    last = run.read_volumes(view, last_only=True)[0]
+    if last.sdf is None:
+        raise InputError(path, "sdf", "no distance volume (a casmvsnet run?); θ re-fusion needs a ramvsnet run")
     depth = refuse_depth(torch.from_numpy(last.prob), torch.from_numpy(last.sdf), torch.from_numpy(last.hypotheses),
                          theta)
     return depth.numpy().astype(np.float32)
