@@ -58,11 +58,12 @@ def load_run_views(run: RunFolder, depth_of: Callable[[int], np.ndarray] | None 
     depths, confs, ks, es, images = [], [], [], [], []
     for view in info.view_ids:
         depth = run.read_depth(view) if depth_of is None else depth_of(view)
+        source = run.depth_path(view) if depth_of is None else run.volumes_path(view)  # where the depth came from
         if depth.shape != size:
-            raise InputError(run.depth_path(view), "size", f"is {depth.shape[0]}×{depth.shape[1]}, run.json says "
-                                                           f"{size[0]}×{size[1]}")
+            raise InputError(source, "size", f"is {depth.shape[0]}×{depth.shape[1]}, run.json says "
+                                             f"{size[0]}×{size[1]}")
         if not np.isfinite(depth).all():
-            raise InputError(run.depth_path(view), "depth", f"{int((~np.isfinite(depth)).sum())} non-finite values")
+            raise InputError(source, "depth", f"{int((~np.isfinite(depth)).sum())} non-finite values")
         conf = run.read_confidence(view)
         if conf.shape != size:
             raise InputError(run.confidence_path(view), "size", f"is {conf.shape[0]}×{conf.shape[1]}, expected "
