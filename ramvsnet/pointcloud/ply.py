@@ -22,17 +22,24 @@ def write_points(path: str | Path, points: np.ndarray, colors: np.ndarray | None
         cloud.export(tmp, file_type="ply")
 
 
-def read_points(path: str | Path) -> np.ndarray:
-    """(N, 3) float64 vertices of a PLY file (a point cloud, or a mesh's vertices)."""
+def load_ply(path: str | Path):
+    """The trimesh geometry (PointCloud or Trimesh) of a PLY file, unprocessed; InputError when missing or
+    unreadable."""
     import trimesh
 
     path = Path(path)
     if not path.is_file():
-        raise InputError(path, "", "missing point cloud")
+        raise InputError(path, "", "missing PLY file")
     try:
-        geometry = trimesh.load(path, process=False)
+        return trimesh.load(path, process=False)
     except Exception as error:  # trimesh raises many types for malformed files
         raise InputError(path, "", f"cannot read PLY ({error})") from None
+
+
+def read_points(path: str | Path) -> np.ndarray:
+    """(N, 3) float64 vertices of a PLY file (a point cloud, or a mesh's vertices)."""
+    path = Path(path)
+    geometry = load_ply(path)
     vertices = np.asarray(getattr(geometry, "vertices", np.zeros((0, 3))), dtype=np.float64)
     if vertices.ndim != 2 or vertices.shape[1] != 3:
         raise InputError(path, "vertex", "no 3D vertices")

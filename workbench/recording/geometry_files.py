@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ramvsnet.errors import InputError
+from ramvsnet.pointcloud.ply import load_ply
 
 __all__ = ["MeshData", "PointData", "read_mesh_file", "read_points_file"]
 
@@ -31,15 +32,6 @@ class MeshData:
     normals: np.ndarray
 
 
-def _load(path: Path):
-    import trimesh
-
-    try:
-        return trimesh.load(path, process=False)
-    except Exception as error:  # trimesh raises many types for malformed files
-        raise InputError(path, "", f"cannot read PLY ({error})") from None
-
-
 def _rgb(colors: object, count: int) -> np.ndarray | None:
     array = None if colors is None else np.asarray(colors)
     if array is None or array.ndim != 2 or array.shape[0] != count or array.shape[1] < 3:
@@ -49,7 +41,7 @@ def _rgb(colors: object, count: int) -> np.ndarray | None:
 
 def read_points_file(path: Path) -> PointData:
     """The vertices (and colours) of a PLY point cloud; a mesh's vertices are accepted too."""
-    geometry = _load(path)
+    geometry = load_ply(path)
     positions = np.asarray(getattr(geometry, "vertices", np.zeros((0, 3))), dtype=np.float32)
     if positions.ndim != 2 or positions.shape[1] != 3:
         raise InputError(path, "vertex", "no 3D vertices")
@@ -61,7 +53,7 @@ def read_points_file(path: Path) -> PointData:
 
 def read_mesh_file(path: Path) -> MeshData:
     """Vertices, triangles, vertex colours and normals of a PLY triangle mesh."""
-    geometry = _load(path)
+    geometry = load_ply(path)
     faces = np.asarray(getattr(geometry, "faces", np.zeros((0, 3))))
     if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
         raise InputError(path, "face", "no triangles (is this a point cloud?)")

@@ -15,11 +15,11 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from ramvsnet.errors import InputError
+from ramvsnet.pointcloud.ply import load_ply
 from workbench.network import check_port_free, url_host
 from workbench.viewer.picking import pixel_from_click
 from workbench.viewer.plots import curves_figure, slice_figure
@@ -452,9 +452,9 @@ class WorkbenchApp:
             self._ply_handle.remove()
             self._ply_handle = None
         if s.show_mesh and data.mesh_path is not None:
-            self._mesh_handle = self.server.scene.add_mesh_trimesh("/mesh", _load_trimesh(data.mesh_path))
+            self._mesh_handle = self.server.scene.add_mesh_trimesh("/mesh", load_ply(data.mesh_path))
         if s.show_ply and data.points_path is not None:
-            cloud = _load_trimesh(data.points_path)
+            cloud = load_ply(data.points_path)
             colors = getattr(cloud, "colors", None)
             colors = np.asarray(colors)[:, :3] if colors is not None and len(colors) else (200, 200, 200)
             points = np.asarray(cloud.vertices, dtype=np.float32)
@@ -496,13 +496,3 @@ def slice_figure_placeholder():
     import plotly.graph_objects as go
 
     return go.Figure()
-
-
-def _load_trimesh(path: Path):
-    import trimesh
-
-    try:
-        return trimesh.load(path, process=False)
-    except Exception as error:  # trimesh raises many types for malformed files
-        raise InputError(path, "", f"cannot read PLY ({error})") from None
-
