@@ -22,6 +22,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--weights", type=Path, help="a .safetensors file written by `ramvsnet train`")
     parser.add_argument("--views", type=int, default=5, help="views per reference view, itself included (default 5)")
     parser.add_argument("--theta", type=float, help="fusion threshold on |S| in (0, 1] (default: the model's, 0.1)")
+    parser.add_argument("--fusion-stages", choices=("all", "last"), help="θ-fuse every stage or only the last "
+                        "(default: the model's)")
     parser.add_argument("--max-size", type=int, help="resize so the longer image side is at most this many pixels")
     parser.add_argument("--save-volumes", action="store_true", help="write volumes/<id>.npz (float16) for the "
                         "workbench, re-fusion with another θ and SDF meshing")
@@ -42,8 +44,8 @@ def run(args: argparse.Namespace) -> int:
     from ramvsnet.io.atomic import atomic_directory
     from ramvsnet.models.weights import load_model
 
-    config = InferenceConfig(num_views=args.views, theta=args.theta, max_size=args.max_size,
-                             save_volumes=args.save_volumes, precision=args.precision,
+    config = InferenceConfig(num_views=args.views, theta=args.theta, fusion_stages=args.fusion_stages,
+                             max_size=args.max_size, save_volumes=args.save_volumes, precision=args.precision,
                              views=tuple(args.only) if args.only else None, progress=not args.quiet)
     if args.out.exists() and not args.overwrite:
         raise InputError(args.out, "", "already exists; pass --overwrite to replace it")

@@ -48,6 +48,10 @@ class DatasetConfig:
         mode: "train" (random sources and crops; GT depth required) or "test" (deterministic).
         source_candidates: in "train" mode draw the N − 1 sources at random from the best k of pair.txt (kept
             in pair.txt order); None = always the best N − 1 (as CasMVSNet trains). Ignored in "test" mode.
+        max_zoom: scale augmentation in "train" mode (≥ 1): the covering size is enlarged by a zoom drawn
+            log-uniformly from [1, max_zoom] (capped where the view would be enlarged past its native size)
+            before the random crop, so the network also sees objects larger in pixels and wider disparities,
+            as at higher inference resolutions. 1 = off (the crop always covers as much of the view as fits).
         seed: base seed of the per-item generators.
     """
 
@@ -57,6 +61,7 @@ class DatasetConfig:
     max_size: int | None = None
     mode: Literal["train", "test"] = "test"
     source_candidates: int | None = None
+    max_zoom: float = 1.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -72,6 +77,8 @@ class DatasetConfig:
             raise InputError("--max-size", "", f"must be at least {SIZE_MULTIPLE}, got {self.max_size}")
         if self.mode not in ("train", "test"):
             raise InputError("mode", "", f"must be 'train' or 'test', got {self.mode!r}")
+        if not self.max_zoom >= 1.0:
+            raise InputError("max_zoom", "", f"must be at least 1, got {self.max_zoom}")
         if self.source_candidates is not None and self.source_candidates < self.num_views - 1:
             raise InputError("source_candidates", "", f"must be ≥ num_views − 1 = {self.num_views - 1}, "
                                                       f"got {self.source_candidates}")
@@ -226,10 +233,19 @@ class MVSDataset(Dataset):
         target = (config.height, config.width)
         cover = resize_cover(size, target)
         if rng is not None:
+            if config.max_zoom > 1.0:
+                cover = _zoomed(cover, size, float(np.exp(rng.uniform(0.0, np.log(config.max_zoom)))))
             top, left = random_crop_origin(rng, cover, target)
         else:
             top, left = center_crop_origin(cover, target)
         return [crop_view(resize_view(a, *cover), top, left, *target) for a in arrays]
+
+
+def _zoomed(cover: tuple[int, int], native: tuple[int, int], zoom: float) -> tuple[int, int]:
+    """``cover`` (H, W) enlarged uniformly by ``zoom``, but never past the larger of ``native`` and ``cover``."""
+    limit = max(1.0, min(native[0] / cover[0], native[1] / cover[1]))
+    zoom = min(zoom, limit)
+    return max(cover[0], round(cover[0] * zoom)), max(cover[1], round(cover[1] * zoom))
 
 
 def _stack_optional(values: list[Tensor | None], fill: float | bool) -> Tensor | None:

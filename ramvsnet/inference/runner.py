@@ -12,7 +12,7 @@ from __future__ import annotations
 import hashlib
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +43,7 @@ class InferenceConfig:
     Attributes:
         num_views: views per forward pass, the reference included (N ≥ 2); fewer when pair.txt lists fewer sources.
         theta: fusion threshold, or None for the model's own (``ModelConfig.theta``).
+        fusion_stages: "all" or "last" (``ModelConfig.fusion_stages``), or None for the model's own.
         max_size: longest image side in pixels after resizing, or None to keep the scene's size.
         save_volumes: also write volumes/<id>.npz (float16 probabilities and distances).
         precision: "auto" (bf16 on CPUs with native bf16), "bf16" or "fp32".
@@ -52,6 +53,7 @@ class InferenceConfig:
 
     num_views: int = 5
     theta: float | None = None
+    fusion_stages: str | None = None
     max_size: int | None = None
     save_volumes: bool = False
     precision: str = "auto"
@@ -63,6 +65,8 @@ class InferenceConfig:
             raise InputError("--views", "", f"needs at least 2 views (a reference and a source), got {self.num_views}")
         if self.theta is not None and not 0.0 < self.theta <= 1.0:
             raise InputError("--theta", "", f"must lie in (0, 1], got {self.theta}")
+        if self.fusion_stages not in (None, "all", "last"):
+            raise InputError("--fusion-stages", "", f"must be all or last, got {self.fusion_stages!r}")
         if self.max_size is not None and self.max_size < SIZE_MULTIPLE:
             raise InputError("--max-size", "", f"must be at least {SIZE_MULTIPLE} pixels, got {self.max_size}")
         if self.precision not in ("auto", "bf16", "fp32"):
@@ -147,6 +151,8 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
     """
     model.eval()
     model.inference_precision = config.precision  # type: ignore[assignment]
+    if config.fusion_stages is not None:
+        model.config = replace(model.config, fusion_stages=config.fusion_stages)
     device = next(model.parameters()).device
     size = _target_size(scene.image_size, config.max_size)
     padded = tuple(math.ceil(s / SIZE_MULTIPLE) * SIZE_MULTIPLE for s in size)

@@ -8,8 +8,9 @@ Per stage s (strides 4, 2, 1; ``config.num_hypotheses[s]`` planes):
 3. plane-sweep warp of each source view and aggregation into a cost volume (variance or adaptive);
 4. the 3D U-Net trunk, the probability head and (with the distance branch) the distance head;
 5. depth: θ-fusion of P and S when ``config.fusion`` and the model is in eval mode (or ``fusion_in_training``), at
-   every stage, so the next stage is centred on the fused depth; otherwise the plain expectation. The plain
-   expectation is always returned as ``depth_expectation``;
+   every stage (``fusion_stages="all"``, so the next stage is centred on the fused depth) or at the last stage
+   only (``"last"``); otherwise the plain expectation. The plain expectation is always returned as
+   ``depth_expectation``;
 6. photometric confidence around the expected plane index of the weights the depth used.
 
 Images are normalised inside the model with the ImageNet mean and standard deviation (inputs are RGB in [0, 1]),
@@ -143,8 +144,11 @@ class CascadeMVSNet(nn.Module):
             return True
         return _bf16_supported(device)
 
-    def _fuses(self) -> bool:
-        return self.config.fusion and (not self.training or self.config.fusion_in_training)
+    def _fuses(self, stage_index: int) -> bool:
+        """Whether stage ``stage_index`` (0-based) θ-fuses its depth in the current mode."""
+        if not self.config.fusion or (self.training and not self.config.fusion_in_training):
+            return False
+        return self.config.fusion_stages == "all" or stage_index == len(self.config.num_hypotheses) - 1
 
     # ------------------------------------------------------------------ forward
     def forward(self, images: Tensor, intrinsics: Tensor, extrinsics: Tensor, depth_min: Tensor,
@@ -276,7 +280,7 @@ class CascadeMVSNet(nn.Module):
             hyp = hypotheses.to(torch.float32)
             plain_weights = prob / prob.sum(dim=1, keepdim=True)
             depth_expectation = weighted_depth(plain_weights, hyp)
-            if self._fuses() and distance is not None:
+            if self._fuses(s) and distance is not None:
                 weights = fusion_weights(prob, distance, theta)
                 depth = weighted_depth(weights, hyp)
             else:

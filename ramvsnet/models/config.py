@@ -27,9 +27,12 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any, Literal
 
 from ramvsnet.errors import InputError
+from ramvsnet.io.json_object import parse_json_object
 
 Aggregation = Literal["variance", "adaptive"]
 _AGGREGATIONS = ("variance", "adaptive")
+FusionStages = Literal["all", "last"]
+_FUSION_STAGES = ("all", "last")
 
 
 @dataclass(frozen=True)
@@ -45,6 +48,9 @@ class ModelConfig:
         distance_branch: predict the signed-distance volume S (tanh) next to the probability volume.
         fusion: compute the final depth of every stage by θ-fusion of P and S (needs ``distance_branch``).
         theta: fusion threshold on |S|, in (0, 1]; 1 keeps every plane (paper: 0.1).
+        fusion_stages: where θ-fusion replaces the expectation: ``"all"`` stages (each later stage is centred on
+            the fused depth) or only the ``"last"`` (earlier stages use the plain expectation, so θ changes only
+            the final depth; the paper's Algorithm 1 speaks of "the final depth" and leaves this open).
         rfp: use the Recursive Feature Pyramid (DetectoRS) feature extractor instead of the plain FPN.
         aggregation: ``"variance"`` (CasMVSNet) or ``"adaptive"`` (the paper's eq. 3, learned pixel-wise weights).
         unet_base_channels: channels of the first level of the 3D U-Net (CasMVSNet: 8, then 16, 32, 64).
@@ -57,6 +63,7 @@ class ModelConfig:
     distance_branch: bool = True
     fusion: bool = True
     theta: float = 0.1
+    fusion_stages: FusionStages = "all"
     rfp: bool = False
     aggregation: Aggregation = "adaptive"
     unet_base_channels: int = 8
@@ -86,6 +93,8 @@ class ModelConfig:
         object.__setattr__(self, "theta", float(self.theta))
         if self.aggregation not in _AGGREGATIONS:
             raise InputError(src, "aggregation", f"must be one of {_AGGREGATIONS}, got {self.aggregation!r}")
+        if self.fusion_stages not in _FUSION_STAGES:
+            raise InputError(src, "fusion_stages", f"must be one of {_FUSION_STAGES}, got {self.fusion_stages!r}")
         if not isinstance(self.unet_base_channels, int) or self.unet_base_channels < 1:
             raise InputError(src, "unet_base_channels", f"must be a positive integer, got {self.unet_base_channels}")
         if self.fusion and not self.distance_branch:
@@ -113,12 +122,7 @@ class ModelConfig:
     @classmethod
     def from_json(cls, text: str, source: str = "ModelConfig") -> ModelConfig:
         """Rebuilds a config from :meth:`to_json` output; unknown or malformed fields raise InputError(source)."""
-        try:
-            data = json.loads(text)
-        except (json.JSONDecodeError, TypeError) as exc:
-            raise InputError(source, "config", f"is not valid JSON ({exc})") from None
-        if not isinstance(data, dict):
-            raise InputError(source, "config", "must be a JSON object")
+        data = parse_json_object(text, source)
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:

@@ -19,6 +19,7 @@ from safetensors.torch import save_file
 
 from ramvsnet.errors import InputError
 from ramvsnet.io.atomic import atomic_path
+from ramvsnet.io.json_object import parse_json_object
 from ramvsnet.models.cascade import CascadeMVSNet
 from ramvsnet.models.config import ModelConfig
 
@@ -80,13 +81,7 @@ def read_config(path: str | Path) -> ModelConfig:
 def read_card(path: str | Path) -> dict[str, Any]:
     """The model card stored in a weights file (tensors are not read)."""
     metadata, _ = _read(Path(path), with_tensors=False)
-    try:
-        card = json.loads(metadata.get("card", "{}"))
-    except json.JSONDecodeError as exc:
-        raise InputError(str(path), "card", f"is not valid JSON ({exc})") from None
-    if not isinstance(card, dict):
-        raise InputError(str(path), "card", "must be a JSON object")
-    return card
+    return parse_json_object(metadata.get("card", "{}"), str(path), "card")
 
 
 def load_model(path: str | Path, device: torch.device | str = "cpu") -> CascadeMVSNet:

@@ -21,6 +21,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any, Literal
 
 from ramvsnet.errors import InputError
+from ramvsnet.io.json_object import parse_json_object
 from ramvsnet.models.config import ModelConfig
 from ramvsnet.supervision.losses import LossConfig
 
@@ -46,6 +47,9 @@ class TrainConfig:
         distance_start_epoch: first epoch (0-based) with the distance term in the loss.
         num_views: N, views per sample (reference + N−1 sources).
         crop_height, crop_width: training crop, pixels (multiples of 32).
+        max_zoom: scale augmentation: each item's views are enlarged by a random zoom in [1, max_zoom]
+            (log-uniform, never past the native size) before the random crop (1 = off; see
+            :class:`ramvsnet.data.dataset.DatasetConfig`).
         batch_size: samples per process per micro-batch.
         grad_accumulation: micro-batches per optimiser step (the global batch is
             ``batch_size × grad_accumulation × world size``).
@@ -71,6 +75,7 @@ class TrainConfig:
     num_views: int = 5
     crop_height: int = 512
     crop_width: int = 640
+    max_zoom: float = 1.0
     batch_size: int = 2
     grad_accumulation: int = 1
     max_grad_norm: float = 0.0
@@ -116,11 +121,13 @@ class TrainConfig:
         if len(self.adam_betas) != 2 or any(not 0 <= float(b) < 1 for b in self.adam_betas):
             raise InputError(src, "adam_betas", f"needs two numbers in [0, 1), got {self.adam_betas}")
         object.__setattr__(self, "adam_betas", tuple(float(b) for b in self.adam_betas))
-        for name in ("lr", "lr_gamma", "warmup_start_factor", "weight_decay", "max_grad_norm"):
+        for name in ("lr", "lr_gamma", "warmup_start_factor", "weight_decay", "max_grad_norm", "max_zoom"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise InputError(src, name, f"must be a number, got {value!r}")
             object.__setattr__(self, name, float(value))
+        if self.max_zoom < 1:
+            raise InputError(src, "max_zoom", f"must be at least 1 (1 = no zoom), got {self.max_zoom}")
         if self.weight_decay < 0 or self.max_grad_norm < 0:
             raise InputError(src, "weight_decay" if self.weight_decay < 0 else "max_grad_norm", "must be ≥ 0")
         if self.amp not in _AMP_MODES:
@@ -256,10 +263,4 @@ def config_to_json(config: TrainConfig) -> str:
 
 def config_from_json(text: str, source: str = "TrainConfig") -> TrainConfig:
     """Rebuilds a config from :func:`config_to_json` output; unknown or malformed fields raise InputError."""
-    try:
-        data = json.loads(text)
-    except (json.JSONDecodeError, TypeError) as exc:
-        raise InputError(source, "config", f"is not valid JSON ({exc})") from None
-    if not isinstance(data, dict):
-        raise InputError(source, "config", "must be a JSON object")
-    return _build(TrainConfig, data, source)
+    return _build(TrainConfig, parse_json_object(text, source), source)

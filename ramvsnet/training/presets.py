@@ -8,9 +8,10 @@ A preset is a :class:`TrainConfig` plus overrides of the model architecture (app
                epoch 10, N = 5, 512×640 crops, batch 2, the paper's 64/32/8 planes.
 ``blendedmvs`` fine-tuning on BlendedMVS: 10 epochs, lr 2e-4 halved at 6 and 8, N = 10, 576×768, batch 1;
                the distance term on from the start (the model arrives trained).
-``synthetic-cpu`` the CPU schedule for ``ramvsnet synth`` scenes: 128×160 crops, N = 3, 32/16/8 planes, batch 1,
-               6 epochs, lr 1e-3 halved at 4 and 5, distance term from epoch 2; about an hour on a 2-core CPU for
-               ~64 training views (roughly 6 s per step there; use ``--set epochs=...`` for more data).
+``synthetic-cpu`` the CPU schedule for ``ramvsnet synth`` scenes: 128×160 crops with scale augmentation (zoom
+               up to 2×, so render the scenes at 256×320), N = 3, 32/16/8 planes, batch 1, 3 epochs, lr 1e-3
+               halved at epoch 2, distance term from epoch 1. The shipped weights: 24 scenes × 20 views (480
+               items, 1440 steps), about an hour per model on one core of this 2-core CPU.
 ``tiny``       tests: 64×64 crops, N = 2, 8/4/4 planes, narrow features; a step takes a fraction of a second.
 ============== ====================================================================================================
 """
@@ -66,11 +67,12 @@ PRESETS: dict[str, Preset] = {
     ),
     "synthetic-cpu": Preset(
         "synthetic-cpu",
-        TrainConfig(epochs=6, lr=1e-3, lr_milestones=(4, 5), lr_gamma=0.5, warmup_steps=50,
-                    distance_start_epoch=2, num_views=3, crop_height=128, crop_width=160, batch_size=1,
-                    checkpoint_every=50, amp="off"),
+        TrainConfig(epochs=3, lr=1e-3, lr_milestones=(2,), lr_gamma=0.5, warmup_steps=50,
+                    distance_start_epoch=1, num_views=3, crop_height=128, crop_width=160, max_zoom=2.0,
+                    batch_size=1, checkpoint_every=50, amp="off"),
         {"num_hypotheses": (32, 16, 8)},
-        "about an hour on a 2-core CPU on synthetic scenes (128x160, N=3, 32/16/8 planes, 6 epochs)",
+        "about an hour on a 2-core CPU on synthetic scenes (128x160 crops, zoom up to 2x, N=3, 32/16/8 planes, "
+        "3 epochs)",
     ),
     "tiny": Preset(
         "tiny",

@@ -56,6 +56,7 @@ def test_shapes_for_any_view_count(scene6, num_views: int) -> None:
     DatasetConfig(num_views=3, height=32, width=64, mode="test"),      # centre crop, non-square
     DatasetConfig(num_views=3, height=32, width=32, mode="train"),     # random crop
     DatasetConfig(num_views=3, height=64, width=96, mode="train"),     # enlarge then crop
+    DatasetConfig(num_views=3, height=32, width=32, mode="train", max_zoom=2.0),  # zoom, then crop
 ])
 def test_geometry_stays_photo_consistent(scene6, config: DatasetConfig) -> None:
     """Warping the source with GT depth and the sample's cameras reproduces the reference image."""
@@ -68,6 +69,26 @@ def test_geometry_stays_photo_consistent(scene6, config: DatasetConfig) -> None:
         near = min(_reprojection_error(sample, source, depth_scale=s) for s in (0.97, 1.03))
         wrong = _reprojection_error(sample, source, depth_scale=0.8)
         assert good < 0.01 and good < near and wrong > 2.5 * good, (good, near, wrong)
+
+
+def test_zoom_augmentation_scales_views_up_to_native(scene6) -> None:
+    """max_zoom draws a per-item scale in [cover, native]: 48×72 views cover 32×32 at 32×48 (f × 2/3)."""
+    plain = MVSDataset([scene6], DatasetConfig(num_views=3, height=32, width=32, mode="train", seed=1))
+    zoomed = MVSDataset([scene6], DatasetConfig(num_views=3, height=32, width=32, mode="train", seed=1,
+                                                max_zoom=4.0))
+    native_focal = float(scene6.views[0].cam.intrinsic[0, 0])
+    ratios = []
+    for epoch in range(8):
+        zoomed.set_epoch(epoch)
+        plain.set_epoch(epoch)
+        sample = zoomed[0]
+        assert sample.images.shape[-2:] == (32, 32)
+        assert np.allclose(sample.intrinsics[:, 0, 0], sample.intrinsics[0, 0, 0])  # one zoom for all views
+        ratios.append(float(sample.intrinsics[0, 0, 0]) / float(plain[0].intrinsics[0, 0, 0]))
+        assert float(sample.intrinsics[0, 0, 0]) <= native_focal * 1.02  # never past the native size
+    assert min(ratios) >= 0.99 and max(ratios) > 1.15 and len({round(r, 3) for r in ratios}) > 2
+    with pytest.raises(InputError, match="max_zoom"):
+        DatasetConfig(max_zoom=0.5)
 
 
 def test_too_few_sources_repeat_the_best(plane_scene: Path) -> None:

@@ -71,6 +71,17 @@ def test_run_folder_layout_and_depth_contract(odd_scene: Path, tiny_weights: dic
     assert run.pair_path.is_file()
 
 
+def test_fusion_stages_option_reaches_the_model(odd_scene: Path, tiny_weights: dict[str, Path],
+                                                tmp_path: Path) -> None:
+    """--fusion-stages last: stage 1 and 2 keep the expectation (run.json records the choice)."""
+    out = tmp_path / "run"
+    assert _infer(odd_scene, out, tiny_weights["ramvsnet"], "--fusion-stages", "last", "--only", "0") == 0
+    assert RunFolder.open(out).info().model_config["fusion_stages"] == "last"
+    with pytest.raises(SystemExit) as exit_info:  # argparse: usage and the error, exit 2
+        _infer(odd_scene, tmp_path / "bad", tiny_weights["ramvsnet"], "--fusion-stages", "first")
+    assert exit_info.value.code == 2 and not (tmp_path / "bad").exists()
+
+
 def test_casmvsnet_volumes_have_no_distance(odd_scene: Path, tiny_weights: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "run"
     assert _infer(odd_scene, out, tiny_weights["casmvsnet"], "--save-volumes", "--only", "1") == 0

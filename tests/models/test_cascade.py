@@ -178,6 +178,29 @@ def test_fusion_in_training_switch_fuses_in_train_mode():
         assert stage.depth.requires_grad
 
 
+@pytest.mark.parametrize("stages", ["all", "last"])
+def test_fusion_stages_all_or_last(stages: str):
+    """``fusion_stages="last"`` fuses the final stage only; earlier stages keep the plain expectation."""
+    torch.manual_seed(0)
+    model = CascadeMVSNet(tiny_config(theta=0.3, fusion_stages=stages)).eval()
+    def near_planes_pass(module, inputs, output):  # S rises along D: only the nearest planes pass θ
+        ramp = torch.linspace(-0.25, 0.95, output.shape[1], dtype=output.dtype)
+        return ramp[None, :, None, None].expand_as(output).clone()
+
+    for head in model.distance_heads:
+        head.register_forward_hook(near_planes_pass)
+    with torch.inference_mode():
+        out = model.forward_batch(plane_batch(views=2, height=32, width=32))
+    for index, stage in enumerate(out.stages):
+        fused = theta_fusion(stage.prob_volume, stage.distance_volume, stage.hypotheses, 0.3)
+        fuses = stages == "all" or index == 2
+        torch.testing.assert_close(stage.depth, fused if fuses else stage.depth_expectation)
+        if not fuses:
+            assert not torch.allclose(stage.depth, fused)  # θ = 0.3 does change this stage when it fuses
+    with pytest.raises(InputError, match="fusion_stages"):
+        tiny_config(fusion_stages="first")
+
+
 @pytest.mark.parametrize("preset", ["ramvsnet", "casmvsnet"])
 def test_chunked_opencv_inference_matches_the_exact_path(preset: str) -> None:
     """Inference builds the cost a few planes at a time with OpenCV's sampler; with the exact sampler and in

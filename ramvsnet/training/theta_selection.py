@@ -1,0 +1,169 @@
+"""Choosing RA-MVSNet's fusion settings (θ and the fused stages) for a trained model, on validation scenes.
+
+The paper fixes θ = 0.1 for DTU-trained weights; a short CPU training leaves the distance branch less accurate, and
+the best θ then differs. This picks, for one weights file, the ``(fusion_stages, θ)`` of a small grid with the lowest
+mean AbsRel on validation scenes that are neither training nor test scenes: ``ramvsnet synth`` with seed
+:data:`VALIDATION_SEED`, :data:`SCENES` scenes of :data:`VIEWS` views at each of :data:`SIZES` (two scales, so that
+the choice does not favour the training resolution), N = 5. θ = 1 keeps every plane, so both stage settings equal
+the plain expectation there and it is run once.
+
+``python -m ramvsnet.training.theta_selection WEIGHTS [--write OUT.safetensors]`` prints the sweep as JSON; with
+``--write`` it saves the weights with the chosen settings in their config and the sweep under ``theta_selection``
+in the card, plus the card as ``OUT.json`` next to them (both atomically). A few minutes on 2 cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import sys
+import tempfile
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from ramvsnet.io.atomic import atomic_path
+
+__all__ = ["FusionChoice", "GRID", "choose", "pooled_abs_rel", "sweep", "write_choice"]
+
+VALIDATION_SEED = 500
+SCENES, VIEWS = 3, 10
+SIZES = ((128, 160), (256, 320))
+THETAS = (0.1, 0.2, 0.5, 1.0)
+STAGES = ("all", "last")
+
+
+@dataclass(frozen=True)
+class FusionChoice:
+    """One grid point: which stages fuse and the threshold θ on |S|."""
+
+    fusion_stages: str
+    theta: float
+
+    @property
+    def key(self) -> str:
+        return f"{self.fusion_stages}/theta={self.theta:g}"
+
+
+#: The grid, θ = 1 once (every plane kept: both stage settings give the expectation).
+GRID = tuple(FusionChoice(stages, theta) for stages in STAGES for theta in THETAS
+             if not (theta == 1.0 and stages == "last"))
+
+
+def pooled_abs_rel(scenes: list[Path], runs: list[Path]) -> dict[str, float]:
+    """AbsRel and median absolute error pooled over every view of every (scene, run) pair, plus boundary AbsRel."""
+    from ramvsnet.data.scene_folder import load_scene_folder
+    from ramvsnet.evaluation.depth_metrics import depth_metrics
+    from ramvsnet.inference.run_folder import RunFolder
+
+    preds, gts, boundaries = [], [], []
+    for scene_root, run_root in zip(scenes, runs):
+        scene = load_scene_folder(scene_root)
+        run = RunFolder.open(run_root)
+        for view in run.info().view_ids:
+            preds.append(run.read_depth(view).ravel())
+            gts.append(scene.views[view].load_depth().ravel())
+            boundaries.append(scene.views[view].load_boundary().ravel())
+    pred, gt = np.concatenate(preds), np.concatenate(gts)
+    overall = depth_metrics(pred, gt)
+    boundary = depth_metrics(pred, gt, np.concatenate(boundaries))
+    return {"abs_rel": round(overall.abs_rel, 5), "median_ae": round(overall.median_ae, 4),
+            "abs_rel_boundary": round(boundary.abs_rel, 5)}
+
+
+def _cli(argv: list[str]) -> None:
+    """One ``ramvsnet`` command; its messages go to stderr, so that stdout holds only the JSON."""
+    from ramvsnet.cli import main
+
+    with contextlib.redirect_stdout(sys.stderr):
+        status = main(argv)
+    if status != 0:
+        raise RuntimeError(f"ramvsnet {' '.join(argv)} failed")
+
+
+def validation_scenes(work: Path) -> dict[str, list[Path]]:
+    """Writes the validation scenes under ``work``; {"HxW": scene folders}."""
+    out = {}
+    for height, width in SIZES:
+        root = work / f"validation_{height}x{width}"
+        _cli(["synth", str(root), "--scenes", str(SCENES), "--views", str(VIEWS), "--height", str(height),
+              "--width", str(width), "--seed", str(VALIDATION_SEED), "--lightings", "1", "--no-progress"])
+        out[f"{height}x{width}"] = sorted(p for p in root.iterdir() if p.is_dir())
+    return out
+
+
+def sweep(weights: Path, scenes: dict[str, list[Path]], work: Path) -> dict[str, dict[str, dict[str, float]]]:
+    """{choice key: {"HxW": metrics, "mean_abs_rel": {...}}} for every grid point."""
+    results: dict[str, dict[str, dict[str, float]]] = {}
+    for choice in GRID:
+        row: dict[str, dict[str, float]] = {}
+        for size, folders in scenes.items():
+            runs = []
+            for folder in folders:
+                out = work / f"run_{choice.fusion_stages}_{choice.theta:g}_{size}_{folder.name}"
+                _cli(["infer", str(folder), "--out", str(out), "--weights", str(weights), "--views", "5", "--quiet",
+                      "--overwrite", "--theta", str(choice.theta), "--fusion-stages", choice.fusion_stages])
+                runs.append(out)
+            row[size] = pooled_abs_rel(folders, runs)
+        row["mean"] = {"abs_rel": round(float(np.mean([row[s]["abs_rel"] for s in scenes])), 5)}
+        results[choice.key] = row
+    return results
+
+
+def choose(results: dict[str, dict[str, dict[str, float]]]) -> FusionChoice:
+    """The grid point with the lowest mean AbsRel over the validation scales (the first one on a tie)."""
+    best = min(GRID, key=lambda c: results[c.key]["mean"]["abs_rel"])
+    return best
+
+
+def write_choice(weights: Path, out: Path, choice: FusionChoice,
+                 results: dict[str, dict[str, dict[str, float]]]) -> Path:
+    """Saves ``weights`` as ``out`` with ``choice`` in the config and the sweep in the card (and ``out.json``)."""
+    from ramvsnet.models.weights import load_model, read_card, save_weights
+
+    model = load_model(weights)
+    model.config = replace(model.config, theta=choice.theta, fusion_stages=choice.fusion_stages)
+    card = read_card(weights)
+    card["theta_selection"] = {
+        "chosen": asdict(choice),
+        "how": (f"python -m ramvsnet.training.theta_selection: grid {[c.key for c in GRID]} on validation scenes "
+                f"never used for training or testing (ramvsnet synth --scenes {SCENES} --views {VIEWS} --seed "
+                f"{VALIDATION_SEED} --lightings 1 at {', '.join(f'{h}x{w}' for h, w in SIZES)}), N = 5, lowest "
+                "mean AbsRel over the scales"),
+        "validation": results,
+    }
+    save_weights(model, out, card=card)
+    with atomic_path(out.with_suffix(".json")) as tmp:
+        tmp.write_text(json.dumps(card, indent=2) + "\n")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m ramvsnet.training.theta_selection", description=__doc__)
+    parser.add_argument("weights", type=Path, help="RA-MVSNet weights (.safetensors)")
+    parser.add_argument("--write", type=Path, metavar="OUT.safetensors",
+                        help="save the weights with the chosen settings (may equal WEIGHTS)")
+    args = parser.parse_args(argv)
+    from ramvsnet.errors import InputError
+    from ramvsnet.models.weights import read_config
+
+    try:
+        if not read_config(args.weights).distance_branch:
+            raise InputError(args.weights, "config", "has no distance branch; there is no θ to choose")
+        with tempfile.TemporaryDirectory(prefix="ramvsnet-theta-") as tmp:
+            work = Path(tmp)
+            results = sweep(args.weights, validation_scenes(work), work)
+            choice = choose(results)
+            if args.write is not None:
+                write_choice(args.weights, args.write, choice, results)
+    except InputError as error:
+        print(f"theta_selection: error: {error}", file=sys.stderr)
+        return 2
+    print(json.dumps({"chosen": asdict(choice), "validation": results}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
