@@ -1,11 +1,13 @@
 """RA-MVSNet against the CasMVSNet baseline on data never seen in training (issue 4's ablation).
 
 Held-out synthetic scenes: ``ramvsnet synth`` with seed 1000 (the shipped weights were trained on seed 0 scenes),
-``SCENES`` scenes of ``VIEWS`` views at 128×160 (the training resolution) and at 256×320; and the real Middlebury
-motorcycle pair (``ramvsnet sample motorcycle``; 2 views, 500×741, depths about 0.6–3 m, so both far outside the
-synthetic training data). Both models run with their bundled weights, N = 5 views (2 on the motorcycle), θ as in
-their config, plus RA-MVSNet at the paper's θ = 0.1 (row ``ramvsnet_theta0.1``); depth metrics over all GT pixels
-and per region (boundary, textureless, other; the motorcycle's masks come from its GT disparity and image gradient).
+``SCENES`` scenes of ``VIEWS`` views at 128×160 and at 256×320; and the real Middlebury motorcycle pair
+(``ramvsnet sample motorcycle``; 2 views, 500×741, depths 2.1–5.0 m, disparities up to 62 px), at full size and at
+half size (``--max-size 370``, 250×370, which brings its disparities into the range the zoom-augmented training
+covers; GT is resized to the prediction by nearest neighbour). Both models run with their bundled weights, N = 5
+views (2 on the motorcycle), θ and fused stages as in their config, plus RA-MVSNet at the paper's θ = 0.1 (row
+``ramvsnet_theta0.1``); depth metrics over all GT pixels and per region (boundary, textureless, other; the
+motorcycle's masks come from its GT disparity and image gradient).
 The validation scenes that chose the shipped θ (seed 500) are neither these nor the training scenes.
 
 ``python -m bench.ablation`` prints a markdown table and the JSON of the flat keys ``ablation_<data>_<model>_<metric>``
@@ -18,17 +20,15 @@ from __future__ import annotations
 import json
 import sys
 import tempfile
-from dataclasses import asdict
 from pathlib import Path
 
-import numpy as np
+from ramvsnet.evaluation.run_depth import REGIONS
 
 SCENES, VIEWS, SEED = 3, 10, 1000
 #: (row name, model, extra infer options): the shipped RA-MVSNet (θ from its card), the same weights at the
 #: paper's θ = 0.1, and the baseline.
 VARIANTS = (("ramvsnet", "ramvsnet", []), ("ramvsnet_theta0.1", "ramvsnet", ["--theta", "0.1"]),
             ("casmvsnet", "casmvsnet", []))
-REGIONS = ("boundary", "textureless", "other")
 
 
 def _cli(argv: list[str]) -> None:
@@ -41,28 +41,11 @@ def _cli(argv: list[str]) -> None:
 def _scene_metrics(scenes: list[Path], runs: list[Path]) -> dict[str, dict]:
     """Depth metrics pooled over every view of every (scene, run) pair, overall and per region."""
     from ramvsnet.data.scene_folder import load_scene_folder
-    from ramvsnet.evaluation.depth_metrics import depth_metrics
+    from ramvsnet.evaluation.run_depth import run_depth_metrics
     from ramvsnet.inference.run_folder import RunFolder
 
-    preds, gts, masks = [], [], {name: [] for name in REGIONS}
-    for scene_root, run_root in zip(scenes, runs):
-        scene = load_scene_folder(scene_root)
-        run = RunFolder.open(run_root)
-        for view in run.info().view_ids:
-            gt = scene.views[view].load_depth()
-            pred = run.read_depth(view)
-            boundary = scene.views[view].load_boundary()
-            textureless = scene.views[view].load_textureless()
-            preds.append(pred.ravel())
-            gts.append(gt.ravel())
-            masks["boundary"].append(boundary.ravel())
-            masks["textureless"].append(textureless.ravel())
-            masks["other"].append((~boundary & ~textureless).ravel())
-    pred, gt = np.concatenate(preds), np.concatenate(gts)
-    out = {"all": asdict(depth_metrics(pred, gt))}
-    for name in REGIONS:
-        out[name] = asdict(depth_metrics(pred, gt, np.concatenate(masks[name])))
-    return out
+    metrics = run_depth_metrics([(RunFolder.open(r), load_scene_folder(s)) for s, r in zip(scenes, runs)])
+    return metrics.as_dict()
 
 
 def _evaluate(name: str, scenes: list[Path], work: Path, views: int, extra: list[str]) -> dict[str, dict]:
@@ -117,9 +100,10 @@ def run() -> dict[str, float]:
             flat.update(_flat(name, results))
         moto = work / "motorcycle"
         _cli(["sample", "motorcycle", str(moto)])
-        results = _evaluate("motorcycle", [moto], work, 2, [])
-        tables.append(_table("motorcycle", results))
-        flat.update(_flat("motorcycle", results))
+        for name, extra in (("motorcycle", []), ("motorcycle_half", ["--max-size", "370"])):
+            results = _evaluate(name, [moto], work, 2, extra)
+            tables.append(_table(name, results))
+            flat.update(_flat(name, results))
     print("\n\n".join(tables), file=sys.stderr)
     return flat
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import warnings
 from dataclasses import asdict
 from pathlib import Path
 
@@ -65,35 +64,11 @@ def _check_frame(gt: np.ndarray, views, source: Path) -> None:
                                      "is it in another unit or frame?")
 
 
-def _depth_section(run_folder, scene, info) -> dict:
-    from ramvsnet.evaluation.depth_metrics import depth_metrics
+def _depth_section(run_folder, scene) -> dict:
+    from ramvsnet.evaluation.run_depth import run_depth_metrics
 
-    preds, gts, regions = [], [], {"boundary": [], "textureless": []}
-    for view in info.view_ids:
-        scene_view = scene.views.get(view)
-        gt = None if scene_view is None else scene_view.load_depth()
-        if gt is None:
-            continue
-        pred = run_folder.read_depth(view)
-        if gt.shape != pred.shape:
-            warnings.warn(f"view {view}: GT depth is {gt.shape}, prediction {pred.shape}; skipped in depth metrics",
-                          stacklevel=2)
-            continue
-        preds.append(pred)
-        gts.append(gt)
-        for name, loader in (("boundary", scene_view.load_boundary), ("textureless", scene_view.load_textureless)):
-            mask = loader()
-            regions[name].append(mask if mask is not None else None)
-    if not preds:
-        return {}
-    pred, gt = np.stack(preds), np.stack(gts)
-    out = {"all": asdict(depth_metrics(pred, gt))}
-    if all(m is not None for m in regions["boundary"] + regions["textureless"]):
-        boundary, textureless = np.stack(regions["boundary"]), np.stack(regions["textureless"])
-        out["boundary"] = asdict(depth_metrics(pred, gt, boundary))
-        out["textureless"] = asdict(depth_metrics(pred, gt, textureless))
-        out["other"] = asdict(depth_metrics(pred, gt, ~boundary & ~textureless))
-    return out
+    metrics = run_depth_metrics([(run_folder, scene)])
+    return {} if metrics is None else metrics.as_dict()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -135,8 +110,7 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(args.alignment, "", f"expected a 4×4 matrix ({error})") from None
     crop = read_crop_volume(args.crop) if args.crop is not None else None
 
-    metrics: dict = {"run": str(run_folder.root), "scene": str(gt_root), "depth": _depth_section(run_folder, scene,
-                                                                                                info)}
+    metrics: dict = {"run": str(run_folder.root), "scene": str(gt_root), "depth": _depth_section(run_folder, scene)}
     gt_points = read_points(scene.gt_points_path) if scene.gt_points_path is not None else None
     if gt_points is not None:
         _check_frame(gt_points, views, scene.gt_points_path)

@@ -24,6 +24,7 @@ __all__ = [
     "fit_to_multiple",
     "random_crop_origin",
     "resize_cover",
+    "resize_nearest",
     "resize_view",
 ]
 
@@ -54,7 +55,9 @@ class ViewArrays:
         return int(self.image.shape[0]), int(self.image.shape[1])
 
 
-def _nearest(array: np.ndarray | None, height: int, width: int) -> np.ndarray | None:
+def resize_nearest(array: np.ndarray | None, height: int, width: int) -> np.ndarray | None:
+    """``array`` (H, W) resized to (height, width) by nearest neighbour under the half-pixel convention (bool masks
+    stay bool); depth values are never blended. None stays None."""
     if array is None:
         return None
     if array.dtype == bool:
@@ -79,9 +82,9 @@ def resize_view(view: ViewArrays, height: int, width: int) -> ViewArrays:
     image = cv2.resize(view.image, (width, height),
                        interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
     intrinsic = scale_intrinsics_for_resize(view.intrinsic, width / old_w, height / old_h)
-    return ViewArrays(image=image, intrinsic=intrinsic, depth=_nearest(view.depth, height, width),
-                      textureless=_nearest(view.textureless, height, width),
-                      boundary=_nearest(view.boundary, height, width))
+    return ViewArrays(image=image, intrinsic=intrinsic, depth=resize_nearest(view.depth, height, width),
+                      textureless=resize_nearest(view.textureless, height, width),
+                      boundary=resize_nearest(view.boundary, height, width))
 
 
 def crop_view(view: ViewArrays, top: int, left: int, height: int, width: int) -> ViewArrays:

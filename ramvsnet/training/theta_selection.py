@@ -55,22 +55,13 @@ GRID = tuple(FusionChoice(stages, theta) for stages in STAGES for theta in THETA
 def pooled_abs_rel(scenes: list[Path], runs: list[Path]) -> dict[str, float]:
     """AbsRel and median absolute error pooled over every view of every (scene, run) pair, plus boundary AbsRel."""
     from ramvsnet.data.scene_folder import load_scene_folder
-    from ramvsnet.evaluation.depth_metrics import depth_metrics
+    from ramvsnet.evaluation.run_depth import run_depth_metrics
     from ramvsnet.inference.run_folder import RunFolder
 
-    preds, gts, boundaries = [], [], []
-    for scene_root, run_root in zip(scenes, runs):
-        scene = load_scene_folder(scene_root)
-        run = RunFolder.open(run_root)
-        for view in run.info().view_ids:
-            preds.append(run.read_depth(view).ravel())
-            gts.append(scene.views[view].load_depth().ravel())
-            boundaries.append(scene.views[view].load_boundary().ravel())
-    pred, gt = np.concatenate(preds), np.concatenate(gts)
-    overall = depth_metrics(pred, gt)
-    boundary = depth_metrics(pred, gt, np.concatenate(boundaries))
-    return {"abs_rel": round(overall.abs_rel, 5), "median_ae": round(overall.median_ae, 4),
-            "abs_rel_boundary": round(boundary.abs_rel, 5)}
+    metrics = run_depth_metrics([(RunFolder.open(r), load_scene_folder(s)) for s, r in zip(scenes, runs)])
+    boundary = metrics.boundary.abs_rel if metrics.boundary is not None else float("nan")
+    return {"abs_rel": round(metrics.all.abs_rel, 5), "median_ae": round(metrics.all.median_ae, 4),
+            "abs_rel_boundary": round(boundary, 5)}
 
 
 def _cli(argv: list[str]) -> None:

@@ -54,3 +54,34 @@ def test_finite_step_updates_and_reports_terms(tiny_scene):
     depth_total = sum(on.depth)
     assert on.loss > depth_total  # the distance term adds λ·Σ distance
     assert math.isclose(on.loss, depth_total + loss_config.distance_weight * sum(on.distance), rel_tol=1e-5)
+
+
+def test_autocast_and_loss_scaling_path_on_cpu_kernels(tiny_scene):
+    """The CUDA AMP code path (autocast + GradScaler), run on the CPU's kernels at a tiny volume size.
+
+    ``resolve_precision`` never picks autocast for CPU training (bf16 Conv3d backward is unreliable on large volumes
+    there), so the Precision is built by hand: bf16 autocast steps and updates; fp16 with a GradScaler steps, and a
+    scale so large that the gradients overflow skips the update, reports it, and lowers the scale.
+    """
+    from ramvsnet.training.precision import Precision
+
+    model, batch, optimizer, loss_config = _setup(tiny_scene)
+    bf16 = Precision(torch.bfloat16, "cpu")
+    before = _state(model)
+    result = optimisation_step(model, optimizer, [batch], loss_config, True, bf16, None, DistributedContext())
+    assert not result.skipped and math.isfinite(result.loss) and result.distance is not None
+    assert any(not torch.equal(before[k], v) for k, v in model.state_dict().items())
+
+    fp16 = Precision(torch.float16, "cpu")
+    assert fp16.uses_scaler and fp16.name == "fp16"
+    assert isinstance(fp16.scaler(), torch.amp.GradScaler)
+    scaler = torch.amp.GradScaler("cpu", init_scale=1.0)  # the default 2**16 overflows an untrained net's fp16
+    result = optimisation_step(model, optimizer, [batch], loss_config, True, fp16, scaler, DistributedContext())
+    assert not result.skipped and math.isfinite(result.grad_norm)
+
+    overflow = torch.amp.GradScaler("cpu", init_scale=3e38)
+    params = {k: v.clone() for k, v in model.named_parameters()}
+    result = optimisation_step(model, optimizer, [batch], loss_config, True, fp16, overflow, DistributedContext())
+    assert result.skipped and "fp16 scale lowered" in result.reason
+    assert overflow.get_scale() < 3e38
+    assert all(torch.equal(params[k], v) for k, v in model.named_parameters())

@@ -1,0 +1,76 @@
+"""Depth metrics of whole runs against their scenes' GT, pooled over views, overall and per region.
+
+A run made with ``infer --max-size`` holds depth maps smaller than the scene's GT; the GT depth and the region masks
+are then brought to the prediction's grid by nearest-neighbour resizing under the half-pixel convention (the same
+mapping ``infer`` used for the intrinsics, :func:`ramvsnet.data.transforms.resize_nearest`), so no GT depth is ever
+blended across an edge. Views without GT are left out.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from ramvsnet.data.scene_folder import SceneFolder
+from ramvsnet.data.transforms import resize_nearest
+from ramvsnet.evaluation.depth_metrics import DepthMetrics, depth_metrics
+from ramvsnet.inference.run_folder import RunFolder
+
+__all__ = ["REGIONS", "RegionDepthMetrics", "run_depth_metrics"]
+
+#: The regions reported besides "all": GT boundary and textureless masks, and the rest.
+REGIONS = ("boundary", "textureless", "other")
+
+
+@dataclass(frozen=True)
+class RegionDepthMetrics:
+    """Pooled depth metrics: over every GT pixel, and per region (None where a view lacks region masks)."""
+
+    all: DepthMetrics
+    boundary: DepthMetrics | None
+    textureless: DepthMetrics | None
+    other: DepthMetrics | None
+
+    def as_dict(self) -> dict[str, dict[str, float]]:
+        """{"all": {...}, "boundary": {...}, ...}, regions without masks left out."""
+        out = {"all": asdict(self.all)}
+        for name in REGIONS:
+            value = getattr(self, name)
+            if value is not None:
+                out[name] = asdict(value)
+        return out
+
+
+def run_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]]) -> RegionDepthMetrics | None:
+    """Metrics pooled over every view with GT of every (run, scene) pair; None when no view has GT.
+
+    Raises:
+        InputError: an unreadable depth map or mask (from the readers).
+    """
+    preds, gts = [], []
+    boundaries: list[np.ndarray | None] = []
+    textureless: list[np.ndarray | None] = []
+    for run, scene in pairs:
+        for view_id in run.info().view_ids:
+            view = scene.views.get(view_id)
+            gt = None if view is None else view.load_depth()
+            if gt is None:
+                continue
+            pred = run.read_depth(view_id)
+            height, width = pred.shape
+            preds.append(pred.ravel())
+            gts.append(resize_nearest(gt, height, width).ravel())
+            for masks, loader in ((boundaries, view.load_boundary), (textureless, view.load_textureless)):
+                mask = loader()
+                masks.append(None if mask is None else resize_nearest(mask, height, width).ravel())
+    if not preds:
+        return None
+    pred, gt = np.concatenate(preds), np.concatenate(gts)
+    overall = depth_metrics(pred, gt)
+    if any(m is None for m in boundaries + textureless):
+        return RegionDepthMetrics(overall, None, None, None)
+    boundary, flat = np.concatenate(boundaries), np.concatenate(textureless)
+    return RegionDepthMetrics(overall, depth_metrics(pred, gt, boundary), depth_metrics(pred, gt, flat),
+                              depth_metrics(pred, gt, ~boundary & ~flat))

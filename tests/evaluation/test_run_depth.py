@@ -1,0 +1,54 @@
+"""Pooled run depth metrics, including runs made at a reduced size (``infer --max-size``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from ramvsnet.cli import main
+from ramvsnet.data.scene_folder import load_scene_folder
+from ramvsnet.data.transforms import resize_nearest
+from ramvsnet.evaluation.run_depth import run_depth_metrics
+from ramvsnet.inference.run_folder import RunFolder
+from ramvsnet.io.pfm import write_pfm
+from ramvsnet.models.cascade import CascadeMVSNet
+from ramvsnet.models.config import ModelConfig
+from ramvsnet.models.weights import save_weights
+from tests.scene_factory import write_plane_scene
+
+
+@pytest.fixture(scope="module")
+def half_size_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    root = tmp_path_factory.mktemp("half")
+    scene = write_plane_scene(root / "scene", num_views=3, height=70, width=90, regions=True)
+    torch.manual_seed(0)
+    weights = save_weights(CascadeMVSNet(ModelConfig.ramvsnet(num_hypotheses=(8, 4, 4))), root / "w.safetensors")
+    run = root / "run"
+    assert main(["infer", str(scene), "--out", str(run), "--weights", str(weights), "--views", "3", "--quiet",
+                 "--max-size", "45"]) == 0
+    return scene, run
+
+
+def test_gt_is_brought_to_the_prediction_grid(half_size_run: tuple[Path, Path]) -> None:
+    scene_root, run_root = half_size_run
+    scene, run = load_scene_folder(scene_root), RunFolder.open(run_root)
+    for view in run.info().view_ids:  # a perfect prediction at the run's size
+        write_pfm(run.depth_path(view), resize_nearest(scene.views[view].load_depth(), 35, 45))
+    metrics = run_depth_metrics([(run, scene)])
+    assert metrics.all.pixels == 3 * 35 * 45 and metrics.all.abs_rel == 0.0
+    assert set(metrics.as_dict()) == {"all", "boundary", "textureless", "other"}
+    assert metrics.other.pixels + metrics.boundary.pixels <= metrics.all.pixels
+    write_pfm(run.depth_path(0), np.full((35, 45), 660.0, np.float32))  # the plane is at 600 mm: +10 %
+    assert run_depth_metrics([(run, scene)]).all.abs_rel == pytest.approx(0.1 / 3, rel=1e-4)
+
+
+def test_eval_reports_depth_of_a_reduced_size_run(half_size_run: tuple[Path, Path], capsys) -> None:
+    import json
+
+    _, run_root = half_size_run
+    assert main(["eval", str(run_root)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["depth"]["all"]["pixels"] == 3 * 35 * 45
