@@ -15,11 +15,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "mesh", help="mesh from the predicted distance volumes (needs infer --save-volumes)",
         description="Integrates every view's last-stage distance volume (S = tanh(dist / τ), τ = 10 hypothesis "
                     "spacings) into a world voxel grid and extracts the zero level set with marching cubes: "
-                    "RUN/mesh.ply. Also writes the open3d TSDF mesh of the fused depth maps as RUN/mesh_tsdf.ply.")
+                    "RUN/mesh.ply. Only pixels that pass the point-cloud fusion's consistency checks contribute "
+                    "(as for the TSDF baseline). Also writes the open3d TSDF mesh of the fused depth maps as "
+                    "RUN/mesh_tsdf.ply.")
     parser.add_argument("run", type=Path, help="run folder written by `ramvsnet infer --save-volumes`")
     parser.add_argument("--voxel", type=float, help="voxel edge, scene units (default: the median hypothesis "
                         "spacing of the last stage)")
     parser.add_argument("--max-voxels", type=int, default=8_000_000, help="coarsen the grid beyond this many voxels")
+    parser.add_argument("--all-pixels", action="store_true", help="integrate the distances of every pixel, also "
+                        "those the fusion rejects")
     parser.add_argument("--no-tsdf", action="store_true", help="skip the TSDF baseline mesh")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
@@ -57,8 +61,9 @@ def run(args: argparse.Namespace) -> int:
     cloud = fuse_views(views, progress=False)
     points = cloud.points if len(cloud.points) else _depth_points(views)
     grid = grid_around(points, args.voxel or spacing, 2 * truncation, args.max_voxels)
+    masks = None if args.all_pixels or not len(cloud.points) else cloud.depths > 0
     distance = integrate_distance_volumes(stages, views.intrinsics, views.extrinsics, grid, truncation, scale,
-                                          progress=not args.quiet)
+                                          progress=not args.quiet, masks=masks)
     mesh = extract_surface(distance)
     if len(mesh.faces) == 0:
         raise InputError(run_folder.volumes_path(info.view_ids[0]), "sdf", "the distance volumes have no zero "

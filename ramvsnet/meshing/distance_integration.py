@@ -6,7 +6,10 @@ front of the surface. For a voxel centre seen by the view at pixel (u, v) (neare
 
 - z inside [d_0, d_{D−1}]: S interpolated linearly along the ray, distance = τ · atanh(S), clipped to ±truncation;
 - z in front of d_0: free space, distance = +truncation;
-- z behind d_{D−1} or outside the image: not observed by this view.
+- z behind d_{D−1} or outside the image: not observed by this view;
+- the pixel is outside the view's ``masks`` entry (e.g. rejected by the point-cloud fusion's consistency checks,
+  as the TSDF baseline's depth maps are): not observed by this view either, so unreliable pixels (silhouettes,
+  occlusions, failed matches) neither add surface nor carve free space.
 
 The grid keeps the running mean distance and the observation count (weight). A loop over views remains (each step
 is vectorised over all voxels), so memory stays at a few grid-sized arrays.
@@ -40,7 +43,7 @@ class DistanceGrid:
 
 def integrate_distance_volumes(volumes: list[StageVolumes], intrinsics: np.ndarray, extrinsics: np.ndarray,
                                grid: VoxelGrid, truncation: float, sdf_scale_planes: float = 10.0,
-                               progress: bool = False) -> DistanceGrid:
+                               progress: bool = False, masks: np.ndarray | None = None) -> DistanceGrid:
     """Integrate the views' distance volumes into ``grid``.
 
     Args:
@@ -50,6 +53,7 @@ def integrate_distance_volumes(volumes: list[StageVolumes], intrinsics: np.ndarr
         truncation: distances are clipped to ±truncation (scene units); free space gets +truncation.
         sdf_scale_planes: τ in hypothesis spacings.
         progress: show a progress bar over views.
+        masks: optional (V, H, W) bool, the pixels each view may contribute; None = every pixel.
 
     Returns:
         The :class:`DistanceGrid`.
@@ -81,6 +85,8 @@ def integrate_distance_volumes(volumes: list[StageVolumes], intrinsics: np.ndarr
         v = torch.round(pix[:, 1] / safe)
         seen = front & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
         index = torch.where(seen, v * w + u, 0).long()
+        if masks is not None:
+            seen &= torch.from_numpy(np.ascontiguousarray(masks[view])).reshape(-1)[index]
         first = hypo[0].reshape(-1)[index]
         spacing = (hypo[1] - hypo[0]).reshape(-1)[index].clamp_min(1e-12)
         t = (z - first) / spacing

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from ramvsnet.cli import main
 from ramvsnet.meshing.distance_integration import integrate_distance_volumes
@@ -29,3 +30,24 @@ def test_mesh_command(tmp_path, capsys) -> None:
     run2 = write_run(tmp_path / "run2", make_rig(3, 24, 32))
     assert main(["mesh", str(run2), "--quiet"]) == 2
     assert "--save-volumes" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("facing", [1.0, -1.0])
+def test_no_false_surface_where_observed_meets_unobserved(facing: float) -> None:
+    """A plane at x = 5 voxels, observed only on the side where it is negative out to 3 voxels from the plane (the
+    far end of the views' windows): the negative band meets unobserved (filled +truncation) voxels there, and that
+    boundary must not become a second surface, whichever way the plane faces (scikit-image's mask alone only
+    guards one orientation)."""
+    from ramvsnet.meshing.distance_integration import DistanceGrid
+    from ramvsnet.meshing.surface import extract_surface
+    from ramvsnet.meshing.voxel_grid import VoxelGrid
+
+    shape = (16, 6, 6)
+    x = np.arange(shape[0], dtype=np.float32)[:, None, None] * np.ones(shape, np.float32)
+    distance = np.clip(2.0 * facing * (5 - x), -6, 6)
+    weight = ((x <= 8) if facing > 0 else (x >= 2)).astype(np.float32)
+    grid = VoxelGrid(origin=np.array([10.0, 0.0, 0.0]), voxel=2.0, shape=shape)
+    mesh = extract_surface(DistanceGrid(grid=grid, distance=distance, weight=weight, truncation=6.0))
+    assert len(mesh.faces) > 0
+    np.testing.assert_allclose(mesh.vertices[:, 0], 10.0 + 2.0 * 5, atol=1e-4)  # only the true plane
+    assert mesh.faces.max() == len(mesh.vertices) - 1  # no unused vertices
