@@ -6,8 +6,8 @@ Held-out synthetic scenes: ``ramvsnet synth`` with seed 1000 (the shipped weight
 half size (``--max-size 370``, 250×370, which brings its disparities into the range the zoom-augmented training
 covers; GT is resized to the prediction by nearest neighbour). Both models run with their bundled weights, N = 5
 views (2 on the motorcycle), θ and fused stages as in their config, plus RA-MVSNet at the paper's θ = 0.1 (row
-``ramvsnet_theta0.1``); depth metrics over all GT pixels and per region (boundary, textureless, other; the
-motorcycle's masks come from its GT disparity and image gradient).
+``ramvsnet_theta0.1``) and at θ = 1 (``ramvsnet_theta1``); depth metrics over all GT pixels and per region
+(boundary, textureless, other; the motorcycle's masks come from its GT disparity and image gradient).
 The validation scenes that chose the shipped θ (seed 500) are neither these nor the training scenes.
 
 ``python -m bench.ablation`` prints a markdown table and the JSON of the flat keys ``ablation_<data>_<model>_<metric>``
@@ -24,11 +24,12 @@ from pathlib import Path
 
 from ramvsnet.evaluation.run_depth import REGIONS
 
-SCENES, VIEWS, SEED = 3, 10, 1000
-#: (row name, model, extra infer options): the shipped RA-MVSNet (θ from its card), the same weights at the
-#: paper's θ = 0.1, and the baseline.
+SCENES, VIEWS, SEED = 6, 10, 1000
+#: (row name, model, extra infer options): the shipped RA-MVSNet (θ and fused stages from its config), the same
+#: weights at the paper's θ = 0.1 and at θ = 1 (no plane dropped: the paper's "two-branch, no fusion" row), and the
+#: baseline.
 VARIANTS = (("ramvsnet", "ramvsnet", []), ("ramvsnet_theta0.1", "ramvsnet", ["--theta", "0.1"]),
-            ("casmvsnet", "casmvsnet", []))
+            ("ramvsnet_theta1", "ramvsnet", ["--theta", "1"]), ("casmvsnet", "casmvsnet", []))
 
 
 def _cli(argv: list[str]) -> None:
