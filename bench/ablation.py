@@ -11,8 +11,10 @@ views (2 on the motorcycle), θ and fused stages as in their config, plus RA-MVS
 The validation scenes that chose the shipped θ (seed 500) are neither these nor the training scenes.
 
 ``python -m bench.ablation`` prints a markdown table and the JSON of the flat keys ``ablation_<data>_<model>_<metric>``
-(``abs_rel``, ``within_1pct``, ``within_2pct``, ``median_ae``, and ``abs_rel`` per region); ``run()`` returns the
-dict. ``RAMVSNET_WEIGHTS_DIR`` selects other weights (ramvsnet/inference/bundled.py). Takes a few minutes on 2 cores.
+(``abs_rel``, ``within_1pct``, ``within_2pct``, ``median_ae``, and ``abs_rel`` per region), plus
+``ablation_<data>_boundary_views_ra_better`` / ``_compared``: on how many views, compared one by one, the shipped
+RA-MVSNet's boundary AbsRel is below the baseline's; ``run()`` returns the dict. ``RAMVSNET_WEIGHTS_DIR`` selects
+other weights (ramvsnet/inference/bundled.py). Takes a few minutes on 2 cores.
 """
 
 from __future__ import annotations
@@ -49,16 +51,37 @@ def _scene_metrics(scenes: list[Path], runs: list[Path]) -> dict[str, dict]:
     return metrics.as_dict()
 
 
+def _boundary_wins(scenes: list[Path], runs_a: list[Path], runs_b: list[Path]) -> tuple[int, int]:
+    """(views where run A's boundary AbsRel is below run B's, views compared): a paired view-by-view count, to tell a
+    pooled difference from the noise of a few scenes."""
+    from ramvsnet.data.scene_folder import load_scene_folder
+    from ramvsnet.evaluation.run_depth import run_depth_metrics
+    from ramvsnet.inference.run_folder import RunFolder
+
+    wins = total = 0
+    for scene_root, a_root, b_root in zip(scenes, runs_a, runs_b):
+        scene, a, b = load_scene_folder(scene_root), RunFolder.open(a_root), RunFolder.open(b_root)
+        for view in a.info().view_ids:
+            ma, mb = run_depth_metrics([(a, scene)], [view]), run_depth_metrics([(b, scene)], [view])
+            if ma is None or mb is None or ma.boundary is None or not ma.boundary.pixels:
+                continue
+            wins += int(ma.boundary.abs_rel < mb.boundary.abs_rel)
+            total += 1
+    return wins, total
+
+
 def _evaluate(name: str, scenes: list[Path], work: Path, views: int, extra: list[str]) -> dict[str, dict]:
-    results = {}
+    results, runs = {}, {}
     for row, model, options in VARIANTS:
-        runs = []
+        runs[row] = []
         for scene in scenes:
             out = work / f"{name}_{row}_{scene.name}"
             _cli(["infer", str(scene), "--out", str(out), "--model", model, "--views", str(views), "--quiet",
                   "--overwrite", *options, *extra])
-            runs.append(out)
-        results[row] = _scene_metrics(scenes, runs)
+            runs[row].append(out)
+        results[row] = _scene_metrics(scenes, runs[row])
+    wins, total = _boundary_wins(scenes, runs["ramvsnet"], runs["casmvsnet"])
+    results["ramvsnet"]["boundary_views"] = {"ra_better": wins, "compared": total}
     return results
 
 
@@ -69,6 +92,8 @@ def _table(name: str, results: dict[str, dict]) -> str:
         a = m["all"]
         rows.append(f"| | {model} | {a['abs_rel']:.4f} | {a['within_1pct']:.3f} | {a['within_2pct']:.3f} | "
                     f"{a['median_ae']:.2f} | " + " | ".join(f"{m[r]['abs_rel']:.4f}" for r in REGIONS) + " |")
+    views = results["ramvsnet"]["boundary_views"]
+    rows.append(f"ramvsnet's boundary AbsRel below casmvsnet's on {views['ra_better']} of {views['compared']} views")
     return "\n".join(rows)
 
 
@@ -79,6 +104,9 @@ def _flat(name: str, results: dict[str, dict]) -> dict[str, float]:
             flat[f"ablation_{name}_{model}_{key}"] = m["all"][key]
         for region in REGIONS:
             flat[f"ablation_{name}_{model}_abs_rel_{region}"] = m[region]["abs_rel"]
+    views = results["ramvsnet"]["boundary_views"]
+    flat[f"ablation_{name}_boundary_views_ra_better"] = views["ra_better"]
+    flat[f"ablation_{name}_boundary_views_compared"] = views["compared"]
     return flat
 
 

@@ -43,8 +43,11 @@ class RegionDepthMetrics:
         return out
 
 
-def run_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]]) -> RegionDepthMetrics | None:
+def run_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]],
+                      views: Sequence[int] | None = None) -> RegionDepthMetrics | None:
     """Metrics pooled over every view with GT of every (run, scene) pair; None when no view has GT.
+
+    ``views`` restricts the pooling to these view ids (of every pair); None = all of each run's views.
 
     Raises:
         InputError: an unreadable depth map or mask (from the readers).
@@ -54,6 +57,8 @@ def run_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]]) -> RegionD
     textureless: list[np.ndarray | None] = []
     for run, scene in pairs:
         for view_id in run.info().view_ids:
+            if views is not None and view_id not in views:
+                continue
             view = scene.views.get(view_id)
             gt = None if view is None else view.load_depth()
             if gt is None:

@@ -43,6 +43,9 @@ def test_gt_is_brought_to_the_prediction_grid(half_size_run: tuple[Path, Path]) 
     assert metrics.other.pixels + metrics.boundary.pixels <= metrics.all.pixels
     write_pfm(run.depth_path(0), np.full((35, 45), 660.0, np.float32))  # the plane is at 600 mm: +10 %
     assert run_depth_metrics([(run, scene)]).all.abs_rel == pytest.approx(0.1 / 3, rel=1e-4)
+    only_first = run_depth_metrics([(run, scene)], views=[0])  # one view: the +10 % one alone
+    assert only_first.all.pixels == 35 * 45 and only_first.all.abs_rel == pytest.approx(0.1, rel=1e-4)
+    assert run_depth_metrics([(run, scene)], views=[7]) is None
 
 
 def test_eval_reports_depth_of_a_reduced_size_run(half_size_run: tuple[Path, Path], capsys) -> None:
