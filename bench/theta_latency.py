@@ -11,6 +11,10 @@ refuse_depth`), back-projection along cached world rays, colouring, queueing and
 loopback transfer and the client's decode. The figure is the median over ``REPEATS`` changes after one warm-up.
 ``theta_refusion_server_ms_512x640`` and ``theta_points_server_ms_512x640`` split the server's part (medians).
 Browser-side upload to WebGL is not included.
+
+``others_refresh_ms_49x512x640``: the same set-up with ``OTHER_VIEWS + 1`` = 49 views and "other views' points" on,
+from a colour-mode change at the client to the decoded ``/cloud/others`` message (48 views' stored depth maps
+back-projected, coloured and downsampled to the point budget, 100,000 by default), median over ``REPEATS``.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from workbench.viewer.wire import WireClient
 H, W = 512, 640
 PLANES = (64, 32, 8)
 REPEATS = 7
+OTHER_VIEWS = 48
 
 
 def _volumes(view_id: int) -> list[StageVolumes]:
@@ -48,11 +53,11 @@ def _volumes(view_id: int) -> list[StageVolumes]:
     return stages
 
 
-def _run_data() -> RunData:
+def _run_data(count: int = 3) -> RunData:
     k = np.array([[800.0, 0.0, (W - 1) / 2], [0.0, 800.0, (H - 1) / 2], [0.0, 0.0, 1.0]])
     views = []
     rng = np.random.default_rng(0)
-    for view_id in range(3):
+    for view_id in range(count):
         extrinsic = np.eye(4)
         extrinsic[0, 3] = -50.0 * view_id
         views.append(ViewData(view_id=view_id, image=rng.integers(0, 255, (H, W, 3), dtype=np.uint8),
@@ -86,7 +91,35 @@ def run() -> dict[str, float]:
         app.stop()
     return {"theta_latency_ms_512x640": statistics.median(latencies),
             "theta_refusion_server_ms_512x640": statistics.median(refuse),
-            "theta_points_server_ms_512x640": statistics.median(points)}
+            "theta_points_server_ms_512x640": statistics.median(points),
+            "others_refresh_ms_49x512x640": _others_latency()}
+
+
+def _others_latency() -> float:
+    """Median ms from a colour change to the decoded other-views layer, 49 views of 512×640."""
+    app = WorkbenchApp([RunViewer(_run_data(OTHER_VIEWS + 1))], port=0)
+    try:
+        client = WireClient(f"ws://127.0.0.1:{app.port}")
+        client.receive(3.0)
+        dropdown = [m for m in client.messages if m.type == "GuiDropdownMessage"
+                    and m.fields["props"]["label"] == "colour"][-1]
+        options = list(dropdown.fields["props"]["options"])
+        latencies = []
+        for repeat in range(REPEATS + 1):
+            client.receive(0.5)
+            start = time.perf_counter()
+            client.send("GuiUpdateMessage", uuid=dropdown.fields["uuid"],
+                        updates={"value": options[(repeat + 1) % len(options)]})
+            arrived = client.wait_for(lambda m: m.type == "PointCloudMessage" and m.fields["name"] == "/cloud/others",
+                                      60.0)
+            if arrived is None:
+                raise RuntimeError("no other-views point cloud reached the client")
+            if repeat:
+                latencies.append(1e3 * (arrived.received - start))
+        client.close()
+    finally:
+        app.stop()
+    return statistics.median(latencies)
 
 
 if __name__ == "__main__":

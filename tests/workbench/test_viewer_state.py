@@ -30,6 +30,7 @@ from workbench.viewer.state import (
     plane_index_of_depth,
     region_labels,
     region_statistics,
+    subsample_pixels,
 )
 
 HEIGHT, WIDTH = 48, 64
@@ -286,3 +287,27 @@ def test_casmvsnet_run_uses_plain_expectation(run_path: Path) -> None:
     np.testing.assert_allclose(cas.depth(0, 3, 0.1), expected.numpy(), rtol=1e-6)
     assert all(c.sdf is None for c in cas.curves(0, 3.0, 4.0, 0.1))
     assert cas.volume_slice(0, 3, "row", 0, 0.1).sdf is None
+
+
+def test_stored_clouds_never_reload_evicted_volumes_and_thin_before_backprojection(run_path: Path) -> None:
+    """The other views' layer needs only each view's stage shapes: after one read per view, no volume file is
+    read again, however small the cache; ``fraction`` keeps the same pixels as thinning the full cloud would."""
+    data = load_run_data(run_path)
+    reads: list[int] = []
+    original = data.volumes_of
+
+    def counting(view_id: int) -> list[StageVolumes]:
+        reads.append(view_id)
+        return original(view_id)
+
+    viewer = RunViewer(dataclasses.replace(data, volumes_of=counting), cache_views=1)
+    full = [viewer.stored_cloud(v, 0.0, ColorMode.RGB, None) for v in (0, 1, 2)]
+    before = len(reads)
+    for _ in range(3):
+        thinned = [viewer.stored_cloud(v, 0.0, ColorMode.CONFIDENCE, None, fraction=0.3) for v in (0, 1, 2)]
+    assert len(reads) == before == 3
+    for view_id, (whole, part) in enumerate(zip(full, thinned)):
+        keep = subsample_pixels(whole.pixels, view_id, 0.3)
+        np.testing.assert_array_equal(part.pixels, whole.pixels[keep])
+        np.testing.assert_allclose(part.points, whole.points[keep])
+        assert 0.2 < keep.mean() < 0.4

@@ -23,12 +23,11 @@ from ramvsnet.pointcloud.ply import load_ply
 from workbench.network import check_port_free, url_host
 from workbench.viewer.picking import pixel_from_click
 from workbench.viewer.plots import curves_figure, slice_figure
-from workbench.viewer.state import ColorMode, RunViewer, ViewCloud, image_of
+from workbench.viewer.state import ColorMode, RunViewer, ViewCloud, image_of, subsample_pixels
 
 __all__ = ["Settings", "WorkbenchApp", "check_port_free"]  # check_port_free: re-exported
 
 _MAX_FRUSTUM_IMAGE_PX = 320
-_DOWNSAMPLE_KEY = np.uint64(2654435761)
 
 
 @dataclass
@@ -54,11 +53,10 @@ class Settings:
 
 
 def _downsample(cloud: ViewCloud, view_id: int, fraction: float) -> ViewCloud:
-    """Keep about ``fraction`` of the points, the same ones every time (a hash of view and pixel, no RNG state)."""
+    """Keep about ``fraction`` of the points, the same ones every time (:func:`subsample_pixels`)."""
     if fraction >= 1.0:
         return cloud
-    key = (cloud.pixels.astype(np.uint64) * _DOWNSAMPLE_KEY + np.uint64(view_id * 40503 + 1)) % np.uint64(1 << 32)
-    keep = key < np.uint64(fraction * (1 << 32))
+    keep = subsample_pixels(cloud.pixels, view_id, fraction)
     return ViewCloud(cloud.points[keep], cloud.colors[keep], cloud.pixels[keep])
 
 
@@ -433,8 +431,9 @@ class WorkbenchApp:
                                               np.zeros((0, 3), np.uint8), visible=False)
             return
         fraction = self._fraction(int(self.settings.point_count))
-        clouds = [_downsample(viewer.stored_cloud(v, s.min_confidence, s.color, s.outlier_threshold), v, fraction)
-                  for v in self.view_ids if v != s.view]  # a loop over views; each is vectorised
+        # A loop over views, each vectorised; the points are thinned before back-projection and colouring.
+        clouds = [viewer.stored_cloud(v, s.min_confidence, s.color, s.outlier_threshold, fraction)
+                  for v in self.view_ids if v != s.view]
         points = np.concatenate([c.points for c in clouds]) if clouds else np.zeros((0, 3), np.float32)
         colors = np.concatenate([c.colors for c in clouds]) if clouds else np.zeros((0, 3), np.uint8)
         size = viewer.view(s.view).size

@@ -41,6 +41,7 @@ __all__ = [
     "region_labels",
     "region_statistics",
     "stage_depth",
+    "subsample_pixels",
     "world_rays",
 ]
 
@@ -235,6 +236,18 @@ def plane_index_of_depth(hypotheses: np.ndarray, depth: np.ndarray) -> np.ndarra
     return np.where(inside, index, np.nan).astype(np.float32)
 
 
+_SUBSAMPLE_KEY = np.uint64(2654435761)
+
+
+def subsample_pixels(pixels: np.ndarray, view_id: int, fraction: float) -> np.ndarray:
+    """(N,) bool: keep about ``fraction`` of the flat pixel indices ``pixels``, the same ones every time for a
+    view (a multiplicative hash of view and pixel, no RNG state), so points do not flicker as settings change."""
+    if fraction >= 1.0:
+        return np.ones(pixels.shape, dtype=bool)
+    key = (pixels.astype(np.uint64) * _SUBSAMPLE_KEY + np.uint64(view_id * 40503 + 1)) % np.uint64(1 << 32)
+    return key < np.uint64(fraction * (1 << 32))
+
+
 def keep_fraction(count: int, max_points: int) -> float:
     """Fraction of points to keep so at most about ``max_points`` of ``count`` are shown."""
     return 1.0 if count <= max_points else max_points / count
@@ -301,7 +314,7 @@ class RunViewer:
         self._volumes: OrderedDict[int, list[StageTensors]] = OrderedDict()
         self._rays: dict[tuple[int, int], torch.Tensor] = {}
         self._labels: dict[int, np.ndarray] = {}
-        self._stage_counts: dict[int, int] = {}
+        self._stage_shapes: dict[int, list[tuple[int, int, int]]] = {}
         median_depth = float(np.median([np.median(v.depth[v.depth > 0]) if (v.depth > 0).any() else 1.0
                                         for v in data.views]))
         self.frustum_scale = 0.08 * median_depth
@@ -330,12 +343,16 @@ class RunViewer:
             self._volumes.popitem(last=False)
         return stages
 
+    def stage_shapes(self, view_id: int) -> list[tuple[int, int, int]]:
+        """(D, H_s, W_s) of every stage of the view's volumes; read once and remembered, so callers that only need
+        the shapes (e.g. the other views' point layer) never reload evicted volumes from disk."""
+        if view_id not in self._stage_shapes:
+            self._stage_shapes[view_id] = [stage.shape for stage in self.stages(view_id)]
+        return self._stage_shapes[view_id]
+
     def num_stages(self, view_id: int) -> int:
-        """Stages of the view's volumes; read once and remembered, so callers that only need the count (e.g. the
-        other views' point layer) never reload evicted volumes from disk."""
-        if view_id not in self._stage_counts:
-            self._stage_counts[view_id] = len(self.stages(view_id))
-        return self._stage_counts[view_id]
+        """Stages of the view's volumes (see :meth:`stage_shapes`)."""
+        return len(self.stage_shapes(view_id))
 
     def stride(self, view_id: int, stage: int) -> int:
         """Pixel stride of 1-based ``stage`` relative to the run's resolution."""
@@ -353,7 +370,7 @@ class RunViewer:
         if key not in self._rays:
             view = self.view(view_id)
             s = self.stride(view_id, stage)
-            _, h, w = self.stages(view_id)[stage - 1].shape
+            _, h, w = self.stage_shapes(view_id)[stage - 1]
             k = scale_intrinsics_for_stride(view.intrinsic, s) if s > 1 else view.intrinsic
             self._rays[key] = world_rays(k, view.extrinsic, (h, w))
         return self._rays[key]
@@ -363,7 +380,7 @@ class RunViewer:
         if array is None:
             return None
         s = self.stride(view_id, stage)
-        _, h, w = self.stages(view_id)[stage - 1].shape
+        _, h, w = self.stage_shapes(view_id)[stage - 1]
         return array[::s, ::s][:h, :w]
 
     # --------------------------------------------------------------- depth and points
@@ -376,13 +393,16 @@ class RunViewer:
         return depth_error(depth, self.stage_map(view_id, stage, self.view(view_id).gt_depth))
 
     def cloud(self, view_id: int, stage: int, depth: np.ndarray | torch.Tensor, min_confidence: float,
-              mode: ColorMode, outlier_threshold: float | None) -> ViewCloud:
-        """Coloured world points of a stage depth map, keeping depth > 0 and confidence ≥ ``min_confidence``."""
+              mode: ColorMode, outlier_threshold: float | None, fraction: float = 1.0) -> ViewCloud:
+        """Coloured world points of a stage depth map, keeping depth > 0 and confidence ≥ ``min_confidence``, and
+        of those about ``fraction`` (:func:`subsample_pixels`, chosen before back-projection and colouring)."""
         view = self.view(view_id)
         depth_t = torch.as_tensor(depth).reshape(-1)
         confidence = self.stage_map(view_id, stage, view.confidence)
         keep = (depth_t > 0) & (torch.from_numpy(np.ascontiguousarray(confidence)).reshape(-1) >= min_confidence)
         pixels = torch.nonzero(keep).squeeze(1)
+        if fraction < 1.0:
+            pixels = pixels[torch.from_numpy(subsample_pixels(pixels.numpy(), view_id, fraction))]
         center = torch.from_numpy(view.center.astype(np.float32))
         points = torch.addcmul(center, self.rays(view_id, stage)[pixels], depth_t[pixels, None])
         pixels_np = pixels.numpy()
@@ -393,17 +413,17 @@ class RunViewer:
         return ViewCloud(points=points.numpy(), colors=colors, pixels=pixels_np)
 
     def stored_cloud(self, view_id: int, min_confidence: float, mode: ColorMode,
-                     outlier_threshold: float | None) -> ViewCloud:
-        """Points of the depth map ``infer`` wrote (θ of run.json), last stage."""
+                     outlier_threshold: float | None, fraction: float = 1.0) -> ViewCloud:
+        """Points of the depth map ``infer`` wrote (θ of run.json), last stage (``fraction`` as in :meth:`cloud`)."""
         return self.cloud(view_id, self.num_stages(view_id), self.view(view_id).depth, min_confidence, mode,
-                          outlier_threshold)
+                          outlier_threshold, fraction)
 
     # --------------------------------------------------------------- curves, planes, slices
 
     def stage_pixel(self, view_id: int, stage: int, u: float, v: float) -> tuple[int, int]:
         """Full-resolution pixel (u, v) → the nearest pixel of the stage grid."""
         s = self.stride(view_id, stage)
-        _, h, w = self.stages(view_id)[stage - 1].shape
+        _, h, w = self.stage_shapes(view_id)[stage - 1]
         return int(np.clip(round(u / s), 0, w - 1)), int(np.clip(round(v / s), 0, h - 1))
 
     def curves(self, view_id: int, u: float, v: float, theta: float) -> list[PixelCurve]:
