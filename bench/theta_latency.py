@@ -66,6 +66,16 @@ def _run_data(count: int = 3) -> RunData:
     return RunData(name="bench", model="ramvsnet", theta=0.1, views=views, volumes_of=_volumes)
 
 
+def _timed_update(client: WireClient, uuid: str, value: object, cloud: str, timeout: float) -> float:
+    """ms from sending a GUI value to the client's decoding of the point cloud ``cloud``."""
+    start = time.perf_counter()
+    client.send("GuiUpdateMessage", uuid=uuid, updates={"value": value})
+    arrived = client.wait_for(lambda m: m.type == "PointCloudMessage" and m.fields["name"] == cloud, timeout)
+    if arrived is None:
+        raise RuntimeError(f"no {cloud} point-cloud update reached the client")
+    return 1e3 * (arrived.received - start)
+
+
 def run() -> dict[str, float]:
     app = WorkbenchApp([RunViewer(_run_data())], port=0)
     try:
@@ -76,14 +86,9 @@ def run() -> dict[str, float]:
         latencies, refuse, points = [], [], []
         for repeat, theta in enumerate([0.5] + list(np.linspace(0.05, 0.95, REPEATS))):
             client.receive(0.3)  # drain the rest of the previous update (depth image, curves, slices)
-            start = time.perf_counter()
-            client.send("GuiUpdateMessage", uuid=slider, updates={"value": round(float(theta), 2)})
-            arrived = client.wait_for(lambda m: m.type == "PointCloudMessage" and m.fields["name"] == "/cloud/current",
-                                      30.0)
-            if arrived is None:
-                raise RuntimeError("no point-cloud update reached the client")
+            elapsed = _timed_update(client, slider, round(float(theta), 2), "/cloud/current", 30.0)
             if repeat:
-                latencies.append(1e3 * (arrived.received - start))
+                latencies.append(elapsed)
                 refuse.append(app.timings_ms["refuse_ms"])
                 points.append(app.timings_ms["points_ms"])
         client.close()
@@ -107,15 +112,10 @@ def _others_latency() -> float:
         latencies = []
         for repeat in range(REPEATS + 1):
             client.receive(0.5)
-            start = time.perf_counter()
-            client.send("GuiUpdateMessage", uuid=dropdown.fields["uuid"],
-                        updates={"value": options[(repeat + 1) % len(options)]})
-            arrived = client.wait_for(lambda m: m.type == "PointCloudMessage" and m.fields["name"] == "/cloud/others",
-                                      60.0)
-            if arrived is None:
-                raise RuntimeError("no other-views point cloud reached the client")
+            elapsed = _timed_update(client, dropdown.fields["uuid"], options[(repeat + 1) % len(options)],
+                                    "/cloud/others", 60.0)
             if repeat:
-                latencies.append(1e3 * (arrived.received - start))
+                latencies.append(elapsed)
         client.close()
     finally:
         app.stop()
