@@ -24,6 +24,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from ramvsnet.cli import run_subcommand
 from ramvsnet.evaluation.run_depth import REGIONS
 
 SCENES, VIEWS, SEED = 6, 10, 1000
@@ -32,13 +33,6 @@ SCENES, VIEWS, SEED = 6, 10, 1000
 #: baseline.
 VARIANTS = (("ramvsnet", "ramvsnet", []), ("ramvsnet_theta0.1", "ramvsnet", ["--theta", "0.1"]),
             ("ramvsnet_theta1", "ramvsnet", ["--theta", "1"]), ("casmvsnet", "casmvsnet", []))
-
-
-def _cli(argv: list[str]) -> None:
-    from ramvsnet.cli import main
-
-    if main(argv) != 0:
-        raise RuntimeError(f"ramvsnet {' '.join(argv)} failed")
 
 
 def _scene_metrics(scenes: list[Path], runs: list[Path]) -> dict[str, dict]:
@@ -76,8 +70,8 @@ def _evaluate(name: str, scenes: list[Path], work: Path, views: int, extra: list
         runs[row] = []
         for scene in scenes:
             out = work / f"{name}_{row}_{scene.name}"
-            _cli(["infer", str(scene), "--out", str(out), "--model", model, "--views", str(views), "--quiet",
-                  "--overwrite", *options, *extra])
+            run_subcommand(["infer", str(scene), "--out", str(out), "--model", model, "--views", str(views), "--quiet",
+                            "--overwrite", *options, *extra])
             runs[row].append(out)
         results[row] = _scene_metrics(scenes, runs[row])
     wins, total = _boundary_wins(scenes, runs["ramvsnet"], runs["casmvsnet"])
@@ -120,15 +114,15 @@ def run() -> dict[str, float]:
         work = Path(tmp)
         for height, width in ((128, 160), (256, 320)):
             root = work / f"synth_{height}x{width}"
-            _cli(["synth", str(root), "--scenes", str(SCENES), "--views", str(VIEWS), "--height", str(height),
-                  "--width", str(width), "--seed", str(SEED), "--lightings", "1", "--no-progress"])
+            run_subcommand(["synth", str(root), "--scenes", str(SCENES), "--views", str(VIEWS), "--height", str(height),
+                            "--width", str(width), "--seed", str(SEED), "--lightings", "1", "--no-progress"])
             scenes = sorted(p for p in root.iterdir() if p.is_dir())
             name = f"synthetic_{height}x{width}"
             results = _evaluate(name, scenes, work, 5, [])
             tables.append(_table(name, results))
             flat.update(_flat(name, results))
         moto = work / "motorcycle"
-        _cli(["sample", "motorcycle", str(moto)])
+        run_subcommand(["sample", "motorcycle", str(moto)])
         for name, extra in (("motorcycle", []), ("motorcycle_half", ["--max-size", "370"])):
             results = _evaluate(name, [moto], work, 2, extra)
             tables.append(_table(name, results))

@@ -17,8 +17,6 @@ Method:
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import statistics
 import sys
@@ -36,7 +34,7 @@ REPEATS = 3
 def _make_run(root: Path) -> Path:
     import torch
 
-    from ramvsnet.cli import main
+    from ramvsnet.cli import run_subcommand
     from ramvsnet.inference.run_folder import RunFolder
     from ramvsnet.models.cascade import CascadeMVSNet
     from ramvsnet.models.config import ModelConfig
@@ -48,11 +46,8 @@ def _make_run(root: Path) -> Path:
     weights = save_weights(CascadeMVSNet(ModelConfig.ramvsnet(num_hypotheses=PLANES)), root / "w.safetensors", {})
     scene = write_plane_scene(root / "scene", num_views=VIEWS, height=HEIGHT, width=WIDTH, regions=True)
     run_dir = root / "run"
-    with contextlib.redirect_stdout(io.StringIO()):  # keep `python -m bench.record`'s output pure JSON
-        status = main(["infer", str(scene), "--out", str(run_dir), "--weights", str(weights), "--views", "3",
-                       "--save-volumes", "--quiet"])
-    if status != 0:
-        raise RuntimeError(f"ramvsnet infer failed with status {status}")
+    run_subcommand(["infer", str(scene), "--out", str(run_dir), "--weights", str(weights), "--views", "3",
+                    "--save-volumes", "--quiet"])
     run = RunFolder.open(run_dir)
     clouds = []
     for view in run.info().view_ids:

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from ramvsnet.errors import InputError
+from ramvsnet.models.config import FUSION_STAGES
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -22,7 +23,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--weights", type=Path, help="a .safetensors file written by `ramvsnet train`")
     parser.add_argument("--views", type=int, default=5, help="views per reference view, itself included (default 5)")
     parser.add_argument("--theta", type=float, help="fusion threshold on |S| in (0, 1] (default: the model's, 0.1)")
-    parser.add_argument("--fusion-stages", choices=("all", "last"), help="θ-fuse every stage or only the last "
+    parser.add_argument("--fusion-stages", choices=FUSION_STAGES, help="θ-fuse every stage or only the last "
                         "(default: the model's)")
     parser.add_argument("--max-size", type=int, help="resize so the longer image side is at most this many pixels")
     parser.add_argument("--save-volumes", action="store_true", help="write volumes/<id>.npz (float16) for the "

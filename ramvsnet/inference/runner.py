@@ -31,6 +31,7 @@ from ramvsnet.io.images import write_image
 from ramvsnet.io.pair_file import write_pair_file
 from ramvsnet.io.pfm import write_pfm
 from ramvsnet.models.cascade import SIZE_MULTIPLE, STAGE_STRIDES, CascadeMVSNet
+from ramvsnet.models.config import FUSION_STAGES
 from ramvsnet.models.outputs import MVSOutput
 
 __all__ = ["InferenceConfig", "infer_scene", "sha256_of"]
@@ -65,8 +66,8 @@ class InferenceConfig:
             raise InputError("--views", "", f"needs at least 2 views (a reference and a source), got {self.num_views}")
         if self.theta is not None and not 0.0 < self.theta <= 1.0:
             raise InputError("--theta", "", f"must lie in (0, 1], got {self.theta}")
-        if self.fusion_stages not in (None, "all", "last"):
-            raise InputError("--fusion-stages", "", f"must be all or last, got {self.fusion_stages!r}")
+        if self.fusion_stages is not None and self.fusion_stages not in FUSION_STAGES:
+            raise InputError("--fusion-stages", "", f"must be one of {FUSION_STAGES}, got {self.fusion_stages!r}")
         if self.max_size is not None and self.max_size < SIZE_MULTIPLE:
             raise InputError("--max-size", "", f"must be at least {SIZE_MULTIPLE} pixels, got {self.max_size}")
         if self.precision not in ("auto", "bf16", "fp32"):
@@ -140,7 +141,8 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
 
     Args:
         scene: the validated scene.
-        model: the network (eval mode is set here).
+        model: the network; this sets its eval mode, ``inference_precision`` and, when the config names them,
+            ``config.fusion_stages`` (they stay set after the call).
         weights: the weights file the model was loaded from (recorded with its sha256).
         out: the run folder to fill (an empty, usually temporary, folder).
         config: the run's options.

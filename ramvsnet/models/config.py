@@ -32,7 +32,7 @@ from ramvsnet.io.json_object import parse_json_object
 Aggregation = Literal["variance", "adaptive"]
 _AGGREGATIONS = ("variance", "adaptive")
 FusionStages = Literal["all", "last"]
-_FUSION_STAGES = ("all", "last")
+FUSION_STAGES = ("all", "last")
 
 
 @dataclass(frozen=True)
@@ -93,8 +93,8 @@ class ModelConfig:
         object.__setattr__(self, "theta", float(self.theta))
         if self.aggregation not in _AGGREGATIONS:
             raise InputError(src, "aggregation", f"must be one of {_AGGREGATIONS}, got {self.aggregation!r}")
-        if self.fusion_stages not in _FUSION_STAGES:
-            raise InputError(src, "fusion_stages", f"must be one of {_FUSION_STAGES}, got {self.fusion_stages!r}")
+        if self.fusion_stages not in FUSION_STAGES:
+            raise InputError(src, "fusion_stages", f"must be one of {FUSION_STAGES}, got {self.fusion_stages!r}")
         if not isinstance(self.unet_base_channels, int) or self.unet_base_channels < 1:
             raise InputError(src, "unet_base_channels", f"must be a positive integer, got {self.unet_base_channels}")
         if self.fusion and not self.distance_branch:

@@ -15,7 +15,6 @@ in the card, plus the card as ``OUT.json`` next to them (both atomically). A few
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import sys
 import tempfile
@@ -24,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ramvsnet.cli import run_subcommand
 from ramvsnet.io.atomic import atomic_path
 
 __all__ = ["FusionChoice", "GRID", "choose", "pooled_abs_rel", "sweep", "write_choice"]
@@ -64,23 +64,13 @@ def pooled_abs_rel(scenes: list[Path], runs: list[Path]) -> dict[str, float]:
             "abs_rel_boundary": round(boundary, 5)}
 
 
-def _cli(argv: list[str]) -> None:
-    """One ``ramvsnet`` command; its messages go to stderr, so that stdout holds only the JSON."""
-    from ramvsnet.cli import main
-
-    with contextlib.redirect_stdout(sys.stderr):
-        status = main(argv)
-    if status != 0:
-        raise RuntimeError(f"ramvsnet {' '.join(argv)} failed")
-
-
 def validation_scenes(work: Path) -> dict[str, list[Path]]:
     """Writes the validation scenes under ``work``; {"HxW": scene folders}."""
     out = {}
     for height, width in SIZES:
         root = work / f"validation_{height}x{width}"
-        _cli(["synth", str(root), "--scenes", str(SCENES), "--views", str(VIEWS), "--height", str(height),
-              "--width", str(width), "--seed", str(VALIDATION_SEED), "--lightings", "1", "--no-progress"])
+        run_subcommand(["synth", str(root), "--scenes", str(SCENES), "--views", str(VIEWS), "--height", str(height),
+                        "--width", str(width), "--seed", str(VALIDATION_SEED), "--lightings", "1", "--no-progress"])
         out[f"{height}x{width}"] = sorted(p for p in root.iterdir() if p.is_dir())
     return out
 
@@ -94,8 +84,9 @@ def sweep(weights: Path, scenes: dict[str, list[Path]], work: Path) -> dict[str,
             runs = []
             for folder in folders:
                 out = work / f"run_{choice.fusion_stages}_{choice.theta:g}_{size}_{folder.name}"
-                _cli(["infer", str(folder), "--out", str(out), "--weights", str(weights), "--views", "5", "--quiet",
-                      "--overwrite", "--theta", str(choice.theta), "--fusion-stages", choice.fusion_stages])
+                run_subcommand(["infer", str(folder), "--out", str(out), "--weights", str(weights), "--views", "5",
+                                "--quiet", "--overwrite", "--theta", str(choice.theta), "--fusion-stages",
+                                choice.fusion_stages])
                 runs.append(out)
             row[size] = pooled_abs_rel(folders, runs)
         row["mean"] = {"abs_rel": round(float(np.mean([row[s]["abs_rel"] for s in scenes])), 5)}
@@ -105,8 +96,7 @@ def sweep(weights: Path, scenes: dict[str, list[Path]], work: Path) -> dict[str,
 
 def choose(results: dict[str, dict[str, dict[str, float]]]) -> FusionChoice:
     """The grid point with the lowest mean AbsRel over the validation scales (the first one on a tie)."""
-    best = min(GRID, key=lambda c: results[c.key]["mean"]["abs_rel"])
-    return best
+    return min(GRID, key=lambda c: results[c.key]["mean"]["abs_rel"])
 
 
 def write_choice(weights: Path, out: Path, choice: FusionChoice,
