@@ -20,6 +20,7 @@ from ramvsnet.errors import InputError
 COMMAND_MODULES = (
     "synth",
     "sample",
+    "import",
     "check",
     "train",
     "infer",

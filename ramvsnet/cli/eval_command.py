@@ -14,7 +14,9 @@ import numpy as np
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "eval", help="depth, point-cloud and mesh metrics against a scene's ground truth",
-        description="Depth metrics per view and region (boundary, textureless, other), point-cloud accuracy / "
+        description="Depth metrics per view and region (boundary, textureless, other); for a scene with sfm/ "
+                    "(`ramvsnet import colmap`) depth at the SfM points (block \"sfm\": AbsRel, median relative "
+                    "error, share within 1 % and 2 %, coverage); point-cloud accuracy / "
                     "completeness / overall (DTU protocol) and precision / recall / F-score at --tau (Tanks and "
                     "Temples protocol), mesh accuracy and completeness. Prints JSON and writes RUN/metrics.json.")
     parser.add_argument("run", type=Path, help="run folder")
@@ -71,6 +73,16 @@ def _depth_section(run_folder, scene) -> dict:
     return {} if metrics is None else metrics.as_dict()
 
 
+def _sfm_section(run_folder, scene) -> dict | None:
+    """Depth at the scene's SfM points (``import colmap`` scenes: ``SCENE/sfm/``); None without them."""
+    from ramvsnet.evaluation.sfm_metrics import has_sfm_points, sfm_depth_metrics
+
+    if not has_sfm_points(scene.root):
+        return None
+    metrics = sfm_depth_metrics([(run_folder, scene)])
+    return None if metrics is None else asdict(metrics)
+
+
 def run(args: argparse.Namespace) -> int:
     from ramvsnet.cli.fuse_command import short_warnings
     from ramvsnet.data.scene_folder import load_scene_folder
@@ -111,6 +123,9 @@ def run(args: argparse.Namespace) -> int:
     crop = read_crop_volume(args.crop) if args.crop is not None else None
 
     metrics: dict = {"run": str(run_folder.root), "scene": str(gt_root), "depth": _depth_section(run_folder, scene)}
+    sfm = _sfm_section(run_folder, scene)
+    if sfm is not None:
+        metrics["sfm"] = sfm
     gt_points = read_points(scene.gt_points_path) if scene.gt_points_path is not None else None
     if gt_points is not None:
         _check_frame(gt_points, views, scene.gt_points_path)

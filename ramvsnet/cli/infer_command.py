@@ -25,6 +25,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--theta", type=float, help="fusion threshold on |S| in (0, 1] (default: the model's, 0.1)")
     parser.add_argument("--fusion-stages", choices=FUSION_STAGES, help="θ-fuse every stage or only the last "
                         "(default: the model's)")
+    parser.add_argument("--planes", metavar="N1,N2,N3",
+                        help="hypothesis planes per stage (each 2-256; default: the trained N2, N3 and an N1 that "
+                             "keeps the stage-1 spacing relative to depth the weights were trained at, never "
+                             "fewer than trained; see ramvsnet/inference/planes.py)")
     parser.add_argument("--max-size", type=int, help="resize so the longer image side is at most this many pixels")
     parser.add_argument("--save-volumes", action="store_true", help="write volumes/<id>.npz (float16) for the "
                         "workbench, re-fusion with another θ and SDF meshing")
@@ -39,15 +43,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     from ramvsnet.data.scene_folder import load_scene_folder
     from ramvsnet.inference.bundled import bundled_weights
+    from ramvsnet.inference.planes import parse_planes
     from ramvsnet.inference.runner import InferenceConfig, infer_scene
     from ramvsnet.io.atomic import atomic_directory
-    from ramvsnet.models.weights import load_model
+    from ramvsnet.models.weights import load_model, read_card
 
+    planes = parse_planes(args.planes) if args.planes is not None else None
     config = InferenceConfig(num_views=args.views, theta=args.theta, fusion_stages=args.fusion_stages,
                              max_size=args.max_size, save_volumes=args.save_volumes, precision=args.precision,
-                             views=tuple(args.only) if args.only else None, progress=not args.quiet)
+                             views=tuple(args.only) if args.only else None, progress=not args.quiet,
+                             planes=planes)
     if args.out.exists() and not args.overwrite:
         raise InputError(args.out, "", "already exists; pass --overwrite to replace it")
     scene = load_scene_folder(args.scene)
@@ -58,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
 
         device = "cuda" if torch.cuda.is_available() else "cpu"
     model = load_model(weights, device=device)
+    config = replace(config, card=read_card(weights))
     name = "ramvsnet" if model.config.distance_branch else "casmvsnet"
     with atomic_directory(args.out) as tmp:
         info = infer_scene(scene, model, weights, tmp, config, name)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ramvsnet.synth.config import SynthConfig
+from ramvsnet.synth.config import RIGS, SynthConfig
 
 DESCRIPTION = """\
 Render synthetic MVS scenes with exact ground truth on the CPU (open3d ray casting): a textured ground and
@@ -15,6 +15,19 @@ depths about 425-935 mm, units mm). Each scene is written as OUT/scene_0000, OUT
 lightings/<k>/, cams/, pair.txt, depths/ (GT), gt/mesh.ply, gt/points.ply, regions/ (textureless and
 boundary masks) and scene.json. The same seed and options give the same bytes. Scenes appear only when all
 are complete.
+
+Realism switches (all off by default, which renders exactly what earlier versions rendered; docs/SYNTH.md
+gives every range and its render-time cost):
+  --photometric   per-view camera: exposure (log-normal, within +-30 %), white balance (+-8 % per channel),
+                  shot + read noise in linear space, cos^4 vignetting, defocus blur (sigma 0-0.8 px at 512 px
+                  width), JPEG (quality 75-95). GT depth unchanged.
+  --shadows       cast shadows (one occlusion ray per pixel and light), ambient occlusion (8 short rays), and
+                  specular materials from matte to glossy (k_s 0.02-0.6, shininess 5-400).
+  --rig R         dtu (default: the original cap), dtu-varied (distance 550-750 mm, neighbours 50-100 mm
+                  apart), stereo (Middlebury-like parallel line of at most 9 views, 50-60 px disparity
+                  range at 512 px width),
+                  orbit (hand-held ring around the scene).
+  --realistic     --photometric and --shadows together (the rig stays as given).
 """
 
 
@@ -39,10 +52,29 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--noise", type=float, default=defaults.noise_sigma,
                         help=f"sensor noise standard deviation, fraction of full scale (default "
                              f"{defaults.noise_sigma})")
+    parser.add_argument("--photometric", action="store_true",
+                        help="per-view exposure, white balance, shot/read noise, vignetting, defocus and JPEG "
+                             "(replaces --noise)")
+    parser.add_argument("--shadows", action="store_true",
+                        help="cast shadows, ambient occlusion and a wider range of specular materials")
+    parser.add_argument("--rig", choices=RIGS, default=defaults.rig,
+                        help=f"camera rig (default {defaults.rig}); see the list above")
+    parser.add_argument("--realistic", action="store_true",
+                        help="turn on every realism switch (--photometric --shadows); the rig stays as given")
     parser.add_argument("--overwrite", action="store_true",
                         help="allow OUT to hold scenes already; the ones with the same names are replaced")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
+
+
+def config_from_args(args: argparse.Namespace) -> SynthConfig:
+    """The :class:`SynthConfig` the parsed options ask for (``--realistic`` turns on every switch), validated."""
+    config = SynthConfig(views=args.views, height=args.height, width=args.width, lightings=args.lightings,
+                         seed=args.seed, depth_num=args.depth_num, noise_sigma=args.noise,
+                         photometric=args.photometric or args.realistic, shadows=args.shadows or args.realistic,
+                         rig=args.rig)
+    config.validate()
+    return config
 
 
 def run(args: argparse.Namespace) -> int:
@@ -50,9 +82,7 @@ def run(args: argparse.Namespace) -> int:
 
     from ramvsnet.synth.scene_writer import generate_scenes
 
-    config = SynthConfig(views=args.views, height=args.height, width=args.width, lightings=args.lightings,
-                         seed=args.seed, depth_num=args.depth_num, noise_sigma=args.noise)
-    config.validate()
+    config = config_from_args(args)
     bars: list[tqdm] = []
 
     def tick(count: int) -> None:  # the bar starts with the first rendered view, after the checks on OUT

@@ -58,6 +58,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="auto = CUDA when available (default: auto)")
     parser.add_argument("--export-on-stop", action="store_true",
                         help="also export model.safetensors and card.json when --max-steps stops the run early")
+    parser.add_argument("--init", type=Path, default=None, metavar="WEIGHTS",
+                        help="start from these weights (.safetensors) instead of a random initialisation; tensors "
+                             "of modules they lack stay random; recorded in the card (ignored with --resume)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
@@ -79,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
         command=["ramvsnet", *sys.argv[1:]] if sys.argv and "ramvsnet" in sys.argv[0] else list(sys.argv),
         # A resumed run takes its architecture from the checkpoint; its card names the model from that config.
         preset=args.preset, model_name="" if args.resume else (args.model or "ramvsnet"),
-        export_on_stop=args.export_on_stop))
+        export_on_stop=args.export_on_stop, init_weights=args.init))
     state = "finished" if result.finished else "stopped"
     where = f", weights {result.weights}" if result.weights else f", checkpoint {result.checkpoint}"
     print(f"train: {state} at step {result.step} ({result.skipped} skipped) in {result.wall_s:.1f} s{where}")

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor
 
 __all__ = ["base_interval", "refined_hypotheses", "stage1_hypotheses", "upsample_depth"]
@@ -109,7 +110,7 @@ def upsample_depth(depth: Tensor, height: int, width: int, *, stride: float | No
 
 
 def refined_hypotheses(prev_depth: Tensor, num: int, interval: Tensor, depth_min: Tensor, depth_max: Tensor,
-                       height: int, width: int) -> Tensor:
+                       height: int, width: int, *, window: str = "clamped", upsampling: str = "stride") -> Tensor:
     """Planes of a refinement stage, centred on the previous stage's upsampled, detached depth.
 
     The window of ``num`` planes with spacing ``interval`` is centred on the upsampled depth and shifted
@@ -117,20 +118,40 @@ def refined_hypotheses(prev_depth: Tensor, num: int, interval: Tensor, depth_min
     at depth_min and the planes beyond depth_max are clamped to depth_max (all planes stay in range; the
     last ones coincide).
 
+    alibaba/cascade-stereo's sampling (``window="cascade-stereo"``, for imported checkpoints): the planes run
+    from c − num/2·interval to c + num/2·interval inclusive (spacing num·interval/(num − 1)) and are not
+    confined to the range; ``upsampling="half-pixel"`` reads the previous depth with
+    ``F.interpolate(mode="bilinear", align_corners=False)`` instead of the stride convention.
+
     Args:
         prev_depth: (B, h, w) previous stage's depth, scene units (detached here; no gradient reaches it).
         num: planes D of this stage (≥ 1).
         interval: (B,) spacing of this stage (``ratio_s × base_interval``), scene units.
         depth_min, depth_max: (B,) scene depth range.
         height, width: this stage's grid H, W.
+        window: ``"clamped"`` (above) or ``"cascade-stereo"``.
+        upsampling: ``"stride"`` (:func:`upsample_depth`) or ``"half-pixel"``.
 
     Returns:
         (B, D, H, W) increasing along D, in prev_depth's dtype.
     """
     if num < 1:
         raise ValueError(f"num must be at least 1, got {num}")
-    centre = upsample_depth(prev_depth.detach(), height, width)  # (B, H, W)
+    if window not in ("clamped", "cascade-stereo") or upsampling not in ("stride", "half-pixel"):
+        raise ValueError(f"unknown window {window!r} or upsampling {upsampling!r}")
+    if upsampling == "half-pixel":
+        centre = F.interpolate(prev_depth.detach()[:, None], size=(height, width), mode="bilinear",
+                               align_corners=False)[:, 0]
+    else:
+        centre = upsample_depth(prev_depth.detach(), height, width)  # (B, H, W)
     dtype = centre.dtype
+    if window == "cascade-stereo":
+        if num < 2:
+            raise ValueError(f"the cascade-stereo window needs at least 2 planes, got {num}")
+        half_span = (0.5 * num) * interval.detach().to(dtype)[:, None, None]
+        spacing = (2.0 * half_span) / (num - 1)
+        offsets = torch.arange(num, device=centre.device, dtype=dtype)[None, :, None, None]
+        return (centre - half_span)[:, None] + offsets * spacing[:, None]
     step = interval.detach().to(dtype)[:, None, None]
     low = depth_min.detach().to(dtype)[:, None, None]
     high = depth_max.detach().to(dtype)[:, None, None]

@@ -18,7 +18,8 @@ always uses ``"torch"``; ``"auto"`` picks ``"opencv"`` where it applies.
 Masking: a hypothesis is valid when its source depth z > eps and its source pixel lies inside
 ``[0, Ws − 1] × [0, Hs − 1]`` (up to :data:`BORDER_TOLERANCE` pixels). Invalid hypotheses get features
 exactly 0; in particular points behind the source camera are never sampled at the mirrored position that a
-plain division by a negative z gives.
+plain division by a negative z gives. ``convention="cascade-stereo"`` (imported alibaba/cascade-stereo weights)
+replaces this sampling convention and the masking by the reference's own; see :func:`homography_warp`.
 """
 
 from __future__ import annotations
@@ -123,7 +124,7 @@ def _remap(src_features: Tensor, u: Tensor, v: Tensor, d: int, h: int, w: int) -
 
 def homography_warp(src_features: Tensor, src_intrinsics: Tensor, src_extrinsics: Tensor,
                     ref_intrinsics: Tensor, ref_extrinsics: Tensor, depth_hypotheses: Tensor,
-                    eps: float = 1e-6, sampler: Sampler = "torch") -> WarpResult:
+                    eps: float = 1e-6, sampler: Sampler = "torch", convention: str = "aligned") -> WarpResult:
     """Warp source features onto the reference pixel grid at each hypothesis depth (plane sweep).
 
     Views can be folded into B by the caller. Geometry is computed in float32 (float64 if any input is)
@@ -140,6 +141,10 @@ def homography_warp(src_features: Tensor, src_intrinsics: Tensor, src_extrinsics
         eps: source depths z ≤ eps count as behind the source camera.
         sampler: "torch" (grid_sample), "opencv" (cv2.remap, CPU float32 inference only) or "auto" (opencv where
             it applies); see the module docstring.
+        convention: ``"aligned"`` (this module's convention) or ``"cascade-stereo"`` (alibaba/cascade-stereo's, for
+            imported checkpoints: ``grid_sample(align_corners=False)`` with x = u / ((Ws − 1)/2) − 1, i.e. sampling
+            at pixel u·Ws/(Ws − 1) − 0.5; no mask, so ``valid`` is all True, points outside read the zero padding
+            and points behind the camera are sampled where the plain division puts them).
 
     Returns:
         :class:`WarpResult` with features (B, C, D, H, W) and valid (B, D, H, W).
@@ -161,6 +166,10 @@ def homography_warp(src_features: Tensor, src_intrinsics: Tensor, src_extrinsics
         uv, z = source_pixel_coordinates(src_intrinsics, src_extrinsics, ref_intrinsics, ref_extrinsics,
                                          depth_hypotheses, eps)
         u, v = uv[:, 0], uv[:, 1]  # (B, D, H·W)
+        if convention == "cascade-stereo":
+            return _warp_cascade_stereo(src_features, u, v, z, eps, sampler, d, h, w)
+        if convention != "aligned":
+            raise ValueError(f"unknown warp convention {convention!r}")
         tol = BORDER_TOLERANCE
         valid = (z > eps) & (u >= -tol) & (u <= ws - 1 + tol) & (v >= -tol) & (v <= hs - 1 + tol)
         # Valid points are clamped onto the image (round-off at the border); invalid ones are sent two pixels
@@ -176,3 +185,23 @@ def homography_warp(src_features: Tensor, src_intrinsics: Tensor, src_extrinsics
         grid = torch.stack([x_n, y_n], dim=-1).reshape(b, d * h, w, 2).to(src_features.dtype)
         sampled = F.grid_sample(src_features, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
     return WarpResult(features=sampled.view(b, c, d, h, w), valid=valid.view(b, d, h, w))
+
+
+def _warp_cascade_stereo(src_features: Tensor, u: Tensor, v: Tensor, z: Tensor, eps: float, sampler: Sampler,
+                         d: int, h: int, w: int) -> WarpResult:
+    """alibaba/cascade-stereo's sampling of source pixels u, v (B, D, H·W) (see :func:`homography_warp`)."""
+    b, c, hs, ws = src_features.shape
+    behind = z <= eps  # source_pixel_coordinates divided these by 1: divide by z as the reference does
+    u = torch.where(behind, u / z, u)
+    v = torch.where(behind, v / z, v)
+    valid = torch.ones((b, d, h, w), dtype=torch.bool, device=src_features.device)
+    if resolve_sampler(sampler, src_features) == "opencv":
+        # The same pixel positions for a remap with zero border; beyond a pixel outside, every tap is padding.
+        u_px = (u * (ws / max(ws - 1, 1)) - 0.5).nan_to_num(-2.0).clamp(-2.0, ws + 1.0)
+        v_px = (v * (hs / max(hs - 1, 1)) - 0.5).nan_to_num(-2.0).clamp(-2.0, hs + 1.0)
+        return WarpResult(features=_remap(src_features, u_px.float(), v_px.float(), d, h, w), valid=valid)
+    x_n = u / ((ws - 1) / 2) - 1
+    y_n = v / ((hs - 1) / 2) - 1
+    grid = torch.stack([x_n, y_n], dim=-1).reshape(b, d * h, w, 2).to(src_features.dtype)
+    sampled = F.grid_sample(src_features, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+    return WarpResult(features=sampled.view(b, c, d, h, w), valid=valid)

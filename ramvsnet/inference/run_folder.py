@@ -13,11 +13,21 @@ Layout::
 
 ``cams/``, ``images/`` and ``pair.txt`` make the run self-contained: fusion, meshing and the workbench never need
 the scene folder again (evaluation does, for ground truth).
+
+Volumes files are checked before any array data is read (:func:`volumes_layout`): the ``.npy`` header of every
+member (shape, dtype, declared size against the member's uncompressed size in the zip directory), the stages'
+shapes against each other and against run.json (stage s of S at ``ceil(size / 2^(S−s))``, the last at ``size``;
+the planes per stage against ``model_config["num_hypotheses"]`` when run.json has it, else at most
+:data:`MAX_HYPOTHESES`). So a file whose arrays disagree, whose header declares terabytes, or whose member
+inflates far beyond what the run needs is one InputError line naming the file and the array, never a traceback or
+an allocation.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import re
 import zipfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -29,9 +39,15 @@ from ramvsnet.io.atomic import atomic_path
 from ramvsnet.io.cam_file import CamFile, read_cam_file
 from ramvsnet.io.pfm import read_pfm
 
-__all__ = ["RunFolder", "RunInfo", "StageVolumes", "read_volumes", "write_volumes"]
+__all__ = ["MAX_HYPOTHESES", "RunFolder", "RunInfo", "StageVolumes", "VolumesLayout", "read_volumes",
+           "stage_sizes", "volumes_layout", "write_volumes"]
 
 RUN_JSON = "run.json"
+#: Most hypotheses a stage of a volumes file may declare when run.json does not say how many the run used (a bound
+#: against hostile files; MVS networks use at most a few hundred).
+MAX_HYPOTHESES = 1024
+_VOLUME_MEMBER = re.compile(r"^(prob|sdf|hypo)_stage([1-9][0-9]{0,2})\.npy$")
+_VOLUME_ITEMSIZES = (2, 4, 8)  # float16, float32, float64
 
 
 @dataclass
@@ -123,26 +139,186 @@ def write_volumes(path: Path, stages: list[StageVolumes], dtype: np.dtype = np.f
             np.savez(handle, **arrays)
 
 
-def read_volumes(path: Path, last_only: bool = False) -> list[StageVolumes]:
-    """Reads what :func:`write_volumes` wrote, as float32 arrays; with ``last_only`` just the final stage (a
-    one-element list; the npz members of the other stages are never decompressed)."""
+def stage_sizes(size: tuple[int, int], num_stages: int) -> list[tuple[int, int]]:
+    """(H_s, W_s) of each of ``num_stages`` stages of a run of ``size`` = (H, W), coarse to fine: stage s of S has
+    stride 2^(S−s), its grid is ``ceil(H / stride) × ceil(W / stride)``, the last stage is at ``size``."""
+    return [(math.ceil(size[0] / 2 ** (num_stages - s)), math.ceil(size[1] / 2 ** (num_stages - s)))
+            for s in range(1, num_stages + 1)]
+
+
+@dataclass(frozen=True)
+class VolumesLayout:
+    """What a volumes file declares, from its ``.npy`` headers alone (:func:`volumes_layout`).
+
+    Attributes:
+        stage_shapes: (D, H_s, W_s) of each stage, coarse to fine.
+        has_sdf: every stage has a distance volume (False: none has).
+    """
+
+    stage_shapes: list[tuple[int, int, int]]
+    has_sdf: bool
+
+
+def _human_bytes(count: int) -> str:
+    value = float(count)
+    for unit in ("bytes", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if value < 1024 or unit == "PiB":
+            return f"{value:.0f} {unit}" if unit == "bytes" else f"{value:.1f} {unit}"
+        value /= 1024
+    raise AssertionError("unreachable")
+
+
+def _member_header(path: Path, archive: zipfile.ZipFile, member: zipfile.ZipInfo
+                   ) -> tuple[tuple[int, ...], np.dtype]:
+    """Shape and dtype of one ``.npy`` member from its header, checked against the member's uncompressed size."""
+    name = member.filename.removesuffix(".npy")
     try:
-        with np.load(path) as data:
-            count = 0
-            while f"prob_stage{count + 1}" in data:
-                count += 1
+        with archive.open(member) as handle:
+            version = np.lib.format.read_magic(handle)
+            if version == (1, 0):
+                shape, _, dtype = np.lib.format.read_array_header_1_0(handle)
+            elif version == (2, 0):
+                shape, _, dtype = np.lib.format.read_array_header_2_0(handle)
+            else:
+                raise InputError(path, name, f"unsupported .npy format version {version[0]}.{version[1]}")
+            offset = handle.tell()
+    except (ValueError, EOFError, OSError, NotImplementedError, zipfile.BadZipFile) as error:
+        raise InputError(path, name, f"not a readable .npy array ({error})") from None
+    if dtype.kind != "f" or dtype.itemsize not in _VOLUME_ITEMSIZES or dtype.hasobject:
+        raise InputError(path, name, f"has dtype {dtype}; volumes are float16 or float32")
+    if len(shape) != 3 or min(shape) < 1:
+        raise InputError(path, name, f"has shape {shape}; volumes are (D, H, W) with every side ≥ 1")
+    declared = math.prod(shape) * dtype.itemsize
+    stored = member.file_size - offset
+    if declared != stored:
+        raise InputError(path, name, f"declares {shape} {dtype} ({_human_bytes(declared)}) but its member holds "
+                                     f"{_human_bytes(max(stored, 0))} of data")
+    return tuple(int(n) for n in shape), dtype
+
+
+def _members(path: Path, archive: zipfile.ZipFile) -> dict[str, zipfile.ZipInfo]:
+    """The volume members of the archive by array name (``prob_stage1``, ...); other members are ignored."""
+    members = {}
+    for member in archive.infolist():  # a repeated name: the last one wins, as ZipFile.open(name) would
+        if _VOLUME_MEMBER.match(member.filename):
+            members[member.filename.removesuffix(".npy")] = member
+    return members
+
+
+def _layout(path: Path, archive: zipfile.ZipFile, size: tuple[int, int] | None,
+            num_hypotheses: tuple[int, ...] | None) -> tuple[VolumesLayout, dict[str, zipfile.ZipInfo]]:
+    members = _members(path, archive)
+    headers = {name: _member_header(path, archive, member) for name, member in members.items()}
+    count = 0
+    while f"prob_stage{count + 1}" in headers:
+        count += 1
+    if count == 0:
+        raise InputError(path, "prob_stage1", "no volumes in this file")
+    extra = sorted(n for n in headers if int(n.rsplit("stage", 1)[1]) > count)
+    if extra:
+        raise InputError(path, extra[0], f"belongs to no stage: the file's probability volumes are prob_stage1 to "
+                                         f"prob_stage{count}")
+    with_sdf = [s for s in range(1, count + 1) if f"sdf_stage{s}" in headers]
+    if with_sdf and len(with_sdf) != count:
+        missing = next(s for s in range(1, count + 1) if s not in with_sdf)
+        raise InputError(path, f"sdf_stage{missing}", "missing, while other stages have a distance volume "
+                                                      "(give every stage one, or none)")
+    expected_sizes = stage_sizes(size, count) if size is not None else None
+    if num_hypotheses is not None and len(num_hypotheses) != count:
+        raise InputError(path, f"prob_stage{count}", f"the file has {count} stages, run.json's model_config "
+                                                     f"has {len(num_hypotheses)} (num_hypotheses {num_hypotheses})")
+    shapes = []
+    for stage in range(1, count + 1):
+        prob_name = f"prob_stage{stage}"
+        shape = headers[prob_name][0]
+        planes = shape[0]
+        if num_hypotheses is not None and planes != num_hypotheses[stage - 1]:
+            raise InputError(path, prob_name, f"has {planes} hypotheses, run.json's model_config says "
+                                              f"{num_hypotheses[stage - 1]}")
+        if planes > MAX_HYPOTHESES:
+            raise InputError(path, prob_name, f"declares {planes} hypotheses, more than {MAX_HYPOTHESES}")
+        if f"hypo_stage{stage}" not in headers:
+            raise InputError(path, f"hypo_stage{stage}", "missing (the hypothesis depths of the stage)")
+        for name in (f"hypo_stage{stage}", f"sdf_stage{stage}"):
+            if name in headers and headers[name][0] != shape:
+                raise InputError(path, name, f"has shape {headers[name][0]}, {prob_name} has {shape}")
+        if expected_sizes is not None and shape[1:] != expected_sizes[stage - 1]:
+            h, w = expected_sizes[stage - 1]
+            raise InputError(path, prob_name, f"is {shape[1]}×{shape[2]} per plane; stage {stage} of {count} of "
+                                              f"this {size[0]}×{size[1]} run must be {h}×{w}")
+        shapes.append(shape)
+    return VolumesLayout(stage_shapes=shapes, has_sdf=bool(with_sdf)), members
+
+
+def _num_hypotheses(info: RunInfo) -> tuple[int, ...] | None:
+    """The planes per stage run.json records (``model_config["num_hypotheses"]``), or None."""
+    planes = info.model_config.get("num_hypotheses") if isinstance(info.model_config, dict) else None
+    if isinstance(planes, (list, tuple)) and planes and all(isinstance(n, int) and n > 0 for n in planes):
+        return tuple(planes)
+    return None
+
+
+def volumes_layout(path: Path, size: tuple[int, int] | None = None,
+                   num_hypotheses: tuple[int, ...] | None = None) -> VolumesLayout:
+    """Check a volumes file from its ``.npy`` headers without reading any array data.
+
+    Args:
+        path: a ``volumes/<id>.npz``.
+        size: (H, W) of the run's depth maps (run.json ``size``): each stage must be on its grid
+            (:func:`stage_sizes`). None skips that check.
+        num_hypotheses: planes per stage the run used; None allows up to :data:`MAX_HYPOTHESES` per stage.
+
+    Raises:
+        InputError: naming the file and the array: not a zip, an unreadable or non-float member, a header whose
+            declared size differs from the member's uncompressed size, arrays of one stage that disagree, a stage
+            off the run's grid, missing stages or hypothesis arrays, distance volumes on some stages only.
+    """
+    try:
+        with zipfile.ZipFile(path) as archive:
+            return _layout(Path(path), archive, size, num_hypotheses)[0]
+    except (OSError, zipfile.BadZipFile, zipfile.LargeZipFile) as error:
+        raise InputError(path, "", f"cannot read volumes ({error})") from None
+
+
+def _read_member(path: Path, archive: zipfile.ZipFile, member: zipfile.ZipInfo) -> np.ndarray:
+    name = member.filename.removesuffix(".npy")
+    try:
+        with archive.open(member) as handle:
+            array = np.lib.format.read_array(handle, allow_pickle=False)
+    except (ValueError, EOFError, OSError, NotImplementedError, zipfile.BadZipFile) as error:
+        raise InputError(path, name, f"cannot read the array ({error})") from None
+    array = array.astype(np.float32, copy=False)
+    if not np.isfinite(array).all():
+        raise InputError(path, name, f"{int((~np.isfinite(array)).sum())} non-finite values")
+    return array
+
+
+def read_volumes(path: Path, last_only: bool = False, *, size: tuple[int, int] | None = None,
+                 num_hypotheses: tuple[int, ...] | None = None) -> list[StageVolumes]:
+    """Reads what :func:`write_volumes` wrote, as float32 arrays; with ``last_only`` just the final stage (a
+    one-element list; the npz members of the other stages are never decompressed).
+
+    Every member's header is checked first (:func:`volumes_layout`, with ``size`` and ``num_hypotheses``); only
+    then is data read, each member at most its declared size.
+
+    Raises:
+        InputError: see :func:`volumes_layout`; also non-finite values, and corrupt compressed data.
+    """
+    path = Path(path)
+    try:
+        with zipfile.ZipFile(path) as archive:
+            layout, members = _layout(path, archive, size, num_hypotheses)
+            count = len(layout.stage_shapes)
             stages = []
             for index in range(count if last_only else 1, count + 1):
                 sdf_key = f"sdf_stage{index}"
                 stages.append(StageVolumes(
-                    prob=data[f"prob_stage{index}"].astype(np.float32),
-                    sdf=data[sdf_key].astype(np.float32) if sdf_key in data else None,
-                    hypotheses=data[f"hypo_stage{index}"].astype(np.float32),
+                    prob=_read_member(path, archive, members[f"prob_stage{index}"]),
+                    sdf=_read_member(path, archive, members[sdf_key]) if layout.has_sdf else None,
+                    hypotheses=_read_member(path, archive, members[f"hypo_stage{index}"]),
                 ))
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as error:
+    except (OSError, zipfile.BadZipFile, zipfile.LargeZipFile) as error:
         raise InputError(path, "", f"cannot read volumes ({error})") from None
-    if not stages:
-        raise InputError(path, "prob_stage1", "no volumes in this file")
     return stages
 
 
@@ -216,8 +392,21 @@ class RunFolder:
         return read_cam_file(self.cam_path(view))
 
     def read_volumes(self, view: int, last_only: bool = False) -> list[StageVolumes]:
-        """All stages of the view's cached volumes (or only the last, see :func:`read_volumes`)."""
+        """All stages of the view's cached volumes (or only the last, see :func:`read_volumes`), checked against
+        run.json's size and planes per stage before any data is read."""
+        path = self._existing_volumes(view)
+        info = self.info()
+        return read_volumes(path, last_only=last_only, size=tuple(info.size), num_hypotheses=_num_hypotheses(info))
+
+    def volumes_layout(self, view: int) -> VolumesLayout:
+        """Stage shapes and distance presence of the view's volumes from their headers alone, checked like
+        :meth:`read_volumes` (cheap: for validating every view before a long command)."""
+        path = self._existing_volumes(view)
+        info = self.info()
+        return volumes_layout(path, size=tuple(info.size), num_hypotheses=_num_hypotheses(info))
+
+    def _existing_volumes(self, view: int) -> Path:
         path = self.volumes_path(view)
         if not path.is_file():
             raise InputError(path, "", "no cached volumes; re-run `ramvsnet infer --save-volumes`")
-        return read_volumes(path, last_only=last_only)
+        return path

@@ -12,7 +12,7 @@ from __future__ import annotations
 import hashlib
 import math
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +24,7 @@ from ramvsnet import __version__
 from ramvsnet.data.scene_folder import SceneFolder
 from ramvsnet.data.transforms import ViewArrays, resize_view
 from ramvsnet.errors import InputError
+from ramvsnet.inference.planes import default_planes, parse_planes
 from ramvsnet.inference.run_folder import RunFolder, RunInfo, StageVolumes, write_volumes
 from ramvsnet.io.atomic import atomic_path
 from ramvsnet.io.cam_file import CamFile, write_cam_file
@@ -50,6 +51,9 @@ class InferenceConfig:
         precision: "auto" (bf16 on CPUs with native bf16), "bf16" or "fp32".
         views: reference views to run, or None for all.
         progress: show a progress bar.
+        planes: hypotheses per stage (N1, N2, N3), or None for the default derived from the weights' card
+            (:func:`ramvsnet.inference.planes.default_planes`).
+        card: the weights' card (for the default plane counts); empty keeps the trained counts.
     """
 
     num_views: int = 5
@@ -60,6 +64,8 @@ class InferenceConfig:
     precision: str = "auto"
     views: tuple[int, ...] | None = None
     progress: bool = True
+    planes: tuple[int, int, int] | None = None
+    card: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.num_views < 2:
@@ -70,6 +76,8 @@ class InferenceConfig:
             raise InputError("--fusion-stages", "", f"must be one of {FUSION_STAGES}, got {self.fusion_stages!r}")
         if self.max_size is not None and self.max_size < SIZE_MULTIPLE:
             raise InputError("--max-size", "", f"must be at least {SIZE_MULTIPLE} pixels, got {self.max_size}")
+        if self.planes is not None:
+            parse_planes(",".join(str(p) for p in self.planes))
         if self.precision not in ("auto", "bf16", "fp32"):
             raise InputError("--precision", "", f"must be auto, bf16 or fp32, got {self.precision!r}")
 
@@ -141,8 +149,8 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
 
     Args:
         scene: the validated scene.
-        model: the network; this sets its eval mode, ``inference_precision`` and, when the config names them,
-            ``config.fusion_stages`` (they stay set after the call).
+        model: the network; this sets its eval mode, ``inference_precision``, its plane counts and, when the
+            config names them, ``config.fusion_stages`` (they stay set after the call).
         weights: the weights file the model was loaded from (recorded with its sha256).
         out: the run folder to fill (an empty, usually temporary, folder).
         config: the run's options.
@@ -155,6 +163,11 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
     model.inference_precision = config.precision  # type: ignore[assignment]
     if config.fusion_stages is not None:
         model.config = replace(model.config, fusion_stages=config.fusion_stages)
+    planes = config.planes
+    if planes is None:
+        planes = default_planes(model.config.num_hypotheses, config.card,
+                                [scene.views[v].cam.depth_range for v in scene.view_ids])
+    model.config = replace(model.config, num_hypotheses=tuple(planes))
     device = next(model.parameters()).device
     size = _target_size(scene.image_size, config.max_size)
     padded = tuple(math.ceil(s / SIZE_MULTIPLE) * SIZE_MULTIPLE for s in size)

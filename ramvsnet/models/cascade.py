@@ -14,7 +14,8 @@ Per stage s (strides 4, 2, 1; ``config.num_hypotheses[s]`` planes):
 6. photometric confidence around the expected plane index of the weights the depth used.
 
 Images are normalised inside the model with the ImageNet mean and standard deviation (inputs are RGB in [0, 1]),
-so callers never normalise.
+so callers never normalise (``config.image_normalization = "none"``, set for imported cascade-stereo weights,
+feeds them as given).
 
 Inference precision (eval mode without autograd): with ``inference_precision = "auto"`` (default) the 2D and 3D
 convolutions run under bf16 autocast on CPUs with native bf16 (AVX-512-BF16/AMX), channels-last for the 3D U-Net;
@@ -49,8 +50,8 @@ from ramvsnet.models.confidence import expected_index, photometric_confidence
 from ramvsnet.models.config import ModelConfig
 from ramvsnet.models.cost_volume import build_aggregation
 from ramvsnet.models.fpn import FeaturePyramid
-from ramvsnet.models.fusion import fusion_weights, weighted_depth
-from ramvsnet.models.heads import DistanceHead, ProbabilityHead
+from ramvsnet.models.fusion import fuse_planes, weighted_depth
+from ramvsnet.models.heads import DistanceHead, DistanceNetwork, ProbabilityHead
 from ramvsnet.models.outputs import MVSOutput, StageOutput
 from ramvsnet.models.regularization import CostRegularization
 from ramvsnet.models.rfp import RecursiveFeaturePyramid
@@ -101,8 +102,12 @@ class CascadeMVSNet(nn.Module):
         self.regularizations = nn.ModuleList([CostRegularization(c, cfg.unet_base_channels) for c in channels])
         trunk = cfg.unet_base_channels
         self.prob_heads = nn.ModuleList([ProbabilityHead(trunk) for _ in channels])
-        self.distance_heads = (nn.ModuleList([DistanceHead(trunk) for _ in channels])
-                               if cfg.distance_branch else None)
+        self.distance_heads: nn.ModuleList | None = None
+        self.distance_networks: nn.ModuleList | None = None
+        if cfg.distance_branch and cfg.distance_network == "head":
+            self.distance_heads = nn.ModuleList([DistanceHead(trunk) for _ in channels])
+        elif cfg.distance_branch:
+            self.distance_networks = nn.ModuleList([DistanceNetwork(c, cfg.unet_base_channels) for c in channels])
         self.register_buffer("image_mean", torch.tensor(_IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("image_std", torch.tensor(_IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
         self.inference_precision: Precision = "auto"
@@ -184,7 +189,9 @@ class CascadeMVSNet(nn.Module):
         inference = not torch.is_grad_enabled()
         with autocast:
             for v in range(num_views):
-                image = (images[:, v].to(torch.float32) - self.image_mean) / self.image_std
+                image = images[:, v].to(torch.float32)
+                if self.config.image_normalization == "imagenet":
+                    image = (image - self.image_mean) / self.image_std
                 if inference:  # oneDNN's preferred layout for 2D convs; no layout reorders between layers
                     image = image.contiguous(memory_format=torch.channels_last)
                 for s, feat in enumerate(self.features(image)):
@@ -196,6 +203,8 @@ class CascadeMVSNet(nn.Module):
 
         cfg = self.config
         base = base_interval(depth_min, depth_max, cfg.num_hypotheses[0], cfg.interval_ratios[0])
+        if cfg.base_interval_divisor is not None:  # alibaba/cascade-stereo's base interval (imported weights)
+            base = (depth_max - depth_min) / cfg.base_interval_divisor
         stages: list[StageOutput] = []
         prev_depth: Tensor | None = None
         for s, stride in enumerate(STAGE_STRIDES):
@@ -208,19 +217,28 @@ class CascadeMVSNet(nn.Module):
             if prev_depth is None:
                 hypotheses = stage1_hypotheses(depth_min, depth_max, num, h, w)
             else:
-                hypotheses = refined_hypotheses(prev_depth, num, interval, depth_min, depth_max, h, w)
+                hypotheses = refined_hypotheses(prev_depth, num, interval, depth_min, depth_max, h, w,
+                                                window=cfg.hypothesis_window, upsampling=cfg.depth_upsampling)
+            spacing = interval  # of the planes as built; the cascade-stereo fields space them otherwise
+            if prev_depth is None and cfg.base_interval_divisor is not None:
+                spacing = (depth_max - depth_min) / (num - 1)
+            elif prev_depth is not None and cfg.hypothesis_window == "cascade-stereo":
+                spacing = interval * (num / (num - 1))
             with autocast:
                 if torch.is_grad_enabled():
-                    warps = self._warp_sources(feats, k_stage, extrinsics, hypotheses, "torch")
+                    warps = self._warp_sources(feats, k_stage, extrinsics, hypotheses, "torch",
+                                               cfg.warp_convention)
                     # The reference enters elementwise ops with the NCDHW warped volumes: same layout (fast path).
                     cost = self.aggregations[s](feats[0].contiguous(), warps)
                     del warps
                 else:
                     cost = self._chunked_cost(s, feats, k_stage, extrinsics, hypotheses, use_bf16)
                 del feats
-                stage = self._regularize_and_predict(s, cost, hypotheses, interval, theta, use_bf16)
+                stage = self._regularize_and_predict(s, cost, hypotheses, spacing, theta, use_bf16)
             stages.append(stage)
             prev_depth = stage.depth.detach()
+            if stage.dropped is not None:  # only the last stage drops, but keep any centre finite
+                prev_depth = torch.where(stage.dropped, stage.depth_expectation.detach(), prev_depth)
         return MVSOutput(stages=tuple(stages))
 
     def forward_batch(self, batch: MVSBatch, *, theta: float | None = None) -> MVSOutput:
@@ -231,11 +249,11 @@ class CascadeMVSNet(nn.Module):
     # ------------------------------------------------------------------ stage parts
     @staticmethod
     def _warp_sources(feats: list[Tensor], intrinsics: Tensor, extrinsics: Tensor,
-                      hypotheses: Tensor, sampler: Sampler) -> Iterator[WarpResult]:
+                      hypotheses: Tensor, sampler: Sampler, convention: str = "aligned") -> Iterator[WarpResult]:
         """Lazily warps each source view (1..V-1) into the reference view, one at a time (bounded memory)."""
         for v in range(1, len(feats)):
             yield homography_warp(feats[v], intrinsics[:, v], extrinsics[:, v], intrinsics[:, 0], extrinsics[:, 0],
-                                  hypotheses, sampler=sampler)
+                                  hypotheses, sampler=sampler, convention=convention)
 
     def _chunked_cost(self, s: int, feats: list[Tensor], intrinsics: Tensor, extrinsics: Tensor,
                       hypotheses: Tensor, use_bf16: bool) -> Tensor:
@@ -255,12 +273,15 @@ class CascadeMVSNet(nn.Module):
         # The reference must share the warped chunks' layout, or every elementwise op falls off its fast path:
         # OpenCV's remap returns channels-last chunks (C innermost), grid_sample contiguous NCDHW ones.
         sampler = self.warp_sampler
+        if sampler == "auto" and self.config.warp_convention == "cascade-stereo":
+            sampler = "torch"  # remap's 1/32-pixel weights move imported models' depth by ~2 % of the range
         opencv = resolve_sampler(sampler, feats[0]) == "opencv"
         ref = feats[0].contiguous(memory_format=torch.channels_last if opencv else torch.contiguous_format)
         step = max(1, COST_CHUNK_ELEMENTS // (b * c * h * w))
         for start in range(0, d, step):
             stop = min(d, start + step)
-            warps = self._warp_sources(feats, intrinsics, extrinsics, hypotheses[:, start:stop], sampler)
+            warps = self._warp_sources(feats, intrinsics, extrinsics, hypotheses[:, start:stop], sampler,
+                                       self.config.warp_convention)
             cost[:, :, start:stop] = self.aggregations[s](ref, warps)
             del warps
         return cost
@@ -272,20 +293,35 @@ class CascadeMVSNet(nn.Module):
             dtype = torch.bfloat16 if use_bf16 else cost.dtype
             cost = cost.to(dtype=dtype, memory_format=torch.channels_last_3d)
         trunk = self.regularizations[s](cost)
+        distance = None
+        if self.distance_networks is not None:
+            distance = self.distance_networks[s](cost)
         del cost
         prob = self.prob_heads[s](trunk)
-        distance = self.distance_heads[s](trunk) if self.distance_heads is not None else None
+        if self.distance_heads is not None:
+            distance = self.distance_heads[s](trunk)
         del trunk
+        cfg = self.config
+        kept_mass = dropped = None
         with torch.autocast(device_type=prob.device.type, enabled=False):
             hyp = hypotheses.to(torch.float32)
             plain_weights = prob / prob.sum(dim=1, keepdim=True)
             depth_expectation = weighted_depth(plain_weights, hyp)
             if self._fuses(s) and distance is not None:
-                weights = fusion_weights(prob, distance, theta)
+                # Dropping (Algorithm 1) leaves a pixel without depth, which only the last stage may do: an
+                # earlier stage must give the next one a centre, so it falls back to all planes there.
+                last = s == len(cfg.num_hypotheses) - 1
+                fallback = cfg.fusion_fallback if last else "all"
+                fused = fuse_planes(prob, distance, theta, fallback, cfg.fusion_min_kept_mass)
+                weights, kept_mass, dropped = fused.weights, fused.kept_mass, fused.dropped
                 depth = weighted_depth(weights, hyp)
             else:
                 weights, depth = plain_weights, depth_expectation
+                if distance is not None:
+                    kept_mass = torch.ones_like(depth_expectation)
             confidence = photometric_confidence(prob, expected_index(weights))
+            if dropped is not None:
+                confidence = torch.where(dropped, torch.zeros_like(confidence), confidence)
         return StageOutput(depth=depth, depth_expectation=depth_expectation, confidence=confidence,
                            prob_volume=prob, distance_volume=distance, hypotheses=hypotheses, interval=interval,
-                           stage=s + 1)
+                           stage=s + 1, kept_mass=kept_mass, dropped=dropped)

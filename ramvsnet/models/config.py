@@ -33,6 +33,10 @@ Aggregation = Literal["variance", "adaptive"]
 _AGGREGATIONS = ("variance", "adaptive")
 FusionStages = Literal["all", "last"]
 FUSION_STAGES = ("all", "last")
+FusionFallback = Literal["all", "drop"]
+FUSION_FALLBACKS = ("all", "drop")
+DistanceNetwork = Literal["head", "separate"]
+DISTANCE_NETWORKS = ("head", "separate")
 
 
 @dataclass(frozen=True)
@@ -55,6 +59,35 @@ class ModelConfig:
         aggregation: ``"variance"`` (CasMVSNet) or ``"adaptive"`` (the paper's eq. 3, learned pixel-wise weights).
         unet_base_channels: channels of the first level of the 3D U-Net (CasMVSNet: 8, then 16, 32, 64).
         fusion_in_training: also fuse in training mode (default False, see the module docstring).
+        fusion_fallback: what θ-fusion does at a pixel whose kept planes hold at most ``fusion_min_kept_mass`` of
+            the probability: ``"all"`` falls back to the plain expectation over all planes; ``"drop"`` is the
+            paper's Algorithm 1 read literally (D starts at 0 and only kept planes add to it): the pixel gets no
+            depth (0) and zero confidence. Dropping applies to the final (last) stage; an earlier fused stage
+            falls back to all planes there, so the next stage still has a centre.
+        fusion_min_kept_mass: ε of the guarded rule: the fallback applies where the kept probability mass is
+            ≤ ε (0 = only where no plane is kept or the kept planes' probabilities underflow to 0).
+        distance_network: ``"head"`` (one 3×3×3 conv and tanh on the shared U-Net trunk) or ``"separate"`` (a
+            light 3D CNN of its own on the cost volume, the paper's "tanh-based 3D CNN"; see
+            :class:`ramvsnet.models.heads.DistanceNetwork`).
+        sdf_scale_planes: τ of the distance target in hypothesis spacings of the stage: S* = tanh(dist / τ_s),
+            τ_s = sdf_scale_planes × the stage's plane spacing. It fixes what S means, so training, meshing and
+            the θ ranges all read it from here (θ = 0.1 ↔ about one spacing at τ = 10).
+
+    Reference-compatibility fields (``ramvsnet import cascade-stereo`` sets them; the defaults are this project's
+    behaviour; docs/ARCHITECTURE.md, "Importing cascade-stereo checkpoints", gives each one's measured effect):
+        image_normalization: ``"imagenet"`` (subtract the ImageNet mean, divide by its std inside the model) or
+            ``"none"`` (the network sees RGB in [0, 1] as given, as alibaba/cascade-stereo's loaders feed it).
+        warp_convention: ``"aligned"`` (``grid_sample(align_corners=True)``, x = 2u/(W−1) − 1, invalid warps
+            masked and left out of the variance) or ``"cascade-stereo"`` (the same normalisation under
+            ``align_corners=False``, i.e. sampling at u·W/(W−1) − 0.5; no mask: zero padding outside the source,
+            points behind it sampled where the division puts them, every view counted in the variance).
+        depth_upsampling: how a refinement stage reads the previous depth: ``"stride"`` (fine pixel x at coarse
+            x / s) or ``"half-pixel"`` (``F.interpolate(bilinear, align_corners=False)``: (x + 0.5)/s − 0.5).
+        hypothesis_window: ``"clamped"`` (D planes spaced Δ = ratio × base, centred on the previous depth and
+            shifted into [depth_min, depth_max]) or ``"cascade-stereo"`` (D planes from c − D/2·Δ to c + D/2·Δ,
+            spacing D·Δ/(D − 1), not confined to the range).
+        base_interval_divisor: None (base = (depth_max − depth_min) / ((N₁ − 1) · ratio₁)) or n: base =
+            (depth_max − depth_min) / n (cascade-stereo: the number of depth values its loader makes, 192 on DTU).
     """
 
     num_hypotheses: tuple[int, ...] = (64, 32, 8)
@@ -68,6 +101,16 @@ class ModelConfig:
     aggregation: Aggregation = "adaptive"
     unet_base_channels: int = 8
     fusion_in_training: bool = False
+    fusion_fallback: FusionFallback = "all"
+    fusion_min_kept_mass: float = 0.0
+    distance_network: DistanceNetwork = "head"
+    sdf_scale_planes: float = 10.0
+    # Reference-compatibility fields (alibaba/cascade-stereo import)
+    image_normalization: Literal["imagenet", "none"] = "imagenet"
+    warp_convention: Literal["aligned", "cascade-stereo"] = "aligned"
+    depth_upsampling: Literal["stride", "half-pixel"] = "stride"
+    hypothesis_window: Literal["clamped", "cascade-stereo"] = "clamped"
+    base_interval_divisor: float | None = None
 
     def __post_init__(self) -> None:
         src = "ModelConfig"
@@ -95,6 +138,17 @@ class ModelConfig:
             raise InputError(src, "aggregation", f"must be one of {_AGGREGATIONS}, got {self.aggregation!r}")
         if self.fusion_stages not in FUSION_STAGES:
             raise InputError(src, "fusion_stages", f"must be one of {FUSION_STAGES}, got {self.fusion_stages!r}")
+        if self.fusion_fallback not in FUSION_FALLBACKS:
+            raise InputError(src, "fusion_fallback",
+                             f"must be one of {FUSION_FALLBACKS}, got {self.fusion_fallback!r}")
+        if self.distance_network not in DISTANCE_NETWORKS:
+            raise InputError(src, "distance_network",
+                             f"must be one of {DISTANCE_NETWORKS}, got {self.distance_network!r}")
+        for name, low, high in (("fusion_min_kept_mass", 0.0, 1.0), ("sdf_scale_planes", 1e-3, 1e4)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= float(value) < high:
+                raise InputError(src, name, f"must be a number in [{low}, {high}), got {value!r}")
+            object.__setattr__(self, name, float(value))
         if not isinstance(self.unet_base_channels, int) or self.unet_base_channels < 1:
             raise InputError(src, "unet_base_channels", f"must be a positive integer, got {self.unet_base_channels}")
         if self.fusion and not self.distance_branch:
@@ -102,6 +156,20 @@ class ModelConfig:
         for name in ("distance_branch", "fusion", "rfp", "fusion_in_training"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(src, name, f"must be true or false, got {getattr(self, name)!r}")
+        # Reference-compatibility fields (alibaba/cascade-stereo import)
+        for name, choices in (("image_normalization", ("imagenet", "none")),
+                              ("warp_convention", ("aligned", "cascade-stereo")),
+                              ("depth_upsampling", ("stride", "half-pixel")),
+                              ("hypothesis_window", ("clamped", "cascade-stereo"))):
+            if getattr(self, name) not in choices:
+                raise InputError(src, name, f"must be one of {choices}, got {getattr(self, name)!r}")
+        divisor = self.base_interval_divisor
+        if divisor is not None:
+            if (isinstance(divisor, bool) or not isinstance(divisor, (int, float))
+                    or not 0.0 < float(divisor) < float("inf")):
+                raise InputError(src, "base_interval_divisor",
+                                 f"must be null or a positive finite number, got {divisor!r}")
+            object.__setattr__(self, "base_interval_divisor", float(divisor))
 
     @classmethod
     def ramvsnet(cls, **overrides: Any) -> ModelConfig:

@@ -1,9 +1,20 @@
 """θ-fusion of the probability and distance volumes (the paper's Algorithm 1; CONTRACTS.md, run folder).
 
 depth = Σᵢ wᵢ dᵢ with wᵢ = Pᵢ·[|Sᵢ| ≤ θ] / Σⱼ Pⱼ·[|Sⱼ| ≤ θ]: the probabilities of the kept planes, renormalised
-(equivalently a softmax of the logits over the kept planes only). Where no plane is kept, all planes are used.
-Where planes are kept but their probabilities sum to exactly 0 (float underflow of far planes), all planes are used
-as well, so the result is always a convex combination of the hypotheses.
+(equivalently a softmax of the logits over the kept planes only). The *kept mass* Σⱼ Pⱼ·[|Sⱼ| ≤ θ] says how much of
+the probability the kept planes hold. Where it is at most ε (``min_kept_mass``; ε = 0: no plane is kept, or the kept
+planes' probabilities underflow to exactly 0), the ``fallback`` decides:
+
+* ``"all"``: use all planes (the plain expectation), so the result is always a convex combination of the
+  hypotheses;
+* ``"drop"``: the paper's Algorithm 1 read literally (D = 0, then only kept planes add to it): all weights are 0,
+  the depth is 0 (no depth) and the pixel is reported as dropped.
+
+With ε > 0 and ``"all"`` this is the guarded rule: a pixel whose kept planes hold almost none of P no longer jumps
+to an improbable plane.
+
+This module is the one implementation of the rule: the network, re-fusion from cached volumes, the recorder and
+the viewer all call :func:`fuse_planes` (numpy callers through :func:`fuse_planes_numpy`).
 
 The plain expectation (:func:`expected_depth`) goes through the same arithmetic with every plane kept, so θ = 1
 (which keeps every plane, since |tanh| ≤ 1 also in floating point) reproduces it bit for bit.
@@ -11,8 +22,29 @@ The plain expectation (:func:`expected_depth`) goes through the same arithmetic 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
 import torch
 from torch import Tensor
+
+Fallback = Literal["all", "drop"]
+
+
+@dataclass
+class FusedPlanes:
+    """θ-fusion of one stage.
+
+    Attributes:
+        weights: (B, D, H, W) non-negative per-plane weights, summing to 1 over D, or all 0 at dropped pixels.
+        kept_mass: (B, H, W) Σ of the probabilities of the kept planes, in [0, 1].
+        dropped: (B, H, W) bool, True where the fallback is ``"drop"`` and the kept mass is ≤ ε.
+    """
+
+    weights: Tensor
+    kept_mass: Tensor
+    dropped: Tensor
 
 
 def _check(prob: Tensor, *others: Tensor) -> None:
@@ -27,23 +59,63 @@ def _normalise(weights: Tensor) -> Tensor:
     return weights / weights.sum(dim=1, keepdim=True)
 
 
-def fusion_weights(prob: Tensor, distance: Tensor, theta: float) -> Tensor:
-    """Per-plane weights of θ-fusion.
+def fuse_planes(prob: Tensor, distance: Tensor, theta: float, fallback: Fallback = "all",
+                min_kept_mass: float = 0.0) -> FusedPlanes:
+    """θ-fusion weights, kept mass and dropped pixels (see the module docstring).
 
     Args:
         prob: (B, D, H, W) softmax probabilities over the D hypotheses.
         distance: (B, D, H, W) predicted signed distance (tanh range).
         theta: keep planes with |distance| ≤ theta; (0, 1].
-
-    Returns:
-        (B, D, H, W) non-negative weights summing to 1 over D: prob on the kept planes, renormalised; prob itself
-        (renormalised) where no plane is kept or the kept planes have zero total probability.
+        fallback: ``"all"`` or ``"drop"``, where the kept mass is ≤ ``min_kept_mass``.
+        min_kept_mass: ε in [0, 1).
     """
     _check(prob, distance)
+    if fallback not in ("all", "drop"):
+        raise ValueError(f"fallback must be 'all' or 'drop', got {fallback!r}")
     kept = torch.where(distance.abs() <= theta, prob, torch.zeros_like(prob))
     kept_mass = kept.sum(dim=1, keepdim=True)
-    chosen = torch.where(kept_mass > 0, kept, prob)
-    return _normalise(chosen)
+    passes = kept_mass > min_kept_mass
+    if fallback == "all":
+        weights = _normalise(torch.where(passes, kept, prob))
+        dropped = torch.zeros_like(passes[:, 0])
+    else:
+        weights = torch.where(passes, kept / torch.where(passes, kept_mass, torch.ones_like(kept_mass)),
+                              torch.zeros_like(kept))
+        dropped = ~passes[:, 0]
+    return FusedPlanes(weights=weights, kept_mass=kept_mass[:, 0].clamp(0.0, 1.0), dropped=dropped)
+
+
+def fuse_planes_numpy(prob: np.ndarray, distance: np.ndarray, hypotheses: np.ndarray, theta: float,
+                      fallback: Fallback = "all", min_kept_mass: float = 0.0
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`fuse_planes` for one view's cached (D, H, W) volumes (any float dtype), in float32.
+
+    Returns:
+        depth (H, W) float32 scene units (0 where dropped), kept mass (H, W) float32, dropped (H, W) bool.
+    """
+    as_tensor = [torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))[None]
+                 for a in (prob, distance, hypotheses)]
+    fused = fuse_planes(as_tensor[0], as_tensor[1], theta, fallback, min_kept_mass)
+    depth = weighted_depth(fused.weights, as_tensor[2])
+    return depth[0].numpy(), fused.kept_mass[0].numpy(), fused.dropped[0].numpy()
+
+
+def fusion_weights(prob: Tensor, distance: Tensor, theta: float, fallback: Fallback = "all",
+                   min_kept_mass: float = 0.0) -> Tensor:
+    """Per-plane weights of θ-fusion: :attr:`FusedPlanes.weights` of :func:`fuse_planes`.
+
+    Args:
+        prob: (B, D, H, W) softmax probabilities over the D hypotheses.
+        distance: (B, D, H, W) predicted signed distance (tanh range).
+        theta: keep planes with |distance| ≤ theta; (0, 1].
+        fallback, min_kept_mass: see :func:`fuse_planes` (defaults: today's rule, all planes where none is kept).
+
+    Returns:
+        (B, D, H, W) non-negative weights summing to 1 over D (0 at dropped pixels): prob on the kept planes,
+        renormalised; with ``"all"``, prob itself (renormalised) where the kept mass is ≤ ε.
+    """
+    return fuse_planes(prob, distance, theta, fallback, min_kept_mass).weights
 
 
 def weighted_depth(weights: Tensor, hypotheses: Tensor) -> Tensor:
@@ -52,7 +124,8 @@ def weighted_depth(weights: Tensor, hypotheses: Tensor) -> Tensor:
     return (weights * hypotheses).sum(dim=1)
 
 
-def theta_fusion(prob: Tensor, distance: Tensor, hypotheses: Tensor, theta: float) -> Tensor:
+def theta_fusion(prob: Tensor, distance: Tensor, hypotheses: Tensor, theta: float, fallback: Fallback = "all",
+                 min_kept_mass: float = 0.0) -> Tensor:
     """Depth from the planes whose signed distance passes the threshold (see the module docstring).
 
     Args:
@@ -60,14 +133,15 @@ def theta_fusion(prob: Tensor, distance: Tensor, hypotheses: Tensor, theta: floa
         distance: (B, D, H, W) predicted signed distance in (−1, 1).
         hypotheses: (B, D, H, W) hypothesis depths, scene units.
         theta: threshold in (0, 1] (paper: 0.1).
+        fallback, min_kept_mass: see :func:`fuse_planes`.
 
     Returns:
-        (B, H, W) depth, scene units, within [min_D hypotheses, max_D hypotheses] per pixel.
+        (B, H, W) depth, scene units, within [min_D hypotheses, max_D hypotheses] per pixel (0 where dropped).
     """
     if not 0.0 < theta <= 1.0:
         raise ValueError(f"theta must lie in (0, 1], got {theta}")
     _check(prob, distance, hypotheses)
-    return weighted_depth(fusion_weights(prob, distance, theta), hypotheses)
+    return weighted_depth(fusion_weights(prob, distance, theta, fallback, min_kept_mass), hypotheses)
 
 
 def expected_depth(prob: Tensor, hypotheses: Tensor) -> Tensor:

@@ -1,8 +1,10 @@
 """The two heads on the shared U-Net trunk: probability (softmax over depth) and signed distance (tanh).
 
-PAPER.md describes P = softmax(3D-CNN(C)) and S = tanh(3D-CNN(C)). Both 3D CNNs share the U-Net trunk here
-(``regularization.py``); each head is one 3×3×3 conv on the trunk feature (the probability head is CasMVSNet's).
-Softmax and tanh run in float32 even under bf16 autocast.
+PAPER.md describes P = softmax(3D-CNN(C)) and S = tanh(3D-CNN(C)). By default both 3D CNNs share the U-Net trunk
+(``regularization.py``) and each head is one 3×3×3 conv on the trunk feature (the probability head is CasMVSNet's).
+With ``ModelConfig.distance_network = "separate"``, S comes from :class:`DistanceNetwork`, a light 3D CNN of its own
+on the cost volume C (the paper's "tanh-based 3D CNN"), so the distance supervision trains weights that only it uses
+besides shaping the shared cost. Softmax and tanh run in float32 even under bf16 autocast.
 """
 
 from __future__ import annotations
@@ -38,4 +40,29 @@ class DistanceHead(nn.Module):
 
     def forward(self, trunk: Tensor) -> Tensor:
         out = self.conv(trunk).squeeze(1).to(torch.float32)
+        return torch.tanh(out)
+
+
+class DistanceNetwork(nn.Module):
+    """Cost volume (B, C, D, H, W) → signed-distance volume (B, D, H, W) in (−1, 1): a light 3D CNN of its own.
+
+    Three 3×3×3 convs (C → b → b → 1, conv-BN-ReLU between), then tanh: a receptive field of 7 planes × 7×7 pixels,
+    enough to see the cost's minimum along the ray from every plane of a stage-3 window (8 planes). With b = 8 it
+    costs about as much as the U-Net's first level.
+    """
+
+    def __init__(self, cost_channels: int, base_channels: int = 8) -> None:
+        super().__init__()
+        self.layers = nn.Sequential(
+            nn.Conv3d(cost_channels, base_channels, 3, padding=1, bias=False),
+            nn.BatchNorm3d(base_channels),
+            nn.ReLU(inplace=True),
+            nn.Conv3d(base_channels, base_channels, 3, padding=1, bias=False),
+            nn.BatchNorm3d(base_channels),
+            nn.ReLU(inplace=True),
+            nn.Conv3d(base_channels, 1, 3, padding=1),
+        )
+
+    def forward(self, cost: Tensor) -> Tensor:
+        out = self.layers(cost).squeeze(1).to(torch.float32)
         return torch.tanh(out)

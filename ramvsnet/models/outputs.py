@@ -20,6 +20,9 @@ class StageOutput:
         hypotheses: (B, D_s, H_s, W_s) hypothesis depths, scene units.
         interval: (B,) spacing between neighbouring hypotheses of this stage, scene units.
         stage: 1, 2 or 3.
+        kept_mass: (B, H_s, W_s) probability mass of the planes θ-fusion kept (1 where the stage does not fuse), or
+            None without the distance branch.
+        dropped: (B, H_s, W_s) bool, pixels left without depth by ``fusion_fallback = "drop"``, or None.
     """
 
     depth: Tensor
@@ -30,6 +33,8 @@ class StageOutput:
     hypotheses: Tensor
     interval: Tensor
     stage: int
+    kept_mass: Tensor | None = None
+    dropped: Tensor | None = None
 
 
 @dataclass

@@ -113,3 +113,9 @@ def load_model(path: str | Path, device: torch.device | str = "cpu") -> CascadeM
                              f"{tuple(expected[name].shape)} {expected[name].dtype}")
     model.load_state_dict(tensors, strict=True)
     return model.to(device).eval()
+
+
+def read_tensors(path: str | Path) -> dict[str, torch.Tensor]:
+    """The tensors of a weights file written by :func:`save_weights` (format checked, nothing unpickled)."""
+    _, tensors = _read(Path(path), with_tensors=True)
+    return tensors

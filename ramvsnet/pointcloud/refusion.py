@@ -56,12 +56,15 @@ def refuse_view(run: RunFolder, view: int, theta: float) -> np.ndarray:
     """(H, W) float32 depth of ``view`` re-fused with ``theta`` from ``RUN/volumes/<view>.npz``.
 
     Raises:
-        InputError: when the volumes are missing (re-run ``ramvsnet infer --save-volumes``) or have no distance.
+        InputError: when the volumes are missing (re-run ``ramvsnet infer --save-volumes``), unreadable or
+            inconsistent with run.json (:meth:`RunFolder.read_volumes`), or have no distance volume (casmvsnet,
+            or another network's run: θ does not apply, and ``depth/`` is already the plain expectation).
     """
     path = run.volumes_path(view)
     last = run.read_volumes(view, last_only=True)[0]
     if last.sdf is None:
-        raise InputError(path, "sdf", "no distance volume (a casmvsnet run?); θ re-fusion needs a ramvsnet run")
+        raise InputError(path, "sdf", "this run has no distance volumes, so θ does not apply (a casmvsnet or "
+                                      "another network's run); fuse or eval without --theta")
     depth = refuse_depth(torch.from_numpy(last.prob), torch.from_numpy(last.sdf), torch.from_numpy(last.hypotheses),
                          theta)
     return depth.numpy().astype(np.float32)

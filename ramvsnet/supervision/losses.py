@@ -3,13 +3,22 @@
 Per stage s the depth term is the mean absolute error between the stage's depth and its GT over valid
 pixels; the distance term is the mean absolute error between the predicted distance volume S (tanh range)
 and the target ``tanh(sided_distance / τ_s)`` over valid (pixel, plane) pairs, with
-``τ_s = sdf_scale_planes × stage interval``. Targets are computed without gradients from the detached
+``τ_s = ModelConfig.sdf_scale_planes × stage interval``. Targets are computed without gradients from the detached
 hypotheses of the stage and the reference view's full-resolution GT.
+
+Units of the balance (``LossConfig.distance_units``). The depth term is in scene units (mm on DTU); S is in tanh
+units. Added as they are (``"tanh"``, the paper's formula read literally), an S error of one plane spacing
+(≈ 0.1 at τ = 10 spacings) weighs like a depth error of 0.1 mm × λ, so with λ = 0.1 the distance term was 0.2 %
+of the loss of the shipped weights and barely trained anything. With ``"scene"`` (the default) the S error is
+converted to scene units first, ``τ_s × |S − S*|`` (the distance it stands for near the surface, where
+tanh(x) ≈ x), so both terms are millimetres and λ says directly how much one millimetre of distance error is worth
+against one of depth error.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
 from torch import Tensor
@@ -30,13 +39,14 @@ class LossConfig:
         stage_weights: w_s per stage, coarse to fine (the paper: an unweighted sum; CasMVSNet used 0.5, 1, 2).
         distance_weight: λ on the distance term (the paper: 0.1).
         patch_size: k of the sided-distance patch search (the paper: 5).
-        sdf_scale_planes: τ_s in hypothesis spacings of the stage; θ = 0.1 ≈ one spacing at 10.
+        distance_units: ``"scene"`` (the S error times τ_s, scene units, like the depth term) or ``"tanh"`` (S
+            error as it is); see the module docstring. τ itself is ``ModelConfig.sdf_scale_planes``.
     """
 
     stage_weights: tuple[float, ...] = (1.0, 1.0, 1.0)
     distance_weight: float = 0.1
     patch_size: int = 5
-    sdf_scale_planes: float = 10.0
+    distance_units: Literal["scene", "tanh"] = "scene"
 
 
 @dataclass
@@ -46,13 +56,20 @@ class LossBreakdown:
     Attributes:
         total: scalar Σ_s w_s · (depth_s + λ · distance_s), differentiable.
         depth: per-stage mean L1 depth error over valid pixels, scene units.
-        distance: per-stage mean L1 distance-volume error over valid (pixel, plane) pairs, or None when
-            the distance term is off or the model has no distance branch.
+        distance: per-stage mean L1 distance-volume error over valid (pixel, plane) pairs, tanh units, or None
+            when the distance term is off or the model has no distance branch.
+        distance_loss: per-stage distance term as it enters the loss (before λ and the stage weight), in
+            ``distance_units``, or None.
+        depth_total, distance_total: Σ_s w_s · depth_s and Σ_s w_s · λ · distance_loss_s (the two parts of
+            ``total``, differentiable; ``distance_total`` is None without the term).
     """
 
     total: Tensor
     depth: tuple[Tensor, ...]
     distance: tuple[Tensor, ...] | None
+    distance_loss: tuple[Tensor, ...] | None = None
+    depth_total: Tensor | None = None
+    distance_total: Tensor | None = None
 
 
 def masked_l1(prediction: Tensor, target: Tensor, mask: Tensor) -> Tensor:
@@ -65,26 +82,34 @@ def masked_l1(prediction: Tensor, target: Tensor, mask: Tensor) -> Tensor:
     return error.sum() / mask.sum().clamp_min(1).to(prediction.dtype)
 
 
+def _tau(stage: StageOutput, sdf_scale_planes: float) -> Tensor:
+    """(B,) τ_s = sdf_scale_planes × the stage's plane spacing, scene units."""
+    b = stage.hypotheses.shape[0]
+    scale = sdf_scale_planes * stage.interval.detach().to(stage.hypotheses.dtype).reshape(-1)
+    return scale.expand(b) if scale.numel() == 1 else scale
+
+
 @torch.no_grad()
-def distance_target(stage: StageOutput, target: StageTarget, config: LossConfig) -> tuple[Tensor, Tensor]:
+def distance_target(stage: StageOutput, target: StageTarget, config: LossConfig,
+                    sdf_scale_planes: float = 10.0) -> tuple[Tensor, Tensor]:
     """The tanh-range distance target of one stage and where it is valid.
 
     Args:
         stage: the stage's output; ``hypotheses`` (B, D, H_s, W_s) and ``interval`` (B,) are used.
         target: the stage's GT (:func:`ramvsnet.supervision.targets.stage_target`).
-        config: patch size and ``sdf_scale_planes``.
+        config: the patch size.
+        sdf_scale_planes: τ in plane spacings (``ModelConfig.sdf_scale_planes``).
 
     Returns:
         target (B, D, H_s, W_s) in (−1, 1) and valid (B, D, H_s, W_s) bool.
     """
     hypotheses = stage.hypotheses.detach()
     sided = sided_distance_patch(target.depth, target.mask, target.intrinsics, hypotheses, config.patch_size)
-    scale = config.sdf_scale_planes * stage.interval.detach().to(hypotheses.dtype).reshape(-1)
-    scale = scale.expand(hypotheses.shape[0]) if scale.numel() == 1 else scale
-    return distance_to_target(sided.distance, scale), sided.valid
+    return distance_to_target(sided.distance, _tau(stage, sdf_scale_planes)), sided.valid
 
 
-def mvs_loss(output: MVSOutput, batch: MVSBatch, config: LossConfig, distance_enabled: bool) -> LossBreakdown:
+def mvs_loss(output: MVSOutput, batch: MVSBatch, config: LossConfig, distance_enabled: bool,
+             sdf_scale_planes: float = 10.0) -> LossBreakdown:
     """The training loss of one batch.
 
     Args:
@@ -95,6 +120,7 @@ def mvs_loss(output: MVSOutput, batch: MVSBatch, config: LossConfig, distance_en
         config: weights and distance-target parameters.
         distance_enabled: add the distance term (the paper switches it on at epoch 10). Ignored, with
             ``distance`` None, when the model has no distance branch.
+        sdf_scale_planes: τ in plane spacings (``ModelConfig.sdf_scale_planes`` of the model trained).
 
     Returns:
         :class:`LossBreakdown`.
@@ -114,18 +140,25 @@ def mvs_loss(output: MVSOutput, batch: MVSBatch, config: LossConfig, distance_en
 
     depth_terms: list[Tensor] = []
     distance_terms: list[Tensor] = []
-    total = stages[0].depth.new_zeros(())
+    distance_losses: list[Tensor] = []
+    depth_total = stages[0].depth.new_zeros(())
+    distance_total = stages[0].depth.new_zeros(())
     for weight, stage in zip(config.stage_weights, stages):  # stages differ in shape
         size = (int(stage.depth.shape[-2]), int(stage.depth.shape[-1]))
         target = stage_target(batch.depth_gt, batch.mask, batch.intrinsics[:, 0], size)
         depth_term = masked_l1(stage.depth, target.depth.to(stage.depth.dtype), target.mask)
         depth_terms.append(depth_term)
-        stage_total = depth_term
+        depth_total = depth_total + weight * depth_term
         if use_distance:
-            sdf_target, sdf_valid = distance_target(stage, target, config)
+            sdf_target, sdf_valid = distance_target(stage, target, config, sdf_scale_planes)
             distance_term = masked_l1(stage.distance_volume, sdf_target.to(stage.distance_volume.dtype),
                                       sdf_valid)
             distance_terms.append(distance_term)
-            stage_total = stage_total + config.distance_weight * distance_term
-        total = total + weight * stage_total
-    return LossBreakdown(total, tuple(depth_terms), tuple(distance_terms) if use_distance else None)
+            if config.distance_units == "scene":  # τ_s |S − S*|: mean over the batch of per-item τ
+                distance_term = distance_term * _tau(stage, sdf_scale_planes).mean().to(distance_term.dtype)
+            distance_losses.append(distance_term)
+            distance_total = distance_total + weight * config.distance_weight * distance_term
+    total = depth_total + distance_total
+    return LossBreakdown(total, tuple(depth_terms), tuple(distance_terms) if use_distance else None,
+                         tuple(distance_losses) if use_distance else None, depth_total,
+                         distance_total if use_distance else None)

@@ -6,10 +6,14 @@ from dataclasses import dataclass
 
 from ramvsnet.errors import InputError
 
-__all__ = ["MAX_PIXELS", "SynthConfig"]
+__all__ = ["MAX_PIXELS", "MAX_STEREO_VIEWS", "RIGS", "SynthConfig"]
 
 #: Upper bound on views · height · width of one scene (the GT depths of all views are held in memory).
 MAX_PIXELS = 400_000_000
+#: Camera rigs of ``--rig`` (:mod:`ramvsnet.synth.rig`); the first is the default.
+RIGS = ("dtu", "dtu-varied", "stereo", "orbit")
+#: Most views of the ``stereo`` rig's line (view 0 in the middle, four baselines each side).
+MAX_STEREO_VIEWS = 9
 
 
 @dataclass(frozen=True)
@@ -26,6 +30,14 @@ class SynthConfig:
         sources: source views listed per view in pair.txt.
         noise_sigma: sensor-noise standard deviation in display units (1/255 = one grey level).
         points_per_mm2: density of ``gt/points.ply`` before keeping the points some view sees.
+        photometric: a per-view camera model (exposure, white balance, shot/read noise, vignetting, defocus,
+            JPEG; :mod:`ramvsnet.synth.photometric`) instead of the ideal display curve; ``noise_sigma`` is then
+            unused.
+        shadows: cast shadows, ambient occlusion and a wider spread of specular materials
+            (:mod:`ramvsnet.synth.render`, :func:`ramvsnet.synth.layout.vary_specular`).
+        rig: one of :data:`RIGS` (:mod:`ramvsnet.synth.rig`); ``"dtu"`` is the original spherical cap.
+
+    The switches default to off (and ``rig`` to ``"dtu"``), which renders the same bytes as before they existed.
     """
 
     views: int = 49
@@ -37,6 +49,19 @@ class SynthConfig:
     sources: int = 10
     noise_sigma: float = 0.01
     points_per_mm2: float = 1.0
+    photometric: bool = False
+    shadows: bool = False
+    rig: str = "dtu"
+
+    @property
+    def switches(self) -> dict[str, object]:
+        """The realism switches as recorded in scene.json."""
+        return {"photometric": bool(self.photometric), "shadows": bool(self.shadows), "rig": self.rig}
+
+    @property
+    def realism_defaults(self) -> bool:
+        """True when every switch is off and the rig is ``"dtu"`` (the original generator's output)."""
+        return not self.photometric and not self.shadows and self.rig == RIGS[0]
 
     @property
     def default_lighting(self) -> int:
@@ -62,6 +87,11 @@ class SynthConfig:
             raise InputError("--noise", "", f"must be between 0 and 0.5, got {self.noise_sigma}")
         if not 0.01 <= float(self.points_per_mm2) <= 100.0:
             raise InputError("--points-per-mm2", "", f"must be between 0.01 and 100, got {self.points_per_mm2}")
+        if self.rig not in RIGS:
+            raise InputError("--rig", "", f"must be one of {', '.join(RIGS)}, got {self.rig!r}")
+        if self.rig == "stereo" and self.views > MAX_STEREO_VIEWS:
+            raise InputError("--views", "", f"the stereo rig is a line of at most {MAX_STEREO_VIEWS} cameras "
+                                            f"(farther ones lose the scene), got {self.views}")
         pixels = self.views * self.height * self.width
         if pixels > MAX_PIXELS:
             raise InputError("--views", "", f"{self.views} views of {self.height}×{self.width} are "

@@ -20,7 +20,7 @@ Everything is drawn from the ``numpy.random.Generator`` passed in, so a seed fix
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -36,12 +36,16 @@ __all__ = [
     "SceneGeometry",
     "build_lightings",
     "build_scene",
+    "vary_specular",
 ]
 
 #: Radius of the ground disc, mm.
 GROUND_RADIUS_MM = 330.0
 #: Objects stand within this radius of the origin, mm.
 OBJECT_AREA_MM = 175.0
+#: ``--shadows``: per-material Blinn-Phong weight k_s and exponent, both log-uniform.
+SPECULAR_RANGE = (0.02, 0.6)
+SHININESS_RANGE = (5.0, 400.0)
 #: Azimuth (degrees, about +z from +x) of the side the cameras look from; the ground's textureless patch is there.
 CAMERA_SIDE_AZIMUTH_DEG = 0.0
 
@@ -333,3 +337,17 @@ def build_lightings(rng: np.random.Generator, count: int) -> Lighting:
         directions=np.stack([unit(key_az, key_el), unit(fill_az, fill_el)], axis=1).astype(np.float32),
         intensities=np.stack([key_i, fill_i], axis=1).astype(np.float32),
     )
+
+
+def vary_specular(geometry: SceneGeometry, rng: np.random.Generator) -> SceneGeometry:
+    """Redraw every material's k_s and shininess, log-uniform in :data:`SPECULAR_RANGE` and
+    :data:`SHININESS_RANGE` (``--shadows``: from matte to glossy; :func:`build_scene` draws 0.04–0.2 and 15–70).
+
+    A separate ``rng`` leaves the scene's other draws as they are.
+    """
+    table = geometry.materials
+    count = len(table.names)
+    specular = np.exp(rng.uniform(np.log(SPECULAR_RANGE[0]), np.log(SPECULAR_RANGE[1]), size=count))
+    shininess = np.exp(rng.uniform(np.log(SHININESS_RANGE[0]), np.log(SHININESS_RANGE[1]), size=count))
+    materials = replace(table, specular=specular.astype(np.float32), shininess=shininess.astype(np.float32))
+    return replace(geometry, materials=materials)

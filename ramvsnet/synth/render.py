@@ -10,11 +10,15 @@ Shading (display = (exposure · radiance)^(1/2.2), with albedo decoded from the 
     radiance = albedo · (ambient + Σ_k I_k max(0, n·l_k)) + Σ_k I_k k_s max(0, n·h_k)^shininess   (n·l_k > 0)
 
 with smooth shading normals n interpolated from the mesh's corner normals (barycentrics from open3d), turned
-towards the camera (surfaces are two-sided), h_k the Blinn half vector. No cast shadows (each would cost
-one more ray cast per light). Albedo comes from triplanar mapping (:mod:`ramvsnet.synth.textures`) with the
-mip level chosen per pixel from the pixel footprint (depth / f). Sensor noise is zero-mean (triangular, near
+towards the camera (surfaces are two-sided), h_k the Blinn half vector. By default no cast shadows; with
+``RenderSettings.shadows`` (``--shadows``) each light term is multiplied by its visibility (one occlusion ray per
+pixel and light) and the ambient by an ambient-occlusion factor (a few short hemisphere rays). Albedo comes from
+triplanar mapping (:mod:`ramvsnet.synth.textures`) with the mip level chosen per pixel from the pixel footprint
+(depth / f). Sensor noise is zero-mean (triangular, near
 Gaussian) in display units, drawn from a generator the caller seeds per view and lighting; the result is
-rounded to uint8. Rays that hit nothing see a dark constant background with noise and have no GT depth (0).
+rounded to uint8. With a per-view camera model (``--photometric``) the linear radiance is instead developed by
+:func:`ramvsnet.synth.photometric.develop` (exposure, white balance, vignetting, defocus, shot and read noise,
+JPEG). Rays that hit nothing see a dark constant background with noise and have no GT depth (0).
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ import numpy as np
 
 from ramvsnet.synth.affine import apply_linear
 from ramvsnet.synth.layout import Lighting, SceneGeometry
+from ramvsnet.synth.photometric import CameraParams, develop
 from ramvsnet.synth.textures import MIP_LEVELS, load_textures
 
 __all__ = ["RenderSettings", "SceneRenderer", "SurfaceHits", "ViewRender", "sample_albedo"]
@@ -40,11 +45,22 @@ class RenderSettings:
         noise_sigma: standard deviation of the sensor noise, in display units ([0, 1] = [0, 255]).
         exposure: multiplier of the linear radiance before the display curve.
         background: linear-free display RGB of rays that hit nothing.
+        shadows: cast shadows and ambient occlusion (``--shadows``; see :meth:`SceneRenderer.light_visibility`
+            and :meth:`SceneRenderer.ambient_occlusion`).
+        shadow_offset_mm: shadow and occlusion rays start this far off the surface, along the shading normal.
+        ao_rays: ambient-occlusion rays per pixel (a fixed cosine-weighted pattern in a tangent frame).
+        ao_distance_mm: occluders farther than this do not darken the ambient term.
+        ao_strength: ambient is scaled by ``1 − ao_strength · occluded fraction``.
     """
 
     noise_sigma: float = 0.01
     exposure: float = 0.9
     background: tuple[float, float, float] = (0.05, 0.05, 0.06)
+    shadows: bool = False
+    shadow_offset_mm: float = 0.5
+    ao_rays: int = 8
+    ao_distance_mm: float = 25.0
+    ao_strength: float = 0.8
 
 
 @dataclass(frozen=True, eq=False)
@@ -221,13 +237,78 @@ class SceneRenderer:
             footprint=t / np.float32(intrinsic[0, 0]),
         )
 
+    def light_visibility(self, points: np.ndarray, normals: np.ndarray, directions: np.ndarray,
+                         lit: np.ndarray) -> np.ndarray:
+        """Cast shadows: 1 where nothing lies between a surface point and a directional light.
+
+        One occlusion ray (open3d ``test_occlusions``) per point and light that faces it, from the point moved
+        ``shadow_offset_mm`` along its normal, towards the light.
+
+        Args:
+            points: (N, 3) world hit points, mm.
+            normals: (N, 3) unit shading normals.
+            directions: (K, 3) unit vectors towards the lights.
+            lit: (N, K) bool, the pairs to test (n·l > 0); the others get 0.
+
+        Returns:
+            (N, K) float32 in {0, 1}.
+        """
+        out = np.zeros(lit.shape, dtype=np.float32)
+        pi, li = np.nonzero(lit)
+        if pi.size == 0:
+            return out
+        rays = np.empty((pi.size, 6), dtype=np.float32)
+        rays[:, :3] = points[pi] + normals[pi] * np.float32(self.settings.shadow_offset_mm)
+        rays[:, 3:] = directions[li]
+        hit = self._scene.test_occlusions(self._o3d.core.Tensor.from_numpy(rays)).numpy()
+        out[pi, li] = np.where(hit, np.float32(0), np.float32(1))
+        return out
+
+    def ambient_occlusion(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        """Ambient scale ``1 − ao_strength · f``, f the fraction of ``ao_rays`` hemisphere rays blocked within
+        ``ao_distance_mm``.
+
+        The rays follow one fixed cosine-weighted pattern (a Fibonacci disc lifted onto the hemisphere) in a
+        tangent frame built from the normal alone, so the term is a function of the surface point and normal:
+        the same in every view (no per-view Monte-Carlo noise, which MVS would have to ignore).
+
+        Args:
+            points: (N, 3) world hit points, mm.
+            normals: (N, 3) unit shading normals.
+
+        Returns:
+            (N,) float32 in [1 − ao_strength, 1].
+        """
+        count = int(self.settings.ao_rays)
+        if count <= 0 or len(points) == 0:
+            return np.ones(len(points), dtype=np.float32)
+        i = np.arange(count) + 0.5
+        r = np.sqrt(i / count)
+        phi = i * np.pi * (3.0 - np.sqrt(5.0))
+        local = np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(1.0 - r * r)], axis=1).astype(np.float32)
+        helper = np.where(np.abs(normals[:, 2:3]) < 0.9, np.float32([[0, 0, 1]]), np.float32([[1, 0, 0]]))
+        tangent = np.cross(normals, helper)
+        tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-12)
+        bitangent = np.cross(normals, tangent)
+        dirs = (local[None, :, 0:1] * tangent[:, None] + local[None, :, 1:2] * bitangent[:, None]
+                + local[None, :, 2:3] * normals[:, None])  # (N, R, 3)
+        rays = np.empty((len(points), count, 6), dtype=np.float32)
+        rays[:, :, :3] = (points + normals * np.float32(self.settings.shadow_offset_mm))[:, None]
+        rays[:, :, 3:] = dirs
+        hit = self._scene.test_occlusions(self._o3d.core.Tensor.from_numpy(rays.reshape(-1, 6)),
+                                          tfar=float(self.settings.ao_distance_mm)).numpy()
+        blocked = hit.reshape(len(points), count).mean(axis=1, dtype=np.float32)
+        return np.float32(1.0) - np.float32(self.settings.ao_strength) * blocked
+
     def render(self, extrinsic: np.ndarray, intrinsic: np.ndarray, height: int, width: int,
-               noise: Sequence[np.random.Generator] | None) -> ViewRender:
+               noise: Sequence[np.random.Generator] | None, camera: CameraParams | None = None) -> ViewRender:
         """Cast and shade one view under every lighting condition.
 
         Args:
             extrinsic, intrinsic, height, width: as :meth:`cast`.
             noise: one generator per lighting condition for the sensor noise, or None for noise-free images.
+            camera: the view's camera model (``--photometric``, :func:`ramvsnet.synth.photometric.develop`),
+                or None for the ideal display curve with ``noise_sigma`` display noise.
 
         Returns:
             The :class:`ViewRender`.
@@ -254,12 +335,27 @@ class SceneRenderer:
         cos_h = (n_dot_v[:, None] + cos_l) / np.sqrt(np.maximum(2.0 + 2.0 * apply_linear(directions, v), 1e-12))
         lobe = np.exp(shin[:, None] * np.log(np.clip(cos_h, 1e-6, 1.0)))
         lobe[cos_l <= 0] = 0.0
-        irradiance_all = (np.maximum(cos_l, 0.0) * weights).reshape(-1, count, per).sum(axis=2) + lights.ambient
+        diffuse = np.maximum(cos_l, 0.0)
+        ambient: np.ndarray | float = lights.ambient
+        if self.settings.shadows:
+            visible = self.light_visibility(hits.points, n, directions, cos_l > 0)
+            diffuse *= visible
+            lobe *= visible
+            ambient = self.ambient_occlusion(hits.points, n)[:, None] * lights.ambient
+        irradiance_all = (diffuse * weights).reshape(-1, count, per).sum(axis=2) + ambient
         specular_all = (lobe * weights).reshape(-1, count, per).sum(axis=2) * ks[:, None]  # (N, L)
         for light in range(lights.count):  # a loop over the few (≤ 16) lighting conditions
             irradiance = irradiance_all[:, light]
             radiance = albedo * irradiance[:, None]
             radiance += specular_all[:, light, None]
+            if camera is not None:
+                linear = np.empty((height * width, 3), dtype=np.float32)
+                linear[:] = np.power(background, np.float32(2.2))
+                linear[idx] = radiance
+                unit = None if noise is None else _sensor_noise(noise[light], linear.shape, 1.0)
+                images[light] = develop(linear.reshape(height, width, 3), camera, intrinsic,
+                                        None if unit is None else unit.reshape(height, width, 3)).reshape(-1, 3)
+                continue
             display = np.empty((height * width, 3), dtype=np.float32)
             display[:] = background
             display[idx] = np.power(np.clip(radiance, 0.0, 1.0), np.float32(1 / 2.2))

@@ -18,8 +18,12 @@ One scene folder::
                                          with origin and licence, units "mm"
 
 Determinism: every random draw comes from ``numpy.random.SeedSequence(seed, spawn_key=(scene index, stream))``
-(stream 0: layout, lights, rig, points; stream 1: the noise of view v under lighting k, spawn key
-``(index, 1, v, k)``); no file holds a time or a path, so the same seed and settings give the same bytes.
+(stream 0: layout, lights, the ``dtu`` rig, points; stream 1: the noise of view v under lighting k, spawn key
+``(index, 1, v, k)``; stream 2: view v's camera model under ``--photometric``, ``(index, 2, v)``; stream 3: the
+other rigs; stream 4: the specular materials of ``--shadows``); no file holds a time or a path, so the same seed
+and settings give the same bytes. With every switch off (docs/SYNTH.md) a scene is byte-identical to one written
+before the switches existed; otherwise scene.json gains a ``realism`` entry recording them and the per-view
+camera parameters.
 
 Atomicity: :func:`write_scene` and :func:`generate_scenes` build everything in a temporary folder inside the
 destination's parent and rename it into place at the end, so no half-written scene is ever visible.
@@ -47,10 +51,11 @@ from ramvsnet.io.pair_file import write_pair_file
 from ramvsnet.io.pfm import write_pfm
 from ramvsnet.synth.config import SynthConfig
 from ramvsnet.synth.destination import build_scene_folder, is_scene_folder
-from ramvsnet.synth.layout import SceneGeometry, build_lightings, build_scene
+from ramvsnet.synth.layout import SceneGeometry, build_lightings, build_scene, vary_specular
+from ramvsnet.synth.photometric import CameraParams, draw_camera_params
 from ramvsnet.synth.regions import boundary_mask, shading_creases, textureless_mask
 from ramvsnet.synth.render import RenderSettings, SceneRenderer, sample_albedo
-from ramvsnet.synth.rig import dtu_like_rig
+from ramvsnet.synth.rig import build_rig, dtu_like_rig
 from ramvsnet.synth.surface_points import sample_surface
 from ramvsnet.synth.textures import TEXTURE_SOURCES
 from ramvsnet.synth.view_selection import point_visibility, select_sources, view_selection_scores
@@ -108,7 +113,8 @@ def _depth_line(depth: np.ndarray, depth_num: int, fallback: tuple[float, float]
     return d_min, (d_max - d_min) / (depth_num - 1), d_max
 
 
-def _scene_json(config: SynthConfig, index: int, geometry: SceneGeometry, points_kept: int) -> str:
+def _scene_json(config: SynthConfig, index: int, geometry: SceneGeometry, points_kept: int,
+                cameras: list[CameraParams | None]) -> str:
     import open3d as o3d
     import skimage
 
@@ -154,6 +160,15 @@ def _scene_json(config: SynthConfig, index: int, geometry: SceneGeometry, points
         "pair": "MVSNet view-selection score (theta0 5 deg, sigma1 1, sigma2 10), top sources",
         "software": {"scikit-image": skimage.__version__, "open3d": o3d.__version__},
     }
+    if not config.realism_defaults:  # recorded only when used, so that default scenes keep their bytes
+        info["realism"] = {
+            **config.switches,
+            "docs": "docs/SYNTH.md",
+            "photometric_views": [c.as_json() for c in cameras if c is not None] if config.photometric else None,
+            "materials_specular": ([{"name": n, "specular": round(float(k), 6), "shininess": round(float(e), 4)}
+                                    for n, k, e in zip(table.names, table.specular, table.shininess)]
+                                   if config.shadows else None),
+        }
     return json.dumps(info, indent=2) + "\n"
 
 
@@ -171,8 +186,17 @@ def render_scene(folder: str | Path, config: SynthConfig, index: int = 0, *,
     rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(index, 0)))
     geometry = build_scene(rng)
     lighting = build_lightings(rng, config.lightings)
-    rig = dtu_like_rig(config.views, config.height, config.width, rng)
-    renderer = SceneRenderer(geometry, lighting, RenderSettings(noise_sigma=config.noise_sigma))
+    if config.shadows:
+        geometry = vary_specular(geometry, _stream(config, index, 4))
+    renderer = SceneRenderer(geometry, lighting, RenderSettings(noise_sigma=config.noise_sigma,
+                                                                shadows=config.shadows))
+    if config.rig == "dtu":  # the original rig draws from stream 0, as before the other rigs existed
+        rig = dtu_like_rig(config.views, config.height, config.width, rng)
+    else:
+        rig = build_rig(config.rig, config.views, config.height, config.width, _stream(config, index, 3),
+                        probe=lambda e, k, h, w: renderer.cast(e, k, h, w).depth)
+    cameras = [draw_camera_params(_stream(config, index, 2, view), config.width) if config.photometric else None
+               for view in range(config.views)]
     for sub in ("images", "cams", "depths", "regions", "gt"):
         (folder / sub).mkdir(parents=True, exist_ok=True)
     if config.lightings > 1:
@@ -187,7 +211,7 @@ def render_scene(folder: str | Path, config: SynthConfig, index: int = 0, *,
         for view in range(config.views):  # a loop over views: each is one vectorised ray cast + shading
             noise = [np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(index, 1, view, k)))
                      for k in range(config.lightings)]
-            result = renderer.render(rig.extrinsics[view], rig.intrinsics[view], h, w, noise)
+            result = renderer.render(rig.extrinsics[view], rig.intrinsics[view], h, w, noise, camera=cameras[view])
             hits = result.hits
             depths[view] = hits.depth
             normal_map = np.zeros((h * w, 3), dtype=np.float32)
@@ -235,7 +259,13 @@ def render_scene(folder: str | Path, config: SynthConfig, index: int = 0, *,
         pending.append(pool.submit(_write_ply_mesh, folder / "gt" / "mesh.ply", geometry))
         for future in pending:
             future.result()
-    (folder / "scene.json").write_text(_scene_json(config, index, geometry, len(kept.points)), encoding="utf-8")
+    (folder / "scene.json").write_text(_scene_json(config, index, geometry, len(kept.points), cameras),
+                                       encoding="utf-8")
+
+
+def _stream(config: SynthConfig, index: int, *key: int) -> np.random.Generator:
+    """The generator of stream ``key`` of scene ``index`` (see the module docstring)."""
+    return np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(index, *key)))
 
 
 def _writable_dir(path: Path) -> bool:

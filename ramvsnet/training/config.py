@@ -61,6 +61,8 @@ class TrainConfig:
         num_workers: DataLoader worker processes (0 = load in the main process).
         checkpoint_every: optimiser steps between checkpoints (one is also written at each epoch end and at exit).
         rerun_volume_every: optimiser steps between volume snapshots in the Rerun recording (0 = none).
+        term_probe_every: optimiser steps between measurements of each loss term's share and of its gradient
+            norm on the 3D U-Net trunks (two extra backward passes on those steps; 0 = never).
     """
 
     epochs: int = 16
@@ -85,6 +87,7 @@ class TrainConfig:
     num_workers: int = 0
     checkpoint_every: int = 500
     rerun_volume_every: int = 0
+    term_probe_every: int = 0
     loss: LossConfig = field(default_factory=LossConfig)
 
     def __post_init__(self) -> None:
@@ -100,7 +103,8 @@ class TrainConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise InputError(src, name, f"must be a positive integer, got {value!r}")
-        for name in ("warmup_steps", "distance_start_epoch", "seed", "num_workers", "rerun_volume_every"):
+        for name in ("warmup_steps", "distance_start_epoch", "seed", "num_workers", "rerun_volume_every",
+                     "term_probe_every"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:
                 raise InputError(src, name, f"must be a non-negative integer, got {value!r}")
@@ -135,7 +139,14 @@ class TrainConfig:
         if not isinstance(self.sync_batchnorm, bool):
             raise InputError(src, "sync_batchnorm", f"must be true or false, got {self.sync_batchnorm!r}")
         if isinstance(self.loss, dict):
-            object.__setattr__(self, "loss", _build(LossConfig, self.loss, "TrainConfig.loss"))
+            loss = dict(self.loss)
+            if "sdf_scale_planes" in loss:  # written before τ moved to ModelConfig: the loss was in tanh units
+                tau = loss.pop("sdf_scale_planes")
+                if tau != 10.0:
+                    raise InputError("TrainConfig.loss", "sdf_scale_planes",
+                                     f"moved to the model config (model.sdf_scale_planes); got {tau!r}")
+                loss.setdefault("distance_units", "tanh")
+            object.__setattr__(self, "loss", _build(LossConfig, loss, "TrainConfig.loss"))
 
 
 def _build(cls: type, data: dict[str, Any], source: str) -> Any:

@@ -71,6 +71,10 @@ class TrainRequest:
         command: the command line, for the card.
         preset, model_name: for the card.
         export_on_stop: also export weights when ``max_steps`` stops the run early.
+        init_weights: start from the tensors of this weights file instead of a random initialisation (a
+            curriculum: e.g. the shipped weights, then more steps under a new schedule). Every tensor the model
+            shares with the file must match in shape; tensors of modules the file lacks (e.g. a new
+            ``distance_network``) keep their random initialisation. Recorded in the card. Ignored on resume.
     """
 
     config: TrainConfig
@@ -86,6 +90,7 @@ class TrainRequest:
     preset: str = ""
     model_name: str = ""
     export_on_stop: bool = False
+    init_weights: Path | None = None
 
 
 @dataclass
@@ -101,6 +106,7 @@ class StepRecord:
     grad_norm: float
     skipped: bool
     reason: str
+    terms: dict[str, float] | None = None
 
 
 @dataclass
@@ -150,6 +156,36 @@ def _build_model(model_config: ModelConfig, config: TrainConfig, ctx: Distribute
     return core, torch.nn.parallel.DistributedDataParallel(core, device_ids=ids)
 
 
+def _initialise(core: CascadeMVSNet, path: Path) -> dict[str, Any]:
+    """Loads the tensors ``core`` shares with the weights file ``path``; returns what the card records."""
+    import hashlib
+
+    from ramvsnet.models.weights import read_card, read_tensors
+
+    tensors = read_tensors(path)
+    own = core.state_dict()
+    shared = {k: v for k, v in tensors.items() if k in own}
+    for name, t in shared.items():
+        if t.shape != own[name].shape:
+            raise InputError(path, name, f"has shape {tuple(t.shape)}, the model needs {tuple(own[name].shape)}")
+    if not shared:
+        raise InputError(path, "tensors", "shares no tensor with the model being trained")
+    core.load_state_dict(shared, strict=False)
+    card = read_card(path)
+    return {"path": str(path), "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+            "its_steps": card.get("steps"), "its_command": card.get("command"),
+            "initialised_tensors": len(shared), "random_tensors": sorted(set(own) - set(shared)),
+            "ignored_tensors": sorted(set(tensors) - set(own))}
+
+
+def _relative_spacing(data: list[Path], model_config: ModelConfig) -> dict[str, float] | None:
+    """Stage-1 plane spacing the weights were trained at, relative to depth: median over the training views of
+    (depth_max − depth_min) / (N₁ · depth_mid), read from the cam files (``infer``'s default plane count keeps it)."""
+    from ramvsnet.inference.planes import training_relative_spacing
+
+    return training_relative_spacing(data, model_config.num_hypotheses[0])
+
+
 def _append_log(path: Path, records: list[StepRecord]) -> None:
     with path.open("a") as handle:
         for record in records:
@@ -171,6 +207,11 @@ def _metrics(log_path: Path) -> dict[str, float]:
     tail = done[-max(1, len(done) // 10):] if done else []
     metrics: dict[str, float] = {"steps_logged": float(len(records)),
                                  "steps_skipped": float(sum(r["skipped"] for r in records))}
+    probes = [r["terms"] for r in done if r.get("terms")]
+    if probes:
+        probe_tail = probes[-max(1, len(probes) // 2):]
+        for key in ("distance_share", "trunk_grad_depth", "trunk_grad_distance"):
+            metrics[f"{key}_last_half_probes"] = sum(p[key] for p in probe_tail) / len(probe_tail)
     if tail:
         metrics["loss_last10pct"] = sum(r["loss"] for r in tail) / len(tail)
         for s in range(len(tail[0]["depth"])):
@@ -231,6 +272,9 @@ def _train(request: TrainRequest, ctx: DistributedContext) -> TrainResult:
         restore_rng(resumed.rng)
         step, wall_before = resumed.step, resumed.wall_s
         skipped_before = int(resumed.extra.get("skipped", 0))
+    init_info: dict[str, Any] | None = resumed.extra.get("init") if resumed is not None else None
+    if resumed is None and request.init_weights is not None:
+        init_info = _initialise(core, Path(request.init_weights))
     if ctx.is_main:
         out.mkdir(parents=True, exist_ok=True)
         if resumed is None:
@@ -264,7 +308,8 @@ def _train(request: TrainRequest, ctx: DistributedContext) -> TrainResult:
             model=core.state_dict(), optimizer=optimizer.state_dict(),
             scaler=scaler.state_dict() if scaler is not None else None, rng=capture_rng(),
             wall_s=wall_before + time.perf_counter() - started,
-            extra={"skipped": skipped_before + skipped, "world_size": ctx.world_size}))
+            extra={"skipped": skipped_before + skipped, "world_size": ctx.world_size,
+                   **({"init": init_info} if init_info else {})}))
 
     bar = tqdm(total=stop_at, initial=step, disable=not (request.progress and ctx.is_main), unit="step",
                dynamic_ncols=True, desc="train")
@@ -286,10 +331,13 @@ def _train(request: TrainRequest, ctx: DistributedContext) -> TrainResult:
                 set_learning_rate(optimizer, lr)
                 result: StepResult = optimisation_step(model, optimizer, micro, config.loss,
                                                        distance_enabled(config, epoch), precision, scaler, ctx,
-                                                       config.max_grad_norm)
+                                                       config.max_grad_norm,
+                                                       probe=bool(config.term_probe_every
+                                                                  and step % config.term_probe_every == 0))
                 record = StepRecord(step=step, epoch=epoch, lr=lr, loss=result.loss, depth=result.depth,
                                     distance=result.distance, grad_norm=result.grad_norm,
-                                    skipped=result.skipped, reason=result.reason)
+                                    skipped=result.skipped, reason=result.reason,
+                                    terms=asdict(result.terms) if result.terms is not None else None)
                 records.append(record)
                 pending.append(record)
                 if result.skipped:
@@ -317,13 +365,15 @@ def _train(request: TrainRequest, ctx: DistributedContext) -> TrainResult:
     wall = wall_before + time.perf_counter() - started
     weights = None
     if ctx.is_main and (finished or request.export_on_stop):
-        weights = _export(request, core, config, model_config, ctx, step, wall, per_epoch, len(dataset), out)
+        weights = _export(request, core, config, model_config, ctx, step, wall, per_epoch, len(dataset), out,
+                          init_info)
     return TrainResult(records=records, step=step, finished=finished, weights=weights, checkpoint=checkpoint_path,
                        wall_s=wall, skipped=skipped, model=core)
 
 
 def _export(request: TrainRequest, core: CascadeMVSNet, config: TrainConfig, model_config: ModelConfig,
-            ctx: DistributedContext, step: int, wall: float, per_epoch: int, num_items: int, out: Path) -> Path:
+            ctx: DistributedContext, step: int, wall: float, per_epoch: int, num_items: int, out: Path,
+            init_info: dict[str, Any] | None = None) -> Path:
     card = {
         "trainer": f"ramvsnet {__version__}",
         "command": request.command,
@@ -341,6 +391,8 @@ def _export(request: TrainRequest, core: CascadeMVSNet, config: TrainConfig, mod
         "precision": resolve_precision(config.amp, ctx.device).name,
         "train_config": json.loads(config_to_json(config)),
         "metrics": _metrics(out / LOG_NAME),
+        "initialised_from": init_info,
+        "trained_relative_spacing": _relative_spacing(request.data, model_config),
     }
     weights = save_weights(core, out / WEIGHTS_NAME, card=card)
     with atomic_path(out / CARD_NAME) as tmp:

@@ -21,7 +21,7 @@ from ramvsnet.supervision.losses import LossConfig, mvs_loss
 from ramvsnet.training.distributed import DistributedContext, all_true
 from ramvsnet.training.precision import Precision
 
-__all__ = ["StepResult", "optimisation_step"]
+__all__ = ["StepResult", "TermProbe", "optimisation_step", "probe_terms"]
 
 
 @dataclass
@@ -35,6 +35,7 @@ class StepResult:
         grad_norm: total gradient norm before clipping (after unscaling), or nan.
         skipped: True when the update was not applied.
         reason: why it was skipped ("" when not).
+        terms: the loss-term probe of this step, or None when not probed.
     """
 
     loss: float
@@ -43,6 +44,39 @@ class StepResult:
     grad_norm: float
     skipped: bool = False
     reason: str = ""
+    terms: TermProbe | None = None
+
+
+@dataclass
+class TermProbe:
+    """How the two loss terms compare on one micro-batch.
+
+    Attributes:
+        distance_share: λ-weighted distance term / total loss, in [0, 1].
+        trunk_grad_depth: norm of the depth term's gradient on the 3D U-Net trunks' parameters.
+        trunk_grad_distance: norm of the λ-weighted distance term's gradient there (the shared weights both
+            branches train; with ``distance_network = "separate"`` the distance reaches them only through the
+            cost volume's features).
+    """
+
+    distance_share: float
+    trunk_grad_depth: float
+    trunk_grad_distance: float
+
+
+def _grad_norm(term: torch.Tensor, params: list[nn.Parameter]) -> float:
+    grads = torch.autograd.grad(term, params, retain_graph=True, allow_unused=True)
+    squares = [g.float().pow(2).sum() for g in grads if g is not None]
+    return float(torch.stack(squares).sum().sqrt().item()) if squares else 0.0
+
+
+def probe_terms(core: nn.Module, depth_total: torch.Tensor, distance_total: torch.Tensor) -> TermProbe:
+    """Each term's share of the loss and its gradient norm on ``core.regularizations`` (graph kept)."""
+    params = [p for p in core.regularizations.parameters() if p.requires_grad]
+    total = float((depth_total + distance_total).item())
+    share = float(distance_total.item()) / total if total > 0 else 0.0
+    return TermProbe(distance_share=share, trunk_grad_depth=_grad_norm(depth_total, params),
+                     trunk_grad_distance=_grad_norm(distance_total, params))
 
 
 def _call(model: nn.Module, batch: MVSBatch):
@@ -52,7 +86,7 @@ def _call(model: nn.Module, batch: MVSBatch):
 def optimisation_step(model: nn.Module, optimizer: torch.optim.Optimizer, micro_batches: list[MVSBatch],
                       loss_config: LossConfig, distance_on: bool, precision: Precision,
                       scaler: torch.amp.GradScaler | None, ctx: DistributedContext,
-                      max_grad_norm: float = 0.0) -> StepResult:
+                      max_grad_norm: float = 0.0, probe: bool = False) -> StepResult:
     """Forward and backward over ``micro_batches`` (gradients averaged), then one optimiser update.
 
     Args:
@@ -64,6 +98,7 @@ def optimisation_step(model: nn.Module, optimizer: torch.optim.Optimizer, micro_
         precision: autocast setting; ``scaler`` is its GradScaler (fp16) or None.
         ctx: the process group (skips are agreed across ranks).
         max_grad_norm: clip the total gradient norm to this (0 = no clipping).
+        probe: measure the loss terms on the first micro-batch (:class:`TermProbe`).
     """
     core = model.module if hasattr(model, "module") else model
     saved_buffers = [b.detach().clone() for b in core.buffers()]
@@ -72,6 +107,8 @@ def optimisation_step(model: nn.Module, optimizer: torch.optim.Optimizer, micro_
     losses: list[float] = []
     depth_sum: list[float] | None = None
     distance_sum: list[float] | None = None
+    terms: TermProbe | None = None
+    tau = float(getattr(getattr(core, "config", None), "sdf_scale_planes", 10.0))
 
     def skip(reason: str) -> StepResult:
         optimizer.zero_grad(set_to_none=True)
@@ -87,7 +124,7 @@ def optimisation_step(model: nn.Module, optimizer: torch.optim.Optimizer, micro_
         with sync:
             with precision.autocast():
                 output = _call(model, batch)
-            breakdown = mvs_loss(output, batch, loss_config, distance_on)
+            breakdown = mvs_loss(output, batch, loss_config, distance_on, tau)
             total = breakdown.total.float()
             if not distance_on:
                 # Keep the distance head in the graph with a zero gradient: DDP expects a gradient for every
@@ -99,6 +136,8 @@ def optimisation_step(model: nn.Module, optimizer: torch.optim.Optimizer, micro_
             if not all_true(finite, ctx):
                 return skip("non-finite loss" if not finite else "non-finite loss on another rank")
             losses.append(float(total.item()))
+            if probe and m == 0 and breakdown.distance_total is not None:
+                terms = probe_terms(core, breakdown.depth_total, breakdown.distance_total)
             depth = [float(d.item()) for d in breakdown.depth]
             depth_sum = depth if depth_sum is None else [a + b for a, b in zip(depth_sum, depth)]
             if breakdown.distance is not None:
@@ -125,4 +164,4 @@ def optimisation_step(model: nn.Module, optimizer: torch.optim.Optimizer, micro_
         optimizer.step()
     return StepResult(loss=sum(losses) / count, depth=[d / count for d in depth_sum or []],
                       distance=None if distance_sum is None else [d / count for d in distance_sum],
-                      grad_norm=grad_norm)
+                      grad_norm=grad_norm, terms=terms)

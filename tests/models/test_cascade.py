@@ -58,6 +58,8 @@ ABLATIONS = {
     "two_branch_fusion_rfp": replace(ModelConfig.ramvsnet(), rfp=True),
     "baseline_adaptive": replace(ModelConfig.casmvsnet(), aggregation="adaptive"),
     "ramvsnet_variance": replace(ModelConfig.ramvsnet(), aggregation="variance"),
+    "ramvsnet_separate_distance": replace(ModelConfig.ramvsnet(), distance_network="separate"),
+    "casmvsnet_adaptive": replace(ModelConfig.casmvsnet(), aggregation="adaptive"),
 }
 
 
@@ -233,3 +235,74 @@ def test_chunked_opencv_inference_matches_the_exact_path(preset: str) -> None:
         torch.testing.assert_close(a.prob_volume, b.prob_volume.detach(), atol=1e-5, rtol=1e-4)
     spacing = float(fast.final.interval)
     assert (fast.final.depth_expectation - one_shot.final.depth_expectation.detach()).abs().median() < 0.05 * spacing
+
+
+def _hook_distance(model, ramp_low: float, ramp_high: float) -> None:
+    def ramp(module, inputs, output):  # S rises along D: only the nearest planes pass a small θ
+        values = torch.linspace(ramp_low, ramp_high, output.shape[1], dtype=output.dtype)
+        return values[None, :, None, None].expand_as(output).clone()
+
+    for head in model.distance_heads:
+        head.register_forward_hook(ramp)
+
+
+def test_fusion_fallback_drop_leaves_no_depth_and_zero_confidence_at_the_last_stage_only():
+    """Algorithm 1 read literally: where no plane passes θ, the final depth is 0 (no depth), confidence 0;
+    earlier stages fall back to all planes so the next stage still has a centre."""
+    torch.manual_seed(0)
+    model = CascadeMVSNet(tiny_config(theta=0.1, fusion_fallback="drop")).eval()
+    _hook_distance(model, 0.5, 0.9)  # no plane ever passes θ = 0.1
+    with torch.inference_mode():
+        out = model.forward_batch(plane_batch(views=2, height=32, width=32))
+    for stage in out.stages[:2]:
+        torch.testing.assert_close(stage.depth, stage.depth_expectation)
+        assert not bool(stage.dropped.any())
+    final = out.final
+    assert bool(final.dropped.all())
+    assert bool((final.depth == 0).all()) and bool((final.confidence == 0).all())
+    assert bool((final.kept_mass == 0).all())
+
+
+def test_guarded_fusion_falls_back_where_the_kept_mass_is_below_epsilon():
+    torch.manual_seed(0)
+    config = tiny_config(theta=0.3, fusion_min_kept_mass=1.0 - 1e-6)  # almost any pixel falls back
+    model = CascadeMVSNet(config).eval()
+    _hook_distance(model, -0.25, 0.95)
+    with torch.inference_mode():
+        out = model.forward_batch(plane_batch(views=2, height=32, width=32))
+    final = out.final
+    assert bool((final.kept_mass < 1.0 - 1e-6).all())
+    torch.testing.assert_close(final.depth, final.depth_expectation)
+
+
+def test_kept_mass_is_the_probability_of_the_kept_planes():
+    torch.manual_seed(0)
+    model = CascadeMVSNet(tiny_config(theta=0.3)).eval()
+    _hook_distance(model, -0.25, 0.95)
+    with torch.inference_mode():
+        out = model.forward_batch(plane_batch(views=2, height=32, width=32))
+    for stage in out.stages:
+        kept = (stage.distance_volume.abs() <= 0.3).float()
+        torch.testing.assert_close(stage.kept_mass, (stage.prob_volume * kept).sum(1))
+
+
+def test_separate_distance_network_owns_its_weights_and_trains():
+    """distance_network="separate": S comes from its own 3D CNN on the cost volume, not from a trunk head."""
+    torch.manual_seed(0)
+    model = CascadeMVSNet(tiny_config(distance_network="separate")).train()
+    assert model.distance_heads is None and model.distance_networks is not None
+    out = model.forward_batch(plane_batch(views=2, height=32, width=32))
+    sum(stage.distance_volume.sum() for stage in out.stages).backward()
+    grads = [p.grad for p in model.distance_networks.parameters()]
+    assert all(g is not None and bool(torch.isfinite(g).all()) for g in grads)
+    assert any(float(g.abs().sum()) > 0 for g in grads)
+    assert all(p.grad is None or float(p.grad.abs().sum()) == 0 for p in model.prob_heads.parameters())
+
+
+def test_new_config_fields_are_validated():
+    for field, value in (("fusion_fallback", "none"), ("distance_network", "deep"),
+                         ("fusion_min_kept_mass", 1.5), ("sdf_scale_planes", 0.0)):
+        with pytest.raises(InputError, match=field):
+            tiny_config(**{field: value})
+    config = tiny_config(fusion_fallback="drop", distance_network="separate", sdf_scale_planes=4.0)
+    assert ModelConfig.from_json(config.to_json()) == config

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from ramvsnet.models.fusion import expected_depth, fusion_weights, theta_fusion
+from ramvsnet.models.fusion import expected_depth, fuse_planes, fuse_planes_numpy, fusion_weights, theta_fusion
 
 
 def _volumes(b: int = 2, d: int = 6, h: int = 3, w: int = 4, seed: int = 0):
@@ -90,3 +90,30 @@ def test_invalid_theta_and_shapes_raise():
         theta_fusion(prob, distance, hyp, 0.0)
     with pytest.raises(ValueError):
         theta_fusion(prob, distance[:, :-1], hyp, 0.1)
+
+
+def test_drop_fallback_gives_zero_weights_where_nothing_is_kept():
+    prob, distance, hyp = _volumes()
+    distance[:, :, 0, 0] = 0.9  # pixel (0, 0): no plane passes
+    fused = fuse_planes(prob, distance, 0.3, fallback="drop")
+    assert bool(fused.dropped[:, 0, 0].all())
+    assert float(fused.weights[:, :, 0, 0].abs().sum()) == 0.0
+    kept = ~fused.dropped
+    torch.testing.assert_close(fused.weights.sum(1)[kept], torch.ones_like(fused.weights.sum(1)[kept]))
+    # where something is kept, drop and all agree
+    all_weights = fuse_planes(prob, distance, 0.3, fallback="all").weights
+    torch.testing.assert_close(fused.weights.permute(0, 2, 3, 1)[kept], all_weights.permute(0, 2, 3, 1)[kept])
+
+
+def test_guarded_rule_and_numpy_entry_point_agree_with_torch():
+    prob, distance, hyp = _volumes(b=1)
+    fused = fuse_planes(prob, distance, 0.3, "all", 0.2)
+    expect_fallback = fused.kept_mass <= 0.2
+    plain = expected_depth(prob, hyp)
+    depth = (fused.weights * hyp).sum(1)
+    torch.testing.assert_close(depth[expect_fallback], plain[expect_fallback])
+    np_depth, np_mass, np_dropped = fuse_planes_numpy(prob[0].numpy(), distance[0].numpy(), hyp[0].numpy(), 0.3,
+                                                      "all", 0.2)
+    torch.testing.assert_close(torch.from_numpy(np_depth), depth[0])
+    torch.testing.assert_close(torch.from_numpy(np_mass), fused.kept_mass[0])
+    assert not np_dropped.any()

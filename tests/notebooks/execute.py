@@ -30,7 +30,8 @@ __all__ = ["NOTEBOOKS", "OUT_ENV", "execute_notebook", "image_outputs", "kernel_
 REPO = Path(__file__).resolve().parents[2]
 NOTEBOOKS_DIR = REPO / "notebooks"
 #: The notebooks, in reading order.
-NOTEBOOKS = (NOTEBOOKS_DIR / "01_pixel_volumes.ipynb", NOTEBOOKS_DIR / "02_theta_sweep.ipynb")
+NOTEBOOKS = (NOTEBOOKS_DIR / "01_pixel_volumes.ipynb", NOTEBOOKS_DIR / "02_theta_sweep.ipynb",
+             NOTEBOOKS_DIR / "03_foreign_network.ipynb")
 #: Environment variable naming the folder the notebooks write into.
 OUT_ENV = "RAMVSNET_NOTEBOOK_OUT"
 KERNEL_NAME = "ramvsnet-notebook-python"

@@ -28,10 +28,11 @@ def _require_weights() -> None:
 
 
 def test_notebooks_are_listed_and_saved_with_outputs() -> None:
-    """Both notebooks exist, declare the standard kernel and were saved executed (GitHub shows the figures)."""
+    """The notebooks exist, declare the standard kernel and were saved executed (GitHub shows the figures)."""
     import nbformat
 
-    assert [p.name for p in NOTEBOOKS] == ["01_pixel_volumes.ipynb", "02_theta_sweep.ipynb"]
+    assert [p.name for p in NOTEBOOKS] == ["01_pixel_volumes.ipynb", "02_theta_sweep.ipynb",
+                                           "03_foreign_network.ipynb"]
     for path in NOTEBOOKS:
         nb = nbformat.read(path, as_version=4)
         nbformat.validate(nb)

@@ -69,13 +69,31 @@ def test_known_answer_and_weights():
     for stage in output.stages:
         stage.depth = stage.depth.detach() + 2.0
         stage.distance_volume = stage.distance_volume.detach() - 0.25
-    config = LossConfig(stage_weights=(0.5, 1.0, 2.0), distance_weight=0.1)
+    config = LossConfig(stage_weights=(0.5, 1.0, 2.0), distance_weight=0.1, distance_units="tanh")
     loss = mvs_loss(output, batch, config, distance_enabled=True)
     for term in loss.depth:
         torch.testing.assert_close(term, torch.tensor(2.0))
     for term in loss.distance:
         torch.testing.assert_close(term, torch.tensor(0.25))
     torch.testing.assert_close(loss.total, torch.tensor(3.5 * (2.0 + 0.1 * 0.25)))
+    torch.testing.assert_close(loss.depth_total + loss.distance_total, loss.total)
+
+
+def test_distance_in_scene_units_is_tau_times_the_tanh_error():
+    """distance_units="scene": each stage's S error enters as τ_s·|S − S*|, τ_s = sdf_scale_planes × spacing."""
+    batch = make_batch()
+    output, _ = make_output(batch, exact=True)
+    for stage in output.stages:
+        stage.depth = stage.depth.detach() + 2.0
+        stage.distance_volume = stage.distance_volume.detach() - 0.25
+    weights = (0.5, 1.0, 2.0)
+    config = LossConfig(stage_weights=weights, distance_weight=0.1, distance_units="scene")
+    loss = mvs_loss(output, batch, config, distance_enabled=True, sdf_scale_planes=10.0)
+    expected = sum(w * (2.0 + 0.1 * 0.25 * 10.0 * float(stage.interval.mean()))
+                   for w, stage in zip(weights, output.stages))
+    torch.testing.assert_close(loss.total, torch.tensor(expected))
+    for term, stage in zip(loss.distance_loss, output.stages):
+        torch.testing.assert_close(term, torch.tensor(0.25 * 10.0 * float(stage.interval.mean())))
 
 
 def test_gradients_reach_probability_and_distance_volumes():
@@ -120,7 +138,7 @@ def test_distance_term_off_when_disabled_or_absent():
     absent = mvs_loss(plain, batch, LossConfig(), distance_enabled=True)
     assert absent.distance is None
     on = mvs_loss(output, batch, LossConfig(distance_weight=0.1), distance_enabled=True)
-    torch.testing.assert_close(on.total, sum(on.depth) + 0.1 * sum(on.distance))
+    torch.testing.assert_close(on.total, sum(on.depth) + 0.1 * sum(on.distance_loss))
 
 
 def test_empty_mask_gives_zero_loss_that_backpropagates():
@@ -152,7 +170,7 @@ def test_distance_target_uses_stage_spacing():
     hyp[:, 0] -= 2.0
     stage = StageOutput(depth=depth, depth_expectation=depth, confidence=depth, prob_volume=hyp,
                         distance_volume=hyp, hypotheses=hyp, interval=torch.tensor([2.0]), stage=1)
-    sdf, valid = distance_target(stage, target, LossConfig(sdf_scale_planes=10.0))
+    sdf, valid = distance_target(stage, target, LossConfig(), sdf_scale_planes=10.0)
     assert valid.all()
     torch.testing.assert_close(sdf[0, 0, 3, 3], torch.tanh(torch.tensor(0.1)))
     assert (sdf[:, 1].abs() < 1e-5).all()  # on the surface (float32 rounding)

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import torch
@@ -7,6 +8,7 @@ import torch
 from ramvsnet.data.dataset import DatasetConfig, MVSDataset, collate_samples
 from ramvsnet.data.scene_folder import load_scene_folder
 from ramvsnet.models.cascade import CascadeMVSNet
+from ramvsnet.supervision.losses import LossConfig
 from ramvsnet.training.distributed import DistributedContext
 from ramvsnet.training.precision import resolve_precision
 from ramvsnet.training.presets import build_model_config, get_preset
@@ -20,7 +22,7 @@ def _setup(scene):
     dataset = MVSDataset([load_scene_folder(scene)], DatasetConfig(num_views=2, height=64, width=64, mode="train"))
     batch = collate_samples([dataset[0]])
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
-    return model, batch, optimizer, preset.train.loss
+    return model, batch, optimizer, dataclasses.replace(preset.train.loss, distance_units="tanh")
 
 
 def _state(model):
@@ -85,3 +87,15 @@ def test_autocast_and_loss_scaling_path_on_cpu_kernels(tiny_scene):
     assert result.skipped and "fp16 scale lowered" in result.reason
     assert overflow.get_scale() < 3e38
     assert all(torch.equal(params[k], v) for k, v in model.named_parameters())
+
+
+def test_term_probe_reports_shares_and_trunk_gradients(tiny_scene):
+    """probe=True: the distance share of the loss and both terms' gradient norms on the U-Net trunks."""
+    model, batch, optimizer, _ = _setup(tiny_scene)
+    loss_config = LossConfig(distance_weight=0.1, distance_units="scene")
+    precision = resolve_precision("off", torch.device("cpu"))
+    result = optimisation_step(model, optimizer, [batch], loss_config, True, precision, None, DistributedContext(),
+                               probe=True)
+    assert result.terms is not None
+    assert 0.0 < result.terms.distance_share < 1.0
+    assert result.terms.trunk_grad_depth > 0 and result.terms.trunk_grad_distance > 0

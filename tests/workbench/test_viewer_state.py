@@ -305,7 +305,7 @@ def test_stored_clouds_never_reload_evicted_volumes_and_thin_before_backprojecti
     before = len(reads)
     for _ in range(3):
         thinned = [viewer.stored_cloud(v, 0.0, ColorMode.CONFIDENCE, None, fraction=0.3) for v in (0, 1, 2)]
-    assert len(reads) == before == 3
+    assert len(reads) == before == 0  # the shapes come from the volume headers read at load (RunData.layouts)
     for view_id, (whole, part) in enumerate(zip(full, thinned)):
         keep = subsample_pixels(whole.pixels, view_id, 0.3)
         np.testing.assert_array_equal(part.pixels, whole.pixels[keep])

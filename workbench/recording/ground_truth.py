@@ -64,6 +64,9 @@ class SceneTruth:
         self.size: tuple[int, int] = tuple(info.size)
         self.scene: SceneFolder | None = None
         self.note: str | None = None
+        if not str(info.scene).strip():  # e.g. a run written from another network's arrays without a scene
+            self.note = "no ground truth: the run names no scene folder"
+            return
         scene_dir = Path(info.scene)
         if not scene_dir.is_dir():
             self.note = f"no ground truth: the run's scene folder {scene_dir} is gone"

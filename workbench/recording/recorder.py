@@ -118,6 +118,12 @@ def _check_views(run: RunFolder, info: RunInfo, views: tuple[int, ...] | None) -
     return view_ids
 
 
+def _has_sdf(run: RunFolder, view_ids: list[int]) -> bool:
+    """Whether any view has distance volumes, from every view's volume headers (no data read): a hostile or
+    inconsistent file fails here, before the recording starts."""
+    return any([run.volumes_layout(view).has_sdf for view in view_ids])
+
+
 def _log_camera(rec: rr.RecordingStream, run: RunFolder, view: int, size: tuple[int, int]) -> None:
     cam = run.read_cam(view)
     extrinsic = np.asarray(cam.extrinsic, dtype=np.float64)
@@ -199,8 +205,12 @@ def record_run(run_dir: str | Path, out: str | Path, config: RecordConfig = Reco
         A :class:`RecordSummary`.
 
     Raises:
-        InputError: not a run folder, no cached volumes (says what to re-run), unknown ``--only`` views, a missing
-            or unreadable depth map, cam file, image, points.ply or mesh.ply.
+        InputError: not a run folder, no cached volumes (says what to re-run), unknown ``--only`` views, a volumes
+            file whose headers disagree with each other or with run.json (checked for every view before recording),
+            a missing or unreadable depth map, cam file, image, points.ply or mesh.ply.
+
+    A run without distance volumes (casmvsnet, or another network's run) records no ``sdf`` tensors and its stage
+    depths are the plain expectation; the summary's notes say so.
     """
     start = time.perf_counter()
     if config.volume_dtype not in ("float16", "float32"):
@@ -209,16 +219,18 @@ def record_run(run_dir: str | Path, out: str | Path, config: RecordConfig = Reco
     run = RunFolder.open(run_dir)
     info = run.info()
     view_ids = _check_views(run, info, config.views)
+    has_sdf = _has_sdf(run, view_ids)
     truth = SceneTruth(info)
     notes = [truth.note] if truth.note else []
+    if not has_sdf:
+        notes.append("no distance volumes (θ does not apply): no sdf tensors")
     out = Path(out)
-    has_truth = has_sdf = False
+    has_truth = False
     num_stages = 0
     with atomic_path(out) as tmp:
         rec = rr.RecordingStream(layout.APPLICATION_ID)
         try:
             first = run.read_volumes(view_ids[0])
-            has_sdf = first[0].sdf is not None
             rec.save(tmp, default_blueprint=run_blueprint(view_ids, has_sdf))
             _log_properties(rec, run, info)
             has_points, has_mesh = _log_world(rec, run)

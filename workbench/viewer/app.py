@@ -109,9 +109,13 @@ class WorkbenchApp:
             raise InputError("--port", str(port), f"{host}:{port} is in use; pick another port with --port")
         self.host = host
         self.timings_ms: dict[str, float] = {}
-        self._build_scene_static()
-        self._build_gui()
-        self._refresh_all()
+        try:
+            self._build_scene_static()
+            self._build_gui()
+            self._refresh_all()
+        except BaseException:  # e.g. an unreadable volumes file: no server left listening behind the error
+            self.server.stop()
+            raise
 
     # ------------------------------------------------------------------------------------------------ properties
 
@@ -188,6 +192,7 @@ class WorkbenchApp:
             self.theta_slider = gui.add_slider("θ (|S| ≤ θ)", min=0.01, max=1.0, step=0.01,
                                                initial_value=float(np.clip(round(s.theta, 2), 0.01, 1.0)))
             self.theta_slider.on_update(lambda _: self._changed("theta", self.theta_slider.value, self.set_theta))
+            self.theta_note = gui.add_markdown("")
             self.conf_slider = gui.add_slider("min confidence", min=0.0, max=1.0, step=0.01, initial_value=0.0)
             self.conf_slider.on_update(lambda _: self.set_min_confidence(self.conf_slider.value))
             self.color_dropdown = gui.add_dropdown("colour", [m.value for m in ColorMode], initial_value="rgb")
@@ -361,9 +366,16 @@ class WorkbenchApp:
         s.slice_index = min(s.slice_index, limit) if s.slice_index else limit // 2
         self.slice_slider.value = s.slice_index
         has_gt = viewer.view(s.view).gt_depth is not None
-        self.info_md.content = (f"**{viewer.data.name}**, θ of the run {viewer.data.theta:g}; "
-                                f"stage {s.stage}: {d} planes at {h}×{w}"
+        has_distance = viewer.has_distance(s.view)
+        theta_text = f"θ of the run {viewer.data.theta:g}" if has_distance else "no distance volumes"
+        self.info_md.content = (f"**{viewer.data.name}**, {theta_text}; stage {s.stage}: {d} planes at {h}×{w}"
                                 + ("" if has_gt else f"  \n_{viewer.data.gt_note or 'no GT depth'}_"))
+        # Without distance volumes θ selects nothing (depth is the expectation over all planes): say so, and
+        # offer neither the slider nor the S panels.
+        self.theta_slider.disabled = not has_distance
+        self.theta_note.content = "" if has_distance else ("_this run has no distance volumes: θ does not apply "
+                                                           "(depth is the expectation over all planes)_")
+        self.plane_s_image.visible = has_distance
         self.mesh_checkbox.disabled = viewer.data.mesh_path is None
         self.ply_checkbox.disabled = viewer.data.points_path is None
         self._refresh_current()
@@ -399,7 +411,8 @@ class WorkbenchApp:
         pushed = time.perf_counter()
         self.timings_ms = {"refuse_ms": 1e3 * (fused - start), "points_ms": 1e3 * (pushed - fused)}
         s.point_count = int(cloud.points.shape[0])
-        self.count_md.content = f"current view {s.view}: **{s.point_count:,} points** (θ = {s.theta:.2f})"
+        theta_text = f"θ = {s.theta:.2f}" if viewer.has_distance(s.view) else "no θ: expectation"
+        self.count_md.content = f"current view {s.view}: **{s.point_count:,} points** ({theta_text})"
         valid = depth[depth > 0]
         lo, hi = (float(valid.min()), float(valid.max())) if valid.size else (0.0, 1.0)
         self.depth_image.image = image_of(np.where(depth > 0, depth, np.nan), lo, hi)

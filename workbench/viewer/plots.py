@@ -15,9 +15,12 @@ _STAGE_COLORS = ("#1f77b4", "#2ca02c", "#d62728", "#9467bd")
 
 def curves_figure(curves: list[PixelCurve], gt_depth: float | None, theta: float, title: str = "") -> go.Figure:
     """P (top) and S (bottom) over hypothesis depth, one line per stage; GT depth and θ-fused depth as vertical
-    lines; the band |S| ≤ θ shaded in the S panel."""
-    fig = make_subplots(rows=2, cols=1, shared_xaxes=True, vertical_spacing=0.08,
-                        subplot_titles=("probability P", "signed distance S"))
+    lines; the band |S| ≤ θ shaded in the S panel. Curves without S (a run without distance volumes) give the P
+    panel alone, without a θ band."""
+    has_sdf = not curves or any(curve.sdf is not None for curve in curves)
+    rows = 2 if has_sdf else 1
+    fig = make_subplots(rows=rows, cols=1, shared_xaxes=True, vertical_spacing=0.08,
+                        subplot_titles=("probability P", "signed distance S")[:rows])
     for curve in curves:
         color = _STAGE_COLORS[(curve.stage - 1) % len(_STAGE_COLORS)]
         name = f"stage {curve.stage}"
@@ -26,15 +29,17 @@ def curves_figure(curves: list[PixelCurve], gt_depth: float | None, theta: float
         if curve.sdf is not None:
             fig.add_trace(go.Scatter(x=curve.hypotheses, y=curve.sdf, mode="lines+markers", name=name,
                                      line=dict(color=color), legendgroup=name, showlegend=False), row=2, col=1)
-    fig.add_hrect(y0=-theta, y1=theta, fillcolor="orange", opacity=0.2, line_width=0, row=2, col=1)
+    if has_sdf:
+        fig.add_hrect(y0=-theta, y1=theta, fillcolor="orange", opacity=0.2, line_width=0, row=2, col=1)
     if gt_depth is not None:
         fig.add_vline(x=gt_depth, line=dict(color="black", dash="dash"), annotation_text="GT")
     if curves:
         fig.add_vline(x=curves[-1].depth, line=dict(color=_STAGE_COLORS[(curves[-1].stage - 1) % 4], dash="dot"),
                       annotation_text="pred")
-    fig.update_yaxes(range=[-1.05, 1.05], row=2, col=1)
-    fig.update_xaxes(title_text="depth (scene units)", row=2, col=1)
-    fig.update_layout(title=title or None, height=420, margin=dict(l=40, r=10, t=40, b=40),
+    if has_sdf:
+        fig.update_yaxes(range=[-1.05, 1.05], row=2, col=1)
+    fig.update_xaxes(title_text="depth (scene units)", row=rows, col=1)
+    fig.update_layout(title=title or None, height=420 if has_sdf else 280, margin=dict(l=40, r=10, t=40, b=40),
                       legend=dict(orientation="h", y=-0.2))
     return fig
 

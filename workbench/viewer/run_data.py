@@ -8,13 +8,13 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ramvsnet.errors import InputError
-from ramvsnet.inference.run_folder import RunFolder, StageVolumes
+from ramvsnet.inference.run_folder import RunFolder, StageVolumes, VolumesLayout
 from ramvsnet.io.images import read_image
 from workbench.recording.ground_truth import SceneTruth
 
@@ -69,6 +69,7 @@ class RunData:
         volumes_of: view id → its per-stage volumes (read from ``volumes/``).
         points_path, mesh_path: ``points.ply`` / ``mesh.ply`` when they exist.
         gt_note: why there is no GT (empty when there is).
+        layouts: view id → its volumes' stage shapes and distance presence, from the headers (checked at load).
     """
 
     name: str
@@ -79,6 +80,12 @@ class RunData:
     points_path: Path | None = None
     mesh_path: Path | None = None
     gt_note: str = ""
+    layouts: dict[int, VolumesLayout] = field(default_factory=dict)
+
+    @property
+    def has_distance(self) -> bool:
+        """Whether the run has distance volumes (False: θ does not apply; unknown layouts count as True)."""
+        return not self.layouts or any(layout.has_sdf for layout in self.layouts.values())
 
     def view(self, view_id: int) -> ViewData:
         for view in self.views:
@@ -95,8 +102,9 @@ def load_run_data(root: str | Path) -> RunData:
     """Read a run folder for the workbench.
 
     Raises:
-        InputError: not a run folder, or one without ``volumes/`` (names what to re-run), or a missing file of a
-            listed view.
+        InputError: not a run folder, or one without ``volumes/`` (names what to re-run), a volumes file whose
+            headers disagree with each other or with run.json (every view's are checked here, before any server
+            starts; no volume data is read), or a missing file of a listed view.
     """
     run = RunFolder.open(root)
     info = run.info()
@@ -106,6 +114,7 @@ def load_run_data(root: str | Path) -> RunData:
     if not first.is_file():
         raise InputError(first, "", f"no cached volumes; the workbench needs them: re-run `ramvsnet infer "
                                     f"{info.scene} --out {run.root} --save-volumes`")
+    layouts = {view_id: run.volumes_layout(view_id) for view_id in info.view_ids}
     truth = SceneTruth(info)  # the same GT on the run's grid as the recordings use
     note = truth.note or ""
     views = []
@@ -127,4 +136,4 @@ def load_run_data(root: str | Path) -> RunData:
     return RunData(name=f"{info.model} ({run.root.name})", model=info.model, theta=float(info.theta), views=views,
                    volumes_of=run.read_volumes,
                    points_path=run.points_path if run.points_path.is_file() else None,
-                   mesh_path=run.mesh_path if run.mesh_path.is_file() else None, gt_note=note)
+                   mesh_path=run.mesh_path if run.mesh_path.is_file() else None, gt_note=note, layouts=layouts)

@@ -344,11 +344,19 @@ class RunViewer:
         return stages
 
     def stage_shapes(self, view_id: int) -> list[tuple[int, int, int]]:
-        """(D, H_s, W_s) of every stage of the view's volumes; read once and remembered, so callers that only need
-        the shapes (e.g. the other views' point layer) never reload evicted volumes from disk."""
+        """(D, H_s, W_s) of every stage of the view's volumes; from the headers read at load
+        (:attr:`RunData.layouts`) when known, else from the volumes, once; so callers that only need the shapes
+        (e.g. the other views' point layer) never load or reload volumes from disk."""
         if view_id not in self._stage_shapes:
-            self._stage_shapes[view_id] = [stage.shape for stage in self.stages(view_id)]
+            layout = self.data.layouts.get(view_id)
+            self._stage_shapes[view_id] = list(layout.stage_shapes) if layout is not None else \
+                [stage.shape for stage in self.stages(view_id)]
         return self._stage_shapes[view_id]
+
+    def has_distance(self, view_id: int) -> bool:
+        """Whether the view has a distance volume at its last stage (False: θ does not apply, depth is the
+        expectation, there are no S curves, planes or slices)."""
+        return self.stages(view_id)[-1].sdf is not None
 
     def num_stages(self, view_id: int) -> int:
         """Stages of the view's volumes (see :meth:`stage_shapes`)."""

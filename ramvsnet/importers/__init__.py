@@ -1,0 +1,1 @@
+"""Importers: foreign data (COLMAP models, cascade-stereo checkpoints) as scene folders and weights."""
