@@ -6,6 +6,7 @@ Layout::
       run.json                  RunInfo: model, weights and sha256, theta, views, sizes, timings, version
       depth/00000000.pfm        final depth (theta applied), scene units, at the network's input resolution
       confidence/00000000.pfm   photometric confidence in [0, 1]
+      kept_mass/00000000.pfm    with distance volumes: probability mass of the planes θ-fusion kept (last stage)
       cams/00000000_cam.txt     the camera of that depth map (intrinsics for its resolution, after any resize)
       images/00000000.png       the reference image at that resolution (colours for fusion and the workbench)
       pair.txt                  the scene's view selection
@@ -346,6 +347,11 @@ class RunFolder:
 
     def confidence_path(self, view: int) -> Path:
         return self.root / "confidence" / f"{view:08d}.pfm"
+
+    def kept_mass_path(self, view: int) -> Path:
+        """``kept_mass/<id>.pfm``: the probability mass of the planes θ-fusion kept at the last stage (runs with
+        distance volumes; < 1 % is where the paper's rule jumps to an improbable plane)."""
+        return self.root / "kept_mass" / f"{view:08d}.pfm"
 
     def cam_path(self, view: int) -> Path:
         return self.root / "cams" / f"{view:08d}_cam.txt"

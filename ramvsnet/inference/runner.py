@@ -200,6 +200,8 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
         final = output.final
         write_pfm(run.depth_path(view_id), final.depth[0, : size[0], : size[1]].float().cpu().numpy())
         write_pfm(run.confidence_path(view_id), final.confidence[0, : size[0], : size[1]].float().cpu().numpy())
+        if final.kept_mass is not None:
+            write_pfm(run.kept_mass_path(view_id), final.kept_mass[0, : size[0], : size[1]].float().cpu().numpy())
         cam = cams[0]
         write_cam_file(run.cam_path(view_id), CamFile(cam.extrinsic, arrays[0].intrinsic, cam.depth_min,
                                                       cam.depth_interval, cam.depth_num, cam.depth_max))

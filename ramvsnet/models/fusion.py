@@ -86,6 +86,46 @@ def fuse_planes(prob: Tensor, distance: Tensor, theta: float, fallback: Fallback
     return FusedPlanes(weights=weights, kept_mass=kept_mass[:, 0].clamp(0.0, 1.0), dropped=dropped)
 
 
+@dataclass(frozen=True)
+class FusionRule:
+    """θ-fusion as a run applies it, stage by stage (``ModelConfig`` fields; the network's own rule).
+
+    Attributes:
+        theta: the threshold on |S|.
+        stages: ``"all"`` or ``"last"``: which stages fuse (the others use the plain expectation).
+        fallback: ``"all"`` or ``"drop"``, used at the last stage only (earlier stages fall back to all planes).
+        min_kept_mass: ε of the guard.
+    """
+
+    theta: float
+    stages: str = "all"
+    fallback: Fallback = "all"
+    min_kept_mass: float = 0.0
+
+    @classmethod
+    def from_config(cls, config: object, theta: float) -> FusionRule:
+        """The rule of a ``ModelConfig`` or of its dict (as run.json stores it); absent fields take defaults."""
+        get = config.get if isinstance(config, dict) else (lambda k, d: getattr(config, k, d))
+        return cls(theta=float(theta), stages=str(get("fusion_stages", "all")),
+                   fallback=str(get("fusion_fallback", "all")),  # type: ignore[arg-type]
+                   min_kept_mass=float(get("fusion_min_kept_mass", 0.0)))
+
+    def fuses(self, stage_index: int, num_stages: int) -> bool:
+        """Whether 0-based stage ``stage_index`` of ``num_stages`` θ-fuses."""
+        return self.stages == "all" or stage_index == num_stages - 1
+
+    def fallback_at(self, stage_index: int, num_stages: int) -> Fallback:
+        return self.fallback if stage_index == num_stages - 1 else "all"
+
+    def fuse(self, prob: Tensor, distance: Tensor, stage_index: int, num_stages: int) -> FusedPlanes:
+        """:func:`fuse_planes` for that stage (a stage that does not fuse keeps every plane, kept mass 1)."""
+        if not self.fuses(stage_index, num_stages):
+            return FusedPlanes(weights=_normalise(prob), kept_mass=torch.ones_like(prob[:, 0]),
+                               dropped=torch.zeros_like(prob[:, 0], dtype=torch.bool))
+        return fuse_planes(prob, distance, self.theta, self.fallback_at(stage_index, num_stages),
+                           self.min_kept_mass)
+
+
 def fuse_planes_numpy(prob: np.ndarray, distance: np.ndarray, hypotheses: np.ndarray, theta: float,
                       fallback: Fallback = "all", min_kept_mass: float = 0.0
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

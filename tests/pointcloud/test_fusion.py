@@ -70,3 +70,23 @@ def test_refuse_depth_matches_theta_fusion() -> None:
     for theta in (0.05, 0.1, 0.5, 1.0):
         expected = theta_fusion(prob[None], sdf[None], hypo[None], theta)[0]
         torch.testing.assert_close(refuse_depth(prob, sdf, hypo, theta), expected, rtol=1e-6, atol=1e-4)
+
+
+def test_refuse_depth_follows_the_fallback_and_epsilon_of_theta_fusion() -> None:
+    """The fast re-fusion and the network's θ-fusion agree for every fallback rule and guard, kept mass included."""
+    from ramvsnet.models.fusion import fuse_planes
+    from ramvsnet.pointcloud.refusion import refuse_depth_and_mass
+
+    gen = torch.Generator().manual_seed(1)
+    prob = torch.softmax(2 * torch.randn(8, 6, 7, generator=gen), 0)
+    sdf = torch.tanh(torch.randn(8, 6, 7, generator=gen))
+    hypo = 500 + torch.arange(8.0).view(8, 1, 1) * 2 + torch.rand(1, 6, 7, generator=gen)
+    for fallback in ("all", "drop"):
+        for eps in (0.0, 0.3):
+            for theta in (0.05, 0.3):
+                expected = theta_fusion(prob[None], sdf[None], hypo[None], theta, fallback, eps)[0]
+                depth, mass = refuse_depth_and_mass(prob, sdf, hypo, theta, fallback, eps)
+                torch.testing.assert_close(depth, expected, rtol=1e-6, atol=1e-4)
+                torch.testing.assert_close(mass, fuse_planes(prob[None], sdf[None], theta).kept_mass[0])
+                if fallback == "drop":
+                    assert bool((depth[mass <= eps] == 0).all())

@@ -62,7 +62,8 @@ def camera_child(view: int, name: str) -> str:
 
 
 def volume(view: int, name: str) -> str:
-    """A per-stage entity of a view: ``prob``, ``sdf``, ``depth``, ``confidence``, ``error``."""
+    """A per-stage entity of a view: ``prob``, ``sdf``, ``depth``, ``confidence``, ``kept_mass`` (runs with distance
+    volumes: the probability mass of the planes θ-fusion kept), ``error``."""
     return f"{VOLUMES}/{view:08d}/{name}"
 
 

@@ -27,7 +27,7 @@ from ramvsnet.errors import InputError
 from ramvsnet.inference.run_folder import RunFolder, RunInfo, StageVolumes
 from ramvsnet.io.atomic import atomic_path
 from ramvsnet.models.confidence import expected_index, photometric_confidence
-from ramvsnet.models.fusion import fusion_weights
+from ramvsnet.models.fusion import FusionRule
 from workbench.recording import layout
 from workbench.recording.blueprint import annotation_context, run_blueprint
 from workbench.recording.geometry_files import read_mesh_file, read_points_file
@@ -85,20 +85,29 @@ class StageMaps:
 
     depth: np.ndarray
     confidence: np.ndarray
+    kept_mass: np.ndarray | None = None
 
 
-def stage_maps(stage: StageVolumes, theta: float) -> StageMaps:
-    """A stage's depth and confidence from its volumes, as the network computes them (see the module docstring)."""
+def stage_maps(stage: StageVolumes, theta: float | FusionRule, stage_index: int = -1,
+               num_stages: int = 3) -> StageMaps:
+    """A stage's depth, confidence and kept mass from its volumes, as the network computes them (see the module
+    docstring). ``theta`` is a float (every stage fuses, fallback to all planes) or the run's
+    :class:`ramvsnet.models.fusion.FusionRule`; ``stage_index`` is 0-based (−1: the last)."""
+    rule = theta if isinstance(theta, FusionRule) else FusionRule(float(theta))
+    index = stage_index % num_stages
     prob = torch.from_numpy(np.ascontiguousarray(stage.prob, dtype=np.float32))[None]
     hyp = torch.from_numpy(np.ascontiguousarray(stage.hypotheses, dtype=np.float32))[None]
+    kept_mass = None
+    dropped = torch.zeros_like(prob[:, 0], dtype=torch.bool)
     if stage.sdf is not None:
-        weights = fusion_weights(prob, torch.from_numpy(np.ascontiguousarray(stage.sdf, dtype=np.float32))[None],
-                                 theta)
+        sdf = torch.from_numpy(np.ascontiguousarray(stage.sdf, dtype=np.float32))[None]
+        fused = rule.fuse(prob, sdf, index, num_stages)
+        weights, dropped, kept_mass = fused.weights, fused.dropped, fused.kept_mass[0].numpy()
     else:
         weights = prob / prob.sum(dim=1, keepdim=True)
     depth = (weights * hyp).sum(dim=1)
-    confidence = photometric_confidence(prob, expected_index(weights))
-    return StageMaps(depth=depth[0].numpy(), confidence=confidence[0].numpy())
+    confidence = torch.where(dropped, 0.0, photometric_confidence(prob, expected_index(weights)))
+    return StageMaps(depth=depth[0].numpy(), confidence=confidence[0].numpy(), kept_mass=kept_mass)
 
 
 def _check_views(run: RunFolder, info: RunInfo, views: tuple[int, ...] | None) -> list[int]:
@@ -150,6 +159,8 @@ def _log_stage(rec: rr.RecordingStream, view: int, stage: StageVolumes, maps: St
         rec.log(layout.volume(view, "sdf"), rr.Tensor(stage.sdf.astype(dtype), dim_names=_DIM_NAMES))
     rec.log(layout.volume(view, "depth"), rr.DepthImage(maps.depth, meter=1.0))
     rec.log(layout.volume(view, "confidence"), rr.Image(maps.confidence))
+    if maps.kept_mass is not None:
+        rec.log(layout.volume(view, "kept_mass"), rr.Image(maps.kept_mass))
     gt = None if truth.depth is None else on_stage_grid(truth.depth, maps.depth.shape)
     if gt is not None:
         rec.log(layout.volume(view, "error"), rr.DepthImage(_error(maps.depth, gt), meter=1.0, colormap="turbo"))
@@ -242,9 +253,11 @@ def record_run(run_dir: str | Path, out: str | Path, config: RecordConfig = Reco
                 rec.set_time(layout.VIEW, sequence=view)
                 rec.set_time(layout.STAGE, sequence=1)
                 _log_camera(rec, run, view, tuple(info.size))
+                rule = FusionRule.from_config(info.model_config, info.theta)
                 for index, stage in enumerate(stages, start=1):
                     rec.set_time(layout.STAGE, sequence=index)
-                    _log_stage(rec, view, stage, stage_maps(stage, info.theta), view_truth, dtype)
+                    maps = stage_maps(stage, rule, index - 1, num_stages)
+                    _log_stage(rec, view, stage, maps, view_truth, dtype)
                 _log_final(rec, run, view, view_truth)
                 del stages
             rec.flush()

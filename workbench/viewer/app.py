@@ -211,6 +211,8 @@ class WorkbenchApp:
             self.ply_checkbox.on_update(lambda _: self.set_show_ply(self.ply_checkbox.value))
             self.count_md = gui.add_markdown("")
             self.depth_image = gui.add_image(np.zeros((8, 8, 3), np.uint8), label="depth (θ-fused)")
+            self.kept_image = gui.add_image(np.zeros((8, 8, 3), np.uint8),
+                                            label="kept probability mass at θ (0..1)")
             self.stats_md = gui.add_markdown("")
         with gui.add_folder("Pixel (click the highlighted image)"):
             self.pixel_md = gui.add_markdown("")
@@ -412,7 +414,15 @@ class WorkbenchApp:
         self.timings_ms = {"refuse_ms": 1e3 * (fused - start), "points_ms": 1e3 * (pushed - fused)}
         s.point_count = int(cloud.points.shape[0])
         theta_text = f"θ = {s.theta:.2f}" if viewer.has_distance(s.view) else "no θ: expectation"
-        self.count_md.content = f"current view {s.view}: **{s.point_count:,} points** ({theta_text})"
+        pixels = int(depth.size)
+        with_depth = int((depth > 0).sum())
+        kept = viewer.kept_mass(s.view, s.stage, s.theta)
+        low = "" if kept is None else f"; kept mass < 1 % at {100 * float((kept < 0.01).mean()):.1f} % of pixels"
+        self.count_md.content = (f"current view {s.view}: **{s.point_count:,} points** shown; {with_depth:,} of "
+                                 f"{pixels:,} pixels have depth ({theta_text}{low})")
+        self.kept_image.visible = kept is not None
+        if kept is not None:
+            self.kept_image.image = image_of(kept, 0.0, 1.0)
         valid = depth[depth > 0]
         lo, hi = (float(valid.min()), float(valid.max())) if valid.size else (0.0, 1.0)
         self.depth_image.image = image_of(np.where(depth > 0, depth, np.nan), lo, hi)

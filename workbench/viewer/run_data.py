@@ -16,6 +16,7 @@ import numpy as np
 from ramvsnet.errors import InputError
 from ramvsnet.inference.run_folder import RunFolder, StageVolumes, VolumesLayout
 from ramvsnet.io.images import read_image
+from ramvsnet.models.fusion import FusionRule
 from workbench.recording.ground_truth import SceneTruth
 
 __all__ = ["RunData", "ViewData", "load_run_data"]
@@ -70,6 +71,7 @@ class RunData:
         points_path, mesh_path: ``points.ply`` / ``mesh.ply`` when they exist.
         gt_note: why there is no GT (empty when there is).
         layouts: view id → its volumes' stage shapes and distance presence, from the headers (checked at load).
+        fusion: the run's θ-fusion rule (fusion stages, fallback, ε) from run.json; θ itself is the slider's.
     """
 
     name: str
@@ -81,6 +83,7 @@ class RunData:
     mesh_path: Path | None = None
     gt_note: str = ""
     layouts: dict[int, VolumesLayout] = field(default_factory=dict)
+    fusion: FusionRule = field(default_factory=lambda: FusionRule(theta=1.0))
 
     @property
     def has_distance(self) -> bool:
@@ -136,4 +139,5 @@ def load_run_data(root: str | Path) -> RunData:
     return RunData(name=f"{info.model} ({run.root.name})", model=info.model, theta=float(info.theta), views=views,
                    volumes_of=run.read_volumes,
                    points_path=run.points_path if run.points_path.is_file() else None,
-                   mesh_path=run.mesh_path if run.mesh_path.is_file() else None, gt_note=note, layouts=layouts)
+                   mesh_path=run.mesh_path if run.mesh_path.is_file() else None, gt_note=note, layouts=layouts,
+                   fusion=FusionRule.from_config(info.model_config, info.theta))

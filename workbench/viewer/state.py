@@ -21,7 +21,8 @@ import numpy as np
 import torch
 
 from ramvsnet.geometry.projection import scale_intrinsics_for_stride
-from ramvsnet.pointcloud.refusion import refuse_depth
+from ramvsnet.models.fusion import FusionRule
+from ramvsnet.pointcloud.refusion import refuse_depth_and_mass
 from workbench.viewer.picking import FrustumPlane, frustum_fov_aspect, frustum_plane_depth
 from workbench.viewer.run_data import RunData, ViewData
 
@@ -154,12 +155,25 @@ class ViewCloud:
 # ---------------------------------------------------------------------------------------------- numerical pieces
 
 
-def stage_depth(stage: StageTensors, theta: float) -> torch.Tensor:
+def stage_depth(stage: StageTensors, theta: float, rule: FusionRule | None = None, stage_index: int = -1,
+                num_stages: int = 3) -> torch.Tensor:
     """(H_s, W_s) θ-fused depth of a stage (:func:`ramvsnet.pointcloud.refusion.refuse_depth`, which equals
-    :func:`ramvsnet.models.fusion.theta_fusion`); without a distance volume the plain expectation."""
+    :func:`ramvsnet.models.fusion.theta_fusion`) under the run's ``rule`` (fusion stages, fallback, ε; default:
+    every stage fuses, fallback to all planes); without a distance volume the plain expectation."""
+    return stage_depth_and_mass(stage, theta, rule, stage_index, num_stages)[0]
+
+
+def stage_depth_and_mass(stage: StageTensors, theta: float, rule: FusionRule | None = None, stage_index: int = -1,
+                         num_stages: int = 3) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """:func:`stage_depth` and the (H_s, W_s) kept probability mass (None without a distance volume)."""
     if stage.sdf is None:
-        return (stage.prob * stage.hypotheses).sum(0) / stage.prob.sum(0)
-    return refuse_depth(stage.prob, stage.sdf, stage.hypotheses, theta)
+        return (stage.prob * stage.hypotheses).sum(0) / stage.prob.sum(0), None
+    rule = rule if rule is not None else FusionRule(theta)
+    index = stage_index % num_stages
+    if not rule.fuses(index, num_stages):
+        return (stage.prob * stage.hypotheses).sum(0) / stage.prob.sum(0), torch.ones_like(stage.prob[0])
+    return refuse_depth_and_mass(stage.prob, stage.sdf, stage.hypotheses, theta, rule.fallback_at(index, num_stages),
+                                 rule.min_kept_mass)
 
 
 def world_rays(intrinsic: np.ndarray, extrinsic: np.ndarray, size: tuple[int, int]) -> torch.Tensor:
@@ -395,7 +409,14 @@ class RunViewer:
 
     def depth(self, view_id: int, stage: int, theta: float) -> np.ndarray:
         """(H_s, W_s) float32 θ-fused depth of the stage, scene units."""
-        return stage_depth(self.stages(view_id)[stage - 1], theta).numpy()
+        return stage_depth(self.stages(view_id)[stage - 1], theta, self.data.fusion, stage - 1,
+                           self.num_stages(view_id)).numpy()
+
+    def kept_mass(self, view_id: int, stage: int, theta: float) -> np.ndarray | None:
+        """(H_s, W_s) probability mass of the planes θ-fusion keeps at this θ (None without distance volumes)."""
+        mass = stage_depth_and_mass(self.stages(view_id)[stage - 1], theta, self.data.fusion, stage - 1,
+                                    self.num_stages(view_id))[1]
+        return None if mass is None else mass.numpy()
 
     def error(self, view_id: int, stage: int, depth: np.ndarray) -> np.ndarray | None:
         return depth_error(depth, self.stage_map(view_id, stage, self.view(view_id).gt_depth))
@@ -443,7 +464,8 @@ class RunViewer:
             hyp = stage.hypotheses[:, sv, su]
             sdf = None if stage.sdf is None else stage.sdf[:, sv, su]
             fused = stage_depth(StageTensors(prob[:, None, None], None if sdf is None else sdf[:, None, None],
-                                             hyp[:, None, None]), theta)
+                                             hyp[:, None, None]), theta, self.data.fusion, index - 1,
+                                len(self.stages(view_id)))
             out.append(PixelCurve(stage=index, pixel=(su, sv), hypotheses=hyp.numpy().copy(),
                                   prob=prob.numpy().copy(), sdf=None if sdf is None else sdf.numpy().copy(),
                                   depth=float(fused.reshape(()))))
