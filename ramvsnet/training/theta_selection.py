@@ -4,8 +4,15 @@ The paper fixes θ = 0.1 for DTU-trained weights; a short CPU training leaves th
 the best θ then differs. This picks, for one weights file, the ``(fusion_stages, θ)`` of a small grid with the lowest
 mean AbsRel on validation scenes that are neither training nor test scenes: ``ramvsnet synth`` with seed
 :data:`VALIDATION_SEED`, :data:`SCENES` scenes of :data:`VIEWS` views at each of :data:`SIZES` (two scales, so that
-the choice does not favour the training resolution), N = 5. θ = 1 keeps every plane, so both stage settings equal
-the plain expectation there and it is run once.
+the choice does not favour the training resolution) with :data:`SYNTH_SWITCHES` (the capture-like photometry and
+rig the shipped weights train on), N = 5. θ = 1 keeps every plane, so both stage settings equal the plain
+expectation there and it is run once.
+
+The θ grid and τ are chosen together (``ModelConfig.sdf_scale_planes``, τ = 10 plane spacings): a stage whose
+window spans ±w spacings around its centre has |S*| ≤ tanh(w / τ), so any θ above that keeps every plane of the
+stage. Stage 3 (8 planes, ±3.5 spacings) keeps everything from θ ≈ 0.34, stage 2 (32 planes at twice the base
+interval, ±15.5 of its spacings) from θ ≈ 0.91; the grid is therefore dense below 0.35, where θ changes what the
+last stage keeps, and the viewer's slider spans the same (0, 1].
 
 ``python -m ramvsnet.training.theta_selection WEIGHTS [--write OUT.safetensors]`` prints the sweep as JSON; with
 ``--write`` it saves the weights with the chosen settings in their config and the sweep under ``theta_selection``
@@ -31,7 +38,8 @@ __all__ = ["FusionChoice", "GRID", "choose", "pooled_abs_rel", "sweep", "write_c
 VALIDATION_SEED = 500
 SCENES, VIEWS = 3, 10
 SIZES = ((128, 160), (256, 320))
-THETAS = (0.1, 0.2, 0.5, 1.0)
+THETAS = (0.05, 0.1, 0.15, 0.2, 0.3, 0.5, 1.0)
+SYNTH_SWITCHES = ("--realistic", "--rig", "dtu-varied")
 STAGES = ("all", "last")
 
 
@@ -70,7 +78,8 @@ def validation_scenes(work: Path) -> dict[str, list[Path]]:
     for height, width in SIZES:
         root = work / f"validation_{height}x{width}"
         run_subcommand(["synth", str(root), "--scenes", str(SCENES), "--views", str(VIEWS), "--height", str(height),
-                        "--width", str(width), "--seed", str(VALIDATION_SEED), "--lightings", "1", "--no-progress"])
+                        "--width", str(width), "--seed", str(VALIDATION_SEED), "--lightings", "1", "--no-progress",
+                        *SYNTH_SWITCHES])
         out[f"{height}x{width}"] = sorted(p for p in root.iterdir() if p.is_dir())
     return out
 
@@ -111,7 +120,7 @@ def write_choice(weights: Path, out: Path, choice: FusionChoice,
         "chosen": asdict(choice),
         "how": (f"python -m ramvsnet.training.theta_selection: grid {[c.key for c in GRID]} on validation scenes "
                 f"never used for training or testing (ramvsnet synth --scenes {SCENES} --views {VIEWS} --seed "
-                f"{VALIDATION_SEED} --lightings 1 at {', '.join(f'{h}x{w}' for h, w in SIZES)}), N = 5, lowest "
+                f"{VALIDATION_SEED} --lightings 1 {' '.join(SYNTH_SWITCHES)} at {', '.join(f'{h}x{w}' for h, w in SIZES)}), N = 5, lowest "
                 "mean AbsRel over the scales"),
         "validation": results,
     }

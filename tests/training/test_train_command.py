@@ -2,6 +2,8 @@ from __future__ import annotations
 
 import shutil
 
+import torch
+
 from ramvsnet.cli import main
 
 
@@ -50,3 +52,38 @@ def test_cli_trains_and_stops_at_max_steps(tiny_scene, tmp_path, capsys):
     assert code == 0
     assert (run / "checkpoint.safetensors").is_file() and (run / "model.safetensors").is_file()
     assert "stopped at step 1" in capsys.readouterr().out
+
+
+def test_init_starts_from_weights_and_the_card_says_so(tiny_scene, tmp_path):
+    """--init: every shared tensor starts from the file; a module it lacks (a separate distance network) stays
+    random; the card records the file's sha256 and the random tensors; the trained relative spacing is recorded."""
+    from ramvsnet.models.weights import read_card, read_tensors
+
+    first = tmp_path / "first"
+    assert main(["train", "--preset", "tiny", "--data", str(tiny_scene), "--out", str(first), "--max-steps", "1",
+                 "--no-progress", "--export-on-stop"]) == 0
+    second = tmp_path / "second"
+    assert main(["train", "--preset", "tiny", "--data", str(tiny_scene), "--out", str(second), "--max-steps", "1",
+                 "--set", "lr=1e-12", "--set", "model.distance_network=\"separate\"", "--init",
+                 str(first / "model.safetensors"), "--no-progress", "--export-on-stop"]) == 0
+    before, after = read_tensors(first / "model.safetensors"), read_tensors(second / "model.safetensors")
+    shared = [k for k in after if k in before and "running" not in k and "num_batches" not in k]
+    assert shared and all(torch.allclose(before[k], after[k], atol=1e-6) for k in shared)
+    card = read_card(second / "model.safetensors")
+    init = card["initialised_from"]
+    assert init["path"].endswith("model.safetensors") and len(init["sha256"]) == 64
+    assert any(k.startswith("distance_networks.") for k in init["random_tensors"])
+    assert any(k.startswith("distance_heads.") for k in init["ignored_tensors"])
+    assert card["trained_relative_spacing"]["median"] > 0
+
+
+def test_init_with_mismatched_shapes_exits_2(tiny_scene, tmp_path, capsys):
+    first = tmp_path / "first"
+    assert main(["train", "--preset", "tiny", "--data", str(tiny_scene), "--out", str(first), "--max-steps", "1",
+                 "--no-progress", "--export-on-stop"]) == 0
+    capsys.readouterr()
+    code = main(["train", "--preset", "tiny", "--data", str(tiny_scene), "--out", str(tmp_path / "b"),
+                 "--set", "model.feature_channels=[16, 8, 4]", "--init", str(first / "model.safetensors"),
+                 "--max-steps", "1", "--no-progress"])
+    assert code == 2
+    assert "has shape" in _one_error_line(capsys)
