@@ -120,7 +120,8 @@ def write_choice(weights: Path, out: Path, choice: FusionChoice,
         "chosen": asdict(choice),
         "how": (f"python -m ramvsnet.training.theta_selection: grid {[c.key for c in GRID]} on validation scenes "
                 f"never used for training or testing (ramvsnet synth --scenes {SCENES} --views {VIEWS} --seed "
-                f"{VALIDATION_SEED} --lightings 1 {' '.join(SYNTH_SWITCHES)} at {', '.join(f'{h}x{w}' for h, w in SIZES)}), N = 5, lowest "
+                f"{VALIDATION_SEED} --lightings 1 {' '.join(SYNTH_SWITCHES)} at "
+                f"{', '.join(f'{h}x{w}' for h, w in SIZES)}), N = 5, lowest "
                 "mean AbsRel over the scales"),
         "validation": results,
     }
