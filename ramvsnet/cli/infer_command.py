@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from ramvsnet.errors import InputError
-from ramvsnet.models.config import FUSION_STAGES
+from ramvsnet.models.config import FUSION_FALLBACKS, FUSION_STAGES
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -25,6 +25,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--theta", type=float, help="fusion threshold on |S| in (0, 1] (default: the model's, 0.1)")
     parser.add_argument("--fusion-stages", choices=FUSION_STAGES, help="θ-fuse every stage or only the last "
                         "(default: the model's)")
+    parser.add_argument("--fusion-fallback", choices=FUSION_FALLBACKS,
+                        help="where θ keeps (almost) no probability: 'all' planes (the expectation) or 'drop' the "
+                             "pixel (no depth, confidence 0: Algorithm 1 read literally); default: the model's")
+    parser.add_argument("--min-kept-mass", type=float, metavar="EPS",
+                        help="guarded θ-fusion: apply the fallback where the kept planes hold at most EPS of the "
+                             "probability (default: the model's, 0)")
     parser.add_argument("--planes", metavar="N1,N2,N3",
                         help="hypothesis planes per stage (each 2-256; default: the trained N2, N3 and an N1 that "
                              "keeps the stage-1 spacing relative to depth the weights were trained at, never "
@@ -56,7 +62,8 @@ def run(args: argparse.Namespace) -> int:
     config = InferenceConfig(num_views=args.views, theta=args.theta, fusion_stages=args.fusion_stages,
                              max_size=args.max_size, save_volumes=args.save_volumes, precision=args.precision,
                              views=tuple(args.only) if args.only else None, progress=not args.quiet,
-                             planes=planes)
+                             planes=planes, fusion_fallback=args.fusion_fallback,
+                             min_kept_mass=args.min_kept_mass)
     if args.out.exists() and not args.overwrite:
         raise InputError(args.out, "", "already exists; pass --overwrite to replace it")
     scene = load_scene_folder(args.scene)

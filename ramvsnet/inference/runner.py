@@ -32,7 +32,7 @@ from ramvsnet.io.images import write_image
 from ramvsnet.io.pair_file import write_pair_file
 from ramvsnet.io.pfm import write_pfm
 from ramvsnet.models.cascade import SIZE_MULTIPLE, STAGE_STRIDES, CascadeMVSNet
-from ramvsnet.models.config import FUSION_STAGES
+from ramvsnet.models.config import FUSION_FALLBACKS, FUSION_STAGES
 from ramvsnet.models.outputs import MVSOutput
 
 __all__ = ["InferenceConfig", "infer_scene", "sha256_of"]
@@ -51,6 +51,8 @@ class InferenceConfig:
         precision: "auto" (bf16 on CPUs with native bf16), "bf16" or "fp32".
         views: reference views to run, or None for all.
         progress: show a progress bar.
+        fusion_fallback: "all" or "drop" (``ModelConfig.fusion_fallback``), or None for the model's own.
+        min_kept_mass: ε of the guarded rule (``ModelConfig.fusion_min_kept_mass``), or None for the model's own.
         planes: hypotheses per stage (N1, N2, N3), or None for the default derived from the weights' card
             (:func:`ramvsnet.inference.planes.default_planes`).
         card: the weights' card (for the default plane counts); empty keeps the trained counts.
@@ -65,6 +67,8 @@ class InferenceConfig:
     views: tuple[int, ...] | None = None
     progress: bool = True
     planes: tuple[int, int, int] | None = None
+    fusion_fallback: str | None = None
+    min_kept_mass: float | None = None
     card: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -76,6 +80,11 @@ class InferenceConfig:
             raise InputError("--fusion-stages", "", f"must be one of {FUSION_STAGES}, got {self.fusion_stages!r}")
         if self.max_size is not None and self.max_size < SIZE_MULTIPLE:
             raise InputError("--max-size", "", f"must be at least {SIZE_MULTIPLE} pixels, got {self.max_size}")
+        if self.fusion_fallback is not None and self.fusion_fallback not in FUSION_FALLBACKS:
+            raise InputError("--fusion-fallback", "",
+                             f"must be one of {FUSION_FALLBACKS}, got {self.fusion_fallback!r}")
+        if self.min_kept_mass is not None and not 0.0 <= self.min_kept_mass < 1.0:
+            raise InputError("--min-kept-mass", "", f"must lie in [0, 1), got {self.min_kept_mass}")
         if self.planes is not None:
             parse_planes(",".join(str(p) for p in self.planes))
         if self.precision not in ("auto", "bf16", "fp32"):
@@ -163,6 +172,10 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
     model.inference_precision = config.precision  # type: ignore[assignment]
     if config.fusion_stages is not None:
         model.config = replace(model.config, fusion_stages=config.fusion_stages)
+    if config.fusion_fallback is not None:
+        model.config = replace(model.config, fusion_fallback=config.fusion_fallback)
+    if config.min_kept_mass is not None:
+        model.config = replace(model.config, fusion_min_kept_mass=config.min_kept_mass)
     planes = config.planes
     if planes is None:
         planes = default_planes(model.config.num_hypotheses, config.card,

@@ -47,3 +47,14 @@ def test_infer_planes_option(plane_scene, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--planes" in err[0]
     assert not (tmp_path / "bad").exists()
+
+
+def test_infer_fusion_fallback_drop_and_guard_are_recorded(plane_scene, tmp_path):
+    out = tmp_path / "run"
+    assert main(["infer", str(plane_scene), "--out", str(out), "--views", "2", "--fusion-fallback", "drop",
+                 "--min-kept-mass", "0.01", "--theta", "0.1", "--quiet"]) == 0
+    info = json.loads((out / "run.json").read_text())
+    assert info["model_config"]["fusion_fallback"] == "drop"
+    assert info["model_config"]["fusion_min_kept_mass"] == 0.01
+    assert (out / "kept_mass" / "00000000.pfm").is_file()
+    assert main(["infer", str(plane_scene), "--out", str(tmp_path / "b"), "--min-kept-mass", "1.5", "--quiet"]) == 2
