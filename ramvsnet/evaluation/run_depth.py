@@ -44,10 +44,11 @@ class RegionDepthMetrics:
 
 
 def run_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]],
-                      views: Sequence[int] | None = None) -> RegionDepthMetrics | None:
+                      views: Sequence[int] | None = None, predicted_only: bool = False) -> RegionDepthMetrics | None:
     """Metrics pooled over every view with GT of every (run, scene) pair; None when no view has GT.
 
     ``views`` restricts the pooling to these view ids (of every pair); None = all of each run's views.
+    ``predicted_only``: errors over the pixels with a prediction only (:func:`depth_metrics`).
 
     Raises:
         InputError: an unreadable depth map or mask (from the readers).
@@ -73,9 +74,10 @@ def run_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]],
     if not preds:
         return None
     pred, gt = np.concatenate(preds), np.concatenate(gts)
-    overall = depth_metrics(pred, gt)
+    only = predicted_only
+    overall = depth_metrics(pred, gt, predicted_only=only)
     if any(m is None for m in boundaries + textureless):
         return RegionDepthMetrics(overall, None, None, None)
     boundary, flat = np.concatenate(boundaries), np.concatenate(textureless)
-    return RegionDepthMetrics(overall, depth_metrics(pred, gt, boundary), depth_metrics(pred, gt, flat),
-                              depth_metrics(pred, gt, ~boundary & ~flat))
+    return RegionDepthMetrics(overall, depth_metrics(pred, gt, boundary, only), depth_metrics(pred, gt, flat, only),
+                              depth_metrics(pred, gt, ~boundary & ~flat, only))

@@ -61,3 +61,15 @@ def test_mesh_metrics_identical_and_offset() -> None:
     assert same.accuracy < 0.3
     bigger = mesh_metrics(sphere.vertices * 1.1, sphere.faces, sphere.vertices, sphere.faces, samples=5000)
     assert bigger.accuracy == pytest.approx(1.0, abs=0.2)
+
+
+def test_coverage_and_predicted_only_for_filtered_depth_maps():
+    """A dropped pixel (p = 0) counts as an error of g by default; with predicted_only it is left out, and coverage
+    says how many GT pixels were predicted."""
+
+    gt = np.full((2, 2), 100.0)
+    pred = np.array([[101.0, 100.0], [0.0, 0.0]])
+    plain = depth_metrics(pred, gt)
+    assert plain.coverage == 0.5 and abs(plain.abs_rel - (0.01 + 0 + 1 + 1) / 4) < 1e-12
+    only = depth_metrics(pred, gt, predicted_only=True)
+    assert only.coverage == 0.5 and only.pixels == 2 and abs(only.abs_rel - 0.005) < 1e-12
