@@ -1,7 +1,11 @@
 """RA-MVSNet against the CasMVSNet baseline on data never seen in training (issue 4's ablation).
 
-Held-out synthetic scenes: ``ramvsnet synth`` with seed 1000 (the shipped weights were trained on seed 0 scenes),
-``SCENES`` scenes of ``VIEWS`` views at 128×160 and at 256×320; and the real Middlebury motorcycle pair
+Held-out synthetic scenes: ``ramvsnet synth`` with seed 1000 (the shipped weights were trained on seed 0, 100 and
+200 scenes), ``SCENES`` scenes of ``VIEWS`` views at 128×160 and at 256×320 with the default (clean) renderer and
+DTU-like rig, and at 256×320 capture-like (``--realistic --rig dtu-varied``, row ``realistic_256x320``); a
+hand-held capture rendered, exported as a COLMAP model with noisy SfM points and imported with ``ramvsnet import
+colmap`` (``bench/colmap_capture.py``), scored against its SfM points like a real capture without GT (row
+``colmap_capture``: AbsRel, median relative error, share within 1 %); and the real Middlebury motorcycle pair
 (``ramvsnet sample motorcycle``; 2 views, 500×741, depths 2.1–5.0 m, disparities up to 62 px), at full size and at
 half size (``--max-size 370``, 250×370, which brings its disparities into the range the zoom-augmented training
 covers; GT is resized to the prediction by nearest neighbour). Both models run with their bundled weights, N = 5
@@ -32,16 +36,23 @@ SCENES, VIEWS, SEED = 6, 10, 1000
 #: weights at the paper's θ = 0.1 and at θ = 1 (no plane dropped: the paper's "two-branch, no fusion" row), and the
 #: baseline.
 VARIANTS = (("ramvsnet", "ramvsnet", []), ("ramvsnet_theta0.1", "ramvsnet", ["--theta", "0.1"]),
-            ("ramvsnet_theta1", "ramvsnet", ["--theta", "1"]), ("casmvsnet", "casmvsnet", []))
+            ("ramvsnet_theta1", "ramvsnet", ["--theta", "1"]),
+            ("ramvsnet_drop", "ramvsnet", ["--fusion-fallback", "drop"]),
+            ("ramvsnet_theta0.1_drop", "ramvsnet", ["--theta", "0.1", "--fusion-fallback", "drop"]),
+            ("ramvsnet_guard", "ramvsnet", ["--min-kept-mass", "0.01"]),
+            ("casmvsnet", "casmvsnet", []))
+#: Rows whose depth maps are filtered (dropped pixels have no depth): errors over predicted pixels, plus coverage.
+FILTERED = ("ramvsnet_drop", "ramvsnet_theta0.1_drop")
 
 
-def _scene_metrics(scenes: list[Path], runs: list[Path]) -> dict[str, dict]:
+def _scene_metrics(scenes: list[Path], runs: list[Path], predicted_only: bool = False) -> dict[str, dict]:
     """Depth metrics pooled over every view of every (scene, run) pair, overall and per region."""
     from ramvsnet.data.scene_folder import load_scene_folder
     from ramvsnet.evaluation.run_depth import run_depth_metrics
     from ramvsnet.inference.run_folder import RunFolder
 
-    metrics = run_depth_metrics([(RunFolder.open(r), load_scene_folder(s)) for s, r in zip(scenes, runs)])
+    metrics = run_depth_metrics([(RunFolder.open(r), load_scene_folder(s)) for s, r in zip(scenes, runs)],
+                                predicted_only=predicted_only)
     return metrics.as_dict()
 
 
@@ -73,19 +84,20 @@ def _evaluate(name: str, scenes: list[Path], work: Path, views: int, extra: list
             run_subcommand(["infer", str(scene), "--out", str(out), "--model", model, "--views", str(views), "--quiet",
                             "--overwrite", *options, *extra])
             runs[row].append(out)
-        results[row] = _scene_metrics(scenes, runs[row])
+        results[row] = _scene_metrics(scenes, runs[row], predicted_only=row in FILTERED)
     wins, total = _boundary_wins(scenes, runs["ramvsnet"], runs["casmvsnet"])
     results["ramvsnet"]["boundary_views"] = {"ra_better": wins, "compared": total}
     return results
 
 
 def _table(name: str, results: dict[str, dict]) -> str:
-    rows = [f"| {name} | model | AbsRel | <1 % | <2 % | median AE | AbsRel boundary | AbsRel textureless | "
-            "AbsRel other |", "|---|---|---|---|---|---|---|---|---|"]
+    rows = [f"| {name} | model | AbsRel | <1 % | <2 % | median AE | coverage | AbsRel boundary | AbsRel textureless | "
+            "AbsRel other | coverage boundary |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for model, m in results.items():
         a = m["all"]
         rows.append(f"| | {model} | {a['abs_rel']:.4f} | {a['within_1pct']:.3f} | {a['within_2pct']:.3f} | "
-                    f"{a['median_ae']:.2f} | " + " | ".join(f"{m[r]['abs_rel']:.4f}" for r in REGIONS) + " |")
+                    f"{a['median_ae']:.2f} | {a['coverage']:.3f} | "
+                    + " | ".join(f"{m[r]['abs_rel']:.4f}" for r in REGIONS) + f" | {m['boundary']['coverage']:.3f} |")
     views = results["ramvsnet"]["boundary_views"]
     rows.append(f"ramvsnet's boundary AbsRel below casmvsnet's on {views['ra_better']} of {views['compared']} views")
     return "\n".join(rows)
@@ -94,14 +106,35 @@ def _table(name: str, results: dict[str, dict]) -> str:
 def _flat(name: str, results: dict[str, dict]) -> dict[str, float]:
     flat = {}
     for model, m in results.items():
-        for key in ("abs_rel", "within_1pct", "within_2pct", "median_ae"):
+        for key in ("abs_rel", "within_1pct", "within_2pct", "median_ae", "coverage"):
             flat[f"ablation_{name}_{model}_{key}"] = m["all"][key]
         for region in REGIONS:
             flat[f"ablation_{name}_{model}_abs_rel_{region}"] = m[region]["abs_rel"]
+            if model in FILTERED:
+                flat[f"ablation_{name}_{model}_coverage_{region}"] = m[region]["coverage"]
     views = results["ramvsnet"]["boundary_views"]
     flat[f"ablation_{name}_boundary_views_ra_better"] = views["ra_better"]
     flat[f"ablation_{name}_boundary_views_compared"] = views["compared"]
     return flat
+
+
+def _colmap_capture(work: Path) -> tuple[str, dict[str, float]]:
+    """The COLMAP-capture row: every variant scored against the capture's SfM points."""
+    from bench.colmap_capture import capture_scene, sfm_scores
+
+    scene = capture_scene(work / "capture")
+    rows = ["| colmap_capture | model | AbsRel (SfM) | median rel | <1 % |", "|---|---|---|---|---|"]
+    flat: dict[str, float] = {}
+    for row, model, options in VARIANTS:
+        out = work / f"capture_{row}"
+        run_subcommand(["infer", str(scene), "--out", str(out), "--model", model, "--views", "5", "--quiet",
+                        "--overwrite", *options])
+        scores = sfm_scores(out, scene)
+        rows.append(f"| | {row} | {scores['abs_rel']:.4f} | {scores['median_rel']:.4f} | "
+                    f"{scores['within_1pct']:.3f} |")
+        for key in ("abs_rel", "median_rel", "within_1pct"):
+            flat[f"ablation_colmap_capture_{row}_{key}"] = float(scores[key])
+    return "\n".join(rows), flat
 
 
 def run() -> dict[str, float]:
@@ -112,12 +145,14 @@ def run() -> dict[str, float]:
     tables = []
     with tempfile.TemporaryDirectory(prefix="ramvsnet-ablation-") as tmp:
         work = Path(tmp)
-        for height, width in ((128, 160), (256, 320)):
-            root = work / f"synth_{height}x{width}"
+        for kind, height, width, switches in (("synthetic", 128, 160, []), ("synthetic", 256, 320, []),
+                                               ("realistic", 256, 320, ["--realistic", "--rig", "dtu-varied"])):
+            name = f"{kind}_{height}x{width}"
+            root = work / name
             run_subcommand(["synth", str(root), "--scenes", str(SCENES), "--views", str(VIEWS), "--height", str(height),
-                            "--width", str(width), "--seed", str(SEED), "--lightings", "1", "--no-progress"])
+                            "--width", str(width), "--seed", str(SEED), "--lightings", "1", "--no-progress",
+                            *switches])
             scenes = sorted(p for p in root.iterdir() if p.is_dir())
-            name = f"synthetic_{height}x{width}"
             results = _evaluate(name, scenes, work, 5, [])
             tables.append(_table(name, results))
             flat.update(_flat(name, results))
@@ -127,6 +162,9 @@ def run() -> dict[str, float]:
             results = _evaluate(name, [moto], work, 2, extra)
             tables.append(_table(name, results))
             flat.update(_flat(name, results))
+        capture, capture_rows = _colmap_capture(work)
+        tables.append(capture)
+        flat.update(capture_rows)
     print("\n\n".join(tables), file=sys.stderr)
     return flat
 

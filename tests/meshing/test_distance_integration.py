@@ -51,3 +51,27 @@ def test_no_false_surface_where_observed_meets_unobserved(facing: float) -> None
     assert len(mesh.faces) > 0
     np.testing.assert_allclose(mesh.vertices[:, 0], 10.0 + 2.0 * 5, atol=1e-4)  # only the true plane
     assert mesh.faces.max() == len(mesh.vertices) - 1  # no unused vertices
+
+
+@pytest.mark.parametrize("tau", [4.0, 10.0])
+def test_mesh_reads_tau_from_the_runs_model_config(tmp_path, monkeypatch, tau) -> None:
+    """τ (ModelConfig.sdf_scale_planes) fixes what S means; mesh takes it from run.json, so a non-default τ
+    reaches the integration (it used to look for it where it never was and always used 10)."""
+    import json
+
+    import ramvsnet.meshing.distance_integration as integration
+
+    run = write_run(tmp_path / "run", make_rig(4, 32, 40), volumes=True)
+    info = json.loads((run / "run.json").read_text())
+    info["model_config"] = {**info.get("model_config", {}), "sdf_scale_planes": tau}
+    (run / "run.json").write_text(json.dumps(info))
+    seen = []
+    real = integration.integrate_distance_volumes
+
+    def spy(*args, **kwargs):
+        seen.append(args[5])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(integration, "integrate_distance_volumes", spy)
+    assert main(["mesh", str(run), "--voxel", "4", "--quiet", "--no-tsdf"]) == 0
+    assert seen == [tau]
