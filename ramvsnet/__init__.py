@@ -1,3 +1,31 @@
-"""Region-Aware MVSNet (CVPR 2023) and its CasMVSNet baseline."""
+"""Region-Aware MVSNet (CVPR 2023) and its CasMVSNet baseline.
+
+The library API (the commands are built on the same modules)::
+
+    import ramvsnet
+    predictor = ramvsnet.load("ramvsnet")          # or "casmvsnet", or a .safetensors path
+    prediction = predictor.predict(images, intrinsics, extrinsics, (depth_min, depth_max))
+
+``ramvsnet.write_run`` writes another network's arrays as a run folder for ``view``, ``record`` and ``fuse``.
+Names are imported on first use, so ``import ramvsnet`` stays light.
+"""
+
+from __future__ import annotations
+
+from typing import Any
 
 __version__ = "0.1.0"
+
+__all__ = ["ForeignStage", "ForeignView", "Prediction", "Predictor", "__version__", "load", "write_run"]
+
+_LAZY = {"load": "ramvsnet.predictor", "Predictor": "ramvsnet.predictor", "Prediction": "ramvsnet.predictor",
+         "write_run": "ramvsnet.inference.foreign_run", "ForeignView": "ramvsnet.inference.foreign_run",
+         "ForeignStage": "ramvsnet.inference.foreign_run"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

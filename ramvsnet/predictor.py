@@ -1,0 +1,201 @@
+"""The network as a library call: ``ramvsnet.load(name_or_path) -> Predictor``, ``Predictor.predict(...)``.
+
+``predict`` takes one reference view and its sources as arrays (numpy or torch), any image size (padded inside to
+the network's multiple of 32 by edge replication, which leaves the intrinsics unchanged, and cropped back), and
+returns the reference view's depth, confidence, kept probability mass and per-stage volumes as numpy arrays::
+
+    import ramvsnet
+    predictor = ramvsnet.load("ramvsnet")                        # bundled weights, or a .safetensors path
+    prediction = predictor.predict(images, intrinsics, extrinsics, (425.0, 935.0))
+    prediction.depth                                             # (H, W) float32, scene units
+
+The plane counts follow :func:`ramvsnet.inference.planes.default_planes` (the trained relative spacing) unless
+``planes`` is given; θ and the fusion rule are the weights' own unless overridden per call.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ramvsnet.errors import InputError
+from ramvsnet.inference.planes import default_planes, parse_planes
+from ramvsnet.models.cascade import SIZE_MULTIPLE, STAGE_STRIDES, CascadeMVSNet
+
+__all__ = ["Prediction", "Predictor", "StagePrediction", "load"]
+
+
+@dataclass(frozen=True)
+class StagePrediction:
+    """One cascade stage of the reference view, cropped to the image grid (ceil(H / stride) × ceil(W / stride)).
+
+    Attributes:
+        prob: (D, H_s, W_s) float32 softmax probabilities over the hypotheses.
+        hypotheses: (D, H_s, W_s) float32 hypothesis depths, scene units.
+        distance: (D, H_s, W_s) float32 predicted signed distance (tanh range), or None (casmvsnet).
+        depth: (H_s, W_s) float32 the stage's depth, scene units.
+    """
+
+    prob: np.ndarray
+    hypotheses: np.ndarray
+    distance: np.ndarray | None
+    depth: np.ndarray
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """The reference view's result.
+
+    Attributes:
+        depth: (H, W) float32 final depth, scene units (0 where θ-fusion dropped the pixel).
+        confidence: (H, W) float32 photometric confidence in [0, 1].
+        kept_mass: (H, W) float32 probability mass of the planes θ-fusion kept, or None without a distance branch.
+        stages: the three stages, coarse to fine.
+        theta: the θ applied.
+        planes: hypotheses per stage.
+    """
+
+    depth: np.ndarray
+    confidence: np.ndarray
+    kept_mass: np.ndarray | None
+    stages: tuple[StagePrediction, ...]
+    theta: float
+    planes: tuple[int, ...]
+
+
+def _as_tensor(value: Any, name: str, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    if isinstance(value, torch.Tensor):
+        tensor = value.detach().cpu()
+    else:
+        try:
+            tensor = torch.from_numpy(np.ascontiguousarray(value))
+        except (TypeError, ValueError):
+            raise InputError("Predictor.predict", name, f"must be a numpy array or a torch tensor, got "
+                                                      f"{type(value).__name__}") from None
+    if tensor.dtype == torch.uint8 and dtype.is_floating_point:
+        return tensor.to(dtype) / 255.0
+    return tensor.to(dtype)
+
+
+def _images(images: Any) -> torch.Tensor:
+    """(V, H, W, 3) or (V, 3, H, W), uint8 or float in [0, 1] → (V, 3, H, W) float32."""
+    tensor = _as_tensor(images, "images")
+    if tensor.dim() != 4 or 3 not in (tensor.shape[1], tensor.shape[-1]):
+        raise InputError("Predictor.predict", "images", f"must be (V, H, W, 3) or (V, 3, H, W), got "
+                                                        f"{tuple(tensor.shape)}")
+    if tensor.shape[1] != 3:
+        tensor = tensor.permute(0, 3, 1, 2)
+    if not bool(torch.isfinite(tensor).all()):
+        raise InputError("Predictor.predict", "images", "must be finite")
+    return tensor.contiguous()
+
+
+class Predictor:
+    """A loaded network, ready to predict (eval mode, its device, bf16 convolutions where the CPU has them).
+
+    Args:
+        model: the network.
+        weights: the file it came from (for provenance), or None.
+        card: its card (the trained relative spacing sets the default plane counts).
+    """
+
+    def __init__(self, model: CascadeMVSNet, weights: Path | None = None, card: dict | None = None) -> None:
+        self.model = model.eval()
+        self.weights = weights
+        self.card = card or {}
+        self._trained = model.config
+
+    @property
+    def config(self):
+        """The weights' :class:`ramvsnet.models.config.ModelConfig` (as trained, θ-selected)."""
+        return self._trained
+
+    def predict(self, images: Any, intrinsics: Any, extrinsics: Any, depth_range: tuple[float, float], *,
+                theta: float | None = None, planes: tuple[int, int, int] | str | None = None,
+                precision: str = "auto") -> Prediction:
+        """Depth of view 0 from V ≥ 2 views.
+
+        Args:
+            images: (V, H, W, 3) or (V, 3, H, W), uint8 or float in [0, 1]; view 0 is the reference.
+            intrinsics: (V, 3, 3) pixel intrinsics (pixel centres at integer coordinates).
+            extrinsics: (V, 4, 4) world→camera, scene units.
+            depth_range: (depth_min, depth_max) of the reference view, scene units.
+            theta: θ override in (0, 1]; None = the weights'.
+            planes: (N1, N2, N3) or "N1,N2,N3"; None = the default for this depth range.
+            precision: "auto", "bf16" or "fp32".
+        """
+        imgs = _images(images)
+        v, _, height, width = imgs.shape
+        k = _as_tensor(intrinsics, "intrinsics")
+        e = _as_tensor(extrinsics, "extrinsics")
+        if tuple(k.shape) != (v, 3, 3):
+            raise InputError("Predictor.predict", "intrinsics", f"must be ({v}, 3, 3), got {tuple(k.shape)}")
+        if tuple(e.shape) != (v, 4, 4):
+            raise InputError("Predictor.predict", "extrinsics", f"must be ({v}, 4, 4), got {tuple(e.shape)}")
+        if not (bool(torch.isfinite(k).all()) and bool(torch.isfinite(e).all())):
+            raise InputError("Predictor.predict", "intrinsics", "cameras must be finite")
+        try:
+            lo, hi = (float(x) for x in depth_range)
+        except (TypeError, ValueError):
+            raise InputError("Predictor.predict", "depth_range", f"must be (min, max), got {depth_range!r}") from None
+        if isinstance(planes, str):
+            planes = parse_planes(planes, "planes")
+        elif planes is not None:
+            planes = parse_planes(",".join(str(int(p)) for p in planes), "planes")
+        else:
+            planes = default_planes(self._trained.num_hypotheses, self.card, [(lo, hi)])
+        if precision not in ("auto", "bf16", "fp32"):
+            raise InputError("Predictor.predict", "precision", f"must be auto, bf16 or fp32, got {precision!r}")
+        padded = tuple(math.ceil(s / SIZE_MULTIPLE) * SIZE_MULTIPLE for s in (height, width))
+        if (height, width) != padded:
+            imgs = F.pad(imgs, (0, padded[1] - width, 0, padded[0] - height), mode="replicate")
+        model = self.model
+        model.config = replace(self._trained, num_hypotheses=tuple(planes))
+        model.inference_precision = precision  # type: ignore[assignment]
+        device = next(model.parameters()).device
+        applied = self._trained.theta if theta is None else float(theta)
+        with torch.inference_mode():
+            output = model(imgs[None].to(device), k[None].to(device), e[None].to(device),
+                           torch.tensor([lo], device=device), torch.tensor([hi], device=device), theta=applied)
+        model.config = self._trained
+        stages = []
+        for stage, stride in zip(output.stages, STAGE_STRIDES):
+            h, w = math.ceil(height / stride), math.ceil(width / stride)
+            sdf = stage.distance_volume
+            stages.append(StagePrediction(
+                prob=stage.prob_volume[0, :, :h, :w].float().cpu().numpy(),
+                hypotheses=stage.hypotheses[0, :, :h, :w].float().cpu().numpy(),
+                distance=None if sdf is None else sdf[0, :, :h, :w].float().cpu().numpy(),
+                depth=stage.depth[0, :h, :w].float().cpu().numpy()))
+        final = output.final
+        kept = final.kept_mass
+        return Prediction(depth=final.depth[0, :height, :width].float().cpu().numpy(),
+                          confidence=final.confidence[0, :height, :width].float().cpu().numpy(),
+                          kept_mass=None if kept is None else kept[0, :height, :width].float().cpu().numpy(),
+                          stages=tuple(stages), theta=applied, planes=tuple(planes))
+
+
+def load(name_or_path: str | Path = "ramvsnet", device: str = "auto") -> Predictor:
+    """A :class:`Predictor` for the bundled ``"ramvsnet"`` or ``"casmvsnet"`` weights, or a ``.safetensors`` file.
+
+    Args:
+        name_or_path: a bundled model name or a weights file written by ``ramvsnet train`` (or ``import``).
+        device: "auto" (CUDA when available), "cpu" or a torch device string.
+    """
+    from ramvsnet.inference.bundled import MODEL_NAMES, bundled_weights
+    from ramvsnet.models.weights import load_model, read_card
+
+    path = bundled_weights(str(name_or_path)) if str(name_or_path) in MODEL_NAMES else Path(name_or_path)
+    if device == "auto":
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    try:
+        torch_device = torch.device(device)
+    except (RuntimeError, TypeError):
+        raise InputError("device", "", f"not a torch device: {device!r}") from None
+    return Predictor(load_model(path, device=torch_device), weights=path, card=read_card(path))

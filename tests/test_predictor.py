@@ -1,0 +1,55 @@
+"""The library API: ramvsnet.load and Predictor.predict against the command-line inference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+import ramvsnet
+from ramvsnet.cli import main
+from ramvsnet.data.scene_folder import load_scene_folder
+from ramvsnet.errors import InputError
+from ramvsnet.io.pfm import read_pfm
+
+
+def _views(scene_root, ids):
+    scene = load_scene_folder(scene_root)
+    images = np.stack([scene.views[i].load_image() for i in ids])
+    intrinsics = np.stack([scene.views[i].cam.intrinsic for i in ids])
+    extrinsics = np.stack([scene.views[i].cam.extrinsic for i in ids])
+    return scene, images, intrinsics, extrinsics
+
+
+def test_predict_matches_infer_for_numpy_and_torch_inputs(plane_scene, tmp_path):
+    out = tmp_path / "run"
+    assert main(["infer", str(plane_scene), "--out", str(out), "--views", "2", "--only", "0", "--quiet",
+                 "--precision", "fp32"]) == 0
+    scene, images, k, e = _views(plane_scene, [0, scene_sources(plane_scene)])
+    predictor = ramvsnet.load("ramvsnet")
+    pred = predictor.predict(images, k, e, scene.views[0].cam.depth_range, precision="fp32")
+    expected = read_pfm(out / "depth" / "00000000.pfm")
+    assert pred.depth.shape == expected.shape == images.shape[1:3]
+    np.testing.assert_allclose(pred.depth, expected, rtol=1e-5, atol=1e-3)
+    chw = torch.from_numpy(images).permute(0, 3, 1, 2).float() / 255.0
+    again = predictor.predict(chw, torch.from_numpy(k), torch.from_numpy(e), scene.views[0].cam.depth_range,
+                              precision="fp32")
+    np.testing.assert_allclose(again.depth, pred.depth, rtol=1e-5, atol=1e-3)
+    assert len(pred.stages) == 3 and pred.stages[-1].prob.shape[1:] == images.shape[1:3]
+    assert pred.kept_mass is not None and pred.kept_mass.shape == pred.depth.shape
+
+
+def scene_sources(root):
+    scene = load_scene_folder(root)
+    return scene.pairs[0][0][0]
+
+
+def test_predict_pads_any_size_and_refuses_bad_input(plane_scene):
+    scene, images, k, e = _views(plane_scene, [0, scene_sources(plane_scene)])
+    cropped = images[:, :50, :70]
+    pred = ramvsnet.load("casmvsnet").predict(cropped, k, e, scene.views[0].cam.depth_range, planes="16,8,4")
+    assert pred.depth.shape == (50, 70) and pred.kept_mass is None and pred.planes == (16, 8, 4)
+    with pytest.raises(InputError, match="intrinsics"):
+        ramvsnet.load("casmvsnet").predict(images, k[:1], e, (1.0, 2.0))
+    with pytest.raises(InputError, match="images"):
+        ramvsnet.load("casmvsnet").predict(images[0], k, e, (1.0, 2.0))
