@@ -41,6 +41,9 @@ VARIANTS = (("ramvsnet", "ramvsnet", []), ("ramvsnet_theta0.1", "ramvsnet", ["--
             ("ramvsnet_theta0.1_drop", "ramvsnet", ["--theta", "0.1", "--fusion-fallback", "drop"]),
             ("ramvsnet_guard", "ramvsnet", ["--min-kept-mass", "0.01"]),
             ("casmvsnet", "casmvsnet", []))
+#: Rows measured on the main data sets only (left out at 128×160, where they add minutes and little information).
+SECONDARY = ("ramvsnet_theta0.1_drop", "ramvsnet_guard")
+SKIP_SECONDARY = ("synthetic_128x160",)
 #: Rows whose depth maps are filtered (dropped pixels have no depth): errors over predicted pixels, plus coverage.
 FILTERED = ("ramvsnet_drop", "ramvsnet_theta0.1_drop")
 
@@ -78,6 +81,8 @@ def _boundary_wins(scenes: list[Path], runs_a: list[Path], runs_b: list[Path]) -
 def _evaluate(name: str, scenes: list[Path], work: Path, views: int, extra: list[str]) -> dict[str, dict]:
     results, runs = {}, {}
     for row, model, options in VARIANTS:
+        if row in SECONDARY and name in SKIP_SECONDARY:
+            continue
         runs[row] = []
         for scene in scenes:
             out = work / f"{name}_{row}_{scene.name}"

@@ -9,7 +9,8 @@ returns the reference view's depth, confidence, kept probability mass and per-st
     prediction = predictor.predict(images, intrinsics, extrinsics, (425.0, 935.0))
     prediction.depth                                             # (H, W) float32, scene units
 
-The plane counts follow :func:`ramvsnet.inference.planes.default_planes` (the trained relative spacing) unless
+The plane counts follow :func:`ramvsnet.inference.planes.default_planes` (the trained epipolar step, measured
+between view 0 and view 1) unless
 ``planes`` is given; θ and the fusion rule are the weights' own unless overridden per call.
 """
 
@@ -25,7 +26,7 @@ import torch
 import torch.nn.functional as F
 
 from ramvsnet.errors import InputError
-from ramvsnet.inference.planes import default_planes, parse_planes
+from ramvsnet.inference.planes import default_planes, epipolar_length_px, parse_planes
 from ramvsnet.models.cascade import SIZE_MULTIPLE, STAGE_STRIDES, CascadeMVSNet
 
 __all__ = ["Prediction", "Predictor", "StagePrediction", "load"]
@@ -149,7 +150,8 @@ class Predictor:
         elif planes is not None:
             planes = parse_planes(",".join(str(int(p)) for p in planes), "planes")
         else:
-            planes = default_planes(self._trained.num_hypotheses, self.card, [(lo, hi)])
+            length = epipolar_length_px(k[0].numpy(), e[0].numpy(), k[1].numpy(), e[1].numpy(), lo, hi)
+            planes = default_planes(self._trained.num_hypotheses, self.card, [length])
         if precision not in ("auto", "bf16", "fp32"):
             raise InputError("Predictor.predict", "precision", f"must be auto, bf16 or fp32, got {precision!r}")
         padded = tuple(math.ceil(s / SIZE_MULTIPLE) * SIZE_MULTIPLE for s in (height, width))

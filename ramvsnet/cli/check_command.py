@@ -2,6 +2,8 @@
 
 Every problem a later command would hit in the input (missing files, malformed cam or pair files, images of
 mixed sizes, depth maps of the wrong size) is reported here as one line naming the file and the field, exit 2.
+Loading a scene for the other commands reads only headers; ``check`` then decodes every image, GT depth map and
+region mask in full, so a truncated or corrupt file is caught here and not halfway through ``infer``.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ from pathlib import Path
 
 from ramvsnet.data.scene_folder import SceneFolder, load_scene_folder
 
-__all__ = ["register", "run", "summarize"]
+__all__ = ["read_all", "register", "run", "summarize"]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -51,7 +53,21 @@ def summarize(scene: SceneFolder) -> list[str]:
     return lines
 
 
+def read_all(scene: SceneFolder) -> None:
+    """Decode every image, GT depth map (and its GT mask) and region mask of ``scene``, one view at a time.
+
+    Raises:
+        InputError: naming the first file that is truncated, corrupt or of the wrong size.
+    """
+    for view in scene.views.values():
+        view.load_image()
+        view.load_depth()
+        view.load_textureless()
+        view.load_boundary()
+
+
 def run(args: argparse.Namespace) -> int:
     scene = load_scene_folder(args.scene)
+    read_all(scene)
     print("\n".join(summarize(scene)))
     return 0

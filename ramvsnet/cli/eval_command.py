@@ -47,6 +47,81 @@ def _thetas(text: str) -> list[float]:
     return values
 
 
+def check_options(args: argparse.Namespace) -> None:
+    """Refuse impossible numeric options before any file is read (written so that NaN fails every test).
+
+    Raises:
+        InputError: ``--tau`` or ``--max-dist`` not finite and > 0, ``--downsample`` not finite and ≥ 0,
+            ``--ground-plane`` with a non-finite number or a zero normal (A, B, C).
+    """
+    import math
+
+    from ramvsnet.errors import InputError
+
+    for option, value in (("--tau", args.tau), ("--max-dist", args.max_dist)):
+        if not (math.isfinite(value) and value > 0):
+            raise InputError(option, "", f"must be a finite distance > 0 (scene units), got {value:g}")
+    if not (math.isfinite(args.downsample) and args.downsample >= 0):
+        raise InputError("--downsample", "", f"must be a finite voxel size ≥ 0 (scene units), got "
+                                             f"{args.downsample:g}")
+    if args.ground_plane is not None:
+        plane = np.asarray(args.ground_plane, dtype=np.float64)
+        if not np.all(np.isfinite(plane)):
+            raise InputError("--ground-plane", "", f"A B C D must be finite numbers, got "
+                                                   f"{' '.join(f'{v:g}' for v in plane)}")
+        if not np.any(plane[:3]):
+            raise InputError("--ground-plane", "", "the normal (A, B, C) must not be zero")
+
+
+def read_alignment(path: Path) -> np.ndarray:
+    """A Tanks and Temples alignment: a 4×4 similarity transform in a text file.
+
+    Raises:
+        InputError: naming the file: not 16 numbers, a non-finite entry, a last row other than ``0 0 0 1``, or a
+            all-zero matrix or a singular 3×3 part.
+    """
+    import warnings
+
+    from ramvsnet.errors import InputError
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # numpy warns on an empty file; the size check below says it
+            values = np.loadtxt(path, dtype=np.float64, ndmin=1)
+    except (OSError, ValueError, UnicodeDecodeError) as error:
+        raise InputError(path, "", f"expected a 4×4 matrix ({error})") from None
+    if values.size != 16:
+        raise InputError(path, "", f"expected a 4×4 matrix (16 numbers), got {values.size}")
+    matrix = values.reshape(4, 4)
+    if not np.all(np.isfinite(matrix)):
+        raise InputError(path, "matrix", "contains NaN or infinite values")
+    if not np.any(matrix):
+        raise InputError(path, "matrix", "is all zero; not a similarity transform")
+    if not np.allclose(matrix[3], [0.0, 0.0, 0.0, 1.0], atol=1e-6):
+        raise InputError(path, "row 4", f"must be '0 0 0 1', got '{' '.join(f'{v:g}' for v in matrix[3])}'")
+    rot = matrix[:3, :3]
+    if abs(np.linalg.det(rot)) <= 1e-12 * max(float(np.abs(rot).max()), 1e-300) ** 3:
+        raise InputError(path, "matrix", "the 3×3 part is singular; not a similarity transform")
+    return matrix
+
+
+def _finite_or_none(value):
+    """``value`` with every non-finite float replaced by None (JSON null), and the dotted keys of those floats."""
+    replaced: list[str] = []
+
+    def walk(item, key: str):
+        if isinstance(item, float) and not np.isfinite(item):
+            replaced.append(key)
+            return None
+        if isinstance(item, dict):
+            return {k: walk(v, f"{key}.{k}" if key else str(k)) for k, v in item.items()}
+        if isinstance(item, (list, tuple)):
+            return [walk(v, f"{key}[{i}]") for i, v in enumerate(item)]
+        return item
+
+    return walk(value, ""), replaced
+
+
 def _check_frame(gt: np.ndarray, views, source: Path) -> None:
     """InputError when almost no GT point lies in front of any camera inside its image (another unit/frame)."""
     from ramvsnet.errors import InputError
@@ -102,6 +177,9 @@ def run(args: argparse.Namespace) -> int:
     from ramvsnet.pointcloud.run_views import load_run_views
 
     short_warnings()
+    check_options(args)
+    alignment = read_alignment(args.alignment) if args.alignment is not None else None
+    obs = read_observability_mask(args.obs_mask) if args.obs_mask is not None else None
     run_folder = RunFolder.open(args.run)
     info = run_folder.info()
     thetas = _thetas(args.theta) if args.theta else []
@@ -110,16 +188,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(run_folder.root / "run.json", "scene", "no scene recorded; pass --gt SCENE")
     scene = load_scene_folder(gt_root)
     views = load_run_views(run_folder)
-    obs = None
-    if args.obs_mask is not None:
-        obs = read_observability_mask(args.obs_mask)
     plane = None if args.ground_plane is None else np.asarray(args.ground_plane, dtype=np.float64)
-    alignment = None
-    if args.alignment is not None:
-        try:
-            alignment = np.loadtxt(args.alignment).reshape(4, 4)
-        except (OSError, ValueError) as error:
-            raise InputError(args.alignment, "", f"expected a 4×4 matrix ({error})") from None
     crop = read_crop_volume(args.crop) if args.crop is not None else None
 
     metrics: dict = {"run": str(run_folder.root), "scene": str(gt_root), "depth": _depth_section(run_folder, scene)}
@@ -159,7 +228,12 @@ def run(args: argparse.Namespace) -> int:
         for row in rows:
             print(f"{row['theta']:<6g} {row['accuracy']:<9.4f} {row['completeness']:<13.4f} {row['overall']:.4f}",
                   file=sys.stderr)
-    text = json.dumps(metrics, indent=2)
+    metrics, undefined = _finite_or_none(metrics)
+    if undefined:
+        # e.g. no point within --max-dist: the mean is undefined; JSON has no NaN, so it is written as null
+        shown = ", ".join(undefined[:4]) + (f" and {len(undefined) - 4} more" if len(undefined) > 4 else "")
+        print(f"warning: undefined (no points to average), written as null: {shown}", file=sys.stderr)
+    text = json.dumps(metrics, indent=2, allow_nan=False)
     with atomic_path(run_folder.metrics_path) as tmp:
         tmp.write_text(text + "\n")
     print(text)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import warnings
 from pathlib import Path
 
@@ -36,6 +37,7 @@ def short_warnings() -> None:
 def check_options(args: argparse.Namespace) -> None:
     from ramvsnet.errors import InputError
 
+    # written so that NaN fails every test (a comparison with NaN is False)
     if args.theta is not None and not 0 < args.theta <= 1:
         raise InputError("--theta", "", f"must lie in (0, 1], got {args.theta:g}")
     if not 0 <= args.conf <= 1:
@@ -44,8 +46,9 @@ def check_options(args: argparse.Namespace) -> None:
         if getattr(args, name) < 1:
             raise InputError(f"--{name.replace('_', '-')}", "", "must be ≥ 1")
     for name in ("reproj", "rel_depth"):
-        if getattr(args, name) <= 0:
-            raise InputError(f"--{name.replace('_', '-')}", "", "must be > 0")
+        value = getattr(args, name)
+        if not (math.isfinite(value) and value > 0):
+            raise InputError(f"--{name.replace('_', '-')}", "", f"must be a finite number > 0, got {value:g}")
 
 
 def run(args: argparse.Namespace) -> int:

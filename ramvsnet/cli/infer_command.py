@@ -40,8 +40,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "workbench, re-fusion with another θ and SDF meshing")
     parser.add_argument("--precision", choices=("auto", "bf16", "fp32"), default="auto",
                         help="auto: bf16 convolutions on CPUs with native bf16, else fp32 (default auto)")
-    parser.add_argument("--device", default="auto", help="torch device, or auto: cuda if available, else cpu "
-                        "(default auto)")
+    parser.add_argument("--device", default="auto", help="auto (cuda if available, else cpu), cpu, cuda, cuda:N "
+                        "or mps; checked before any work (default auto)")
     parser.add_argument("--only", type=int, nargs="+", metavar="ID", help="run only these reference views")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -52,12 +52,14 @@ def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from ramvsnet.data.scene_folder import load_scene_folder
+    from ramvsnet.devices import resolve_device
     from ramvsnet.inference.bundled import bundled_weights
     from ramvsnet.inference.planes import parse_planes
     from ramvsnet.inference.runner import InferenceConfig, infer_scene
     from ramvsnet.io.atomic import atomic_directory
     from ramvsnet.models.weights import load_model, read_card
 
+    device = resolve_device(args.device)
     planes = parse_planes(args.planes) if args.planes is not None else None
     config = InferenceConfig(num_views=args.views, theta=args.theta, fusion_stages=args.fusion_stages,
                              max_size=args.max_size, save_volumes=args.save_volumes, precision=args.precision,
@@ -68,11 +70,6 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(args.out, "", "already exists; pass --overwrite to replace it")
     scene = load_scene_folder(args.scene)
     weights = args.weights if args.weights is not None else bundled_weights(args.model)
-    device = args.device
-    if device == "auto":
-        import torch
-
-        device = "cuda" if torch.cuda.is_available() else "cpu"
     model = load_model(weights, device=device)
     config = replace(config, card=read_card(weights))
     name = "ramvsnet" if model.config.distance_branch else "casmvsnet"

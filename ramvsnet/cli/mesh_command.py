@@ -9,6 +9,9 @@ import numpy as np
 
 from ramvsnet.pointcloud.run_views import RunViews
 
+#: Rough peak bytes per voxel while integrating (float64 centres, sums, counts and per-view projections).
+BYTES_PER_VOXEL = 128
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
@@ -21,12 +24,47 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("run", type=Path, help="run folder written by `ramvsnet infer --save-volumes`")
     parser.add_argument("--voxel", type=float, help="voxel edge, scene units (default: the median hypothesis "
                         "spacing of the last stage)")
-    parser.add_argument("--max-voxels", type=int, default=8_000_000, help="coarsen the grid beyond this many voxels")
+    parser.add_argument("--max-voxels", type=int, default=8_000_000, help="coarsen the grid beyond this many voxels "
+                        f"(default 8000000; about {BYTES_PER_VOXEL} bytes of memory each, so at most what this "
+                        "machine's memory holds)")
     parser.add_argument("--all-pixels", action="store_true", help="integrate the distances of every pixel, also "
                         "those the fusion rejects")
     parser.add_argument("--no-tsdf", action="store_true", help="skip the TSDF baseline mesh")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
+
+
+def _physical_memory() -> int | None:
+    """Bytes of RAM of this machine, or None where the OS does not say."""
+    import os
+
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, OSError, ValueError):
+        return None
+
+
+def check_options(args: argparse.Namespace) -> None:
+    """Refuse impossible options before any file is read.
+
+    Raises:
+        InputError: ``--voxel`` not a finite number > 0; ``--max-voxels`` < 1 or more voxels than this machine's
+            memory holds.
+    """
+    import math
+
+    from ramvsnet.errors import InputError
+
+    if args.voxel is not None and not (math.isfinite(args.voxel) and args.voxel > 0):
+        raise InputError("--voxel", "", f"must be a finite voxel edge > 0 (scene units), got {args.voxel:g}")
+    if args.max_voxels < 1:
+        raise InputError("--max-voxels", "", f"must be a positive integer, got {args.max_voxels}")
+    memory = _physical_memory()
+    need = args.max_voxels * BYTES_PER_VOXEL
+    if memory is not None and need > memory:
+        raise InputError("--max-voxels", "", f"{args.max_voxels} voxels need about {need / 2**30:.4g} GiB, more "
+                                             f"than this machine's {memory / 2**30:.4g} GiB; use at most "
+                                             f"{memory // BYTES_PER_VOXEL}")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -41,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
     from ramvsnet.pointcloud.run_views import load_run_views
 
     short_warnings()
+    check_options(args)
     run_folder = RunFolder.open(args.run)
     info = run_folder.info()
     views = load_run_views(run_folder)
@@ -60,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
     scale = float(info.model_config.get("sdf_scale_planes", 10.0)) if isinstance(info.model_config, dict) else 10.0
     cloud = fuse_views(views, progress=False)
     points = cloud.points if len(cloud.points) else _depth_points(views)
-    grid = grid_around(points, args.voxel or spacing, 2 * truncation, args.max_voxels)
+    grid = grid_around(points, args.voxel if args.voxel is not None else spacing, 2 * truncation, args.max_voxels)
     masks = None if args.all_pixels or not len(cloud.points) else cloud.depths > 0
     distance = integrate_distance_volumes(stages, views.intrinsics, views.extrinsics, grid, truncation, scale,
                                           progress=not args.quiet, masks=masks)

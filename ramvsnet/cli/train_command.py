@@ -54,8 +54,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="stop after N optimiser steps in total (checkpoint written; resume later)")
     parser.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd",
                         help="also record losses (and volumes every rerun_volume_every steps) to a Rerun file")
-    parser.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"),
-                        help="auto = CUDA when available (default: auto)")
+    parser.add_argument("--device", default="auto",
+                        help="auto (CUDA when available), cpu, cuda or cuda:N (one process; under torchrun each "
+                             "rank takes cuda:LOCAL_RANK); checked before any work (default: auto)")
     parser.add_argument("--export-on-stop", action="store_true",
                         help="also export model.safetensors and card.json when --max-steps stops the run early")
     parser.add_argument("--init", type=Path, default=None, metavar="WEIGHTS",
@@ -66,8 +67,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ramvsnet.devices import resolve_device
     from ramvsnet.errors import InputError
+    from ramvsnet.training.distributed import TRAIN_DEVICE_KINDS
     from ramvsnet.training.loop import TrainRequest, train
+
+    resolve_device(args.device, kinds=TRAIN_DEVICE_KINDS)  # fail on a bad --device before any work
 
     preset = get_preset(args.preset)
     model_config = build_model_config(args.model or "ramvsnet", preset)

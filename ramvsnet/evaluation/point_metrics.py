@@ -59,28 +59,48 @@ class ObservabilityMask:
         return out
 
 
+def _require_fields(path: Path, names: tuple[str, ...], present: list[str]) -> None:
+    for name in names:
+        if name not in present:
+            raise InputError(path, name, f"missing field (the file has {', '.join(sorted(present)) or 'none'})")
+
+
 def read_observability_mask(path: Path) -> ObservabilityMask:
     """An observability mask from DTU's ``ObsMask/ObsMask{scan}_10.mat`` (``ObsMask``, ``BB``, ``Res``: voxel
     (i, j, k) starts at ``BB[0] + Res·(i, j, k)``, as the official MATLAB evaluation indexes it) or from an
     ``.npz`` with ``mask`` (X, Y, Z), ``origin`` (3,) and ``resolution``.
 
     Raises:
-        InputError: unreadable file or missing fields.
+        InputError: unreadable file, missing fields, or fields of the wrong shape (naming the field): the mask must
+            be 3-D, the origin 3 finite numbers, the resolution one finite number > 0.
     """
     path = Path(path)
+    mat = path.suffix.lower() == ".mat"
+    names = ("ObsMask", "BB", "Res") if mat else ("mask", "origin", "resolution")
     try:
-        if path.suffix.lower() == ".mat":
+        if mat:
             from scipy.io import loadmat
 
             data = loadmat(path)
-            return ObservabilityMask(np.asarray(data["ObsMask"]).astype(bool),
-                                     np.asarray(data["BB"], dtype=np.float64).reshape(2, 3)[0],
-                                     float(np.asarray(data["Res"]).ravel()[0]))
-        with np.load(path) as data:
-            return ObservabilityMask(data["mask"].astype(bool), np.asarray(data["origin"], dtype=np.float64),
-                                     float(data["resolution"]))
-    except (OSError, KeyError, ValueError, NotImplementedError, EOFError, zipfile.BadZipFile) as error:
+            _require_fields(path, names, list(data))
+            mask, corners, res = (np.asarray(data[name]) for name in names)
+            if corners.size != 6:
+                raise InputError(path, names[1], f"expected 2×3 bounding-box corners, got shape {corners.shape}")
+            origin = corners.reshape(2, 3)[0]
+        else:
+            with np.load(path) as data:
+                _require_fields(path, names, data.files)
+                mask, origin, res = (np.asarray(data[name]) for name in names)
+    except (OSError, ValueError, TypeError, NotImplementedError, EOFError, zipfile.BadZipFile) as error:
         raise InputError(path, "", f"not an observability mask ({error})") from None
+    if mask.ndim != 3 or mask.dtype.kind not in "biuf" or 0 in mask.shape:
+        raise InputError(path, names[0], f"expected a non-empty (X, Y, Z) boolean grid, got {mask.dtype} "
+                                         f"{mask.shape}")
+    if origin.dtype.kind not in "biuf" or origin.size != 3 or not np.all(np.isfinite(origin)):
+        raise InputError(path, names[1], f"expected 3 finite numbers, got {origin.dtype} {origin.shape}")
+    if res.dtype.kind not in "biuf" or res.size != 1 or not (np.isfinite(res).all() and float(res.ravel()[0]) > 0):
+        raise InputError(path, names[2], f"expected one finite number > 0, got {res.dtype} {res.shape}")
+    return ObservabilityMask(mask.astype(bool), origin.astype(np.float64).reshape(3), float(res.ravel()[0]))
 
 
 @dataclass(frozen=True)

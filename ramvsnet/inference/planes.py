@@ -1,21 +1,27 @@
 """Hypothesis-plane counts at inference: ``infer --planes N1,N2,N3`` and the default derived from the weights.
 
-Stage 1 spans the view's whole depth range with N₁ planes, so its spacing grows with the range. A network trained
-at one spacing and run on a scene whose range is, relative to its depth, several times wider sees planes several
-times farther apart than it learnt to compare, and stage 1 misses the surface (a held-out real scene: 96 instead
-of 32 stage-1 planes halved the median error with the same weights).
+Stage 1 spans the view's whole depth range with N₁ planes. What the network learns to compare is the step
+between neighbouring planes *in pixels*: the distance the reference pixel's match moves along the epipolar line in
+a source view from one plane to the next. That step grows with the depth range, the baseline and the image size
+(the focal length in pixels), so weights trained on 256×320 renders and run with the same N₁ on a 1152×864 DTU
+scan see planes several pixels apart where they learnt a fraction of a pixel, and stage 1 misses the surface (a
+held-out real scene: 96 instead of 32 stage-1 planes halved the median error with the same weights).
 
-The default therefore keeps the stage-1 spacing *relative to depth* that the weights were trained at. Training
-records it in the card (``trained_relative_spacing``): the median over the training views of
+The default therefore keeps the stage-1 **epipolar step** the weights were trained at. For one view,
 
-    ρ = (depth_max − depth_min) / ((N₁ − 1) · depth_mid),   depth_mid = (depth_min + depth_max) / 2,
+    L = |π_src(X(d_max)) − π_src(X(d_min))|   (pixels)
 
-and at inference, for a scene whose views have median range ratio r = (depth_max − depth_min) / depth_mid,
+is the length of the epipolar segment that the reference view's central pixel sweeps in its best source view
+(pair.txt's first) as its depth goes from depth_min to depth_max. Training records in the card
+(``trained_relative_spacing``) the median over the training views of ρ_px = L · z / (N₁ − 1), L measured at the
+rendered resolution and z = √max_zoom the median zoom of the scale augmentation (zoom is drawn log-uniformly in
+[1, max_zoom]); at inference, with L̃ the median of L over the scene's views at the run's resolution,
 
-    N₁ = clamp(ceil(r / ρ) + 1, N₁_trained, MAX_PLANES),
+    N₁ = clamp(ceil(L̃ / ρ_px) + 1, N₁_trained, MAX_PLANES),
 
-with N₂ and N₃ as trained (their spacing follows N₁ through the base interval, so stage 2 and 3 keep their trained
-spacing relative to stage 1). Weights without the record (older cards) keep their trained counts.
+and N₂, N₃ as trained: their spacing follows N₁ through the base interval, so stages 2 and 3 keep their trained
+pixel steps too. Weights whose card lacks ρ_px (older cards) keep their trained counts. The card also keeps the
+depth-relative spacing (median of (d_max − d_min) / ((N₁ − 1) · d_mid)) for reference.
 """
 
 from __future__ import annotations
@@ -29,8 +35,8 @@ import numpy as np
 
 from ramvsnet.errors import InputError
 
-__all__ = ["MAX_PLANES", "MIN_PLANES", "default_planes", "parse_planes", "relative_range",
-           "training_relative_spacing"]
+__all__ = ["MAX_PLANES", "MIN_PLANES", "default_planes", "epipolar_length_px", "parse_planes", "relative_range",
+           "scene_epipolar_lengths", "training_relative_spacing"]
 
 #: Bounds on the planes of any stage at inference.
 MIN_PLANES = 2
@@ -59,8 +65,48 @@ def relative_range(depth_min: float, depth_max: float) -> float:
     return (depth_max - depth_min) / mid
 
 
-def training_relative_spacing(data: Iterable[Path], stage1_planes: int) -> dict[str, float] | None:
-    """ρ of the training views (see the module docstring): median, 5th and 95th percentile; None without cams."""
+def epipolar_length_px(ref_intrinsic: np.ndarray, ref_extrinsic: np.ndarray, src_intrinsic: np.ndarray,
+                       src_extrinsic: np.ndarray, depth_min: float, depth_max: float,
+                       pixel: tuple[float, float] | None = None) -> float:
+    """Pixels the reference ``pixel`` (default: the principal point) moves in the source view between
+    ``depth_min`` and ``depth_max`` (3×3 intrinsics, 4×4 world→camera extrinsics); 0 when a point is behind it."""
+    k_ref = np.asarray(ref_intrinsic, dtype=np.float64)
+    u, v = (k_ref[0, 2], k_ref[1, 2]) if pixel is None else pixel
+    ray = np.linalg.solve(k_ref, np.array([u, v, 1.0]))
+    ends = []
+    for depth in (depth_min, depth_max):
+        cam = ray * depth
+        e_ref = np.asarray(ref_extrinsic, dtype=np.float64)
+        world = e_ref[:3, :3].T @ (cam - e_ref[:3, 3])
+        e_src = np.asarray(src_extrinsic, dtype=np.float64)
+        src = e_src[:3, :3] @ world + e_src[:3, 3]
+        if src[2] <= 1e-9:
+            return 0.0
+        pix = np.asarray(src_intrinsic, dtype=np.float64) @ src
+        ends.append(pix[:2] / pix[2])
+    return float(np.linalg.norm(ends[1] - ends[0]))
+
+
+def scene_epipolar_lengths(scene: Any, scale: float = 1.0) -> list[float]:
+    """L (pixels) of every view of a :class:`ramvsnet.data.scene_folder.SceneFolder` with a source, with the
+    intrinsics scaled by ``scale`` (the run's resize; the half-pixel shift does not change lengths)."""
+    lengths = []
+    for view_id, view in scene.views.items():
+        sources = scene.pairs.get(view_id) if hasattr(scene.pairs, "get") else scene.pairs[view_id]
+        if not sources:
+            continue
+        src = scene.views[sources[0][0]]
+        lo, hi = view.cam.depth_range
+        length = epipolar_length_px(view.cam.intrinsic, view.cam.extrinsic, src.cam.intrinsic, src.cam.extrinsic,
+                                    lo, hi)
+        if length > 0:
+            lengths.append(length * scale)
+    return lengths
+
+
+def training_relative_spacing(data: Iterable[Path], stage1_planes: int, max_zoom: float = 1.0
+                              ) -> dict[str, float] | None:
+    """ρ_px and the depth-relative spacing of the training views (module docstring); None without cams."""
     from ramvsnet.training.data_order import load_training_scenes
 
     try:
@@ -68,27 +114,34 @@ def training_relative_spacing(data: Iterable[Path], stage1_planes: int) -> dict[
     except InputError:
         return None
     ratios = [relative_range(*view.cam.depth_range) for scene in scenes for view in scene.views.values()]
+    lengths = [length for scene in scenes for length in scene_epipolar_lengths(scene)]
     if not ratios:
         return None
     rho = np.asarray(ratios, dtype=np.float64) / (stage1_planes - 1)
-    return {"median": float(np.median(rho)), "p5": float(np.percentile(rho, 5)),
-            "p95": float(np.percentile(rho, 95)), "stage1_planes": float(stage1_planes), "views": float(len(rho))}
+    out = {"median": float(np.median(rho)), "p5": float(np.percentile(rho, 5)),
+           "p95": float(np.percentile(rho, 95)), "stage1_planes": float(stage1_planes), "views": float(len(rho))}
+    if lengths:
+        zoom = math.sqrt(max(1.0, float(max_zoom)))
+        px = np.asarray(lengths, dtype=np.float64) * zoom / (stage1_planes - 1)
+        out.update({"epipolar_px_median": float(np.median(px)), "epipolar_px_p5": float(np.percentile(px, 5)),
+                    "epipolar_px_p95": float(np.percentile(px, 95)), "median_zoom": zoom})
+    return out
 
 
-def default_planes(trained: Sequence[int], card: dict[str, Any], depth_ranges: Sequence[tuple[float, float]]
+def default_planes(trained: Sequence[int], card: dict[str, Any], epipolar_lengths: Sequence[float]
                    ) -> tuple[int, int, int]:
-    """Plane counts for a scene: trained N₂, N₃; N₁ keeping the trained relative spacing (module docstring).
+    """Plane counts for a scene: trained N₂, N₃; N₁ keeping the trained stage-1 epipolar step (module docstring).
 
     Args:
         trained: the weights' ``ModelConfig.num_hypotheses``.
-        card: the weights' card (``trained_relative_spacing.median`` is used when present).
-        depth_ranges: (depth_min, depth_max) of the scene's views, scene units.
+        card: the weights' card (``trained_relative_spacing.epipolar_px_median`` is used when present).
+        epipolar_lengths: L of the scene's views at the run's resolution, pixels (:func:`scene_epipolar_lengths`).
     """
     n1, n2, n3 = (int(n) for n in trained)
     record = card.get("trained_relative_spacing") if isinstance(card, dict) else None
-    rho = record.get("median") if isinstance(record, dict) else None
-    if not isinstance(rho, (int, float)) or not rho > 0 or not depth_ranges:
+    rho = record.get("epipolar_px_median") if isinstance(record, dict) else None
+    lengths = [float(x) for x in epipolar_lengths if x > 0 and math.isfinite(x)]
+    if not isinstance(rho, (int, float)) or not rho > 0 or not lengths:
         return n1, n2, n3
-    ratio = float(np.median([relative_range(lo, hi) for lo, hi in depth_ranges]))
-    needed = math.ceil(ratio / float(rho) - 1e-9) + 1
+    needed = math.ceil(float(np.median(lengths)) / float(rho) - 1e-9) + 1
     return min(MAX_PLANES, max(n1, needed)), n2, n3

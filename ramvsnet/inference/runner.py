@@ -24,7 +24,7 @@ from ramvsnet import __version__
 from ramvsnet.data.scene_folder import SceneFolder
 from ramvsnet.data.transforms import ViewArrays, resize_view
 from ramvsnet.errors import InputError
-from ramvsnet.inference.planes import default_planes, parse_planes
+from ramvsnet.inference.planes import default_planes, parse_planes, scene_epipolar_lengths
 from ramvsnet.inference.run_folder import RunFolder, RunInfo, StageVolumes, write_volumes
 from ramvsnet.io.atomic import atomic_path
 from ramvsnet.io.cam_file import CamFile, write_cam_file
@@ -176,13 +176,13 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
         model.config = replace(model.config, fusion_fallback=config.fusion_fallback)
     if config.min_kept_mass is not None:
         model.config = replace(model.config, fusion_min_kept_mass=config.min_kept_mass)
-    planes = config.planes
-    if planes is None:
-        planes = default_planes(model.config.num_hypotheses, config.card,
-                                [scene.views[v].cam.depth_range for v in scene.view_ids])
-    model.config = replace(model.config, num_hypotheses=tuple(planes))
     device = next(model.parameters()).device
     size = _target_size(scene.image_size, config.max_size)
+    planes = config.planes
+    if planes is None:
+        scale = size[1] / scene.image_size[1]
+        planes = default_planes(model.config.num_hypotheses, config.card, scene_epipolar_lengths(scene, scale))
+    model.config = replace(model.config, num_hypotheses=tuple(planes))
     padded = tuple(math.ceil(s / SIZE_MULTIPLE) * SIZE_MULTIPLE for s in size)
     theta = model.config.theta if config.theta is None else config.theta
     references = list(config.views) if config.views is not None else scene.view_ids

@@ -41,6 +41,13 @@ DEFAULT_DEPTH_NUM = 192
 
 _DEPTH_LINE = "DEPTH_MIN DEPTH_INTERVAL [DEPTH_NUM DEPTH_MAX]"
 
+#: Largest magnitude accepted for any number of a cam file, and for the depth range it implies (scene units).
+#: Far beyond any real scene, far below float32 overflow (3.4e38), so nothing read here turns into inf later.
+MAX_MAGNITUDE = 1e12
+
+#: Largest DEPTH_NUM accepted (a plane count, not a memory size: the file only uses it for the range).
+MAX_DEPTH_NUM = 1_000_000
+
 
 @dataclass(frozen=True, eq=False)
 class CamFile:
@@ -124,6 +131,9 @@ def _matrix(path: Path, field: str, lines: list[str], rows: int) -> np.ndarray:
     values = _numbers(path, field, tokens)
     if not np.all(np.isfinite(values)):
         raise InputError(path, field, "contains NaN or infinite values")
+    if np.abs(values).max() > MAX_MAGNITUDE:
+        raise InputError(path, field, f"contains an absurd value {np.abs(values).max():g} (limit "
+                                      f"{MAX_MAGNITUDE:g})")
     return values.reshape(rows, rows)
 
 
@@ -159,6 +169,8 @@ def _depth_line(path: Path, lines: list[str]) -> tuple[float, float, int | None,
     for name, value in zip(names, values):
         if not math.isfinite(value):
             raise InputError(path, name, f"must be finite, got {value}")
+        if name != "DEPTH_NUM" and abs(value) > MAX_MAGNITUDE:
+            raise InputError(path, name, f"absurd value {value:g} (limit {MAX_MAGNITUDE:g} scene units)")
     depth_min, interval = values[0], values[1]
     if depth_min <= 0:
         raise InputError(path, "DEPTH_MIN", f"must be > 0, got {depth_min:g}")
@@ -166,8 +178,8 @@ def _depth_line(path: Path, lines: list[str]) -> tuple[float, float, int | None,
         raise InputError(path, "DEPTH_INTERVAL", f"must be > 0, got {interval:g}")
     depth_num = None
     if len(values) >= 3:
-        if values[2] != int(values[2]) or values[2] < 2:
-            raise InputError(path, "DEPTH_NUM", f"must be an integer ≥ 2, got {tokens[2]}")
+        if values[2] != int(values[2]) or not 2 <= values[2] <= MAX_DEPTH_NUM:
+            raise InputError(path, "DEPTH_NUM", f"must be an integer in 2..{MAX_DEPTH_NUM}, got {tokens[2]}")
         depth_num = int(values[2])
     depth_max = None
     if len(values) == 4:
@@ -175,6 +187,12 @@ def _depth_line(path: Path, lines: list[str]) -> tuple[float, float, int | None,
         if depth_max <= depth_min:
             raise InputError(path, "DEPTH_MAX", f"must be greater than DEPTH_MIN ({depth_min:g}), got "
                                                 f"{depth_max:g} (reversed or empty range)")
+    else:
+        depth_end = depth_min + interval * ((depth_num or DEFAULT_DEPTH_NUM) - 1)
+        if depth_end > MAX_MAGNITUDE:
+            field = "DEPTH_INTERVAL" if depth_num is None else "DEPTH_NUM"
+            raise InputError(path, field, f"the implied farthest depth DEPTH_MIN + DEPTH_INTERVAL·(DEPTH_NUM − 1) "
+                                          f"= {depth_end:g} is absurd (limit {MAX_MAGNITUDE:g} scene units)")
     return depth_min, interval, depth_num, depth_max
 
 
@@ -193,7 +211,7 @@ def read_cam_file(path: str | Path) -> CamFile:
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8", errors="replace")
+        text = path.read_text(encoding="utf-8-sig", errors="replace")  # -sig: a leading BOM is dropped
     except OSError as error:
         raise InputError(path, "", f"cannot read cam file ({error.strerror or error})") from None
     lines = [line.strip() for line in text.splitlines() if line.strip()]

@@ -17,11 +17,18 @@ from ramvsnet.io.atomic import atomic_path
 __all__ = ["read_image", "read_image_size", "read_mask", "write_image", "write_mask"]
 
 
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_PNG_IEND = b"IEND\xaeB`\x82"  # the IEND chunk type and its CRC: the last 8 bytes of every complete PNG
+
+
 def _decode(path: Path, flags: int) -> np.ndarray:
     try:
         raw = np.fromfile(str(path), dtype=np.uint8)
     except OSError as error:
         raise InputError(path, "", f"cannot read image ({error.strerror or error})") from None
+    # libpng prints its own line on stderr for a cut-off PNG before OpenCV gives up; catch that case first
+    if raw[:8].tobytes() == _PNG_SIGNATURE and _PNG_IEND not in raw[-4096:].tobytes():
+        raise InputError(path, "", "not a readable image (truncated PNG: no IEND chunk at the end)")
     image = cv2.imdecode(raw, flags) if raw.size else None
     if image is None:
         raise InputError(path, "", "not a readable image (corrupt or unsupported format)")

@@ -43,11 +43,12 @@ def read_pair_file(path: str | Path) -> PairFile:
     Raises:
         InputError: field ``"line L"``: a non-integer id or count, a score that is not a finite number, a
             source count that disagrees with the pairs on the line, a view listed twice, a view listing
-            itself, a source that is not one of the views, or a view count that disagrees with line 1.
+            itself, a source listed twice for one view, a source that is not one of the views, or a view
+            count that disagrees with line 1.
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8", errors="replace")
+        text = path.read_text(encoding="utf-8-sig", errors="replace")  # -sig: a leading BOM is dropped
     except OSError as error:
         raise InputError(path, "", f"cannot read pair file ({error.strerror or error})") from None
     lines = [(number, line.split()) for number, line in enumerate(text.splitlines(), start=1) if line.strip()]
@@ -85,6 +86,8 @@ def read_pair_file(path: str | Path) -> PairFile:
                 raise InputError(path, f"line {src_no}", f"score must be finite, got {score}")
             if source == view:
                 raise InputError(path, f"line {src_no}", f"view {view} lists itself as a source")
+            if any(source == seen for seen, _ in sources):
+                raise InputError(path, f"line {src_no}", f"source {source} is listed twice for view {view}")
             sources.append((source, score))
         pairs[view] = sources
         source_lines[view] = src_no

@@ -13,7 +13,13 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
-__all__ = ["DistributedContext", "all_true", "broadcast_module_state", "init_distributed", "shutdown_distributed"]
+from ramvsnet.devices import resolve_device
+
+#: Device types training runs on.
+TRAIN_DEVICE_KINDS = ("cpu", "cuda")
+
+__all__ = ["TRAIN_DEVICE_KINDS", "DistributedContext", "all_true", "broadcast_module_state", "init_distributed",
+           "shutdown_distributed"]
 
 
 @dataclass(frozen=True)
@@ -45,15 +51,21 @@ def init_distributed(device: str = "auto") -> DistributedContext:
     """Reads torchrun's environment, picks the device and joins the process group.
 
     Args:
-        device: ``auto`` (CUDA when available), ``cpu`` or ``cuda``.
+        device: ``auto`` (CUDA when available), ``cpu``, ``cuda`` or ``cuda:N``.
+
+    Raises:
+        InputError: ``--device`` names no device of this machine (see :func:`ramvsnet.devices.resolve_device`).
     """
-    use_cuda = torch.cuda.is_available() if device == "auto" else device == "cuda"
+    resolved = resolve_device(device, kinds=TRAIN_DEVICE_KINDS)
+    use_cuda = resolved.type == "cuda"
     world_size = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
     local_rank = int(os.environ.get("LOCAL_RANK", "0"))
     if use_cuda:
-        torch.cuda.set_device(local_rank)
-        dev = torch.device("cuda", local_rank)
+        # one process may name its GPU (cuda:N); under torchrun every rank takes the GPU of its LOCAL_RANK
+        index = resolved.index if resolved.index is not None and world_size == 1 else local_rank
+        torch.cuda.set_device(index)
+        dev = torch.device("cuda", index)
     else:
         dev = torch.device("cpu")
     if world_size > 1 and not dist.is_initialized():

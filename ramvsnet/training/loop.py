@@ -178,12 +178,12 @@ def _initialise(core: CascadeMVSNet, path: Path) -> dict[str, Any]:
             "ignored_tensors": sorted(set(tensors) - set(own))}
 
 
-def _relative_spacing(data: list[Path], model_config: ModelConfig) -> dict[str, float] | None:
-    """Stage-1 plane spacing the weights were trained at, relative to depth: median over the training views of
-    (depth_max − depth_min) / (N₁ · depth_mid), read from the cam files (``infer``'s default plane count keeps it)."""
+def _relative_spacing(data: list[Path], model_config: ModelConfig, max_zoom: float) -> dict[str, float] | None:
+    """The stage-1 plane step the weights were trained at, in epipolar pixels and relative to depth, from the
+    training views' cam files (``infer``'s default plane count keeps it; :mod:`ramvsnet.inference.planes`)."""
     from ramvsnet.inference.planes import training_relative_spacing
 
-    return training_relative_spacing(data, model_config.num_hypotheses[0])
+    return training_relative_spacing(data, model_config.num_hypotheses[0], max_zoom)
 
 
 def _append_log(path: Path, records: list[StepRecord]) -> None:
@@ -392,7 +392,7 @@ def _export(request: TrainRequest, core: CascadeMVSNet, config: TrainConfig, mod
         "train_config": json.loads(config_to_json(config)),
         "metrics": _metrics(out / LOG_NAME),
         "initialised_from": init_info,
-        "trained_relative_spacing": _relative_spacing(request.data, model_config),
+        "trained_relative_spacing": _relative_spacing(request.data, model_config, config.max_zoom),
     }
     weights = save_weights(core, out / WEIGHTS_NAME, card=card)
     with atomic_path(out / CARD_NAME) as tmp:

@@ -41,7 +41,22 @@ BREAKAGES: dict[str, tuple[Callable[[Path], None], str, str]] = {
                    "00000000.pfm", "size"),
     "truncated image": (lambda r: (r / "images" / "00000001.png").write_bytes(b"\x89PNG"), "00000001.png",
                         "image"),
+    # the header survives, the data does not: only a full read catches these
+    "image cut in half": (lambda r: _truncate(r / "images" / "00000001.png"), "00000001.png", "image"),
+    "GT depth cut in half": (lambda r: _truncate(r / "depths" / "00000002.pfm"), "00000002.pfm", "data"),
+    "depth line overflows": (lambda r: _cam(r).write_text(_cam(r).read_text().rsplit("\n", 2)[0]
+                                                          + "\n528.76 1e308\n"), "00000001_cam.txt",
+                             "DEPTH_INTERVAL"),
+    "absurd depth": (lambda r: _cam(r).write_text(_cam(r).read_text().rsplit("\n", 2)[0] + "\n1.76e300 2.5\n"),
+                     "00000001_cam.txt", "DEPTH_MIN"),
+    "source listed twice": (lambda r: (r / "pair.txt").write_text("3\n0\n2 1 1.0 1 0.5\n1\n1 0 1.0\n2\n1 0 1.0\n"),
+                            "pair.txt", "listed twice"),
 }
+
+
+def _truncate(path: Path) -> None:
+    data = path.read_bytes()
+    path.write_bytes(data[:len(data) // 2])
 
 
 def test_good_scene_summary(plane_scene: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -62,6 +77,12 @@ def test_bad_scene_exits_2_with_one_line(tmp_path: Path, capsys: pytest.CaptureF
     assert len(lines) == 1, captured.err
     assert lines[0].startswith("ramvsnet check: error: ") and file_name in lines[0] and text in lines[0]
     assert "Traceback" not in captured.err and captured.out == ""
+
+
+def test_cam_file_with_bom_is_accepted(plane_scene: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    _cam(plane_scene).write_bytes(b"\xef\xbb\xbf" + _cam(plane_scene).read_bytes())
+    assert main(["check", str(plane_scene)]) == 0
+    assert "views: 3" in capsys.readouterr().out
 
 
 def test_subprocess_bad_scene(tmp_path: Path) -> None:

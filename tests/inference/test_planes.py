@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from ramvsnet.cli import main
 from ramvsnet.errors import InputError
-from ramvsnet.inference.planes import default_planes, parse_planes, relative_range
+from ramvsnet.inference.planes import default_planes, epipolar_length_px, parse_planes
 
 
 @pytest.mark.parametrize("text", ["64,32", "64,32,8,4", "64,32,1", "64,300,8", "a,b,c", "-4,2,2", "64, 32, 8.5", ""])
@@ -22,18 +23,22 @@ def test_good_planes_parse():
     assert parse_planes(" 2, 256 ,2") == (2, 256, 2)
 
 
-def test_default_keeps_the_trained_relative_spacing():
-    rho = relative_range(500.0, 900.0) / 63  # trained: 64 planes over 500-900
-    card = {"trained_relative_spacing": {"median": rho}}
-    assert default_planes((64, 32, 8), card, [(500.0, 900.0)] * 3) == (64, 32, 8)
-    wide = default_planes((64, 32, 8), card, [(200.0, 1800.0)])  # a much wider relative range needs more planes
-    assert wide[0] > 64 and wide[1:] == (32, 8)
-    spacing = relative_range(200.0, 1800.0) / (wide[0] - 1)
-    assert spacing <= rho * (1 + 1e-9)
-    assert default_planes((64, 32, 8), card, [(700.0, 710.0)]) == (64, 32, 8)  # never fewer than trained
-    fine = {"trained_relative_spacing": {"median": rho / 10}}
-    assert default_planes((64, 32, 8), fine, [(200.0, 1800.0)])[0] == 256  # capped
-    assert default_planes((64, 32, 8), {}, [(1.0, 1e6)]) == (64, 32, 8)  # old cards: as trained
+def test_default_keeps_the_trained_epipolar_step():
+    card = {"trained_relative_spacing": {"epipolar_px_median": 0.5}}  # trained: half a pixel per stage-1 plane
+    assert default_planes((64, 32, 8), card, [20.0, 25.0, 30.0]) == (64, 32, 8)  # 25 px / 0.5 + 1 < 64
+    wide = default_planes((64, 32, 8), card, [100.0, 100.0])  # 4× the image size or baseline: more planes
+    assert wide == (201, 32, 8) and 100.0 / (wide[0] - 1) <= 0.5
+    assert default_planes((64, 32, 8), card, [1000.0])[0] == 256  # capped
+    assert default_planes((64, 32, 8), {}, [1000.0]) == (64, 32, 8)  # old cards: as trained
+    assert default_planes((64, 32, 8), card, []) == (64, 32, 8)
+
+
+def test_epipolar_length_of_a_stereo_pair_is_its_disparity_range():
+    """Rectified pair, f = 100 px, baseline 10: disparity f·B/z, so the sweep from z = 50 to 100 moves 10 px."""
+    k = np.array([[100.0, 0, 32], [0, 100.0, 24], [0, 0, 1]])
+    ref, src = np.eye(4), np.eye(4)
+    src[0, 3] = -10.0
+    assert abs(epipolar_length_px(k, ref, k, src, 50.0, 100.0) - (100 * 10 / 50 - 100 * 10 / 100)) < 1e-9
 
 
 def test_infer_planes_option(plane_scene, tmp_path, capsys):

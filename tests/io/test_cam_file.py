@@ -87,6 +87,17 @@ def _text(ext=None, intr=None, depth="425 2.5", ext_kw="extrinsic", int_kw="intr
     (_text(depth="425 2.5 192 400"), "DEPTH_MAX"),
     (_text(depth="425 2.5 192 425"), "DEPTH_MAX"),
     (_text(depth="425 2.5 192 inf"), "DEPTH_MAX"),
+    # overflow and absurd magnitudes (float32 would turn them into inf downstream)
+    (_text(depth="528.76 1e308"), "DEPTH_INTERVAL"),
+    (_text(depth="1.76e300 2.5"), "DEPTH_MIN"),
+    (_text(depth="425 1e400"), "DEPTH_INTERVAL"),
+    (_text(depth="425 2.5 192 1.76e300"), "DEPTH_MAX"),
+    (_text(depth="425 2.5 1e300"), "DEPTH_NUM"),
+    (_text(depth="425 1e10 1000000"), "DEPTH_NUM"),
+    (_text(depth="425 1e11"), "DEPTH_INTERVAL"),
+    (_text(depth="1.76e300"), "DEPTH_MIN"),
+    (_text(ext=["1 0 0 1e300", *GOOD_EXT[1:]]), "extrinsic"),
+    (_text(intr=["1e300 0 40", "0 1e300 30", "0 0 1"]), "intrinsic"),
 ])
 def test_malformed_cam_files_name_file_and_field(tmp_path: Path, text: str, field: str) -> None:
     path = tmp_path / "00000003_cam.txt"
@@ -102,3 +113,10 @@ def test_missing_cam_file(tmp_path: Path) -> None:
     with pytest.raises(InputError) as info:
         read_cam_file(tmp_path / "nope_cam.txt")
     assert info.value.source.endswith("nope_cam.txt")
+
+
+def test_utf8_bom_is_accepted(tmp_path: Path) -> None:
+    path = tmp_path / "00000000_cam.txt"
+    path.write_bytes(b"\xef\xbb\xbf" + _text().encode("utf-8"))
+    cam = read_cam_file(path)
+    assert cam.depth_min == 425.0 and cam.intrinsic[0, 0] == 100.0

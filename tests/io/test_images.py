@@ -50,3 +50,16 @@ def test_unreadable_images(tmp_path: Path) -> None:
         assert info.value.source == str(path)
         with pytest.raises(InputError):
             read_image_size(path)
+
+
+@pytest.mark.parametrize("keep", [0.5, 0.95, 0.999])
+def test_truncated_png_is_refused_without_libpng_noise(tmp_path: Path, capfd: pytest.CaptureFixture[str],
+                                                       keep: float) -> None:
+    path = tmp_path / "00000000.png"
+    write_image(path, np.random.default_rng(0).integers(0, 256, (32, 40, 3), dtype=np.uint8))
+    data = path.read_bytes()
+    path.write_bytes(data[:int(len(data) * keep)])
+    with pytest.raises(InputError) as info:
+        read_image(path)
+    assert info.value.source == str(path)
+    assert capfd.readouterr().err == ""

@@ -35,6 +35,7 @@ def test_reads_mvsnet_layout_with_blank_lines(tmp_path: Path) -> None:
     ("2\n0\n1 0 1.0\n1\n1 0 1.0\n", 3),           # view lists itself
     ("2\n0\n1 1 1.0\n1\n1 0 1.0\n\n\n2\n", 8),    # view id without source line
     ("2\n0 1\n1 1 1.0\n1\n1 0 1.0\n", 2),         # two tokens on a view line
+    ("3\n0\n2 1 1.0 1 0.5\n1\n1 0 1.0\n2\n1 0 1.0\n", 3),  # source listed twice for one view
 ])
 def test_malformed_pair_files_give_line_numbers(tmp_path: Path, text: str, line: int) -> None:
     path = tmp_path / "pair.txt"
@@ -48,3 +49,9 @@ def test_malformed_pair_files_give_line_numbers(tmp_path: Path, text: str, line:
 def test_missing_pair_file(tmp_path: Path) -> None:
     with pytest.raises(InputError):
         read_pair_file(tmp_path / "pair.txt")
+
+
+def test_utf8_bom_is_accepted(tmp_path: Path) -> None:
+    path = tmp_path / "pair.txt"
+    path.write_bytes(b"\xef\xbb\xbf2\n0\n1 1 100.5\n1\n1 0 100.5\n")
+    assert read_pair_file(path) == {0: [(1, 100.5)], 1: [(0, 100.5)]}

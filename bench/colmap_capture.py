@@ -1,0 +1,83 @@
+"""A hand-held-capture-like scene through COLMAP and back: depth scored at SfM points, as on a real capture.
+
+:func:`capture_scene` renders one synthetic scene with ``ramvsnet synth --rig orbit --realistic --lightings 1``
+(a ring of hand-held views, photometric camera effects, shadows and specular materials), writes it as a binary
+COLMAP model with :func:`ramvsnet.importers.colmap_export.export_colmap` (2000 GT pixels per view back-projected as
+SfM points, moved by 0.3 px of triangulation noise) and imports that with ``ramvsnet import colmap``. The imported
+scene has no GT depth, only ``sfm/``, so :func:`sfm_scores` scores a run the way ``ramvsnet eval`` does on a real
+COLMAP capture (:func:`ramvsnet.evaluation.sfm_metrics.sfm_depth_metrics`).
+
+``python -m bench.colmap_capture`` builds the capture (20 views, 256×320, seed 2000) in a temporary folder, runs
+``infer --views 5`` with both bundled models (``ramvsnet``, ``casmvsnet``) and prints JSON: per model abs_rel,
+median_rel, within_1pct (and the point count and coverage), plus wall seconds of each step.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+import time
+from pathlib import Path
+
+from ramvsnet.cli import run_subcommand
+from ramvsnet.data.scene_folder import load_scene_folder
+from ramvsnet.evaluation.sfm_metrics import sfm_depth_metrics
+from ramvsnet.importers.colmap_export import export_colmap
+from ramvsnet.inference.run_folder import RunFolder
+
+__all__ = ["capture_scene", "sfm_scores"]
+
+MODELS = ("ramvsnet", "casmvsnet")
+#: The capture: views, (height, width), seed, SfM points per view, their noise in pixels.
+VIEWS, SIZE, SEED, POINTS_PER_VIEW, POINT_NOISE_PX = 20, (256, 320), 2000, 2000, 0.3
+
+
+def capture_scene(work: Path, views: int = VIEWS, height: int = SIZE[0], width: int = SIZE[1],
+                  seed: int = SEED) -> Path:
+    """Render, export and import one capture under ``work``; returns the imported scene folder (``work/scene``,
+    with ``sfm/``). ``work/synth/scene_0000`` holds the rendered scene (with GT), ``work/colmap`` the model."""
+    work = Path(work)
+    run_subcommand(["synth", str(work / "synth"), "--views", str(views), "--height", str(height), "--width",
+                    str(width), "--seed", str(seed), "--rig", "orbit", "--realistic", "--lightings", "1",
+                    "--no-progress"])
+    colmap = export_colmap(work / "synth" / "scene_0000", work / "colmap", points_per_view=POINTS_PER_VIEW,
+                           seed=seed, point_noise_px=POINT_NOISE_PX)
+    scene = work / "scene"
+    run_subcommand(["import", "colmap", str(colmap.model), "--images", str(colmap.images), "--out", str(scene),
+                    "--no-progress"])
+    return scene
+
+
+def sfm_scores(run: Path, scene: Path) -> dict[str, float | int]:
+    """The run's depth at the scene's SfM points: views, points, coverage, abs_rel, median_rel, within_1pct,
+    within_2pct (:class:`ramvsnet.evaluation.sfm_metrics.SfmDepthMetrics`).
+
+    Raises:
+        ValueError: the scene has no SfM points for the run's views.
+    """
+    metrics = sfm_depth_metrics([(RunFolder.open(run), load_scene_folder(scene))])
+    if metrics is None:
+        raise ValueError(f"{scene}: no SfM points for the views of {run}")
+    return {name: getattr(metrics, name) for name in metrics.__dataclass_fields__}
+
+
+def main() -> dict:
+    seconds: dict[str, float] = {}
+    scores: dict[str, dict] = {}
+    with tempfile.TemporaryDirectory(prefix="bench-colmap-") as tmp:
+        start = time.perf_counter()
+        scene = capture_scene(Path(tmp))
+        seconds["capture"] = round(time.perf_counter() - start, 1)
+        for model in MODELS:  # one run per bundled model
+            start = time.perf_counter()
+            run = Path(tmp) / f"run_{model}"
+            run_subcommand(["infer", str(scene), "--out", str(run), "--model", model, "--views", "5", "--quiet"])
+            seconds[f"infer_{model}"] = round(time.perf_counter() - start, 1)
+            scores[model] = {k: round(v, 4) if isinstance(v, float) else v for k, v in sfm_scores(run, scene).items()}
+    return {"scene": {"views": VIEWS, "size": list(SIZE), "seed": SEED, "rig": "orbit", "realistic": True,
+                      "points_per_view": POINTS_PER_VIEW, "point_noise_px": POINT_NOISE_PX},
+            "sfm": scores, "seconds": seconds}
+
+
+if __name__ == "__main__":
+    print(json.dumps(main(), indent=2))
