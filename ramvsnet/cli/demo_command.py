@@ -62,6 +62,14 @@ def run(args: argparse.Namespace) -> int:
 
     for model in MODELS:
         bundled_weights(model)  # fail early, before any work, when an installation lacks them
+    if args.no_serve:
+        if not 0 <= args.port < 65536:
+            raise InputError("--port", "", f"{args.port} is not a port number (0–65535)")
+    else:
+        from workbench.network import check_port_free
+
+        # the workbench starts only after minutes of work: a bad --host or --port must fail now, not then
+        check_port_free(args.host, args.port)
     start = time.perf_counter()
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)

@@ -17,7 +17,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "per-stage probability, distance and hypothesis volumes.")
     parser.add_argument("scene", type=Path, help="scene folder (images/, cams/, pair.txt; see CONTRACTS.md)")
     parser.add_argument("--out", type=Path, required=True, help="run folder to write (refused if it exists, "
-                        "unless --overwrite)")
+                        "unless --overwrite; RUN.lock next to it keeps a second infer from writing it meanwhile)")
     parser.add_argument("--model", choices=("ramvsnet", "casmvsnet"), default="ramvsnet",
                         help="which network; its bundled weights are used unless --weights (default: ramvsnet)")
     parser.add_argument("--weights", type=Path, help="a .safetensors file written by `ramvsnet train`")
@@ -42,7 +42,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="auto: bf16 convolutions on CPUs with native bf16, else fp32 (default auto)")
     parser.add_argument("--device", default="auto", help="auto (cuda if available, else cpu), cpu, cuda, cuda:N "
                         "or mps; checked before any work (default auto)")
-    parser.add_argument("--only", type=int, nargs="+", metavar="ID", help="run only these reference views")
+    parser.add_argument("--only", type=int, nargs="+", metavar="ID", help="run only these reference views (each "
+                        "once)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
@@ -57,24 +58,30 @@ def run(args: argparse.Namespace) -> int:
     from ramvsnet.inference.planes import parse_planes
     from ramvsnet.inference.runner import InferenceConfig, infer_scene
     from ramvsnet.io.atomic import atomic_directory
+    from ramvsnet.io.output_lock import output_lock
     from ramvsnet.models.weights import load_model, read_card
 
     device = resolve_device(args.device)
+    if args.only:
+        repeated = sorted({view for view in args.only if args.only.count(view) > 1})
+        if repeated:
+            raise InputError("--only", "", f"view {', '.join(map(str, repeated))} given more than once")
     planes = parse_planes(args.planes) if args.planes is not None else None
     config = InferenceConfig(num_views=args.views, theta=args.theta, fusion_stages=args.fusion_stages,
                              max_size=args.max_size, save_volumes=args.save_volumes, precision=args.precision,
                              views=tuple(args.only) if args.only else None, progress=not args.quiet,
                              planes=planes, fusion_fallback=args.fusion_fallback,
                              min_kept_mass=args.min_kept_mass)
-    if args.out.exists() and not args.overwrite:
-        raise InputError(args.out, "", "already exists; pass --overwrite to replace it")
-    scene = load_scene_folder(args.scene)
-    weights = args.weights if args.weights is not None else bundled_weights(args.model)
-    model = load_model(weights, device=device)
-    config = replace(config, card=read_card(weights))
-    name = "ramvsnet" if model.config.distance_branch else "casmvsnet"
-    with atomic_directory(args.out) as tmp:
-        info = infer_scene(scene, model, weights, tmp, config, name)
+    with output_lock(args.out):  # a second infer on the same --out fails here instead of losing one result
+        if args.out.exists() and not args.overwrite:
+            raise InputError(args.out, "", "already exists; pass --overwrite to replace it")
+        scene = load_scene_folder(args.scene)
+        weights = args.weights if args.weights is not None else bundled_weights(args.model)
+        model = load_model(weights, device=device)
+        config = replace(config, card=read_card(weights))
+        name = "ramvsnet" if model.config.distance_branch else "casmvsnet"
+        with atomic_directory(args.out) as tmp:
+            info = infer_scene(scene, model, weights, tmp, config, name)
     print(f"wrote {args.out}: {len(info.view_ids)} views at {info.size[0]}×{info.size[1]}, "
           f"{info.timings_s['forward_s_per_view']:.2f} s per view ({info.precision})")
     return 0

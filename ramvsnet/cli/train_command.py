@@ -48,6 +48,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="architecture (default: ramvsnet); ignored with --resume (the checkpoint's is used)")
     parser.add_argument("--resume", action="store_true",
                         help="continue RUN_DIR/checkpoint.safetensors exactly (its stored config is used)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="start afresh in a RUN_DIR that already holds a run (its checkpoint, weights, card and "
+                             "log are deleted first); without it, or --resume, such a RUN_DIR is refused")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a config field (repeatable; see the keys below); not with --resume")
     parser.add_argument("--max-steps", type=int, default=None, metavar="N",
@@ -66,6 +69,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
+def previous_run_files(out: Path) -> list[Path]:
+    """The files of an earlier training run in ``out`` (checkpoint first), which a fresh run would replace."""
+    from ramvsnet.training.checkpoint import CHECKPOINT_NAME
+    from ramvsnet.training.loop import CARD_NAME, LOG_NAME, WEIGHTS_NAME
+
+    names = (CHECKPOINT_NAME, WEIGHTS_NAME, CARD_NAME, LOG_NAME, "config.json")
+    return [out / name for name in names if (out / name).is_file()]
+
+
 def run(args: argparse.Namespace) -> int:
     from ramvsnet.devices import resolve_device
     from ramvsnet.errors import InputError
@@ -73,6 +85,12 @@ def run(args: argparse.Namespace) -> int:
     from ramvsnet.training.loop import TrainRequest, train
 
     resolve_device(args.device, kinds=TRAIN_DEVICE_KINDS)  # fail on a bad --device before any work
+    previous = previous_run_files(args.out)
+    if args.resume and args.overwrite:
+        raise InputError("--overwrite", "", "cannot be combined with --resume (continue the run, or start afresh)")
+    if previous and not (args.resume or args.overwrite):
+        raise InputError(args.out, previous[0].name, "already holds a training run; pass --resume to continue it "
+                                                     "or --overwrite to replace it")
 
     preset = get_preset(args.preset)
     model_config = build_model_config(args.model or "ramvsnet", preset)
@@ -81,6 +99,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--set", "", "cannot change the config of a resumed run (its checkpoint's is used)")
     if args.max_steps is not None and args.max_steps < 1:
         raise InputError("--max-steps", "", f"must be a positive integer, got {args.max_steps}")
+    if args.overwrite:
+        for path in previous:
+            path.unlink(missing_ok=True)  # missing_ok: under torchrun every rank runs this
     result = train(TrainRequest(
         config=config, model_config=model_config, data=list(args.data), out=args.out, resume=args.resume,
         max_steps=args.max_steps, rerun=args.rerun, device=args.device, progress=not args.no_progress,

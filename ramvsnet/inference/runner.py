@@ -229,7 +229,8 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
 
     info = RunInfo(
         model=model_name, weights=str(weights), weights_sha256=sha256_of(weights),
-        model_config=asdict(model.config), theta=float(theta), num_views=config.num_views, scene=str(scene.root),
+        model_config=asdict(model.config), theta=float(theta), num_views=config.num_views,
+        scene=str(Path(scene.root).resolve()),  # absolute: eval finds the scene from any working folder
         input_size=scene.image_size, size=size, view_ids=references, timings_s=timings,
         package_version=__version__, torch_version=torch.__version__, device=str(device),
         precision=_effective_precision(model, device),

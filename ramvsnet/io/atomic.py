@@ -15,14 +15,23 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["atomic_directory", "atomic_path", "default_file_mode"]
+__all__ = ["atomic_directory", "atomic_path", "default_dir_mode", "default_file_mode"]
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def default_file_mode() -> int:
     """The mode a plain ``open(path, "w")`` would give a new file (0o666 minus the umask)."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
+    return 0o666 & ~_umask()
+
+
+def default_dir_mode() -> int:
+    """The mode a plain ``mkdir`` would give a new folder (0o777 minus the umask)."""
+    return 0o777 & ~_umask()
 
 
 @contextmanager
@@ -71,6 +80,8 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
     tmp = Path(tempfile.mkdtemp(prefix=f"{target.name}.tmp-", dir=target.parent))
     try:
         yield tmp
+        # mkdtemp makes 0700 folders: the finished output gets what mkdir would have given it.
+        os.chmod(tmp, default_dir_mode())
         if target.exists():
             old = Path(tempfile.mkdtemp(prefix=f"{target.name}.old-", dir=target.parent))
             os.replace(target, old / target.name)

@@ -93,6 +93,10 @@ def load_model(path: str | Path, device: torch.device | str = "cpu") -> CascadeM
 
     Returns:
         The model in eval mode.
+
+    Raises:
+        InputError: naming the file (and the tensor): unreadable or foreign file, tensors that do not match the
+            stored config, or a floating-point tensor holding NaN or infinite values.
     """
     path = Path(path)
     metadata, tensors = _read(path, with_tensors=True)
@@ -111,6 +115,10 @@ def load_model(path: str | Path, device: torch.device | str = "cpu") -> CascadeM
         if t.shape != expected[name].shape or t.dtype != expected[name].dtype:
             raise InputError(str(path), name, f"has shape {tuple(t.shape)} {t.dtype}, the config needs "
                              f"{tuple(expected[name].shape)} {expected[name].dtype}")
+        if t.is_floating_point() and not bool(torch.isfinite(t).all()):
+            bad = int((~torch.isfinite(t)).sum())
+            raise InputError(str(path), name, f"holds {bad} NaN or infinite values of {t.numel()} (damaged or "
+                                              "diverged weights); refusing to load them")
     model.load_state_dict(tensors, strict=True)
     return model.to(device).eval()
 

@@ -135,3 +135,20 @@ def test_corrupt_volumes_file_is_one_line_error(tmp_path: Path) -> None:
     path.write_bytes(b"PK\x03\x04 truncated")
     with pytest.raises(InputError, match="cannot read volumes"):
         read_volumes(path)
+
+
+def test_run_json_scene_is_absolute_folder_mode_follows_umask_and_no_lock_is_left(
+        odd_scene: Path, tiny_weights: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import json
+    import os
+
+    monkeypatch.chdir(odd_scene.parent)
+    old = os.umask(0o022)
+    try:
+        assert _infer(Path(odd_scene.name), tmp_path / "run", tiny_weights["ramvsnet"], "--only", "0") == 0
+    finally:
+        os.umask(old)
+    scene = json.loads((tmp_path / "run" / "run.json").read_text())["scene"]
+    assert Path(scene).is_absolute() and Path(scene) == odd_scene.resolve()
+    assert (tmp_path / "run").stat().st_mode & 0o777 == 0o755
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no run.lock, no .tmp- folder

@@ -61,3 +61,29 @@ def test_tensors_not_matching_the_config_raise_input_error(tmp_path):
     with pytest.raises(InputError) as info:
         load_model(tmp_path / "mismatch.safetensors")
     assert info.value.field == "tensors"
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), float("-inf")])
+def test_non_finite_tensors_are_refused_naming_the_tensor(tmp_path, value):
+    model = CascadeMVSNet(tiny_config())
+    with torch.no_grad():
+        name, tensor = next((n, p) for n, p in model.named_parameters() if p.dim() > 1)
+        tensor.view(-1)[3] = value
+    path = save_weights(model, tmp_path / "w.safetensors", {})
+    with pytest.raises(InputError) as info:
+        load_model(path)
+    assert info.value.source == str(path) and info.value.field == name and "NaN or infinite" in str(info.value)
+
+
+def test_infer_with_nan_weights_is_one_line_and_writes_nothing(tmp_path, plane_scene, capsys):
+    from ramvsnet.cli import main
+
+    model = CascadeMVSNet(tiny_config())
+    with torch.no_grad():
+        next(model.parameters()).fill_(float("nan"))
+    path = save_weights(model, tmp_path / "nan.safetensors", {})
+    out = tmp_path / "run"
+    assert main(["infer", str(plane_scene), "--out", str(out), "--weights", str(path), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "nan.safetensors" in err and "NaN or infinite" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([plane_scene.name, path.name])  # no run, no temp

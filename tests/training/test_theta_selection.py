@@ -24,7 +24,7 @@ def test_choose_takes_the_lowest_mean_abs_rel() -> None:
     results = {c.key: {"mean": {"abs_rel": 0.5}} for c in GRID}
     results[FusionChoice("last", 0.2).key] = {"mean": {"abs_rel": 0.1}}
     assert choose(results) == FusionChoice("last", 0.2)
-    assert len({c.key for c in GRID}) == len(GRID) == 7  # θ = 1 only once
+    assert len({c.key for c in GRID}) == len(GRID) == 2 * len(theta_selection.THETAS) - 1  # θ = 1 only once
 
 
 def test_write_choice_sets_config_and_card(tmp_path: Path) -> None:

@@ -87,3 +87,22 @@ def test_init_with_mismatched_shapes_exits_2(tiny_scene, tmp_path, capsys):
                  "--max-steps", "1", "--no-progress"])
     assert code == 2
     assert "has shape" in _one_error_line(capsys)
+
+
+def test_second_run_on_the_same_out_is_refused_without_resume_or_overwrite(tiny_scene, tmp_path, capsys):
+    run = tmp_path / "run"
+    common = ["train", "--preset", "tiny", "--data", str(tiny_scene), "--out", str(run), "--no-progress"]
+    base = [*common, "--max-steps", "1", "--set", "model.num_hypotheses=[8, 4, 2]"]
+    assert main([*base, "--export-on-stop"]) == 0
+    capsys.readouterr()
+    before = {p.name: p.read_bytes() for p in run.iterdir()}
+    assert main(base) == 2
+    err = _one_error_line(capsys)
+    assert str(run) in err and "checkpoint.safetensors" in err and "--overwrite" in err
+    assert {p.name: p.read_bytes() for p in run.iterdir()} == before  # nothing replaced
+    assert main([*common, "--resume", "--overwrite"]) == 2
+    assert "--overwrite" in _one_error_line(capsys)
+    # --overwrite starts afresh: a run stopped without export leaves no stale weights of the first run behind
+    assert main([*base, "--overwrite"]) == 0
+    assert (run / "checkpoint.safetensors").is_file()
+    assert not (run / "model.safetensors").exists() and not (run / "card.json").exists()
