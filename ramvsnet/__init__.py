@@ -6,6 +6,9 @@ The library API (the commands are built on the same modules)::
     predictor = ramvsnet.load("ramvsnet")          # or "casmvsnet", or a .safetensors path
     prediction = predictor.predict(images, intrinsics, extrinsics, (depth_min, depth_max))
 
+    run = ramvsnet.infer("scene", "run", ramvsnet.InferConfig(save_volumes=True))
+    ramvsnet.fuse("run"); ramvsnet.mesh("run"); metrics = ramvsnet.evaluate("run").to_dict()
+
 ``ramvsnet.write_run`` writes another network's arrays as a run folder for ``view``, ``record`` and ``fuse``.
 Names are imported on first use, so ``import ramvsnet`` stays light.
 """
@@ -16,11 +19,14 @@ from typing import Any
 
 __version__ = "0.1.0"
 
-__all__ = ["ForeignStage", "ForeignView", "Prediction", "Predictor", "__version__", "load", "write_run"]
+_PIPELINE = ("infer", "fuse", "mesh", "evaluate", "InferConfig", "InferResult", "FuseConfig", "FuseResult",
+             "MeshConfig", "MeshResult", "EvalConfig", "EvalResult")
+
+__all__ = ["ForeignStage", "ForeignView", "Prediction", "Predictor", "__version__", "load", "write_run", *_PIPELINE]
 
 _LAZY = {"load": "ramvsnet.predictor", "Predictor": "ramvsnet.predictor", "Prediction": "ramvsnet.predictor",
          "write_run": "ramvsnet.inference.foreign_run", "ForeignView": "ramvsnet.inference.foreign_run",
-         "ForeignStage": "ramvsnet.inference.foreign_run"}
+         "ForeignStage": "ramvsnet.inference.foreign_run", **{name: "ramvsnet.pipeline" for name in _PIPELINE}}
 
 
 def __getattr__(name: str) -> Any:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import math
 import warnings
 from pathlib import Path
 
@@ -34,42 +33,13 @@ def short_warnings() -> None:
     warnings.formatwarning = lambda message, *args, **kwargs: f"warning: {message}\n"  # type: ignore[assignment]
 
 
-def check_options(args: argparse.Namespace) -> None:
-    from ramvsnet.errors import InputError
-
-    # written so that NaN fails every test (a comparison with NaN is False)
-    if args.theta is not None and not 0 < args.theta <= 1:
-        raise InputError("--theta", "", f"must lie in (0, 1], got {args.theta:g}")
-    if not 0 <= args.conf <= 1:
-        raise InputError("--conf", "", f"must lie in [0, 1], got {args.conf:g}")
-    for name in ("min_views", "sources"):
-        if getattr(args, name) < 1:
-            raise InputError(f"--{name.replace('_', '-')}", "", "must be ≥ 1")
-    for name in ("reproj", "rel_depth"):
-        value = getattr(args, name)
-        if not (math.isfinite(value) and value > 0):
-            raise InputError(f"--{name.replace('_', '-')}", "", f"must be a finite number > 0, got {value:g}")
-
-
 def run(args: argparse.Namespace) -> int:
-    from ramvsnet.errors import InputError
-    from ramvsnet.inference.run_folder import RunFolder
-    from ramvsnet.pointcloud.fusion import FusionConfig, fuse_views
-    from ramvsnet.pointcloud.ply import write_points
-    from ramvsnet.pointcloud.refusion import refuse_view
-    from ramvsnet.pointcloud.run_views import load_run_views
+    from ramvsnet.pipeline import FuseConfig, fuse
 
     short_warnings()
-    check_options(args)
-    run_folder = RunFolder.open(args.run)
-    depth_of = None if args.theta is None else (lambda view: refuse_view(run_folder, view, args.theta))
-    views = load_run_views(run_folder, depth_of)
-    config = FusionConfig(min_confidence=args.conf, num_sources=args.sources, dynamic=args.dynamic,
-                          min_views=args.min_views, max_reproj_px=args.reproj, max_rel_depth=args.rel_depth)
-    cloud = fuse_views(views, config, progress=not args.quiet)
-    if len(cloud.points) == 0:
-        raise InputError(run_folder.root, "points", "no pixel passed the photometric and geometric checks; "
-                                                    "lower --conf or --min-views, or check the cams")
-    write_points(run_folder.points_path, cloud.points, cloud.colors)
-    print(f"wrote {run_folder.points_path}: {len(cloud.points)} points from {len(views.view_ids)} views")
+    config = FuseConfig(theta=args.theta, min_confidence=args.conf, min_views=args.min_views,
+                        max_reproj_px=args.reproj, max_rel_depth=args.rel_depth, num_sources=args.sources,
+                        dynamic=args.dynamic, progress=not args.quiet)
+    result = fuse(args.run, config)
+    print(f"wrote {result.path}: {len(result.cloud.points)} points from {len(result.view_ids)} views")
     return 0

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ramvsnet.errors import InputError
 from ramvsnet.models.config import FUSION_FALLBACKS, FUSION_STAGES
 
 
@@ -50,38 +49,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from dataclasses import replace
-
-    from ramvsnet.data.scene_folder import load_scene_folder
-    from ramvsnet.devices import resolve_device
-    from ramvsnet.inference.bundled import bundled_weights
     from ramvsnet.inference.planes import parse_planes
-    from ramvsnet.inference.runner import InferenceConfig, infer_scene
-    from ramvsnet.io.atomic import atomic_directory
-    from ramvsnet.io.output_lock import output_lock
-    from ramvsnet.models.weights import load_model, read_card
+    from ramvsnet.pipeline import InferConfig, infer
 
-    device = resolve_device(args.device)
-    if args.only:
-        repeated = sorted({view for view in args.only if args.only.count(view) > 1})
-        if repeated:
-            raise InputError("--only", "", f"view {', '.join(map(str, repeated))} given more than once")
-    planes = parse_planes(args.planes) if args.planes is not None else None
-    config = InferenceConfig(num_views=args.views, theta=args.theta, fusion_stages=args.fusion_stages,
-                             max_size=args.max_size, save_volumes=args.save_volumes, precision=args.precision,
-                             views=tuple(args.only) if args.only else None, progress=not args.quiet,
-                             planes=planes, fusion_fallback=args.fusion_fallback,
-                             min_kept_mass=args.min_kept_mass)
-    with output_lock(args.out):  # a second infer on the same --out fails here instead of losing one result
-        if args.out.exists() and not args.overwrite:
-            raise InputError(args.out, "", "already exists; pass --overwrite to replace it")
-        scene = load_scene_folder(args.scene)
-        weights = args.weights if args.weights is not None else bundled_weights(args.model)
-        model = load_model(weights, device=device)
-        config = replace(config, card=read_card(weights))
-        name = "ramvsnet" if model.config.distance_branch else "casmvsnet"
-        with atomic_directory(args.out) as tmp:
-            info = infer_scene(scene, model, weights, tmp, config, name)
+    config = InferConfig(model=args.model, weights=args.weights, num_views=args.views, theta=args.theta,
+                         fusion_stages=args.fusion_stages, fusion_fallback=args.fusion_fallback,
+                         min_kept_mass=args.min_kept_mass,
+                         planes=parse_planes(args.planes) if args.planes is not None else None,
+                         max_size=args.max_size, save_volumes=args.save_volumes, precision=args.precision,
+                         device=args.device, views=tuple(args.only) if args.only else None,
+                         overwrite=args.overwrite, progress=not args.quiet)
+    info = infer(args.scene, args.out, config).info
     print(f"wrote {args.out}: {len(info.view_ids)} views at {info.size[0]}×{info.size[1]}, "
           f"{info.timings_s['forward_s_per_view']:.2f} s per view ({info.precision})")
     return 0

@@ -1,0 +1,182 @@
+"""``mesh``: a run folder's distance volumes → RUN/mesh.ply (and the TSDF baseline, RUN/mesh_tsdf.ply)."""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ramvsnet.errors import InputError
+
+if TYPE_CHECKING:
+    from ramvsnet.inference.run_folder import StageVolumes
+    from ramvsnet.meshing.surface import TriangleMesh
+    from ramvsnet.meshing.voxel_grid import VoxelGrid
+    from ramvsnet.pointcloud.run_views import RunViews
+
+__all__ = ["BYTES_PER_VOXEL", "MeshConfig", "MeshResult", "distance_scales", "mesh"]
+
+#: Rough peak bytes per voxel while integrating (float64 centres, sums, counts and per-view projections).
+BYTES_PER_VOXEL = 128
+
+
+def _physical_memory() -> int | None:
+    """Bytes of RAM of this machine, or None where the OS does not say."""
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, OSError, ValueError):
+        return None
+
+
+@dataclass(frozen=True)
+class MeshConfig:
+    """Options of :func:`mesh` (those of ``ramvsnet mesh``; the option each field is named after in errors).
+
+    Attributes:
+        voxel: voxel edge, scene units, finite > 0, or None for the median hypothesis spacing of the last stage
+            (``--voxel``).
+        max_voxels: coarsen the grid beyond this many voxels; ≥ 1 and at most what this machine's memory holds at
+            :data:`BYTES_PER_VOXEL` each (``--max-voxels``).
+        all_pixels: integrate the distances of every pixel, also those the point-cloud fusion rejects
+            (``--all-pixels``).
+        tsdf: also write the open3d TSDF mesh of the fused depth maps, RUN/mesh_tsdf.ply (``--no-tsdf`` turns it
+            off).
+        progress: show a progress bar (``--quiet`` turns it off).
+
+    Raises:
+        InputError: on construction, for a value the command line refuses, naming its option.
+    """
+
+    voxel: float | None = None
+    max_voxels: int = 8_000_000
+    all_pixels: bool = False
+    tsdf: bool = True
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.voxel is not None and not (math.isfinite(self.voxel) and self.voxel > 0):
+            raise InputError("--voxel", "", f"must be a finite voxel edge > 0 (scene units), got {self.voxel:g}")
+        if self.max_voxels < 1:
+            raise InputError("--max-voxels", "", f"must be a positive integer, got {self.max_voxels}")
+        memory = _physical_memory()
+        need = self.max_voxels * BYTES_PER_VOXEL
+        if memory is not None and need > memory:
+            raise InputError("--max-voxels", "", f"{self.max_voxels} voxels need about {need / 2**30:.4g} GiB, "
+                                                 f"more than this machine's {memory / 2**30:.4g} GiB; use at most "
+                                                 f"{memory // BYTES_PER_VOXEL}")
+
+
+@dataclass(frozen=True)
+class MeshResult:
+    """What :func:`mesh` wrote, and the scales it used.
+
+    Attributes:
+        path: RUN/mesh.ply.
+        mesh: its vertices (N, 3) and faces (F, 3).
+        grid: the voxel grid integrated (origin, voxel edge, shape).
+        spacing: the median last-stage hypothesis spacing, scene units.
+        truncation: the distance truncation, spacing × planes / 2, scene units.
+        sdf_scale_planes: τ in hypothesis spacings (S = tanh(dist / (τ · spacing))), from run.json.
+        tsdf_path: RUN/mesh_tsdf.ply, or None when the TSDF baseline was not asked for.
+        tsdf: the TSDF baseline mesh, or None.
+    """
+
+    path: Path
+    mesh: TriangleMesh
+    grid: VoxelGrid
+    spacing: float
+    truncation: float
+    sdf_scale_planes: float
+    tsdf_path: Path | None = None
+    tsdf: TriangleMesh | None = None
+
+
+def distance_scales(stages: Sequence[StageVolumes], model_config: object) -> tuple[float, float, float]:
+    """(spacing, truncation, τ) of a run's last-stage volumes.
+
+    Args:
+        stages: every view's last-stage volumes (``hypotheses`` (D, H, W) depths, ``sdf`` (D, H, W)).
+        model_config: run.json's ``model_config`` (a dict; anything else falls back to the default τ).
+
+    Returns:
+        The median hypothesis spacing (scene units), the truncation spacing × D / 2 (scene units) and τ =
+        ``sdf_scale_planes`` in spacings (``ModelConfig``'s default when run.json does not record it).
+    """
+    from ramvsnet.models.config import ModelConfig
+
+    spacing = float(np.median([np.median(s.hypotheses[1] - s.hypotheses[0]) for s in stages]))
+    truncation = spacing * stages[0].sdf.shape[0] / 2
+    default = ModelConfig().sdf_scale_planes
+    scale = float(model_config.get("sdf_scale_planes", default)) if isinstance(model_config, dict) else default
+    return spacing, truncation, scale
+
+
+def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshResult:
+    """Integrates every view's last-stage distance volume of ``run`` into a world voxel grid and writes the zero
+    level set (marching cubes) as RUN/mesh.ply; with ``config.tsdf`` also the TSDF mesh as RUN/mesh_tsdf.ply.
+
+    Only pixels that pass the point-cloud fusion's consistency checks contribute (unless ``all_pixels``).
+
+    Raises:
+        InputError: not a run folder, no distance volumes (a casmvsnet run, or infer without ``save_volumes``),
+            volumes that do not match the depth maps, or no zero crossing inside the grid.
+    """
+    from ramvsnet.inference.run_folder import RunFolder
+    from ramvsnet.meshing.distance_integration import integrate_distance_volumes
+    from ramvsnet.meshing.surface import extract_surface, write_mesh
+    from ramvsnet.meshing.tsdf import tsdf_mesh
+    from ramvsnet.meshing.voxel_grid import grid_around
+    from ramvsnet.pointcloud.fusion import fuse_views
+    from ramvsnet.pointcloud.run_views import load_run_views
+
+    config = MeshConfig() if config is None else config
+    run_folder = RunFolder.open(Path(run))
+    info = run_folder.info()
+    views = load_run_views(run_folder)
+    stages = []
+    for view in info.view_ids:
+        last = run_folder.read_volumes(view, last_only=True)[0]
+        if last.sdf is None:
+            raise InputError(run_folder.volumes_path(view), "sdf", "no distance volume (a casmvsnet run?); mesh "
+                                                                  "needs a ramvsnet run")
+        if last.sdf.shape[1:] != views.depths.shape[1:] or last.sdf.shape[0] < 2:
+            raise InputError(run_folder.volumes_path(view), "sdf", f"shape {last.sdf.shape} does not match the "
+                                                                   f"depth maps {views.depths.shape[1:]}")
+        stages.append(last)
+    spacing, truncation, scale = distance_scales(stages, info.model_config)
+    cloud = fuse_views(views, progress=False)
+    points = cloud.points if len(cloud.points) else _depth_points(views)
+    grid = grid_around(points, config.voxel if config.voxel is not None else spacing, 2 * truncation,
+                       config.max_voxels)
+    masks = None if config.all_pixels or not len(cloud.points) else cloud.depths > 0
+    distance = integrate_distance_volumes(stages, views.intrinsics, views.extrinsics, grid, truncation, scale,
+                                          progress=config.progress, masks=masks)
+    surface = extract_surface(distance)
+    if len(surface.faces) == 0:
+        raise InputError(run_folder.volumes_path(info.view_ids[0]), "sdf", "the distance volumes have no zero "
+                                                                           "crossing inside the grid; no surface")
+    write_mesh(run_folder.mesh_path, surface)
+    tsdf_path, tsdf = None, None
+    if config.tsdf:
+        tsdf, colors = tsdf_mesh(cloud.depths, views.images, views.intrinsics, views.extrinsics, grid, truncation)
+        tsdf_path = run_folder.root / "mesh_tsdf.ply"
+        write_mesh(tsdf_path, tsdf, colors)
+    return MeshResult(path=run_folder.mesh_path, mesh=surface, grid=grid, spacing=spacing, truncation=truncation,
+                      sdf_scale_planes=scale, tsdf_path=tsdf_path, tsdf=tsdf)
+
+
+def _depth_points(views: RunViews) -> np.ndarray:
+    """(P, 3) float32 world points of every pixel with depth > 0 (when the fusion kept none)."""
+    import torch
+
+    from ramvsnet.geometry.projection import backproject, camera_to_world
+
+    depth = torch.from_numpy(views.depths).double()
+    cam = backproject(depth, torch.from_numpy(views.intrinsics)).reshape(len(depth), 3, -1)
+    world = camera_to_world(cam, torch.from_numpy(views.extrinsics)).permute(0, 2, 1).numpy()
+    return world[views.depths.reshape(len(depth), -1) > 0].astype(np.float32)
