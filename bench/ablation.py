@@ -40,7 +40,12 @@ VARIANTS = (("ramvsnet", "ramvsnet", []), ("ramvsnet_theta0.1", "ramvsnet", ["--
             ("ramvsnet_drop", "ramvsnet", ["--fusion-fallback", "drop"]),
             ("ramvsnet_theta0.1_drop", "ramvsnet", ["--theta", "0.1", "--fusion-fallback", "drop"]),
             ("ramvsnet_guard", "ramvsnet", ["--min-kept-mass", "0.01"]),
-            ("casmvsnet", "casmvsnet", []))
+            ("casmvsnet", "casmvsnet", []),
+            ("ramvsnet_planes_trained", "ramvsnet", ["--planes", "64,32,8"]),
+            ("casmvsnet_planes_trained", "casmvsnet", ["--planes", "64,32,8"]))
+#: Rows run only where the default plane count differs from the trained one (larger disparity ranges).
+ONLY_ON = {"ramvsnet_planes_trained": ("motorcycle", "motorcycle_half", "colmap_capture"),
+           "casmvsnet_planes_trained": ("motorcycle", "motorcycle_half", "colmap_capture")}
 #: Rows measured on the main data sets only (left out at 128×160, where they add minutes and little information).
 SECONDARY = ("ramvsnet_theta0.1_drop", "ramvsnet_guard")
 SKIP_SECONDARY = ("synthetic_128x160",)
@@ -81,7 +86,7 @@ def _boundary_wins(scenes: list[Path], runs_a: list[Path], runs_b: list[Path]) -
 def _evaluate(name: str, scenes: list[Path], work: Path, views: int, extra: list[str]) -> dict[str, dict]:
     results, runs = {}, {}
     for row, model, options in VARIANTS:
-        if row in SECONDARY and name in SKIP_SECONDARY:
+        if (row in SECONDARY and name in SKIP_SECONDARY) or (row in ONLY_ON and name not in ONLY_ON[row]):
             continue
         runs[row] = []
         for scene in scenes:
@@ -131,6 +136,8 @@ def _colmap_capture(work: Path) -> tuple[str, dict[str, float]]:
     rows = ["| colmap_capture | model | AbsRel (SfM) | median rel | <1 % |", "|---|---|---|---|---|"]
     flat: dict[str, float] = {}
     for row, model, options in VARIANTS:
+        if row in ONLY_ON and "colmap_capture" not in ONLY_ON[row]:
+            continue
         out = work / f"capture_{row}"
         run_subcommand(["infer", str(scene), "--out", str(out), "--model", model, "--views", "5", "--quiet",
                         "--overwrite", *options])

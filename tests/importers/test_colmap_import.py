@@ -233,3 +233,40 @@ def test_infer_and_eval_on_an_imported_scene(synth: Path, tmp_path: Path, capsys
     sfm = json.loads(capsys.readouterr().out)["sfm"]
     assert sfm["views"] == 2 and sfm["coverage"] > 0.95
     assert sfm["abs_rel"] < 0.1 and sfm["within_1pct"] > 0.2
+
+
+def test_depth_inferred_on_the_import_matches_the_original(synth: Path, tmp_path: Path) -> None:
+    """With the original's depth lines and pair.txt put back, inference on the imported scene sees the same images
+    and cameras, so its depth equals the original's (fp32: to float noise). With the import's own SfM depth ranges
+    (other planes) it still agrees to well under 1 % at the median."""
+    from ramvsnet.importers.colmap_export import export_colmap
+    from ramvsnet.io.pfm import read_pfm
+
+    colmap = export_colmap(synth, tmp_path / "colmap", points_per_view=300)
+    imported = tmp_path / "imported"
+    assert _import(colmap, imported) == 0
+    runs = {}
+    for name, scene in (("original", synth), ("imported", imported)):
+        runs[name] = tmp_path / f"run_{name}"
+        assert main(["infer", str(scene), "--out", str(runs[name]), "--views", "3", "--only", "0", "1",
+                     "--precision", "fp32", "--planes", "16,8,4", "--quiet"]) == 0
+    restored = tmp_path / "restored"
+    import shutil
+
+    shutil.copytree(imported, restored)
+    for view in range(CONFIG.views):
+        original = read_cam_file(synth / "cams" / f"{view:08d}_cam.txt")
+        ours = read_cam_file(restored / "cams" / f"{view:08d}_cam.txt")
+        write_cam_file(restored / "cams" / f"{view:08d}_cam.txt",
+                       CamFile(ours.extrinsic, ours.intrinsic, original.depth_min, original.depth_interval,
+                               original.depth_num, original.depth_max))
+    shutil.copy(synth / "pair.txt", restored / "pair.txt")
+    runs["restored"] = tmp_path / "run_restored"
+    assert main(["infer", str(restored), "--out", str(runs["restored"]), "--views", "3", "--only", "0", "1",
+                 "--precision", "fp32", "--planes", "16,8,4", "--quiet"]) == 0
+    for view in (0, 1):
+        base = read_pfm(runs["original"] / "depth" / f"{view:08d}.pfm")
+        same = read_pfm(runs["restored"] / "depth" / f"{view:08d}.pfm")
+        np.testing.assert_allclose(same, base, rtol=1e-4, atol=1e-3 * float(np.median(base)))
+        own = read_pfm(runs["imported"] / "depth" / f"{view:08d}.pfm")
+        assert float(np.median(np.abs(own - base) / base)) < 0.01
