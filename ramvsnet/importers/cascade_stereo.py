@@ -24,7 +24,6 @@ depth by a few percent of the range.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import pickle
 import re
@@ -38,6 +37,7 @@ from torch import Tensor
 from ramvsnet import __version__
 from ramvsnet.errors import InputError
 from ramvsnet.io.atomic import atomic_path
+from ramvsnet.io.digest import sha256_of
 from ramvsnet.models.cascade import CascadeMVSNet
 from ramvsnet.models.config import ModelConfig
 from ramvsnet.models.weights import save_weights
@@ -102,14 +102,6 @@ def key_mapping(config: ModelConfig | None = None) -> dict[str, str]:
     """Reference key → our key for every tensor of the casmvsnet model of ``config`` (default: the import's)."""
     model = CascadeMVSNet(config if config is not None else cascade_stereo_config())
     return {reference_key(key): key for key in model.state_dict()}
-
-
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _listed(keys: list[str]) -> str:
@@ -228,7 +220,7 @@ def import_cascade_stereo(checkpoint: Path, out: Path) -> Path:
     card = {
         "model": "casmvsnet",
         "source": {"repository": "alibaba/cascade-stereo", "network": "CasMVSNet", "file": checkpoint.name,
-                   "sha256": _sha256(checkpoint), "bytes": checkpoint.stat().st_size, **facts},
+                   "sha256": sha256_of(checkpoint), "bytes": checkpoint.stat().st_size, **facts},
         "importer": {"command": "ramvsnet import cascade-stereo", "ramvsnet": __version__, "torch": torch.__version__,
                      "checked_against_commit": REFERENCE_COMMIT},
         "reference_settings": {"ndepths": list(REFERENCE_NDEPTHS), "depth_interals_ratio":

@@ -373,7 +373,7 @@ def write_run(out: str | Path, views: Sequence[ForeignView], *, model_name: str,
     if weights is not None:
         weights_text = str(weights)
         if Path(weights).is_file():
-            from ramvsnet.inference.runner import sha256_of
+            from ramvsnet.io.digest import sha256_of
 
             weights_sha = sha256_of(Path(weights))
 

@@ -9,7 +9,6 @@ the half-pixel convention), and the depth maps are at that resolution.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import time
 from dataclasses import asdict, dataclass, field, replace
@@ -28,6 +27,7 @@ from ramvsnet.inference.planes import default_planes, parse_planes, scene_epipol
 from ramvsnet.inference.run_folder import RunFolder, RunInfo, StageVolumes, write_volumes
 from ramvsnet.io.atomic import atomic_path
 from ramvsnet.io.cam_file import CamFile, write_cam_file
+from ramvsnet.io.digest import sha256_of
 from ramvsnet.io.images import write_image
 from ramvsnet.io.pair_file import write_pair_file
 from ramvsnet.io.pfm import write_pfm
@@ -89,14 +89,6 @@ class InferenceConfig:
             parse_planes(",".join(str(p) for p in self.planes))
         if self.precision not in ("auto", "bf16", "fp32"):
             raise InputError("--precision", "", f"must be auto, bf16 or fp32, got {self.precision!r}")
-
-
-def sha256_of(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _target_size(size: tuple[int, int], max_size: int | None) -> tuple[int, int]:

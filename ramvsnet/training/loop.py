@@ -158,8 +158,7 @@ def _build_model(model_config: ModelConfig, config: TrainConfig, ctx: Distribute
 
 def _initialise(core: CascadeMVSNet, path: Path) -> dict[str, Any]:
     """Loads the tensors ``core`` shares with the weights file ``path``; returns what the card records."""
-    import hashlib
-
+    from ramvsnet.io.digest import sha256_of
     from ramvsnet.models.weights import read_card, read_tensors
 
     tensors = read_tensors(path)
@@ -172,7 +171,7 @@ def _initialise(core: CascadeMVSNet, path: Path) -> dict[str, Any]:
         raise InputError(path, "tensors", "shares no tensor with the model being trained")
     core.load_state_dict(shared, strict=False)
     card = read_card(path)
-    return {"path": str(path), "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+    return {"path": str(path), "sha256": sha256_of(path),
             "its_steps": card.get("steps"), "its_command": card.get("command"),
             "initialised_tensors": len(shared), "random_tensors": sorted(set(own) - set(shared)),
             "ignored_tensors": sorted(set(tensors) - set(own))}
