@@ -10,7 +10,9 @@ colmap`` (``bench/colmap_capture.py``), scored against its SfM points like a rea
 half size (``--max-size 370``, 250×370, which brings its disparities into the range the zoom-augmented training
 covers; GT is resized to the prediction by nearest neighbour). Both models run with their bundled weights, N = 5
 views (2 on the motorcycle), θ and fused stages as in their config, plus RA-MVSNet at the paper's θ = 0.1 (row
-``ramvsnet_theta0.1``) and at θ = 1 (``ramvsnet_theta1``); depth metrics over all GT pixels and per region
+``ramvsnet_theta0.1``), with Algorithm 1's dropping (``_drop``: errors over predicted pixels, plus coverage) and with
+the guarded rule (``_guard``, ε = 1 %), and both models at their trained 64/32/8 planes instead of the default plane
+count (``_planes_trained``, where the two differ); depth metrics over all GT pixels and per region
 (boundary, textureless, other; the motorcycle's masks come from its GT disparity and image gradient).
 The validation scenes that chose the shipped θ (seed 500) are neither these nor the training scenes.
 
@@ -36,10 +38,8 @@ SCENES, VIEWS, SEED = 6, 10, 1000
 #: weights at the paper's θ = 0.1 and at θ = 1 (no plane dropped: the paper's "two-branch, no fusion" row), and the
 #: baseline.
 VARIANTS = (("ramvsnet", "ramvsnet", []), ("ramvsnet_theta0.1", "ramvsnet", ["--theta", "0.1"]),
-            ("ramvsnet_theta1", "ramvsnet", ["--theta", "1"]),
-            ("ramvsnet_drop", "ramvsnet", ["--fusion-fallback", "drop"]),
             ("ramvsnet_theta0.1_drop", "ramvsnet", ["--theta", "0.1", "--fusion-fallback", "drop"]),
-            ("ramvsnet_guard", "ramvsnet", ["--min-kept-mass", "0.01"]),
+            ("ramvsnet_theta0.1_guard", "ramvsnet", ["--theta", "0.1", "--min-kept-mass", "0.01"]),
             ("casmvsnet", "casmvsnet", []),
             ("ramvsnet_planes_trained", "ramvsnet", ["--planes", "64,32,8"]),
             ("casmvsnet_planes_trained", "casmvsnet", ["--planes", "64,32,8"]))
@@ -47,10 +47,10 @@ VARIANTS = (("ramvsnet", "ramvsnet", []), ("ramvsnet_theta0.1", "ramvsnet", ["--
 ONLY_ON = {"ramvsnet_planes_trained": ("motorcycle", "motorcycle_half", "colmap_capture"),
            "casmvsnet_planes_trained": ("motorcycle", "motorcycle_half", "colmap_capture")}
 #: Rows measured on the main data sets only (left out at 128×160, where they add minutes and little information).
-SECONDARY = ("ramvsnet_theta0.1_drop", "ramvsnet_guard")
+SECONDARY = ("ramvsnet_theta0.1_drop", "ramvsnet_theta0.1_guard")
 SKIP_SECONDARY = ("synthetic_128x160",)
 #: Rows whose depth maps are filtered (dropped pixels have no depth): errors over predicted pixels, plus coverage.
-FILTERED = ("ramvsnet_drop", "ramvsnet_theta0.1_drop")
+FILTERED = ("ramvsnet_theta0.1_drop",)
 
 
 def _scene_metrics(scenes: list[Path], runs: list[Path], predicted_only: bool = False) -> dict[str, dict]:

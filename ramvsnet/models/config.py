@@ -52,9 +52,11 @@ class ModelConfig:
         distance_branch: predict the signed-distance volume S (tanh) next to the probability volume.
         fusion: compute the final depth of every stage by θ-fusion of P and S (needs ``distance_branch``).
         theta: fusion threshold on |S|, in (0, 1]; 1 keeps every plane (paper: 0.1).
-        fusion_stages: where θ-fusion replaces the expectation: ``"all"`` stages (each later stage is centred on
-            the fused depth) or only the ``"last"`` (earlier stages use the plain expectation, so θ changes only
-            the final depth; the paper's Algorithm 1 speaks of "the final depth" and leaves this open).
+        fusion_stages: where θ-fusion replaces the expectation: only the ``"last"`` stage (default; earlier stages
+            use the plain expectation, so θ changes only the final depth; the paper's Algorithm 1 speaks of "the
+            final depth") or ``"all"`` stages (each later stage is centred on the fused depth). The default is
+            measured: training centres stages 2–3 on the plain expectation, and fusing earlier stages at test time
+            then costs 2.2× the validation AbsRel at θ = 0.1 (0.0177 vs 0.0081, bench/RESULTS.md).
         rfp: use the Recursive Feature Pyramid (DetectoRS) feature extractor instead of the plain FPN.
         aggregation: ``"variance"`` (CasMVSNet) or ``"adaptive"`` (the paper's eq. 3, learned pixel-wise weights).
         unet_base_channels: channels of the first level of the 3D U-Net (CasMVSNet: 8, then 16, 32, 64).
@@ -96,7 +98,7 @@ class ModelConfig:
     distance_branch: bool = True
     fusion: bool = True
     theta: float = 0.1
-    fusion_stages: FusionStages = "all"
+    fusion_stages: FusionStages = "last"
     rfp: bool = False
     aggregation: Aggregation = "adaptive"
     unet_base_channels: int = 8

@@ -172,7 +172,7 @@ def test_bad_depth_range_and_theta_raise_input_error():
 
 def test_fusion_in_training_switch_fuses_in_train_mode():
     torch.manual_seed(0)
-    model = CascadeMVSNet(tiny_config(fusion_in_training=True, theta=0.5))
+    model = CascadeMVSNet(tiny_config(fusion_in_training=True, theta=0.5, fusion_stages="all"))
     out = model.forward_batch(plane_batch(views=2, height=32, width=32))
     for stage in out.stages:
         expect = theta_fusion(stage.prob_volume, stage.distance_volume, stage.hypotheses, 0.5)
@@ -250,7 +250,7 @@ def test_fusion_fallback_drop_leaves_no_depth_and_zero_confidence_at_the_last_st
     """Algorithm 1 read literally: where no plane passes θ, the final depth is 0 (no depth), confidence 0;
     earlier stages fall back to all planes so the next stage still has a centre."""
     torch.manual_seed(0)
-    model = CascadeMVSNet(tiny_config(theta=0.1, fusion_fallback="drop")).eval()
+    model = CascadeMVSNet(tiny_config(theta=0.1, fusion_fallback="drop", fusion_stages="all")).eval()
     _hook_distance(model, 0.5, 0.9)  # no plane ever passes θ = 0.1
     with torch.inference_mode():
         out = model.forward_batch(plane_batch(views=2, height=32, width=32))
@@ -277,7 +277,7 @@ def test_guarded_fusion_falls_back_where_the_kept_mass_is_below_epsilon():
 
 def test_kept_mass_is_the_probability_of_the_kept_planes():
     torch.manual_seed(0)
-    model = CascadeMVSNet(tiny_config(theta=0.3)).eval()
+    model = CascadeMVSNet(tiny_config(theta=0.3, fusion_stages="all")).eval()
     _hook_distance(model, -0.25, 0.95)
     with torch.inference_mode():
         out = model.forward_batch(plane_batch(views=2, height=32, width=32))
