@@ -55,9 +55,10 @@ class FusionChoice:
         return f"{self.fusion_stages}/theta={self.theta:g}"
 
 
-#: The grid, θ = 1 once (every plane kept: both stage settings give the expectation).
+#: The grid, θ = 1 once (every plane kept: both stage settings give the expectation), as "last" (the default
+#: fusion_stages, under which the viewer's θ re-fusion is exact).
 GRID = tuple(FusionChoice(stages, theta) for stages in STAGES for theta in THETAS
-             if not (theta == 1.0 and stages == "last"))
+             if not (theta == 1.0 and stages == "all"))
 
 
 def pooled_abs_rel(scenes: list[Path], runs: list[Path]) -> dict[str, float]:
