@@ -30,7 +30,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ramvsnet.cli import run_subcommand
 from ramvsnet.io.atomic import atomic_path
 
 __all__ = ["FusionChoice", "GRID", "choose", "pooled_abs_rel", "sweep", "write_choice"]
@@ -39,7 +38,9 @@ VALIDATION_SEED = 500
 SCENES, VIEWS = 3, 10
 SIZES = ((128, 160), (256, 320))
 THETAS = (0.05, 0.1, 0.15, 0.2, 0.3, 0.5, 1.0)
+#: The validation scenes' realism switches (``ramvsnet synth --realistic --rig dtu-varied``).
 SYNTH_SWITCHES = ("--realistic", "--rig", "dtu-varied")
+_SYNTH_FIELDS = {"photometric": True, "shadows": True, "rig": "dtu-varied"}
 STAGES = ("all", "last")
 
 
@@ -75,18 +76,22 @@ def pooled_abs_rel(scenes: list[Path], runs: list[Path]) -> dict[str, float]:
 
 def validation_scenes(work: Path) -> dict[str, list[Path]]:
     """Writes the validation scenes under ``work``; {"HxW": scene folders}."""
+    from ramvsnet.synth.config import SynthConfig
+    from ramvsnet.synth.scene_writer import generate_scenes
+
     out = {}
     for height, width in SIZES:
         root = work / f"validation_{height}x{width}"
-        run_subcommand(["synth", str(root), "--scenes", str(SCENES), "--views", str(VIEWS), "--height", str(height),
-                        "--width", str(width), "--seed", str(VALIDATION_SEED), "--lightings", "1", "--no-progress",
-                        *SYNTH_SWITCHES])
-        out[f"{height}x{width}"] = sorted(p for p in root.iterdir() if p.is_dir())
+        config = SynthConfig(views=VIEWS, height=height, width=width, lightings=1, seed=VALIDATION_SEED,
+                             **_SYNTH_FIELDS)
+        out[f"{height}x{width}"] = sorted(generate_scenes(root, config, SCENES))
     return out
 
 
 def sweep(weights: Path, scenes: dict[str, list[Path]], work: Path) -> dict[str, dict[str, dict[str, float]]]:
     """{choice key: {"HxW": metrics, "mean_abs_rel": {...}}} for every grid point."""
+    from ramvsnet.pipeline import InferConfig, infer
+
     results: dict[str, dict[str, dict[str, float]]] = {}
     for choice in GRID:
         row: dict[str, dict[str, float]] = {}
@@ -94,9 +99,8 @@ def sweep(weights: Path, scenes: dict[str, list[Path]], work: Path) -> dict[str,
             runs = []
             for folder in folders:
                 out = work / f"run_{choice.fusion_stages}_{choice.theta:g}_{size}_{folder.name}"
-                run_subcommand(["infer", str(folder), "--out", str(out), "--weights", str(weights), "--views", "5",
-                                "--quiet", "--overwrite", "--theta", str(choice.theta), "--fusion-stages",
-                                choice.fusion_stages])
+                infer(folder, out, InferConfig(weights=weights, num_views=5, theta=choice.theta,
+                                               fusion_stages=choice.fusion_stages, overwrite=True, progress=False))
                 runs.append(out)
             row[size] = pooled_abs_rel(folders, runs)
         row["mean"] = {"abs_rel": round(float(np.mean([row[s]["abs_rel"] for s in scenes])), 5)}
