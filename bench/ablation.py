@@ -30,19 +30,24 @@ import sys
 import tempfile
 from pathlib import Path
 
-from ramvsnet.cli import run_subcommand
 from ramvsnet.evaluation.run_depth import REGIONS
+from ramvsnet.pipeline import InferConfig, infer
+from ramvsnet.samples.motorcycle import write_motorcycle_scene
+from ramvsnet.synth.config import SynthConfig
+from ramvsnet.synth.scene_writer import generate_scenes
 
 SCENES, VIEWS, SEED = 6, 10, 1000
-#: (row name, model, extra infer options): the shipped RA-MVSNet (θ and fused stages from its config), the same
+#: ``ramvsnet synth --realistic --rig dtu-varied`` (realistic = photometric + shadows).
+REALISTIC = {"photometric": True, "shadows": True, "rig": "dtu-varied"}
+#: (row name, model, InferConfig fields): the shipped RA-MVSNet (θ and fused stages from its config), the same
 #: weights at the paper's θ = 0.1 and at θ = 1 (no plane dropped: the paper's "two-branch, no fusion" row), and the
 #: baseline.
-VARIANTS = (("ramvsnet", "ramvsnet", []), ("ramvsnet_theta0.1", "ramvsnet", ["--theta", "0.1"]),
-            ("ramvsnet_theta0.1_drop", "ramvsnet", ["--theta", "0.1", "--fusion-fallback", "drop"]),
-            ("ramvsnet_theta0.1_guard", "ramvsnet", ["--theta", "0.1", "--min-kept-mass", "0.01"]),
-            ("casmvsnet", "casmvsnet", []),
-            ("ramvsnet_planes_trained", "ramvsnet", ["--planes", "64,32,8"]),
-            ("casmvsnet_planes_trained", "casmvsnet", ["--planes", "64,32,8"]))
+VARIANTS = (("ramvsnet", "ramvsnet", {}), ("ramvsnet_theta0.1", "ramvsnet", {"theta": 0.1}),
+            ("ramvsnet_theta0.1_drop", "ramvsnet", {"theta": 0.1, "fusion_fallback": "drop"}),
+            ("ramvsnet_theta0.1_guard", "ramvsnet", {"theta": 0.1, "min_kept_mass": 0.01}),
+            ("casmvsnet", "casmvsnet", {}),
+            ("ramvsnet_planes_trained", "ramvsnet", {"planes": (64, 32, 8)}),
+            ("casmvsnet_planes_trained", "casmvsnet", {"planes": (64, 32, 8)}))
 #: Rows run only where the default plane count differs from the trained one (larger disparity ranges).
 ONLY_ON = {"ramvsnet_planes_trained": ("motorcycle", "motorcycle_half", "colmap_capture"),
            "casmvsnet_planes_trained": ("motorcycle", "motorcycle_half", "colmap_capture")}
@@ -83,7 +88,7 @@ def _boundary_wins(scenes: list[Path], runs_a: list[Path], runs_b: list[Path]) -
     return wins, total
 
 
-def _evaluate(name: str, scenes: list[Path], work: Path, views: int, extra: list[str]) -> dict[str, dict]:
+def _evaluate(name: str, scenes: list[Path], work: Path, views: int, extra: dict) -> dict[str, dict]:
     results, runs = {}, {}
     for row, model, options in VARIANTS:
         if (row in SECONDARY and name in SKIP_SECONDARY) or (row in ONLY_ON and name not in ONLY_ON[row]):
@@ -91,8 +96,8 @@ def _evaluate(name: str, scenes: list[Path], work: Path, views: int, extra: list
         runs[row] = []
         for scene in scenes:
             out = work / f"{name}_{row}_{scene.name}"
-            run_subcommand(["infer", str(scene), "--out", str(out), "--model", model, "--views", str(views), "--quiet",
-                            "--overwrite", *options, *extra])
+            infer(scene, out, InferConfig(model=model, num_views=views, overwrite=True, progress=False,
+                                          **options, **extra))
             runs[row].append(out)
         results[row] = _scene_metrics(scenes, runs[row], predicted_only=row in FILTERED)
     wins, total = _boundary_wins(scenes, runs["ramvsnet"], runs["casmvsnet"])
@@ -139,8 +144,7 @@ def _colmap_capture(work: Path) -> tuple[str, dict[str, float]]:
         if row in ONLY_ON and "colmap_capture" not in ONLY_ON[row]:
             continue
         out = work / f"capture_{row}"
-        run_subcommand(["infer", str(scene), "--out", str(out), "--model", model, "--views", "5", "--quiet",
-                        "--overwrite", *options])
+        infer(scene, out, InferConfig(model=model, num_views=5, overwrite=True, progress=False, **options))
         scores = sfm_scores(out, scene)
         rows.append(f"| | {row} | {scores['abs_rel']:.4f} | {scores['median_rel']:.4f} | "
                     f"{scores['within_1pct']:.3f} |")
@@ -157,20 +161,18 @@ def run() -> dict[str, float]:
     tables = []
     with tempfile.TemporaryDirectory(prefix="ramvsnet-ablation-") as tmp:
         work = Path(tmp)
-        for kind, height, width, switches in (("synthetic", 128, 160, []), ("synthetic", 256, 320, []),
-                                               ("realistic", 256, 320, ["--realistic", "--rig", "dtu-varied"])):
+        for kind, height, width, switches in (("synthetic", 128, 160, {}), ("synthetic", 256, 320, {}),
+                                               ("realistic", 256, 320, REALISTIC)):
             name = f"{kind}_{height}x{width}"
             root = work / name
-            run_subcommand(["synth", str(root), "--scenes", str(SCENES), "--views", str(VIEWS), "--height", str(height),
-                            "--width", str(width), "--seed", str(SEED), "--lightings", "1", "--no-progress",
-                            *switches])
-            scenes = sorted(p for p in root.iterdir() if p.is_dir())
-            results = _evaluate(name, scenes, work, 5, [])
+            config = SynthConfig(views=VIEWS, height=height, width=width, seed=SEED, lightings=1, **switches)
+            scenes = sorted(generate_scenes(root, config, SCENES))
+            results = _evaluate(name, scenes, work, 5, {})
             tables.append(_table(name, results))
             flat.update(_flat(name, results))
         moto = work / "motorcycle"
-        run_subcommand(["sample", "motorcycle", str(moto)])
-        for name, extra in (("motorcycle", []), ("motorcycle_half", ["--max-size", "370"])):
+        write_motorcycle_scene(moto)
+        for name, extra in (("motorcycle", {}), ("motorcycle_half", {"max_size": 370})):
             results = _evaluate(name, [moto], work, 2, extra)
             tables.append(_table(name, results))
             flat.update(_flat(name, results))

@@ -19,7 +19,6 @@ import tempfile
 import time
 from pathlib import Path
 
-from ramvsnet.cli import run_subcommand
 from ramvsnet.data.scene_folder import load_scene_folder
 from ramvsnet.evaluation.sfm_metrics import sfm_depth_metrics
 from ramvsnet.importers.colmap_export import export_colmap
@@ -36,16 +35,18 @@ def capture_scene(work: Path, views: int = VIEWS, height: int = SIZE[0], width: 
                   seed: int = SEED) -> Path:
     """Render, export and import one capture under ``work``; returns the imported scene folder (``work/scene``,
     with ``sfm/``). ``work/synth/scene_0000`` holds the rendered scene (with GT), ``work/colmap`` the model."""
+    from ramvsnet.importers.colmap import import_colmap
+    from ramvsnet.synth.config import SynthConfig
+    from ramvsnet.synth.scene_writer import generate_scenes
+
     work = Path(work)
-    run_subcommand(["synth", str(work / "synth"), "--views", str(views), "--height", str(height), "--width",
-                    str(width), "--seed", str(seed), "--rig", "orbit", "--realistic", "--lightings", "1",
-                    "--no-progress"])
+    # ramvsnet synth ... --rig orbit --realistic --lightings 1 (realistic = photometric + shadows)
+    generate_scenes(work / "synth", SynthConfig(views=views, height=height, width=width, seed=seed, lightings=1,
+                                                photometric=True, shadows=True, rig="orbit"), 1)
     colmap = export_colmap(work / "synth" / "scene_0000", work / "colmap", points_per_view=POINTS_PER_VIEW,
                            seed=seed, point_noise_px=POINT_NOISE_PX)
     scene = work / "scene"
-    run_subcommand(["import", "colmap", str(colmap.model), "--images", str(colmap.images), "--out", str(scene),
-                    "--no-progress"])
-    return scene
+    return import_colmap(colmap.model, colmap.images, scene)
 
 
 def sfm_scores(run: Path, scene: Path) -> dict[str, float | int]:
@@ -62,6 +63,8 @@ def sfm_scores(run: Path, scene: Path) -> dict[str, float | int]:
 
 
 def main() -> dict:
+    from ramvsnet.pipeline import InferConfig, infer
+
     seconds: dict[str, float] = {}
     scores: dict[str, dict] = {}
     with tempfile.TemporaryDirectory(prefix="bench-colmap-") as tmp:
@@ -71,7 +74,7 @@ def main() -> dict:
         for model in MODELS:  # one run per bundled model
             start = time.perf_counter()
             run = Path(tmp) / f"run_{model}"
-            run_subcommand(["infer", str(scene), "--out", str(run), "--model", model, "--views", "5", "--quiet"])
+            infer(scene, run, InferConfig(model=model, num_views=5, progress=False))
             seconds[f"infer_{model}"] = round(time.perf_counter() - start, 1)
             scores[model] = {k: round(v, 4) if isinstance(v, float) else v for k, v in sfm_scores(run, scene).items()}
     return {"scene": {"views": VIEWS, "size": list(SIZE), "seed": SEED, "rig": "orbit", "realistic": True,

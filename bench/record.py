@@ -34,11 +34,11 @@ REPEATS = 3
 def _make_run(root: Path) -> Path:
     import torch
 
-    from ramvsnet.cli import run_subcommand
     from ramvsnet.inference.run_folder import RunFolder
     from ramvsnet.models.cascade import CascadeMVSNet
     from ramvsnet.models.config import ModelConfig
     from ramvsnet.models.weights import save_weights
+    from ramvsnet.pipeline import InferConfig, infer
     from ramvsnet.pointcloud.ply import write_points
     from tests.scene_factory import write_plane_scene
 
@@ -46,8 +46,7 @@ def _make_run(root: Path) -> Path:
     weights = save_weights(CascadeMVSNet(ModelConfig.ramvsnet(num_hypotheses=PLANES)), root / "w.safetensors", {})
     scene = write_plane_scene(root / "scene", num_views=VIEWS, height=HEIGHT, width=WIDTH, regions=True)
     run_dir = root / "run"
-    run_subcommand(["infer", str(scene), "--out", str(run_dir), "--weights", str(weights), "--views", "3",
-                    "--save-volumes", "--quiet"])
+    infer(scene, run_dir, InferConfig(weights=weights, num_views=3, save_volumes=True, progress=False))
     run = RunFolder.open(run_dir)
     clouds = []
     for view in run.info().view_ids:

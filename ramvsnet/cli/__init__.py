@@ -8,7 +8,6 @@ printed as one line on stderr and exit with status 2.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import importlib
 import sys
 from collections.abc import Sequence
@@ -73,16 +72,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"ramvsnet {args.command}: interrupted", file=sys.stderr)
         return 130
-
-
-def run_subcommand(argv: Sequence[str]) -> None:
-    """Runs ``ramvsnet ARGV`` in this process for scripts built on the CLI (benchmarks, θ selection): the command's
-    messages go to stderr, so that the caller's stdout stays its own (e.g. pure JSON); a non-zero exit status raises
-    RuntimeError naming the command."""
-    with contextlib.redirect_stdout(sys.stderr):
-        status = main(list(argv))
-    if status != 0:
-        raise RuntimeError(f"ramvsnet {' '.join(argv)} failed with status {status}")
 
 
 if __name__ == "__main__":
