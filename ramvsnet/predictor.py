@@ -16,18 +16,17 @@ between view 0 and view 1) unless
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from ramvsnet.errors import InputError
 from ramvsnet.inference.planes import default_planes, epipolar_length_px, parse_planes
-from ramvsnet.models.cascade import SIZE_MULTIPLE, STAGE_STRIDES, CascadeMVSNet
+from ramvsnet.inference.runner import pad_images, stage_volumes
+from ramvsnet.models.cascade import CascadeMVSNet
 
 __all__ = ["Prediction", "Predictor", "StagePrediction", "load"]
 
@@ -154,33 +153,29 @@ class Predictor:
             planes = default_planes(self._trained.num_hypotheses, self.card, [length])
         if precision not in ("auto", "bf16", "fp32"):
             raise InputError("Predictor.predict", "precision", f"must be auto, bf16 or fp32, got {precision!r}")
-        padded = tuple(math.ceil(s / SIZE_MULTIPLE) * SIZE_MULTIPLE for s in (height, width))
-        if (height, width) != padded:
-            imgs = F.pad(imgs, (0, padded[1] - width, 0, padded[0] - height), mode="replicate")
+        imgs = pad_images(imgs)
         model = self.model
         model.config = replace(self._trained, num_hypotheses=tuple(planes))
         model.inference_precision = precision  # type: ignore[assignment]
         device = next(model.parameters()).device
         applied = self._trained.theta if theta is None else float(theta)
-        with torch.inference_mode():
-            output = model(imgs[None].to(device), k[None].to(device), e[None].to(device),
-                           torch.tensor([lo], device=device), torch.tensor([hi], device=device), theta=applied)
-        model.config = self._trained
-        stages = []
-        for stage, stride in zip(output.stages, STAGE_STRIDES):
-            h, w = math.ceil(height / stride), math.ceil(width / stride)
-            sdf = stage.distance_volume
-            stages.append(StagePrediction(
-                prob=stage.prob_volume[0, :, :h, :w].float().cpu().numpy(),
-                hypotheses=stage.hypotheses[0, :, :h, :w].float().cpu().numpy(),
-                distance=None if sdf is None else sdf[0, :, :h, :w].float().cpu().numpy(),
-                depth=stage.depth[0, :h, :w].float().cpu().numpy()))
+        try:
+            with torch.inference_mode():
+                output = model(imgs[None].to(device), k[None].to(device), e[None].to(device),
+                               torch.tensor([lo], device=device), torch.tensor([hi], device=device), theta=applied)
+        finally:
+            model.config = self._trained
+        stages = tuple(
+            StagePrediction(prob=volumes.prob, hypotheses=volumes.hypotheses, distance=volumes.sdf,
+                            depth=stage.depth[0, : volumes.prob.shape[1], : volumes.prob.shape[2]].float().cpu()
+                            .numpy())
+            for volumes, stage in zip(stage_volumes(output, (height, width)), output.stages))
         final = output.final
         kept = final.kept_mass
         return Prediction(depth=final.depth[0, :height, :width].float().cpu().numpy(),
                           confidence=final.confidence[0, :height, :width].float().cpu().numpy(),
                           kept_mass=None if kept is None else kept[0, :height, :width].float().cpu().numpy(),
-                          stages=tuple(stages), theta=applied, planes=tuple(planes))
+                          stages=stages, theta=applied, planes=tuple(planes))
 
 
 def load(name_or_path: str | Path = "ramvsnet", device: str = "auto") -> Predictor:
@@ -190,14 +185,9 @@ def load(name_or_path: str | Path = "ramvsnet", device: str = "auto") -> Predict
         name_or_path: a bundled model name or a weights file written by ``ramvsnet train`` (or ``import``).
         device: "auto" (CUDA when available), "cpu" or a torch device string.
     """
+    from ramvsnet.devices import resolve_device
     from ramvsnet.inference.bundled import MODEL_NAMES, bundled_weights
     from ramvsnet.models.weights import load_model, read_card
 
     path = bundled_weights(str(name_or_path)) if str(name_or_path) in MODEL_NAMES else Path(name_or_path)
-    if device == "auto":
-        device = "cuda" if torch.cuda.is_available() else "cpu"
-    try:
-        torch_device = torch.device(device)
-    except (RuntimeError, TypeError):
-        raise InputError("device", "", f"not a torch device: {device!r}") from None
-    return Predictor(load_model(path, device=torch_device), weights=path, card=read_card(path))
+    return Predictor(load_model(path, device=resolve_device(device, "device")), weights=path, card=read_card(path))

@@ -92,7 +92,7 @@ def scene_epipolar_lengths(scene: Any, scale: float = 1.0) -> list[float]:
     intrinsics scaled by ``scale`` (the run's resize; the half-pixel shift does not change lengths)."""
     lengths = []
     for view_id, view in scene.views.items():
-        sources = scene.pairs.get(view_id) if hasattr(scene.pairs, "get") else scene.pairs[view_id]
+        sources = scene.pairs.get(view_id)
         if not sources:
             continue
         src = scene.views[sources[0][0]]

@@ -114,18 +114,31 @@ class _ViewCache:
         return self._views[view_id]
 
 
-def _padded_batch(views: list[ViewArrays], cams: list[CamFile], padded: tuple[int, int]) -> tuple[torch.Tensor, ...]:
+def padded_size(size: tuple[int, int]) -> tuple[int, int]:
+    """(H, W) rounded up to the network's multiple of 32."""
+    return (math.ceil(size[0] / SIZE_MULTIPLE) * SIZE_MULTIPLE, math.ceil(size[1] / SIZE_MULTIPLE) * SIZE_MULTIPLE)
+
+
+def pad_images(images: torch.Tensor) -> torch.Tensor:
+    """(V, 3, H, W) → (V, 3, Hp, Wp) padded at the bottom and right by edge replication (intrinsics unchanged)."""
+    height, width = images.shape[-2:]
+    target = padded_size((height, width))
+    if (height, width) == target:
+        return images
+    return F.pad(images, (0, target[1] - width, 0, target[0] - height), mode="replicate")
+
+
+def _padded_batch(views: list[ViewArrays], cams: list[CamFile]) -> tuple[torch.Tensor, ...]:
     """Stacks views into (1, V, 3, Hp, Wp) images, (1, V, 3, 3) intrinsics and (1, V, 4, 4) extrinsics."""
-    height, width = views[0].size
-    images = torch.from_numpy(np.stack([v.image for v in views])).permute(0, 3, 1, 2).float() / 255.0
-    if (height, width) != padded:
-        images = F.pad(images, (0, padded[1] - width, 0, padded[0] - height), mode="replicate")
+    images = pad_images(torch.from_numpy(np.stack([v.image for v in views])).permute(0, 3, 1, 2).float() / 255.0)
     intrinsics = torch.from_numpy(np.stack([v.intrinsic for v in views])).float()
     extrinsics = torch.from_numpy(np.stack([c.extrinsic for c in cams])).float()
     return images[None], intrinsics[None], extrinsics[None]
 
 
-def _stage_volumes(output: MVSOutput, size: tuple[int, int]) -> list[StageVolumes]:
+def stage_volumes(output: MVSOutput, size: tuple[int, int]) -> list[StageVolumes]:
+    """The first batch item's per-stage volumes as float32 numpy, cropped to the image grid of ``size`` (stage s
+    to ceil(H / stride) × ceil(W / stride))."""
     volumes = []
     for stage, stride in zip(output.stages, STAGE_STRIDES):
         h, w = math.ceil(size[0] / stride), math.ceil(size[1] / stride)
@@ -175,7 +188,6 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
         scale = size[1] / scene.image_size[1]
         planes = default_planes(model.config.num_hypotheses, config.card, scene_epipolar_lengths(scene, scale))
     model.config = replace(model.config, num_hypotheses=tuple(planes))
-    padded = tuple(math.ceil(s / SIZE_MULTIPLE) * SIZE_MULTIPLE for s in size)
     theta = model.config.theta if config.theta is None else config.theta
     references = list(config.views) if config.views is not None else scene.view_ids
     for view_id in references:
@@ -193,7 +205,7 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
         ids = [view_id, *sources]
         arrays = [cache.get(i) for i in ids]
         cams = [scene.views[i].cam for i in ids]
-        images, intrinsics, extrinsics = _padded_batch(arrays, cams, padded)
+        images, intrinsics, extrinsics = _padded_batch(arrays, cams)
         depth_min, depth_max = cams[0].depth_range
         tick = time.perf_counter()
         with torch.inference_mode():
@@ -212,7 +224,7 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
                                                       cam.depth_interval, cam.depth_num, cam.depth_max))
         write_image(run.image_path(view_id), arrays[0].image)
         if config.save_volumes:
-            write_volumes(run.volumes_path(view_id), _stage_volumes(output, size))
+            write_volumes(run.volumes_path(view_id), stage_volumes(output, size))
         timings["write_s"] += time.perf_counter() - tick
         del output
     write_pair_file(run.pair_path, {v: scene.pairs[v] for v in scene.view_ids})

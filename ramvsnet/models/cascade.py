@@ -236,9 +236,7 @@ class CascadeMVSNet(nn.Module):
                 del feats
                 stage = self._regularize_and_predict(s, cost, hypotheses, spacing, theta, use_bf16)
             stages.append(stage)
-            prev_depth = stage.depth.detach()
-            if stage.dropped is not None:  # only the last stage drops, but keep any centre finite
-                prev_depth = torch.where(stage.dropped, stage.depth_expectation.detach(), prev_depth)
+            prev_depth = stage.depth.detach()  # only the last stage may drop pixels, so every centre has a depth
         return MVSOutput(stages=tuple(stages))
 
     def forward_batch(self, batch: MVSBatch, *, theta: float | None = None) -> MVSOutput:

@@ -29,6 +29,7 @@ from tqdm import tqdm
 from ramvsnet import __version__
 from ramvsnet.data.dataset import DatasetConfig, MVSDataset, collate_samples
 from ramvsnet.errors import InputError
+from ramvsnet.inference.planes import training_relative_spacing
 from ramvsnet.io.atomic import atomic_path
 from ramvsnet.models.cascade import CascadeMVSNet
 from ramvsnet.models.config import ModelConfig
@@ -175,14 +176,6 @@ def _initialise(core: CascadeMVSNet, path: Path) -> dict[str, Any]:
             "its_steps": card.get("steps"), "its_command": card.get("command"),
             "initialised_tensors": len(shared), "random_tensors": sorted(set(own) - set(shared)),
             "ignored_tensors": sorted(set(tensors) - set(own))}
-
-
-def _relative_spacing(data: list[Path], model_config: ModelConfig, max_zoom: float) -> dict[str, float] | None:
-    """The stage-1 plane step the weights were trained at, in epipolar pixels and relative to depth, from the
-    training views' cam files (``infer``'s default plane count keeps it; :mod:`ramvsnet.inference.planes`)."""
-    from ramvsnet.inference.planes import training_relative_spacing
-
-    return training_relative_spacing(data, model_config.num_hypotheses[0], max_zoom)
 
 
 def _append_log(path: Path, records: list[StepRecord]) -> None:
@@ -391,7 +384,8 @@ def _export(request: TrainRequest, core: CascadeMVSNet, config: TrainConfig, mod
         "train_config": json.loads(config_to_json(config)),
         "metrics": _metrics(out / LOG_NAME),
         "initialised_from": init_info,
-        "trained_relative_spacing": _relative_spacing(request.data, model_config, config.max_zoom),
+        "trained_relative_spacing": training_relative_spacing(request.data, model_config.num_hypotheses[0],
+                                                              config.max_zoom),
     }
     weights = save_weights(core, out / WEIGHTS_NAME, card=card)
     with atomic_path(out / CARD_NAME) as tmp:
