@@ -1,15 +1,19 @@
 """Runs every benchmark under ``bench/`` and writes ``bench/results.json``.
 
 Each benchmark module exposes ``run() -> dict[str, float]``. The merged result is one flat JSON object with numbers
-only, plus the strings ``machine`` and ``torch`` (CONTRACTS.md). A benchmark that is missing or fails is reported on
+only, plus the strings ``machine`` and ``torch``. A benchmark that is missing or fails is reported on
 stderr and left out; the others still run. ``python -m bench.run [name ...]`` runs a subset and merges it into the
-existing file.
+existing file. A key that could not be measured is absent, never zero or stale: a benchmark may return None (or a
+non-finite number) for a key it could not measure, which is then dropped with the reason on stderr, and a failing
+benchmark's keys from an earlier run are removed (``bench/results_sources.json`` records which benchmark wrote each
+key).
 """
 
 from __future__ import annotations
 
 import importlib
 import json
+import math
 import os
 import platform
 import sys
@@ -22,8 +26,9 @@ import torch
 from ramvsnet.io.atomic import atomic_path
 
 BENCHMARKS = ("forward", "warping", "sdf_gt", "synth", "fuse", "theta_refusion", "theta_latency", "record", "train",
-              "ablation")
+              "ablation", "fallback_points", "fuse_command")
 RESULTS = Path(__file__).with_name("results.json")
+SOURCES = Path(__file__).with_name("results_sources.json")
 
 
 def machine_description() -> str:
@@ -40,8 +45,11 @@ def machine_description() -> str:
 
 def main(names: list[str]) -> int:
     results: dict[str, object] = {}
+    sources: dict[str, str] = {}
     if names and RESULTS.exists():
         results.update(json.loads(RESULTS.read_text()))
+        if SOURCES.exists():
+            sources.update(json.loads(SOURCES.read_text()))
     failed = []
     for name in names or BENCHMARKS:
         try:
@@ -57,13 +65,28 @@ def main(names: list[str]) -> int:
         except Exception:  # a failing benchmark must not hide the others
             traceback.print_exc()
             failed.append(name)
+            stale = [key for key, source in sources.items() if source == name]
+            for key in stale:
+                results.pop(key, None)
+                sources.pop(key)
+            if stale:
+                print(f"bench: {name}: failed; its {len(stale)} earlier keys removed", file=sys.stderr)
             continue
         print(f"bench: {name}: {json.dumps(figures)} ({time.perf_counter() - start:.1f} s)", file=sys.stderr)
-        results.update({key: float(value) for key, value in figures.items()})
+        for key, value in figures.items():
+            if value is None or not math.isfinite(float(value)):
+                print(f"bench: {name}: {key} not measured ({value!r}); left out", file=sys.stderr)
+                results.pop(key, None)
+                sources.pop(key, None)
+                continue
+            results[key] = float(value)
+            sources[key] = name
     results["machine"] = machine_description()
     results["torch"] = torch.__version__
     with atomic_path(RESULTS) as tmp:
         tmp.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
+    with atomic_path(SOURCES) as tmp:
+        tmp.write_text(json.dumps(sources, indent=2, sort_keys=True) + "\n")
     print(json.dumps(results, indent=2, sort_keys=True))
     return 1 if failed else 0
 

@@ -7,14 +7,25 @@ so a typo costs one line, not a traceback after the scene is loaded.
 
 from __future__ import annotations
 
-import torch
+from typing import TYPE_CHECKING
 
 from ramvsnet.errors import InputError
 
-__all__ = ["DEVICE_KINDS", "resolve_device"]
+if TYPE_CHECKING:  # torch is imported when a device is resolved, so the command-line parser stays light
+    import torch
+
+__all__ = ["DEVICE_KINDS", "TRAIN_DEVICE_KINDS", "device_help", "resolve_device"]
 
 #: Device types the commands run on.
 DEVICE_KINDS = ("cpu", "cuda", "mps")
+#: Device types training runs on.
+TRAIN_DEVICE_KINDS = ("cpu", "cuda")
+
+
+def device_help(kinds: tuple[str, ...] = DEVICE_KINDS, note: str = "") -> str:
+    """The ``--device`` help text, the same in every command: the names ``kinds`` allow, ``note``, the default."""
+    names = ", ".join(["auto (CUDA when available, else cpu)", *(f"{k}, {k}:N" if k == "cuda" else k for k in kinds)])
+    return f"{names}{'; ' + note if note else ''}; checked before any work (default: auto)"
 
 
 def resolve_device(text: str, option: str = "--device", *, kinds: tuple[str, ...] = DEVICE_KINDS) -> torch.device:
@@ -32,6 +43,8 @@ def resolve_device(text: str, option: str = "--device", *, kinds: tuple[str, ...
         InputError: ``<option>: ...`` for an unknown name, a type outside ``kinds``, CUDA (or MPS) on a machine
             without it, or a GPU index this machine does not have.
     """
+    import torch
+
     name = str(text).strip().lower()
     expected = ", ".join(["auto", *(f"{k}, {k}:N" if k == "cuda" else k for k in kinds)])
     if name == "auto":

@@ -71,6 +71,6 @@ def test_train_refuses_before_any_work(plane_scene: Path, tmp_path: Path, capsys
                                        text: str) -> None:
     out = tmp_path / "run"
     assert main(["train", "--preset", "tiny", "--data", str(plane_scene), "--out", str(out), "--device", text,
-                 "--no-progress"]) == 2
+                 "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and err.startswith("ramvsnet train: error: --device: ") and not out.exists()

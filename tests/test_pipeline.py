@@ -146,3 +146,60 @@ def test_config_refuses_what_the_command_refuses(build, option: str) -> None:
     with pytest.raises(InputError) as error:
         build()
     assert error.value.source == option
+
+
+def test_infer_config_is_the_runners_config_plus_the_command_options() -> None:
+    """One definition of the runner's options: InferConfig derives from InferenceConfig."""
+    import dataclasses
+
+    from ramvsnet.inference.runner import InferenceConfig
+
+    config = InferConfig(num_views=3, theta=0.5, planes=[8, 4, 4], views=[2, 0])
+    assert isinstance(config, InferenceConfig)
+    runner_fields = {f.name for f in dataclasses.fields(InferenceConfig)}
+    own = {f.name for f in dataclasses.fields(InferConfig)} - runner_fields
+    assert own == {"model", "weights", "device", "overwrite"}
+    assert config.planes == (8, 4, 4) and config.views == (2, 0)
+
+
+def test_infer_loads_weights_once_and_restores_the_network(plane_scene: Path, tiny_weights: Path, tmp_path: Path,
+                                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    """Repeated infer calls on one weights file load it once (cached by path and digest); an override of one run
+    (fusion stages, planes) does not leak into the next; a passed Predictor runs without loading."""
+    import ramvsnet
+    import ramvsnet.models.weights as weights_module
+    from ramvsnet.pipeline import infer_step
+
+    loads: list[Path] = []
+    real_load = weights_module.load_model
+
+    def counting_load(path, *args, **kwargs):
+        loads.append(Path(path))
+        return real_load(path, *args, **kwargs)
+
+    monkeypatch.setattr(infer_step, "_LOADED", {})
+    monkeypatch.setattr(weights_module, "load_model", counting_load)
+    base = dict(weights=tiny_weights, num_views=3, precision="fp32", device="cpu", progress=False)
+    first = infer(plane_scene, tmp_path / "a", InferConfig(**base))
+    infer(plane_scene, tmp_path / "b", InferConfig(**base, fusion_stages="all", planes=(16, 4, 4)))
+    third = infer(plane_scene, tmp_path / "c", InferConfig(**base))
+    assert loads == [tiny_weights]
+    assert third.info.model_config == first.info.model_config
+    a, b, c = (RunFolder.open(tmp_path / n) for n in "abc")
+    assert b.info().model_config["fusion_stages"] == "all" and b.info().model_config["num_hypotheses"] == [16, 4, 4]
+    for view in first.info.view_ids:
+        np.testing.assert_array_equal(a.read_depth(view), c.read_depth(view))
+
+    predictor = ramvsnet.load(tiny_weights, device="cpu")
+    loads.clear()
+    given = infer(plane_scene, tmp_path / "p", InferConfig(**base, fusion_stages="all"), predictor=predictor)
+    assert loads == [] and given.weights == tiny_weights and given.info.weights_sha256 == first.info.weights_sha256
+    assert predictor.model.config == predictor.config  # restored after the run
+    infer(plane_scene, tmp_path / "d", InferConfig(**base, fusion_stages="all"))  # the same run, cached weights
+    p, d = RunFolder.open(tmp_path / "p"), RunFolder.open(tmp_path / "d")
+    assert p.info().model_config == d.info().model_config
+    for view in first.info.view_ids:
+        np.testing.assert_array_equal(p.read_depth(view), d.read_depth(view))
+    unrecorded = ramvsnet.Predictor(predictor.model)
+    with pytest.raises(InputError, match="predictor"):
+        infer(plane_scene, tmp_path / "q", InferConfig(**base), predictor=unrecorded)

@@ -2,14 +2,18 @@
 
 Each subcommand module defines ``register(subparsers)`` which adds its parser and sets ``func`` to a callable taking
 the parsed namespace and returning an exit status. User mistakes raise :class:`ramvsnet.errors.InputError`; they are
-printed as one line on stderr and exit with status 2.
+printed as one line on stderr and exit with status 2. SIGTERM is turned into an interrupt (:class:`Terminated`, a
+KeyboardInterrupt), so the writers' clean-up runs as on Ctrl-C: no temporary folder or lock is left behind; the
+command exits with 143 (130 for Ctrl-C).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 
 from ramvsnet import __version__
@@ -31,6 +35,14 @@ COMMAND_MODULES = (
     "replay",
     "demo",
 )
+
+
+class Terminated(KeyboardInterrupt):
+    """Raised in the main thread on SIGTERM, so that ``finally`` blocks and ``except BaseException`` clean-ups run."""
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise Terminated
 
 
 class _Parser(argparse.ArgumentParser):
@@ -64,14 +76,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    # a signal handler can only be set from the main thread (a command run from a worker thread keeps SIG_DFL)
+    installed = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if installed else None
     try:
         return int(args.func(args) or 0)
     except InputError as error:
         print(f"ramvsnet {args.command}: error: {error}", file=sys.stderr)
         return 2
+    except Terminated:
+        print(f"ramvsnet {args.command}: terminated", file=sys.stderr)
+        return 128 + signal.SIGTERM
     except KeyboardInterrupt:
         print(f"ramvsnet {args.command}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if installed:
+            signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
 
 
 if __name__ == "__main__":

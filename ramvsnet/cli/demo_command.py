@@ -58,8 +58,10 @@ def _summary(out: Path) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from ramvsnet.inference.bundled import bundled_weights
+    from ramvsnet.io.output_path import check_output_folder
     from ramvsnet.samples import write_demo_scene
 
+    check_output_folder(args.out, "--out")  # before any work: nothing is written under a bad --out
     for model in MODELS:
         bundled_weights(model)  # fail early, before any work, when an installation lacks them
     if args.no_serve:
@@ -73,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    scene = write_demo_scene(out / "scene")
+    scene = write_demo_scene(out / "scene", repair=True)  # a damaged copy from an earlier demo is rewritten
     for model in MODELS:
         run_dir = out / model
         _step(["infer", str(scene), "--out", str(run_dir), "--model", model, "--save-volumes", "--overwrite"])

@@ -58,6 +58,10 @@ def run(args: argparse.Namespace) -> int:
         for row in result.theta_ablation:
             p = row.points
             print(f"{row.theta:<6g} {p.accuracy:<9.4f} {p.completeness:<13.4f} {p.overall:.4f}", file=sys.stderr)
+    if result.depth is None:
+        # the scene has other ground truth (points, mesh or SfM points) but no depth maps for the run's views
+        print(f"warning: {result.scene} has no GT depth for the run's views: no depth metrics (\"depth\": {{}})",
+              file=sys.stderr)
     undefined = result.undefined
     if undefined:
         # e.g. no point within --max-dist: the mean is undefined; JSON has no NaN, so it is written as null

@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from ramvsnet.cli.options import add_quiet_flag
+
 COLMAP_DESCRIPTION = """\
 Import a COLMAP sparse model (cameras, images and points3D, as .bin or .txt) and its images as a scene folder:
 images/, cams/, pair.txt, scene.json, plus sfm/ with each view's observed SfM points. Only undistorted pinhole
@@ -67,7 +69,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     colmap.add_argument("--depth-margin", type=float, default=0.1, metavar="M",
                         help="relative widening of the 1st-99th percentile depth range (default 0.1)")
     colmap.add_argument("--overwrite", action="store_true", help="replace an existing scene folder at --out")
-    colmap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_quiet_flag(colmap)
     colmap.set_defaults(func=run_colmap)
 
     cascade = kinds.add_parser("cascade-stereo", help="a CasMVSNet checkpoint of alibaba/cascade-stereo as "
@@ -95,7 +97,7 @@ def run_colmap(args: argparse.Namespace) -> int:
 
     def tick(count: int, total: int) -> None:  # the bar starts with the first written view, after every check
         if not bars:
-            bars.append(tqdm(total=total, unit="view", desc="import colmap", disable=args.no_progress,
+            bars.append(tqdm(total=total, unit="view", desc="import colmap", disable=args.quiet,
                              file=sys.stderr))
         bars[0].update(count)
 

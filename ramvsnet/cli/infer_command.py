@@ -5,7 +5,25 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ramvsnet.devices import device_help
 from ramvsnet.models.config import FUSION_FALLBACKS, FUSION_STAGES
+
+
+def _bundled_theta_note() -> str:
+    """``"; the bundled RA-MVSNet weights': 1"`` from the bundled file's header (no torch import), or ``""``."""
+    import json
+    import struct
+
+    from ramvsnet.inference.bundled import bundled_weights
+
+    try:
+        with open(bundled_weights("ramvsnet"), "rb") as f:
+            (length,) = struct.unpack("<Q", f.read(8))
+            header = json.loads(f.read(min(length, 1 << 20)))
+        theta = float(json.loads(header["__metadata__"]["config"])["theta"])
+    except Exception:  # no bundled weights, or a damaged file: the help text just leaves the value out
+        return ""
+    return f"; the bundled RA-MVSNet weights': {theta:g}"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -14,14 +32,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Runs RA-MVSNet (or the CasMVSNet baseline) on every reference view of SCENE and writes a run "
                     "folder: depth/, confidence/, cams/, images/, pair.txt, run.json and with --save-volumes the "
                     "per-stage probability, distance and hypothesis volumes.")
-    parser.add_argument("scene", type=Path, help="scene folder (images/, cams/, pair.txt; see CONTRACTS.md)")
+    parser.add_argument("scene", type=Path, help="scene folder (images/, cams/, pair.txt; see docs/FOLDERS.md)")
     parser.add_argument("--out", type=Path, required=True, help="run folder to write (refused if it exists, "
                         "unless --overwrite; RUN.lock next to it keeps a second infer from writing it meanwhile)")
     parser.add_argument("--model", choices=("ramvsnet", "casmvsnet"), default="ramvsnet",
                         help="which network; its bundled weights are used unless --weights (default: ramvsnet)")
     parser.add_argument("--weights", type=Path, help="a .safetensors file written by `ramvsnet train`")
     parser.add_argument("--views", type=int, default=5, help="views per reference view, itself included (default 5)")
-    parser.add_argument("--theta", type=float, help="fusion threshold on |S| in (0, 1] (default: the model's, 0.1)")
+    parser.add_argument("--theta", type=float, help="fusion threshold on |S| in (0, 1] (default: the weights' own"
+                        f"{_bundled_theta_note()})")
     parser.add_argument("--fusion-stages", choices=FUSION_STAGES, help="θ-fuse every stage or only the last "
                         "(default: the model's)")
     parser.add_argument("--fusion-fallback", choices=FUSION_FALLBACKS,
@@ -39,8 +58,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "workbench, re-fusion with another θ and SDF meshing")
     parser.add_argument("--precision", choices=("auto", "bf16", "fp32"), default="auto",
                         help="auto: bf16 convolutions on CPUs with native bf16, else fp32 (default auto)")
-    parser.add_argument("--device", default="auto", help="auto (cuda if available, else cpu), cpu, cuda, cuda:N "
-                        "or mps; checked before any work (default auto)")
+    parser.add_argument("--device", default="auto", help=device_help())
     parser.add_argument("--only", type=int, nargs="+", metavar="ID", help="run only these reference views (each "
                         "once)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing run folder")

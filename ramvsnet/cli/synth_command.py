@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ramvsnet.cli.options import add_quiet_flag
 from ramvsnet.synth.config import RIGS, SynthConfig
 
 DESCRIPTION = """\
@@ -63,7 +64,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="turn on every realism switch (--photometric --shadows); the rig stays as given")
     parser.add_argument("--overwrite", action="store_true",
                         help="allow OUT to hold scenes already; the ones with the same names are replaced")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_quiet_flag(parser)
     parser.set_defaults(func=run)
 
 
@@ -87,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
 
     def tick(count: int) -> None:  # the bar starts with the first rendered view, after the checks on OUT
         if not bars:
-            bars.append(tqdm(total=args.scenes * args.views, unit="view", desc="synth", disable=args.no_progress,
+            bars.append(tqdm(total=args.scenes * args.views, unit="view", desc="synth", disable=args.quiet,
                              file=sys.stderr))
         bars[0].update(count)
 

@@ -7,6 +7,8 @@ import sys
 from dataclasses import fields
 from pathlib import Path
 
+from ramvsnet.cli.options import add_quiet_flag
+from ramvsnet.devices import TRAIN_DEVICE_KINDS, device_help
 from ramvsnet.models.config import ModelConfig
 from ramvsnet.supervision.losses import LossConfig
 from ramvsnet.training.config import TrainConfig, apply_overrides
@@ -58,14 +60,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd",
                         help="also record losses (and volumes every rerun_volume_every steps) to a Rerun file")
     parser.add_argument("--device", default="auto",
-                        help="auto (CUDA when available), cpu, cuda or cuda:N (one process; under torchrun each "
-                             "rank takes cuda:LOCAL_RANK); checked before any work (default: auto)")
+                        help=device_help(TRAIN_DEVICE_KINDS, "one process; under torchrun each rank takes "
+                                                             "cuda:LOCAL_RANK"))
     parser.add_argument("--export-on-stop", action="store_true",
                         help="also export model.safetensors and card.json when --max-steps stops the run early")
     parser.add_argument("--init", type=Path, default=None, metavar="WEIGHTS",
                         help="start from these weights (.safetensors) instead of a random initialisation; tensors "
                              "of modules they lack stay random; recorded in the card (ignored with --resume)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_quiet_flag(parser)
     parser.set_defaults(func=run)
 
 
@@ -81,10 +83,10 @@ def previous_run_files(out: Path) -> list[Path]:
 def run(args: argparse.Namespace) -> int:
     from ramvsnet.devices import resolve_device
     from ramvsnet.errors import InputError
-    from ramvsnet.training.distributed import TRAIN_DEVICE_KINDS
-    from ramvsnet.training.loop import TrainRequest, train
+    from ramvsnet.training.loop import TrainRequest, check_train_outputs, train
 
     resolve_device(args.device, kinds=TRAIN_DEVICE_KINDS)  # fail on a bad --device before any work
+    check_train_outputs(args.out, args.rerun)  # and on an --out or --rerun that cannot be written
     previous = previous_run_files(args.out)
     if args.resume and args.overwrite:
         raise InputError("--overwrite", "", "cannot be combined with --resume (continue the run, or start afresh)")
@@ -104,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
             path.unlink(missing_ok=True)  # missing_ok: under torchrun every rank runs this
     result = train(TrainRequest(
         config=config, model_config=model_config, data=list(args.data), out=args.out, resume=args.resume,
-        max_steps=args.max_steps, rerun=args.rerun, device=args.device, progress=not args.no_progress,
+        max_steps=args.max_steps, rerun=args.rerun, device=args.device, progress=not args.quiet,
         command=["ramvsnet", *sys.argv[1:]] if sys.argv and "ramvsnet" in sys.argv[0] else list(sys.argv),
         # A resumed run takes its architecture from the checkpoint; its card names the model from that config.
         preset=args.preset, model_name="" if args.resume else (args.model or "ramvsnet"),

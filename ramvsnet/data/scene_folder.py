@@ -1,4 +1,4 @@
-"""A validated index of a scene folder (MVSNet layout, docs: /CONTRACTS.md "Scene folder").
+"""A validated index of a scene folder (MVSNet layout, docs/FOLDERS.md, "Scene folder").
 
 :func:`load_scene_folder` checks everything a user can get wrong before any network runs: the folders
 and files exist, the cam and pair files parse, every image has a cam file and a pair entry (and the other way

@@ -5,9 +5,14 @@ observability mask are dropped before accuracy; GT points below the ground plane
 completeness; accuracy = mean prediction→GT nearest distance and completeness = mean GT→prediction distance, each
 over distances ≤ ``max_dist`` (20 mm); overall = their mean.
 
-Tanks and Temples: the prediction is transformed by the alignment (4×4), both clouds are cropped to the crop
-volume and voxel-downsampled, precision = fraction of predicted points within τ of GT, recall = fraction of GT points
-within τ of the prediction, F = 2PR / (P + R).
+Tanks and Temples, with the calls of the official toolbox (``EvaluateHisto`` of tanksandtemples.org's
+``python_toolbox/evaluation``), through open3d: the prediction is transformed by the alignment (4×4,
+``PointCloud.transform``); both clouds are cropped to the crop volume (``SelectionPolygonVolume.crop_point_cloud``,
+the volume of the scene's ``*.json`` crop file) and downsampled with ``voxel_down_sample`` (each voxel of edge
+τ / 2 by default becomes the mean of its points); ``compute_point_cloud_distance`` gives each point's distance to
+the other cloud; precision = fraction of predicted points closer than τ to GT, recall = fraction of GT points closer
+than τ to the prediction, F = 2PR / (P + R). The toolbox's refinement of the alignment (ICP on the GT trajectory)
+is not part of this: the alignment is used as given.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ import json
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -27,7 +33,10 @@ __all__ = ["CropVolume", "DtuMetrics", "ObservabilityMask", "TanksMetrics", "dtu
 
 
 def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
-    """(N, 3) → (M, 3): the first point of each occupied voxel of edge ``voxel`` (order of first occurrence)."""
+    """(N, 3) → (M, 3): the first point of each occupied voxel of edge ``voxel`` (order of first occurrence).
+
+    The DTU metrics' thinning; Tanks and Temples averages per voxel instead, as its toolbox does (open3d's
+    ``voxel_down_sample``, :func:`tanks_metrics`)."""
     if len(points) == 0 or voxel <= 0:
         return points
     keys = np.floor(points / voxel).astype(np.int64)
@@ -135,25 +144,36 @@ def dtu_metrics(pred: np.ndarray, gt: np.ndarray, obs_mask: ObservabilityMask | 
 
 @dataclass(frozen=True)
 class CropVolume:
-    """Tanks and Temples crop: a polygon in the plane of two axes, extruded along ``axis`` over [low, high]."""
+    """Tanks and Temples crop: a polygon in the plane of two axes, extruded along ``axis`` over [low, high] (open3d's
+    ``SelectionPolygonVolume``, which does the cropping).
 
-    polygon: np.ndarray  # (P, 3) points; the coordinates other than ``axis`` are used
+    Attributes:
+        polygon: (P, 3) vertices, scene units; the coordinates other than ``axis`` are used.
+        axis: 0, 1 or 2 (x, y, z): the extrusion axis (the crop file's ``orthogonal_axis``).
+        low, high: the extent along ``axis`` (``axis_min``, ``axis_max``).
+    """
+
+    polygon: np.ndarray
     axis: int
     low: float
     high: float
 
+    def selection_volume(self) -> Any:
+        """This crop as an ``open3d.visualization.SelectionPolygonVolume`` (what the toolbox reads from the json)."""
+        import open3d as o3d
+
+        volume = o3d.visualization.SelectionPolygonVolume()
+        volume.orthogonal_axis = "XYZ"[self.axis]
+        volume.axis_min, volume.axis_max = float(self.low), float(self.high)
+        volume.bounding_polygon = o3d.utility.Vector3dVector(np.asarray(self.polygon, dtype=np.float64))
+        return volume
+
     def contains(self, points: np.ndarray) -> np.ndarray:
-        a, b = [i for i in range(3) if i != self.axis]
-        x, y = points[:, a], points[:, b]
-        px, py = self.polygon[:, a], self.polygon[:, b]
+        """(N,) bool: the points (N, 3) that ``SelectionPolygonVolume.crop_point_cloud`` keeps."""
         inside = np.zeros(len(points), dtype=bool)
-        for i in range(len(px)):  # loop over polygon edges (few), vectorised over points: even-odd rule
-            j = i - 1
-            crosses = ((py[i] > y) != (py[j] > y)) & (
-                x < (px[j] - px[i]) * (y - py[i]) / np.where(py[j] == py[i], 1e-300, py[j] - py[i]) + px[i])
-            inside ^= crosses
-        along = points[:, self.axis]
-        return inside & (along >= self.low) & (along <= self.high)
+        if len(points):
+            inside[np.asarray(self.selection_volume().crop_in_polygon(_cloud(points)), dtype=np.int64)] = True
+        return inside
 
 
 def read_crop_volume(path: Path) -> CropVolume:
@@ -177,16 +197,47 @@ class TanksMetrics:
     fscore: float
 
 
+def _cloud(points: np.ndarray) -> Any:
+    """(N, 3) points as an ``open3d.geometry.PointCloud`` (float64)."""
+    import open3d as o3d
+
+    return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64).reshape(-1, 3)))
+
+
+def _distances(source: Any, target: Any) -> np.ndarray:
+    """(N,) ``source.compute_point_cloud_distance(target)``; inf for every point when ``target`` is empty."""
+    if not target.has_points():
+        return np.full(len(source.points), np.inf)
+    return np.asarray(source.compute_point_cloud_distance(target), dtype=np.float64)
+
+
 def tanks_metrics(pred: np.ndarray, gt: np.ndarray, tau: float, voxel: float | None = None,
                   alignment: np.ndarray | None = None, crop: CropVolume | None = None) -> TanksMetrics:
-    """The Tanks and Temples protocol (module docstring); voxel defaults to τ / 2."""
+    """The Tanks and Temples protocol with the official toolbox's open3d calls (module docstring).
+
+    Args:
+        pred: (N, 3) predicted points, scene units.
+        gt: (M, 3) GT points, scene units.
+        tau: the distance threshold τ, scene units.
+        voxel: the voxel edge of ``voxel_down_sample``; None = τ / 2 (the toolbox's), ≤ 0 = no downsampling.
+        alignment: (4, 4) transform applied to the prediction, or None.
+        crop: the crop volume applied to both clouds, or None.
+
+    Returns:
+        :class:`TanksMetrics`; precision (recall) is 0 when no predicted (GT) point is left.
+    """
+    source, target = _cloud(pred), _cloud(gt)
     if alignment is not None:
-        pred = pred @ alignment[:3, :3].T + alignment[:3, 3]
+        source.transform(np.asarray(alignment, dtype=np.float64))
     if crop is not None:
-        pred, gt = pred[crop.contains(pred)], gt[crop.contains(gt)]
+        volume = crop.selection_volume()
+        source, target = volume.crop_point_cloud(source), volume.crop_point_cloud(target)
     voxel = tau / 2 if voxel is None else voxel
-    pred, gt = voxel_downsample(pred, voxel), voxel_downsample(gt, voxel)
-    precision = float((nearest_distances(pred, gt) < tau).mean()) if len(pred) else 0.0
-    recall = float((nearest_distances(gt, pred) < tau).mean()) if len(gt) else 0.0
+    if voxel > 0:
+        source = source.voxel_down_sample(voxel) if source.has_points() else source
+        target = target.voxel_down_sample(voxel) if target.has_points() else target
+    to_gt, to_pred = _distances(source, target), _distances(target, source)
+    precision = float((to_gt < tau).mean()) if len(to_gt) else 0.0
+    recall = float((to_pred < tau).mean()) if len(to_pred) else 0.0
     f = 2 * precision * recall / (precision + recall) if precision + recall > 0 else 0.0
     return TanksMetrics(tau=tau, precision=precision, recall=recall, fscore=f)

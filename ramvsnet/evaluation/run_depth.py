@@ -17,16 +17,19 @@ from ramvsnet.data.scene_folder import SceneFolder
 from ramvsnet.data.transforms import resize_nearest
 from ramvsnet.evaluation.depth_metrics import DepthMetrics, depth_metrics
 from ramvsnet.inference.run_folder import RunFolder
+from ramvsnet.regions import PRECEDENCE, exclusive_masks
 
 __all__ = ["REGIONS", "RegionDepthMetrics", "run_depth_metrics"]
 
-#: The regions reported besides "all": GT boundary and textureless masks, and the rest.
-REGIONS = ("boundary", "textureless", "other")
+#: The regions reported besides "all", in the vocabulary's precedence order (:mod:`ramvsnet.regions`): GT boundary,
+#: textureless without boundary (boundary wins where the masks overlap), and the rest.
+REGIONS = tuple(region.name for region in PRECEDENCE)
 
 
 @dataclass(frozen=True)
 class RegionDepthMetrics:
-    """Pooled depth metrics: over every GT pixel, and per region (None where a view lacks region masks)."""
+    """Pooled depth metrics: over every GT pixel, and per region of :mod:`ramvsnet.regions` (None where a view
+    lacks region masks)."""
 
     all: DepthMetrics
     boundary: DepthMetrics | None
@@ -78,6 +81,5 @@ def run_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]],
     overall = depth_metrics(pred, gt, predicted_only=only)
     if any(m is None for m in boundaries + textureless):
         return RegionDepthMetrics(overall, None, None, None)
-    boundary, flat = np.concatenate(boundaries), np.concatenate(textureless)
-    return RegionDepthMetrics(overall, depth_metrics(pred, gt, boundary, only), depth_metrics(pred, gt, flat, only),
-                              depth_metrics(pred, gt, ~boundary & ~flat, only))
+    masks = exclusive_masks(np.concatenate(textureless), np.concatenate(boundaries))
+    return RegionDepthMetrics(overall, **{name: depth_metrics(pred, gt, masks[name], only) for name in REGIONS})

@@ -1,12 +1,15 @@
 """Pinhole camera geometry: pixel grids, back-projection, projection, rigid transforms, intrinsics.
 
-Conventions (docs/ARCHITECTURE.md):
+Conventions (docs/ARCHITECTURE.md, "Conventions"):
 
 - Pixel (u, v) is column u, row v, its centre at integer coordinates (OpenCV). Intrinsics K map camera
   points to these coordinates: ``[u, v, 1]ᵀ ∝ K · [x, y, z]ᵀ``.
 - Extrinsics are 4×4 world→camera matrices ``[[R, t], [0, 1]]``; points are in scene units (DTU: millimetres).
   Depth is the camera z coordinate.
 - All tensor functions are pure, batched over a leading B, device- and dtype-agnostic (float32 and float64).
+
+:func:`depth_to_world` is the one back-projection of depth maps to world points: depth-map fusion, the mesh
+step, the viewer's per-pixel rays and the tests all call it (or :func:`backproject` for camera-frame points).
 
 The three intrinsics helpers (:func:`scale_intrinsics_for_stride`, :func:`scale_intrinsics_for_resize`,
 :func:`crop_intrinsics`) accept a torch tensor or a numpy array of shape (..., 3, 3) and return the same
@@ -26,6 +29,7 @@ __all__ = [
     "backproject",
     "camera_to_world",
     "crop_intrinsics",
+    "depth_to_world",
     "invert_rigid",
     "pixel_grid",
     "project",
@@ -73,6 +77,31 @@ def backproject(depth: Tensor, intrinsics: Tensor) -> Tensor:
     grid = pixel_grid(h, w, device=depth.device, dtype=depth.dtype)
     rays = torch.linalg.inv(intrinsics.to(depth.dtype)) @ grid  # (B, 3, H·W), z = 1
     return (rays * depth.reshape(b, 1, h * w)).reshape(b, 3, h, w)
+
+
+def depth_to_world(depth: Tensor, intrinsics: Tensor, extrinsics: Tensor) -> Tensor:
+    """Lift depth maps to world-frame 3D points: :func:`backproject`, then :func:`camera_to_world`.
+
+    Args:
+        depth: (B, H, W) camera z per pixel, scene units (DTU: millimetres). Pixels without depth (0) give the
+            camera centre; callers mask them (``depth > 0``) before or after.
+        intrinsics: (B, 3, 3) intrinsics K of the depth maps' pixel grid (pixel centres at integer coordinates).
+        extrinsics: (B, 4, 4) world→camera ``[[R, t], [0, 1]]``.
+
+    Returns:
+        (B, H, W, 3) world points ``Rᵀ (depth · K⁻¹ [u, v, 1]ᵀ − t)`` in depth's dtype and on its device, scene
+        units; ``[b, v, u]`` is pixel (u = column, v = row), so ``points[depth > 0]`` is (N, 3) in row-major
+        pixel order.
+    """
+    if depth.dim() != 3:
+        raise ValueError(f"depth must be (B, H, W), got {tuple(depth.shape)}")
+    b, h, w = depth.shape
+    if intrinsics.shape != (b, 3, 3) or extrinsics.shape != (b, 4, 4):
+        raise ValueError(f"intrinsics must be ({b}, 3, 3) and extrinsics ({b}, 4, 4), got "
+                         f"{tuple(intrinsics.shape)} and {tuple(extrinsics.shape)}")
+    cam = backproject(depth, intrinsics.to(device=depth.device)).reshape(b, 3, h * w)
+    world = camera_to_world(cam, extrinsics.to(device=depth.device, dtype=depth.dtype))
+    return world.transpose(1, 2).reshape(b, h, w, 3)
 
 
 def transform_points(transform: Tensor, points: Tensor) -> Tensor:

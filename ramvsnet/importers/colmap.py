@@ -5,7 +5,7 @@ are read when present) through ``pycolmap``, and each registered image from ``IM
 Only undistorted pinhole cameras are taken (``PINHOLE``, ``SIMPLE_PINHOLE``); run COLMAP's ``image_undistorter``
 first for any other model.
 
-What is written (a scene folder, CONTRACTS.md, plus ``sfm/``)::
+What is written (a scene folder, docs/FOLDERS.md, plus ``sfm/``)::
 
     images/00000000.png|jpg   the views in COLMAP image-name order (the mapping is in scene.json); a file that
                               needs no crop or resize is copied byte for byte, any other is written as PNG

@@ -1,4 +1,4 @@
-"""Inference over scene folders: run folders (CONTRACTS.md) and the runner that writes them.
+"""Inference over scene folders: run folders (docs/FOLDERS.md) and the runner that writes them.
 
 :func:`write_run` (with :class:`ForeignView` and :class:`ForeignStage`, :mod:`ramvsnet.inference.foreign_run`)
 writes a run folder from another network's arrays, for ``ramvsnet view``, ``record`` and ``fuse``. The names are

@@ -1,6 +1,6 @@
 """Run folders from any network's arrays: open a PatchmatchNet, UniMVSNet or MVSFormer run in the workbench.
 
-``ramvsnet view``, ``record``, ``fuse`` and ``eval`` read run folders (CONTRACTS.md, :mod:`run_folder`).
+``ramvsnet view``, ``record``, ``fuse`` and ``eval`` read run folders (docs/FOLDERS.md, :mod:`run_folder`).
 :func:`write_run` writes one from plain arrays, so a network of another code base only has to hand over, per
 reference view, what it already computes::
 

@@ -1,4 +1,4 @@
-"""The run folder that ``ramvsnet infer`` writes and every later command reads (CONTRACTS.md).
+"""The run folder that ``ramvsnet infer`` writes and every later command reads (docs/FOLDERS.md).
 
 Layout::
 
@@ -30,7 +30,8 @@ import json
 import math
 import re
 import zipfile
-from dataclasses import asdict, dataclass, field
+import zlib
+from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -51,6 +52,25 @@ _VOLUME_MEMBER = re.compile(r"^(prob|sdf|hypo)_stage([1-9][0-9]{0,2})\.npy$")
 _VOLUME_ITEMSIZES = (2, 4, 8)  # float16, float32, float64
 
 
+#: Largest depth-map side run.json may record (a bound against hostile files; larger than any image format's).
+MAX_RUN_SIDE = 1 << 16
+_JSON_NAMES = {str: "string", dict: "object", bool: "true or false"}
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _json_type(value: object) -> str:
+    return {str: "a string", dict: "an object", list: "a list", bool: "true or false", int: "a number",
+            float: "a number", type(None): "null"}.get(type(value), type(value).__name__)
+
+
+def _short(value: object) -> str:
+    text = json.dumps(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
 @dataclass
 class RunInfo:
     """What ``run.json`` holds: everything needed to reproduce and interpret the run.
@@ -60,7 +80,7 @@ class RunInfo:
         weights: path of the weights file used.
         weights_sha256: its SHA-256.
         model_config: the full ModelConfig as a dict.
-        theta: the fusion threshold applied to depth/ (CONTRACTS.md).
+        theta: the fusion threshold applied to depth/ (docs/THETA.md).
         num_views: views per reference view, reference included.
         scene: the scene folder the run came from.
         input_size: (H, W) of the scene's images.
@@ -96,16 +116,53 @@ class RunInfo:
 
     @classmethod
     def from_json(cls, path: Path) -> RunInfo:
+        """Reads and checks ``run.json``: every field present with its type, sizes and view ids in range.
+
+        Raises:
+            InputError: naming the file and the field: unreadable, not UTF-8 JSON, a field missing, unknown or of
+                the wrong type or range.
+        """
         try:
-            data = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as error:
+            data = json.loads(path.read_text(encoding="utf-8-sig"))
+        except (OSError, ValueError) as error:  # ValueError: JSONDecodeError and UnicodeDecodeError
             raise InputError(path, "", f"cannot read run description ({error})") from None
-        try:
-            data["input_size"] = tuple(data["input_size"])
-            data["size"] = tuple(data["size"])
-            return cls(**data)
-        except (KeyError, TypeError) as error:
-            raise InputError(path, "", f"not a ramvsnet run description ({error})") from None
+        if not isinstance(data, dict):
+            raise InputError(path, "", f"not a ramvsnet run description (a JSON {type(data).__name__}, not an "
+                                       "object)")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise InputError(path, unknown[0], "unknown field; not a ramvsnet run description")
+        required = [f.name for f in fields(cls) if f.default is MISSING and f.default_factory is MISSING]
+        for name in required:
+            if name not in data:
+                raise InputError(path, name, "missing; not a ramvsnet run description")
+        checked = dict(data)
+        for name, kind in (("model", str), ("weights", str), ("weights_sha256", str), ("scene", str),
+                           ("package_version", str), ("torch_version", str), ("device", str), ("precision", str),
+                           ("model_config", dict), ("timings_s", dict), ("save_volumes", bool)):
+            if name in data and not isinstance(data[name], kind):
+                raise InputError(path, name, f"must be a JSON {_JSON_NAMES[kind]}, got {_json_type(data[name])}")
+        for name in ("input_size", "size"):
+            value = data[name]
+            if not (isinstance(value, list) and len(value) == 2 and all(_is_int(n) for n in value)
+                    and all(1 <= n <= MAX_RUN_SIDE for n in value)):
+                raise InputError(path, name, f"must be [H, W], two integers in 1..{MAX_RUN_SIDE}, got "
+                                             f"{_short(value)}")
+            checked[name] = (int(value[0]), int(value[1]))
+        views = data["view_ids"]
+        if not (isinstance(views, list) and all(_is_int(v) and 0 <= v < 10**8 for v in views)):
+            raise InputError(path, "view_ids", f"must be a list of view ids (integers 0..99999999), got "
+                                               f"{_short(views)}")
+        if len(set(views)) != len(views):
+            raise InputError(path, "view_ids", "lists a view twice")
+        theta = data["theta"]
+        if not (isinstance(theta, (int, float)) and not isinstance(theta, bool) and 0 < theta <= 1):
+            raise InputError(path, "theta", f"must be a number in (0, 1], got {_short(theta)}")
+        checked["theta"] = float(theta)
+        if not (_is_int(data["num_views"]) and data["num_views"] >= 1):
+            raise InputError(path, "num_views", f"must be an integer ≥ 1, got {_short(data['num_views'])}")
+        return cls(**checked)
 
 
 @dataclass(frozen=True)
@@ -183,7 +240,7 @@ def _member_header(path: Path, archive: zipfile.ZipFile, member: zipfile.ZipInfo
             else:
                 raise InputError(path, name, f"unsupported .npy format version {version[0]}.{version[1]}")
             offset = handle.tell()
-    except (ValueError, EOFError, OSError, NotImplementedError, zipfile.BadZipFile) as error:
+    except (ValueError, EOFError, OSError, NotImplementedError, zipfile.BadZipFile, zlib.error) as error:
         raise InputError(path, name, f"not a readable .npy array ({error})") from None
     if dtype.kind != "f" or dtype.itemsize not in _VOLUME_ITEMSIZES or dtype.hasobject:
         raise InputError(path, name, f"has dtype {dtype}; volumes are float16 or float32")
@@ -277,7 +334,7 @@ def volumes_layout(path: Path, size: tuple[int, int] | None = None,
     try:
         with zipfile.ZipFile(path) as archive:
             return _layout(Path(path), archive, size, num_hypotheses)[0]
-    except (OSError, zipfile.BadZipFile, zipfile.LargeZipFile) as error:
+    except (OSError, zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error) as error:
         raise InputError(path, "", f"cannot read volumes ({error})") from None
 
 
@@ -286,7 +343,7 @@ def _read_member(path: Path, archive: zipfile.ZipFile, member: zipfile.ZipInfo) 
     try:
         with archive.open(member) as handle:
             array = np.lib.format.read_array(handle, allow_pickle=False)
-    except (ValueError, EOFError, OSError, NotImplementedError, zipfile.BadZipFile) as error:
+    except (ValueError, EOFError, OSError, NotImplementedError, zipfile.BadZipFile, zlib.error) as error:
         raise InputError(path, name, f"cannot read the array ({error})") from None
     array = array.astype(np.float32, copy=False)
     if not np.isfinite(array).all():
@@ -318,7 +375,7 @@ def read_volumes(path: Path, last_only: bool = False, *, size: tuple[int, int] |
                     sdf=_read_member(path, archive, members[sdf_key]) if layout.has_sdf else None,
                     hypotheses=_read_member(path, archive, members[f"hypo_stage{index}"]),
                 ))
-    except (OSError, zipfile.BadZipFile, zipfile.LargeZipFile) as error:
+    except (OSError, zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error) as error:
         raise InputError(path, "", f"cannot read volumes ({error})") from None
     return stages
 

@@ -1,4 +1,4 @@
-"""Per-view inference over a scene folder, written as a run folder (CONTRACTS.md, ``run_folder.py``).
+"""Per-view inference over a scene folder, written as a run folder (docs/FOLDERS.md, ``run_folder.py``).
 
 One reference view at a time (peak memory bounded by one forward pass), sources from pair.txt, best first.
 Images whose sides are not multiples of 32 are padded at the bottom and right by edge replication, which leaves the
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +23,8 @@ from ramvsnet import __version__
 from ramvsnet.data.scene_folder import SceneFolder
 from ramvsnet.data.transforms import ViewArrays, resize_view
 from ramvsnet.errors import InputError
-from ramvsnet.inference.planes import default_planes, parse_planes, scene_epipolar_lengths
+from ramvsnet.inference.config import InferenceConfig
+from ramvsnet.inference.planes import default_planes, scene_epipolar_lengths
 from ramvsnet.inference.run_folder import RunFolder, RunInfo, StageVolumes, write_volumes
 from ramvsnet.io.atomic import atomic_path
 from ramvsnet.io.cam_file import CamFile, write_cam_file
@@ -32,63 +33,9 @@ from ramvsnet.io.images import write_image
 from ramvsnet.io.pair_file import write_pair_file
 from ramvsnet.io.pfm import write_pfm
 from ramvsnet.models.cascade import SIZE_MULTIPLE, STAGE_STRIDES, CascadeMVSNet
-from ramvsnet.models.config import FUSION_FALLBACKS, FUSION_STAGES
 from ramvsnet.models.outputs import MVSOutput
 
 __all__ = ["InferenceConfig", "infer_scene", "sha256_of"]
-
-
-@dataclass(frozen=True)
-class InferenceConfig:
-    """Options of one inference run.
-
-    Attributes:
-        num_views: views per forward pass, the reference included (N ≥ 2); fewer when pair.txt lists fewer sources.
-        theta: fusion threshold, or None for the model's own (``ModelConfig.theta``).
-        fusion_stages: "all" or "last" (``ModelConfig.fusion_stages``), or None for the model's own.
-        max_size: longest image side in pixels after resizing, or None to keep the scene's size.
-        save_volumes: also write volumes/<id>.npz (float16 probabilities and distances).
-        precision: "auto" (bf16 on CPUs with native bf16), "bf16" or "fp32".
-        views: reference views to run, or None for all.
-        progress: show a progress bar.
-        fusion_fallback: "all" or "drop" (``ModelConfig.fusion_fallback``), or None for the model's own.
-        min_kept_mass: ε of the guarded rule (``ModelConfig.fusion_min_kept_mass``), or None for the model's own.
-        planes: hypotheses per stage (N1, N2, N3), or None for the default derived from the weights' card
-            (:func:`ramvsnet.inference.planes.default_planes`).
-        card: the weights' card (for the default plane counts); empty keeps the trained counts.
-    """
-
-    num_views: int = 5
-    theta: float | None = None
-    fusion_stages: str | None = None
-    max_size: int | None = None
-    save_volumes: bool = False
-    precision: str = "auto"
-    views: tuple[int, ...] | None = None
-    progress: bool = True
-    planes: tuple[int, int, int] | None = None
-    fusion_fallback: str | None = None
-    min_kept_mass: float | None = None
-    card: dict = field(default_factory=dict, compare=False, repr=False)
-
-    def __post_init__(self) -> None:
-        if self.num_views < 2:
-            raise InputError("--views", "", f"needs at least 2 views (a reference and a source), got {self.num_views}")
-        if self.theta is not None and not 0.0 < self.theta <= 1.0:
-            raise InputError("--theta", "", f"must lie in (0, 1], got {self.theta}")
-        if self.fusion_stages is not None and self.fusion_stages not in FUSION_STAGES:
-            raise InputError("--fusion-stages", "", f"must be one of {FUSION_STAGES}, got {self.fusion_stages!r}")
-        if self.max_size is not None and self.max_size < SIZE_MULTIPLE:
-            raise InputError("--max-size", "", f"must be at least {SIZE_MULTIPLE} pixels, got {self.max_size}")
-        if self.fusion_fallback is not None and self.fusion_fallback not in FUSION_FALLBACKS:
-            raise InputError("--fusion-fallback", "",
-                             f"must be one of {FUSION_FALLBACKS}, got {self.fusion_fallback!r}")
-        if self.min_kept_mass is not None and not 0.0 <= self.min_kept_mass < 1.0:
-            raise InputError("--min-kept-mass", "", f"must lie in [0, 1), got {self.min_kept_mass}")
-        if self.planes is not None:
-            parse_planes(",".join(str(p) for p in self.planes))
-        if self.precision not in ("auto", "bf16", "fp32"):
-            raise InputError("--precision", "", f"must be auto, bf16 or fp32, got {self.precision!r}")
 
 
 def _target_size(size: tuple[int, int], max_size: int | None) -> tuple[int, int]:

@@ -2,8 +2,9 @@
 
 A writer gets a temporary path next to the target (same folder, so ``os.replace`` is a rename on one file
 system; same suffix, so writers that choose a format from the suffix, like ``cv2.imwrite``, still work). On
-success the temporary path replaces the target; on an exception it is removed and the target is left
-as it was.
+success the temporary path replaces the target; on an exception (a SIGTERM included: the command line turns it
+into an interrupt) it is removed and the target is left as it was. Temporary names carry their writer's pid
+(:mod:`ramvsnet.io.temp_names`), and each write first sweeps those of writers that were killed (SIGKILL).
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+
+from ramvsnet.io.temp_names import is_stale, owned_prefix, sweep_stale
 
 __all__ = ["atomic_directory", "atomic_path", "default_dir_mode", "default_file_mode"]
 
@@ -49,7 +52,9 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.stem}.tmp-", suffix=target.suffix, dir=target.parent)
+    sweep_stale(target.parent, f".{target.stem}.tmp-", target.suffix)
+    fd, tmp_name = tempfile.mkstemp(prefix=owned_prefix(f".{target.stem}.tmp-"), suffix=target.suffix,
+                                    dir=target.parent)
     os.close(fd)
     tmp = Path(tmp_name)
     try:
@@ -67,7 +72,9 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
     """Yield a temporary folder ``<path>.tmp-XXXX`` next to ``path``; move it onto ``path`` on success.
 
     An existing ``path`` is replaced only once the new folder is complete (it is renamed aside, the new folder
-    renamed in, then the old one deleted). On an exception the temporary folder is deleted.
+    renamed in, then the old one deleted). On an exception the temporary folder is deleted. The leftovers of a
+    killed earlier writer of ``path`` are swept first: its temporary folder is deleted, and a previous ``path`` it
+    had renamed aside is put back when nothing took its place.
 
     Args:
         path: the final folder path.
@@ -77,18 +84,39 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f"{target.name}.tmp-", dir=target.parent))
+    _sweep_directory_leftovers(target)
+    tmp = Path(tempfile.mkdtemp(prefix=owned_prefix(f"{target.name}.tmp-"), dir=target.parent))
+    old: Path | None = None
     try:
         yield tmp
         # mkdtemp makes 0700 folders: the finished output gets what mkdir would have given it.
         os.chmod(tmp, default_dir_mode())
         if target.exists():
-            old = Path(tempfile.mkdtemp(prefix=f"{target.name}.old-", dir=target.parent))
+            old = Path(tempfile.mkdtemp(prefix=owned_prefix(f"{target.name}.old-"), dir=target.parent))
             os.replace(target, old / target.name)
             os.replace(tmp, target)
-            shutil.rmtree(old, ignore_errors=True)
         else:
             os.replace(tmp, target)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
+        if old is not None and not target.exists() and (old / target.name).exists():
+            os.replace(old / target.name, target)  # interrupted between the two renames: the old output stays
         raise
+    finally:
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+
+
+def _sweep_directory_leftovers(target: Path) -> None:
+    """Delete the ``<target>.tmp-*`` folders of killed writers; put back a ``target`` one of them left aside."""
+    sweep_stale(target.parent, f"{target.name}.tmp-")
+    old_prefix = f"{target.name}.old-"
+    try:
+        candidates = [p for p in target.parent.iterdir() if p.name.startswith(old_prefix)]
+    except OSError:
+        return
+    for old in candidates:
+        kept = old / target.name
+        if not target.exists() and kept.is_dir() and is_stale(old.name, old_prefix):
+            os.replace(kept, target)  # killed between its two renames: the previous output comes back
+    sweep_stale(target.parent, old_prefix)

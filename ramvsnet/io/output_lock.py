@@ -17,6 +17,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from ramvsnet.errors import InputError
+from ramvsnet.io.temp_names import pid_running
 
 __all__ = ["lock_path", "output_lock"]
 
@@ -34,18 +35,6 @@ def _holder(path: Path) -> tuple[int, str] | None:
         return int(fields[0]), fields[1] if len(fields) > 1 else ""
     except (OSError, ValueError, IndexError, UnicodeDecodeError):
         return None
-
-
-def _running(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # it exists, under another user
-        return True
-    except (OSError, OverflowError, ValueError):
-        return False
-    return True
 
 
 def _create(path: Path) -> bool:
@@ -82,7 +71,7 @@ def output_lock(out: str | Path, option: str = "--out") -> Iterator[Path]:
         if not taken:
             holder = _holder(path)
             host = socket.gethostname()
-            if holder is not None and holder[1] in ("", host) and not _running(holder[0]):
+            if holder is not None and holder[1] in ("", host) and not pid_running(holder[0]):
                 # stale: its process is gone. (Two processes breaking the same stale lock at the same instant
                 # could both succeed; that needs a crash followed by two simultaneous starts.)
                 path.unlink(missing_ok=True)

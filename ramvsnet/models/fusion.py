@@ -1,4 +1,4 @@
-"""θ-fusion of the probability and distance volumes (the paper's Algorithm 1; CONTRACTS.md, run folder).
+"""θ-fusion of the probability and distance volumes (the paper's Algorithm 1; docs/THETA.md).
 
 depth = Σᵢ wᵢ dᵢ with wᵢ = Pᵢ·[|Sᵢ| ≤ θ] / Σⱼ Pⱼ·[|Sⱼ| ≤ θ]: the probabilities of the kept planes, renormalised
 (equivalently a softmax of the logits over the kept planes only). The *kept mass* Σⱼ Pⱼ·[|Sⱼ| ≤ θ] says how much of
@@ -73,15 +73,17 @@ def fuse_planes(prob: Tensor, distance: Tensor, theta: float, fallback: Fallback
     _check(prob, distance)
     if fallback not in ("all", "drop"):
         raise ValueError(f"fallback must be 'all' or 'drop', got {fallback!r}")
-    kept = torch.where(distance.abs() <= theta, prob, torch.zeros_like(prob))
+    # prob · [|S| ≤ θ] as a product with a 0/1 mask of prob's dtype: the same values as torch.where (p · 1 = p,
+    # p · 0 = 0 for the finite, non-negative probabilities) and gradient, but a vectorised kernel: torch.where on
+    # a (B, D, H, W) condition is a scalar loop on CPU and took most of re-fusion's time.
+    kept = prob * (distance.abs() <= theta).to(prob.dtype)
     kept_mass = kept.sum(dim=1, keepdim=True)
     passes = kept_mass > min_kept_mass
     if fallback == "all":
         weights = _normalise(torch.where(passes, kept, prob))
         dropped = torch.zeros_like(passes[:, 0])
     else:
-        weights = torch.where(passes, kept / torch.where(passes, kept_mass, torch.ones_like(kept_mass)),
-                              torch.zeros_like(kept))
+        weights = torch.where(passes, kept / torch.where(passes, kept_mass, 1.0), 0.0)
         dropped = ~passes[:, 0]
     return FusedPlanes(weights=weights, kept_mass=kept_mass[:, 0].clamp(0.0, 1.0), dropped=dropped)
 

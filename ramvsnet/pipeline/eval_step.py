@@ -190,11 +190,14 @@ def evaluate(run: str | os.PathLike[str], config: EvalConfig | None = None) -> E
     The option files (alignment, observability mask, crop) are read and checked before the run folder.
 
     Raises:
-        InputError: a malformed option file; not a run folder; no scene (run.json names none and no ``gt``); GT
-            points in another unit or frame than the cameras; ``thetas`` without GT points or cached volumes.
+        InputError: a malformed option file; not a run folder; no scene (run.json names none and no ``gt``); a
+            scene without any ground truth, or not the run's scene (views, image size or cameras differ; see
+            :mod:`ramvsnet.evaluation.gt_match`); GT points in another unit or frame than the cameras; ``thetas``
+            without GT points or cached volumes.
     """
     from ramvsnet.data.scene_folder import load_scene_folder
     from ramvsnet.evaluation.alignment_file import read_alignment
+    from ramvsnet.evaluation.gt_match import check_gt_matches_run, check_scene_has_gt
     from ramvsnet.evaluation.mesh_metrics import mesh_metrics
     from ramvsnet.evaluation.point_metrics import (
         dtu_metrics,
@@ -220,6 +223,8 @@ def evaluate(run: str | os.PathLike[str], config: EvalConfig | None = None) -> E
     if not str(gt_root):
         raise InputError(run_folder.root / "run.json", "scene", "no scene recorded; pass --gt SCENE")
     scene = load_scene_folder(gt_root)
+    check_scene_has_gt(scene, info)  # before any metric: a scene without GT, or another scene, is one line
+    check_gt_matches_run(run_folder, info, scene)
     views = load_run_views(run_folder)
     plane = None if config.ground_plane is None else np.asarray(config.ground_plane, dtype=np.float64)
     crop = read_crop_volume(config.crop) if config.crop is not None else None

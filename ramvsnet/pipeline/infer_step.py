@@ -3,41 +3,35 @@
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+import threading
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ramvsnet.errors import InputError
+from ramvsnet.inference.config import InferenceConfig
 
 if TYPE_CHECKING:
     from ramvsnet.inference.run_folder import RunInfo
-    from ramvsnet.inference.runner import InferenceConfig
+    from ramvsnet.predictor import Predictor
 
 __all__ = ["InferConfig", "InferResult", "infer"]
 
 
 @dataclass(frozen=True)
-class InferConfig:
-    """Options of :func:`infer` (those of ``ramvsnet infer``; the option each field is named after in errors).
+class InferConfig(InferenceConfig):
+    """Options of :func:`infer`: those of ``ramvsnet infer``, each field named after its option (the option an error
+    names).
+
+    Every field of the runner's :class:`~ramvsnet.inference.config.InferenceConfig` (``num_views``, ``theta``,
+    ``fusion_stages``, ``fusion_fallback``, ``min_kept_mass``, ``planes``, ``max_size``, ``save_volumes``,
+    ``precision``, ``views``, ``progress``; its ``card`` is filled from the weights by :func:`infer`), and:
 
     Attributes:
         model: "ramvsnet" or "casmvsnet": which bundled weights, unless ``weights`` (``--model``).
         weights: a ``.safetensors`` file written by ``ramvsnet train``, or None for the bundled ones (``--weights``).
-        num_views: views per reference view, itself included, ≥ 2 (``--views``).
-        theta: fusion threshold on |S| in (0, 1], or None for the weights' own (``--theta``).
-        fusion_stages: "all" or "last", or None for the weights' own (``--fusion-stages``).
-        fusion_fallback: "all" or "drop", or None for the weights' own (``--fusion-fallback``).
-        min_kept_mass: ε of the guarded θ rule in [0, 1), or None for the weights' own (``--min-kept-mass``).
-        planes: hypotheses per stage (N1, N2, N3), each 2-256, or None for the default derived from the weights'
-            card (``--planes``; :func:`ramvsnet.inference.planes.default_planes`).
-        max_size: resize so the longer image side is at most this many pixels (≥ 32), or None (``--max-size``).
-        save_volumes: also write volumes/<id>.npz, needed by ``mesh``, re-fusion and the workbench
-            (``--save-volumes``).
-        precision: "auto", "bf16" or "fp32" (``--precision``).
         device: "auto", "cpu", "cuda", "cuda:N" or "mps", checked against this machine (``--device``).
-        views: run only these reference views, each once, or None for all (``--only``).
         overwrite: replace an existing run folder (``--overwrite``).
-        progress: show a progress bar (``--quiet`` turns it off).
 
     Raises:
         InputError: on construction, for a value the command line refuses, naming its option.
@@ -45,19 +39,8 @@ class InferConfig:
 
     model: str = "ramvsnet"
     weights: Path | None = None
-    num_views: int = 5
-    theta: float | None = None
-    fusion_stages: str | None = None
-    fusion_fallback: str | None = None
-    min_kept_mass: float | None = None
-    planes: tuple[int, int, int] | None = None
-    max_size: int | None = None
-    save_volumes: bool = False
-    precision: str = "auto"
     device: str = "auto"
-    views: tuple[int, ...] | None = None
     overwrite: bool = False
-    progress: bool = True
 
     def __post_init__(self) -> None:
         from ramvsnet.devices import resolve_device
@@ -78,18 +61,7 @@ class InferConfig:
             if repeated:
                 raise InputError("--only", "", f"view {', '.join(map(str, repeated))} given more than once")
             object.__setattr__(self, "views", views)
-        self.inference_config()  # the runner's own checks (views, θ, planes, sizes, ...)
-
-    def inference_config(self, card: dict | None = None) -> InferenceConfig:
-        """The runner's :class:`~ramvsnet.inference.runner.InferenceConfig` for these options and the weights'
-        ``card`` (for the default plane counts)."""
-        from ramvsnet.inference.runner import InferenceConfig
-
-        return InferenceConfig(num_views=self.num_views, theta=self.theta, fusion_stages=self.fusion_stages,
-                               max_size=self.max_size, save_volumes=self.save_volumes, precision=self.precision,
-                               views=self.views, progress=self.progress, planes=self.planes,
-                               fusion_fallback=self.fusion_fallback, min_kept_mass=self.min_kept_mass,
-                               card=dict(card or {}))
+        super().__post_init__()  # the runner's own checks (views, θ, planes, sizes, ...)
 
 
 @dataclass(frozen=True)
@@ -107,43 +79,89 @@ class InferResult:
     weights: Path
 
 
-def infer(scene: str | os.PathLike[str], out: str | os.PathLike[str], config: InferConfig | None = None
-          ) -> InferResult:
+#: Loaded networks by (weights file, its sha256, device), so that repeated :func:`infer` calls on the same weights
+#: (a θ sweep, a benchmark) load them once; a changed file has another digest and is loaded again. Each entry has
+#: a lock: a run sets the plane counts and the fusion rule on the network while it runs.
+_LOADED: dict[tuple[str, str, str], tuple[Predictor, threading.Lock]] = {}
+_LOADED_MAX = 4
+_LOADED_LOCK = threading.Lock()
+
+
+def _loaded_predictor(weights: Path, device: object) -> tuple[Predictor, threading.Lock]:
+    """The cached :class:`~ramvsnet.predictor.Predictor` of ``weights`` on ``device`` (loaded on first use)."""
+    from ramvsnet.io.digest import sha256_of
+    from ramvsnet.models.weights import load_model, read_card
+    from ramvsnet.predictor import Predictor
+
+    try:
+        key: tuple[str, str, str] | None = (str(Path(weights).resolve()), sha256_of(weights), str(device))
+    except OSError:
+        key = None  # unreadable: load_model names the file and the problem
+    with _LOADED_LOCK:
+        if key is None or key not in _LOADED:
+            entry = (Predictor(load_model(weights, device=device), weights=Path(weights), card=read_card(weights)),
+                     threading.Lock())
+            if key is None:
+                return entry
+            while len(_LOADED) >= _LOADED_MAX:
+                _LOADED.pop(next(iter(_LOADED)))
+            _LOADED[key] = entry
+        return _LOADED[key]
+
+
+def infer(scene: str | os.PathLike[str], out: str | os.PathLike[str], config: InferConfig | None = None, *,
+          predictor: Predictor | None = None) -> InferResult:
     """Runs the network on every reference view of ``scene`` and writes the run folder ``out``.
 
     The folder appears complete or not at all (written next to ``out`` and renamed); ``out.lock`` beside it keeps a
     second ``infer`` on the same ``out`` from writing it meanwhile.
 
+    The weights are loaded once per file, digest and device and kept for later calls. A loaded ``predictor``
+    (:func:`ramvsnet.load`) runs instead of ``config.weights`` / ``config.model``, on its own device; its weights
+    file is the one recorded in run.json. Either way the network's configuration is restored after the run.
+
     Args:
         scene: a scene folder (images/, cams/, pair.txt).
         out: the run folder to write; refused if it exists unless ``config.overwrite``.
         config: the options; None for the defaults.
+        predictor: a loaded network to run, or None to load ``config``'s weights.
 
     Returns:
         An :class:`InferResult`.
 
     Raises:
         InputError: ``out`` exists (without ``overwrite``) or is locked by another ``infer``; an invalid scene or
-            weights file; a view of ``config.views`` not in the scene.
+            weights file; a view of ``config.views`` not in the scene; a ``predictor`` without a weights file.
     """
+    from contextlib import nullcontext
+
     from ramvsnet.data.scene_folder import load_scene_folder
     from ramvsnet.devices import resolve_device
     from ramvsnet.inference.bundled import bundled_weights
     from ramvsnet.inference.runner import infer_scene
     from ramvsnet.io.atomic import atomic_directory
     from ramvsnet.io.output_lock import output_lock
-    from ramvsnet.models.weights import load_model, read_card
 
     config = InferConfig() if config is None else config
     scene, out = Path(scene), Path(out)
-    device = resolve_device(config.device)
+    if predictor is not None and predictor.weights is None:
+        raise InputError("infer", "predictor", "has no weights file to record in run.json; load it with "
+                                               "ramvsnet.load(path)")
+    device = resolve_device(config.device) if predictor is None else None
     with output_lock(out):  # a second infer on the same out fails here instead of losing one result
         if out.exists() and not config.overwrite:
             raise InputError(out, "", "already exists; pass --overwrite to replace it")
         folder = load_scene_folder(scene)
-        weights = config.weights if config.weights is not None else bundled_weights(config.model)
-        model = load_model(weights, device=device)
+        if predictor is None:
+            weights = config.weights if config.weights is not None else bundled_weights(config.model)
+            network, busy = _loaded_predictor(weights, device)
+        else:
+            weights, network, busy = Path(predictor.weights), predictor, nullcontext()
+        model = network.model
         name = "ramvsnet" if model.config.distance_branch else "casmvsnet"
-        with atomic_directory(out) as tmp:
-            info = infer_scene(folder, model, weights, tmp, config.inference_config(read_card(weights)), name)
+        with busy, atomic_directory(out) as tmp:
+            try:
+                info = infer_scene(folder, model, weights, tmp, replace(config, card=dict(network.card)), name)
+            finally:  # infer_scene sets the plane counts and the fusion rule on the network
+                model.config = network.config
     return InferResult(path=out, info=info, weights=weights)

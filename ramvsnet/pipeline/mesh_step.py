@@ -174,9 +174,8 @@ def _depth_points(views: RunViews) -> np.ndarray:
     """(P, 3) float32 world points of every pixel with depth > 0 (when the fusion kept none)."""
     import torch
 
-    from ramvsnet.geometry.projection import backproject, camera_to_world
+    from ramvsnet.geometry.projection import depth_to_world
 
-    depth = torch.from_numpy(views.depths).double()
-    cam = backproject(depth, torch.from_numpy(views.intrinsics)).reshape(len(depth), 3, -1)
-    world = camera_to_world(cam, torch.from_numpy(views.extrinsics)).permute(0, 2, 1).numpy()
-    return world[views.depths.reshape(len(depth), -1) > 0].astype(np.float32)
+    world = depth_to_world(torch.from_numpy(views.depths).double(), torch.from_numpy(views.intrinsics),
+                           torch.from_numpy(views.extrinsics)).numpy()
+    return world[views.depths > 0].astype(np.float32)

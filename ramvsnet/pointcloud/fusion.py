@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ramvsnet.geometry.projection import backproject, camera_to_world
+from ramvsnet.geometry.projection import depth_to_world
 from ramvsnet.pointcloud.consistency import pad_source_depths, reproject_through_sources
 from ramvsnet.pointcloud.levels import ConsistencyLevel, apply_levels, dynamic_levels, static_levels
 from ramvsnet.pointcloud.run_views import RunViews
@@ -126,10 +126,9 @@ def fuse_views(views: RunViews, config: FusionConfig = FusionConfig(), device: s
     if partial:
         warnings.warn(f"views {partial} have fewer than {max(lvl.min_views for lvl in levels)} source views; "
                       "the levels needing more can never hold there and were skipped", stacklevel=2)
-    cam_points = backproject(fused, ks.to(fused.dtype))  # (V, 3, H, W)
-    world = camera_to_world(cam_points.reshape(v, 3, -1), es.to(fused.dtype)).permute(0, 2, 1)  # (V, H·W, 3)
+    world = depth_to_world(fused, ks, es)  # (V, H, W, 3)
     flat_mask = masks.reshape(v, -1)
-    points = world[flat_mask].cpu().numpy().astype(np.float32)
+    points = world[masks].cpu().numpy().astype(np.float32)
     colors = views.images.reshape(v, -1, 3)[flat_mask.cpu().numpy()]
     view_index = np.nonzero(flat_mask.cpu().numpy())[0].astype(np.int64)
     return FusedCloud(points=points, colors=colors, view_index=view_index, masks=masks.cpu().numpy(),

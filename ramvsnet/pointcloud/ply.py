@@ -1,4 +1,8 @@
-"""Point clouds as PLY files, written through trimesh (binary little-endian, float32 xyz, uint8 rgb)."""
+"""Point clouds as PLY files: binary little-endian, float32 x y z and uint8 red green blue per vertex.
+
+Written from one numpy structured buffer (a header, then the vertex records in one ``tofile``): 9.7 M points take a
+fraction of a second, where trimesh's exporter took 2.7 s. Read back through trimesh (any PLY).
+"""
 
 from __future__ import annotations
 
@@ -12,14 +16,30 @@ from ramvsnet.io.atomic import atomic_path
 __all__ = ["read_points", "write_points"]
 
 
+def _ply_header(count: int, with_colors: bool) -> bytes:
+    lines = ["ply", "format binary_little_endian 1.0", f"element vertex {count}",
+             "property float x", "property float y", "property float z"]
+    if with_colors:
+        lines += ["property uchar red", "property uchar green", "property uchar blue"]
+    return ("\n".join([*lines, "end_header"]) + "\n").encode("ascii")
+
+
 def write_points(path: str | Path, points: np.ndarray, colors: np.ndarray | None = None) -> None:
     """Write (N, 3) points, scene units, with optional (N, 3) uint8 RGB colours, atomically."""
-    import trimesh
-
     points = np.asarray(points, dtype=np.float32).reshape(-1, 3)
-    cloud = trimesh.PointCloud(points, colors=None if colors is None else np.asarray(colors, dtype=np.uint8))
-    with atomic_path(path) as tmp:
-        cloud.export(tmp, file_type="ply")
+    fields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
+    if colors is not None:
+        colors = np.asarray(colors, dtype=np.uint8).reshape(-1, 3)
+        if len(colors) != len(points):
+            raise ValueError(f"{len(colors)} colours for {len(points)} points")
+        fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
+    records = np.empty(len(points), dtype=np.dtype(fields))
+    records["x"], records["y"], records["z"] = points[:, 0], points[:, 1], points[:, 2]
+    if colors is not None:
+        records["red"], records["green"], records["blue"] = colors[:, 0], colors[:, 1], colors[:, 2]
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        f.write(_ply_header(len(points), colors is not None))
+        records.tofile(f)
 
 
 def load_ply(path: str | Path):

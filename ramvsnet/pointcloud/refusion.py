@@ -1,9 +1,10 @@
 """Re-fusing a view's depth for a new θ from its cached volumes (``volumes/<id>.npz``, last stage).
 
-:func:`refuse_depth` computes the same depth as :func:`ramvsnet.models.fusion.theta_fusion` (kept planes
-{i : |Sᵢ| ≤ θ}, probabilities renormalised; where the kept mass is ≤ ε, all planes or, with ``fallback="drop"``,
-no depth) but with one pass over the planes and (H, W) accumulators, so 8 planes at 512×640 take a few
-milliseconds on a CPU. A test keeps the two equal.
+:func:`refuse_depth` applies the one θ rule, :func:`ramvsnet.models.fusion.fuse_planes` followed by
+:func:`ramvsnet.models.fusion.weighted_depth` (kept planes {i : |Sᵢ| ≤ θ}, probabilities renormalised; where the
+kept mass is ≤ ε, all planes or, with ``fallback="drop"``, no depth), so it gives the network's depth bit for bit.
+It calls the rule on tiles of pixels whose (D, pixels) temporaries stay in the CPU cache: 8 planes at 512×640 take
+a few milliseconds on a CPU, as fast as a hand-written one-pass loop and without a second copy of the rule.
 """
 
 from __future__ import annotations
@@ -14,8 +15,16 @@ from torch import Tensor
 
 from ramvsnet.errors import InputError
 from ramvsnet.inference.run_folder import RunFolder
+from ramvsnet.models.fusion import fuse_planes, weighted_depth
 
-__all__ = ["refuse_depth", "refuse_depth_and_mass", "refuse_view"]
+__all__ = ["TILE_ALIGN", "TILE_ELEMENTS", "refuse_depth", "refuse_depth_and_mass", "refuse_view"]
+
+#: Volume elements (planes × pixels) per tile of :func:`refuse_depth_and_mass`: 8 planes × 64 rows of 640
+#: pixels, 1.3 MB per float32 temporary, which keeps the rule's few temporaries in a CPU's L2/L3 cache.
+TILE_ELEMENTS = 8 * 64 * 640
+#: Tiles start at multiples of this many pixels, so every pixel meets the same SIMD lane and summation order as in
+#: one call over the whole view: the tiled depth equals the untiled rule bit for bit.
+TILE_ALIGN = 64
 
 
 def refuse_depth(prob: Tensor, distance: Tensor, hypotheses: Tensor, theta: float, fallback: str = "all",
@@ -47,24 +56,18 @@ def refuse_depth_and_mass(prob: Tensor, distance: Tensor, hypotheses: Tensor, th
     if prob.shape != distance.shape or prob.shape != hypotheses.shape or prob.dim() != 3:
         raise ValueError(f"volumes must all be (D, H, W); got {tuple(prob.shape)}, {tuple(distance.shape)}, "
                          f"{tuple(hypotheses.shape)}")
-    kept_num = torch.zeros_like(prob[0])
-    kept_den = torch.zeros_like(prob[0])
-    all_num = torch.zeros_like(prob[0])
-    all_den = torch.zeros_like(prob[0])
-    scratch = torch.empty_like(prob[0])
-    keep = torch.empty(prob.shape[1:], dtype=torch.bool, device=prob.device)
-    for i in range(prob.shape[0]):  # D ≈ 8 planes; each step is a whole (H, W) slice
-        p, d = prob[i], hypotheses[i]
-        torch.mul(p, d, out=scratch)
-        all_num += scratch
-        all_den += p
-        torch.le(distance[i].abs(), theta, out=keep)
-        kept_num += scratch * keep
-        kept_den += p * keep
-    use_kept = kept_den > min_kept_mass
-    other = all_num / all_den if fallback == "all" else torch.zeros_like(all_num)
-    depth = torch.where(use_kept, kept_num / torch.where(use_kept, kept_den, 1.0), other)
-    return depth, kept_den.clamp(0.0, 1.0)
+    planes, height, width = prob.shape
+    flat = [v.reshape(1, planes, 1, height * width) for v in (prob, distance, hypotheses)]  # views when contiguous
+    depth = torch.empty(height * width, dtype=torch.promote_types(prob.dtype, hypotheses.dtype), device=prob.device)
+    mass = torch.empty(height * width, dtype=prob.dtype, device=prob.device)
+    step = max(TILE_ALIGN, TILE_ELEMENTS // planes // TILE_ALIGN * TILE_ALIGN)
+    for start in range(0, height * width, step):  # cache-sized tiles of pixels, each one batched call of the rule
+        tile = slice(start, start + step)
+        fused = fuse_planes(flat[0][..., tile], flat[1][..., tile], theta, fallback,  # type: ignore[arg-type]
+                            min_kept_mass)
+        depth[tile] = weighted_depth(fused.weights, flat[2][..., tile])[0, 0]
+        mass[tile] = fused.kept_mass[0, 0]
+    return depth.reshape(height, width), mass.reshape(height, width)
 
 
 def refuse_view(run: RunFolder, view: int, theta: float) -> np.ndarray:

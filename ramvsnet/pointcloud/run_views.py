@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import os
 import warnings
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,8 +57,8 @@ def load_run_views(run: RunFolder, depth_of: Callable[[int], np.ndarray] | None 
     if len(info.view_ids) < 2:
         raise InputError(run.root / "run.json", "view_ids", f"fusion needs at least two views, got "
                                                             f"{len(info.view_ids)}")
-    depths, confs, ks, es, images = [], [], [], [], []
-    for view in info.view_ids:
+
+    def load_view(view: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         depth = run.read_depth(view) if depth_of is None else depth_of(view)
         source = run.depth_path(view) if depth_of is None else run.volumes_path(view)  # where the depth came from
         if depth.shape != size:
@@ -79,11 +81,14 @@ def load_run_views(run: RunFolder, depth_of: Callable[[int], np.ndarray] | None 
         if not cam_path.is_file():
             raise InputError(cam_path, "", "missing camera of the run")
         cam = run.read_cam(view)
-        depths.append(depth.astype(np.float32))
-        confs.append(np.nan_to_num(conf, nan=0.0).astype(np.float32))
-        ks.append(cam.intrinsic)
-        es.append(cam.extrinsic)
-        images.append(image)
+        return (depth.astype(np.float32), np.nan_to_num(conf, nan=0.0).astype(np.float32), cam.intrinsic,
+                cam.extrinsic, image)
+
+    # the views are read in parallel (file reads and image decoding release the GIL); map keeps their order and
+    # raises the first error in view order
+    with ThreadPoolExecutor(max_workers=min(8, os.cpu_count() or 1, len(info.view_ids))) as pool:
+        loaded = list(pool.map(load_view, info.view_ids))
+    depths, confs, ks, es, images = (list(column) for column in zip(*loaded))
     if not run.pair_path.is_file():
         raise InputError(run.pair_path, "", "missing pair file of the run")
     pairs = read_pair_file(run.pair_path)

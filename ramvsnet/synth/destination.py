@@ -9,8 +9,13 @@ from collections.abc import Callable
 from pathlib import Path
 
 from ramvsnet.errors import InputError
+from ramvsnet.io.temp_names import owned_prefix, sweep_stale
 
-__all__ = ["build_scene_folder", "check_scene_destination", "is_scene_folder"]
+__all__ = ["STAGING_PREFIX", "build_scene_folder", "check_scene_destination", "is_scene_folder"]
+
+#: Staging folders are ``<STAGING_PREFIX><pid>-<host>-<random>`` (see :mod:`ramvsnet.io.temp_names`): an interrupted
+#: writer removes its own, the next writer sweeps those of killed ones.
+STAGING_PREFIX = ".ramvsnet-staging-"
 
 
 def is_scene_folder(path: Path) -> bool:
@@ -48,7 +53,8 @@ def build_scene_folder(out: str | Path, fill: Callable[[Path], None], *, overwri
     check_scene_destination(out, overwrite)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=".ramvsnet-staging-", dir=out.parent))
+        sweep_stale(out.parent, STAGING_PREFIX)
+        staging = Path(tempfile.mkdtemp(prefix=owned_prefix(STAGING_PREFIX), dir=out.parent))
     except OSError as error:
         raise InputError(out, "", f"cannot write there ({error.strerror or error})") from None
     try:
@@ -58,7 +64,11 @@ def build_scene_folder(out: str | Path, fill: Callable[[Path], None], *, overwri
         if out.exists():
             os.replace(out, staging / "old")
         os.replace(built, out)
-    except OSError as error:
+    except BaseException as error:
+        if not out.exists() and (staging / "old").is_dir():
+            os.replace(staging / "old", out)  # interrupted between the two renames: the old scene stays
+        if not isinstance(error, OSError):
+            raise
         raise InputError(out, "", f"cannot write the scene ({error.strerror or error})") from None
     finally:
         shutil.rmtree(staging, ignore_errors=True)

@@ -1,5 +1,10 @@
 """Region masks of a rendered view: depth boundaries and textureless surfaces.
 
+The regions, their ids, colours and the overlap rule are those of :mod:`ramvsnet.regions`; this module computes
+the two masks a synthetic scene stores (``regions/<id>_boundary.png``, ``regions/<id>_textureless.png``). The
+textureless mask leaves out every boundary pixel, so the written masks never overlap (the vocabulary's rule,
+boundary wins, then changes nothing).
+
 - **Boundary**: pixels within ``radius`` (default 2) pixels of a depth discontinuity. A discontinuity lies between
   4-neighbours whose GT depths differ by more than ``rel_jump`` (default 2 %) of the nearer one, or of which one
   has GT and the other not (silhouettes against the background). Both sides are marked.
@@ -91,7 +96,7 @@ def textureless_mask(material: np.ndarray, textureless: np.ndarray, boundary: np
         radius: half size of the neighbourhood that must be uniform.
 
     Returns:
-        (H, W) bool.
+        (H, W) bool, False wherever ``boundary`` is True.
     """
     ids = material.astype(np.float32)
     kernel = np.ones((2 * radius + 1, 2 * radius + 1), dtype=np.uint8)

@@ -1,4 +1,4 @@
-"""Render synthetic scenes with ground truth and write them as scene folders (docs: CONTRACTS.md).
+"""Render synthetic scenes with ground truth and write them as scene folders (docs/FOLDERS.md).
 
 One scene folder::
 
@@ -49,8 +49,9 @@ from ramvsnet.io.cam_file import CamFile, write_cam_file
 from ramvsnet.io.images import write_image, write_mask
 from ramvsnet.io.pair_file import write_pair_file
 from ramvsnet.io.pfm import write_pfm
+from ramvsnet.io.temp_names import owned_prefix, sweep_stale
 from ramvsnet.synth.config import SynthConfig
-from ramvsnet.synth.destination import build_scene_folder, is_scene_folder
+from ramvsnet.synth.destination import STAGING_PREFIX, build_scene_folder, is_scene_folder
 from ramvsnet.synth.layout import SceneGeometry, build_lightings, build_scene, vary_specular
 from ramvsnet.synth.photometric import CameraParams, draw_camera_params
 from ramvsnet.synth.regions import boundary_mask, shading_creases, textureless_mask
@@ -278,8 +279,10 @@ def _writable_dir(path: Path) -> bool:
 
 
 def _staging(parent: Path, source: Path) -> Path:
+    """A new staging folder in ``parent``, after sweeping those of killed writers (see ramvsnet.io.temp_names)."""
+    sweep_stale(parent, STAGING_PREFIX)
     try:
-        return Path(tempfile.mkdtemp(prefix=".ramvsnet-staging-", dir=parent))
+        return Path(tempfile.mkdtemp(prefix=owned_prefix(STAGING_PREFIX), dir=parent))
     except OSError as error:
         raise InputError(source, "", f"cannot write there ({error.strerror or error})") from None
 
@@ -309,9 +312,15 @@ def write_scene(out: str | Path, config: SynthConfig, index: int = 0, *, overwri
 
 def _move_into_place(built: Path, target: Path, staging: Path) -> None:
     """Rename ``built`` onto ``target``; an existing ``target`` is moved into ``staging`` (deleted with it)."""
+    aside = staging / f"old-{target.name}"
     if target.exists():
-        os.replace(target, staging / f"old-{target.name}")
-    os.replace(built, target)
+        os.replace(target, aside)
+    try:
+        os.replace(built, target)
+    except BaseException:
+        if not target.exists() and aside.is_dir():
+            os.replace(aside, target)  # the rename failed or was interrupted: the old scene stays
+        raise
 
 
 def generate_scenes(out: str | Path, config: SynthConfig, scenes: int, *, overwrite: bool = False,

@@ -13,10 +13,7 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
-from ramvsnet.devices import resolve_device
-
-#: Device types training runs on.
-TRAIN_DEVICE_KINDS = ("cpu", "cuda")
+from ramvsnet.devices import TRAIN_DEVICE_KINDS, resolve_device
 
 __all__ = ["TRAIN_DEVICE_KINDS", "DistributedContext", "all_true", "broadcast_module_state", "init_distributed",
            "shutdown_distributed"]

@@ -31,6 +31,7 @@ from ramvsnet.data.dataset import DatasetConfig, MVSDataset, collate_samples
 from ramvsnet.errors import InputError
 from ramvsnet.inference.planes import training_relative_spacing
 from ramvsnet.io.atomic import atomic_path
+from ramvsnet.io.output_path import check_output_file, check_output_folder
 from ramvsnet.models.cascade import CascadeMVSNet
 from ramvsnet.models.config import ModelConfig
 from ramvsnet.models.weights import save_weights
@@ -48,7 +49,7 @@ from ramvsnet.training.schedule import distance_enabled, learning_rate, set_lear
 from ramvsnet.training.seeding import capture_rng, restore_rng, seed_everything
 from ramvsnet.training.step import StepResult, optimisation_step
 
-__all__ = ["StepRecord", "TrainRequest", "TrainResult", "train"]
+__all__ = ["StepRecord", "TrainRequest", "TrainResult", "check_train_outputs", "train"]
 
 LOG_NAME = "log.jsonl"
 WEIGHTS_NAME = "model.safetensors"
@@ -216,12 +217,24 @@ def _metrics(log_path: Path) -> dict[str, float]:
     return metrics
 
 
+def check_train_outputs(out: str | Path, rerun: str | Path | None = None) -> None:
+    """InputError naming the path unless the run folder ``out`` (and the recording ``rerun``) can be written.
+
+    Nothing is created; :func:`train` calls it before any work, the command line before it deletes anything.
+    """
+    check_output_folder(out, "--out")
+    if rerun is not None:
+        check_output_file(rerun, "--rerun")
+
+
 def train(request: TrainRequest) -> TrainResult:
     """Runs (or resumes) training as ``request`` says; see the module docstring for the run folder.
 
     Raises:
-        InputError: unreadable data or checkpoint, a scene without GT depth, too few items for one batch.
+        InputError: an ``out`` or ``rerun`` that cannot be written, unreadable data or checkpoint, a scene without
+            GT depth, too few items for one batch.
     """
+    check_train_outputs(request.out, request.rerun)
     ctx = init_distributed(request.device)
     try:
         return _train(request, ctx)

@@ -55,3 +55,27 @@ def test_eval_reports_depth_of_a_reduced_size_run(half_size_run: tuple[Path, Pat
     assert main(["eval", str(run_root)]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["depth"]["all"]["pixels"] == 3 * 35 * 45
+
+
+def test_regions_follow_the_vocabulary_overlap_rule(half_size_run: tuple[Path, Path], tmp_path: Path) -> None:
+    """Overlapping masks: a pixel in both counts as boundary only; the three regions partition the GT pixels."""
+    import shutil
+
+    from ramvsnet.io.images import write_mask
+
+    scene_src, run_src = half_size_run
+    scene_root = tmp_path / "scene"
+    shutil.copytree(scene_src, scene_root)
+    rng = np.random.default_rng(0)
+    boundary, textureless = rng.random((2, 3, 70, 90)) < np.array([0.3, 0.5])[:, None, None, None]
+    for view in range(3):
+        write_mask(scene_root / "regions" / f"{view:08d}_boundary.png", boundary[view])
+        write_mask(scene_root / "regions" / f"{view:08d}_textureless.png", textureless[view])
+    run = RunFolder.open(run_src)
+    metrics = run_depth_metrics([(run, load_scene_folder(scene_root))])
+    small = [(resize_nearest(b, 35, 45), resize_nearest(t, 35, 45)) for b, t in zip(boundary, textureless)]
+    assert metrics.boundary.pixels == sum(int(b.sum()) for b, _ in small)
+    assert metrics.textureless.pixels == sum(int((t & ~b).sum()) for b, t in small)
+    assert metrics.other.pixels == sum(int((~t & ~b).sum()) for b, t in small)
+    assert metrics.boundary.pixels + metrics.textureless.pixels + metrics.other.pixels == metrics.all.pixels
+    assert list(metrics.as_dict()) == ["all", "boundary", "textureless", "other"]

@@ -12,6 +12,7 @@ from ramvsnet.geometry.projection import (
     backproject,
     camera_to_world,
     crop_intrinsics,
+    depth_to_world,
     invert_rigid,
     pixel_grid,
     project,
@@ -63,6 +64,52 @@ def test_backproject_then_project_round_trips(dtype: torch.dtype) -> None:
     grid = pixel_grid(h, w, dtype=dtype)[:2].expand(b, -1, -1)
     torch.testing.assert_close(uv, grid, **_tol(dtype))
     torch.testing.assert_close(z, depth.reshape(b, -1), **_tol(dtype))
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_depth_to_world_matches_per_pixel_numpy(dtype: torch.dtype) -> None:
+    """The one back-projection of depth maps: Rᵀ (d · K⁻¹ [u, v, 1]ᵀ − t) at [b, v, u], in depth's dtype."""
+    rng = np.random.default_rng(5)
+    b, h, w = 2, 4, 6
+    ks = np.stack([random_intrinsics(rng, w, h) for _ in range(b)])
+    ks[0, 0, 1] = 0.4  # skew
+    es = np.stack([random_extrinsics(rng) for _ in range(b)])
+    depth = rng.uniform(1.0, 5.0, (b, h, w))
+    depth[1, 2, 3] = 0.0  # no depth: the camera centre
+    # float64 camera matrices with float32 depth: the result follows the depth's dtype
+    pts = depth_to_world(torch.tensor(depth, dtype=dtype), torch.tensor(ks), torch.tensor(es))
+    assert pts.shape == (b, h, w, 3) and pts.dtype == dtype
+    for i in range(b):
+        rot, trans = es[i, :3, :3], es[i, :3, 3]
+        for v in range(h):
+            for u in range(w):
+                ref = rot.T @ (np.linalg.solve(ks[i], [u, v, 1.0]) * depth[i, v, u] - trans)
+                np.testing.assert_allclose(pts[i, v, u].numpy(), ref, **_tol(dtype))
+    np.testing.assert_allclose(pts[1, 2, 3].numpy(), -es[1, :3, :3].T @ es[1, :3, 3], **_tol(dtype))
+    # row-major masking gives the points of the pixels with depth in pixel order
+    mask = torch.tensor(depth > 0)
+    assert torch.equal(pts[mask], pts.reshape(b, h * w, 3)[mask.reshape(b, -1)])
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_depth_to_world_then_world_to_camera_and_project_round_trips(dtype: torch.dtype) -> None:
+    rng = np.random.default_rng(6)
+    b, h, w = 3, 5, 7
+    k = torch.tensor(np.stack([random_intrinsics(rng, w, h) for _ in range(b)]), dtype=dtype)
+    e = torch.tensor(np.stack([random_extrinsics(rng) for _ in range(b)]), dtype=dtype)
+    depth = torch.tensor(rng.uniform(0.5, 10.0, (b, h, w)), dtype=dtype)
+    world = depth_to_world(depth, k, e).reshape(b, h * w, 3).transpose(1, 2)
+    uv, z = project(world_to_camera(world, e), k)
+    torch.testing.assert_close(uv, pixel_grid(h, w, dtype=dtype)[:2].expand(b, -1, -1), **_tol(dtype))
+    torch.testing.assert_close(z, depth.reshape(b, -1), **_tol(dtype))
+
+
+def test_depth_to_world_checks_shapes() -> None:
+    k, e = torch.eye(3)[None], torch.eye(4)[None]
+    with pytest.raises(ValueError, match=r"depth must be \(B, H, W\)"):
+        depth_to_world(torch.ones(2, 3), k, e)
+    with pytest.raises(ValueError, match="intrinsics must be"):
+        depth_to_world(torch.ones(2, 2, 3), k, e)
 
 
 @pytest.mark.parametrize("dtype", DTYPES)

@@ -37,7 +37,7 @@ def synth(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def _import(colmap: ColmapScene, out: Path, *extra: str) -> int:
     return main(["import", "colmap", str(colmap.model), "--images", str(colmap.images), "--out", str(out),
-                 "--no-progress", *extra])
+                 "--quiet", *extra])
 
 
 def _expected_intrinsic(colmap: ColmapScene, view: int, size: tuple[int, int]) -> tuple[np.ndarray, int, int]:

@@ -1,4 +1,4 @@
-"""Inference writes a self-contained run folder whose depth obeys the θ-fusion contract of CONTRACTS.md."""
+"""Inference writes a self-contained run folder whose depth obeys the θ-fusion rule of docs/THETA.md."""
 
 from __future__ import annotations
 

@@ -90,3 +90,22 @@ def test_refuse_depth_follows_the_fallback_and_epsilon_of_theta_fusion() -> None
                 torch.testing.assert_close(mass, fuse_planes(prob[None], sdf[None], theta).kept_mass[0])
                 if fallback == "drop":
                     assert bool((depth[mass <= eps] == 0).all())
+
+
+@pytest.mark.parametrize("fallback,eps", [("all", 0.0), ("all", 0.3), ("drop", 0.0), ("drop", 0.3)])
+def test_refusion_is_the_network_rule_bit_for_bit_across_tiles(monkeypatch: pytest.MonkeyPatch, fallback: str,
+                                                              eps: float) -> None:
+    """Re-fusion tiles the pixels but calls the one rule: depth and kept mass equal theta_fusion/fuse_planes
+    exactly, also with an odd width, tile boundaries inside rows and a short last tile."""
+    from ramvsnet.models.fusion import fuse_planes
+    from ramvsnet.pointcloud import refusion
+
+    monkeypatch.setattr(refusion, "TILE_ELEMENTS", 8 * 64)  # 13 × 11 = 143 pixels: tiles of 64, 64 and 15
+    gen = torch.Generator().manual_seed(2)
+    prob = torch.softmax(2 * torch.randn(8, 13, 11, generator=gen), 0)
+    sdf = torch.tanh(torch.randn(8, 13, 11, generator=gen))
+    hypo = 500 + torch.arange(8.0).view(8, 1, 1) * 2 + torch.rand(1, 13, 11, generator=gen)
+    for theta in (0.05, 0.3, 1.0):
+        depth, mass = refusion.refuse_depth_and_mass(prob, sdf, hypo, theta, fallback, eps)
+        assert torch.equal(depth, theta_fusion(prob[None], sdf[None], hypo[None], theta, fallback, eps)[0])
+        assert torch.equal(mass, fuse_planes(prob[None], sdf[None], theta, fallback, eps).kept_mass[0])

@@ -15,14 +15,14 @@ def _one_error_line(capsys) -> str:
 
 def test_unknown_set_key_exits_2(tiny_scene, tmp_path, capsys):
     code = main(["train", "--preset", "tiny", "--data", str(tiny_scene), "--out", str(tmp_path / "run"),
-                 "--set", "no_such_key=3", "--no-progress"])
+                 "--set", "no_such_key=3", "--quiet"])
     assert code == 2
     assert "no_such_key" in _one_error_line(capsys)
 
 
 def test_resume_without_checkpoint_exits_2(tiny_scene, tmp_path, capsys):
     code = main(["train", "--preset", "tiny", "--data", str(tiny_scene), "--out", str(tmp_path / "run"),
-                 "--resume", "--no-progress"])
+                 "--resume", "--quiet"])
     assert code == 2
     assert "checkpoint.safetensors" in _one_error_line(capsys)
 
@@ -32,7 +32,7 @@ def test_corrupt_checkpoint_exits_2(tiny_scene, tmp_path, capsys):
     run.mkdir()
     (run / "checkpoint.safetensors").write_bytes(b"garbage")
     code = main(["train", "--preset", "tiny", "--data", str(tiny_scene), "--out", str(run), "--resume",
-                 "--no-progress"])
+                 "--quiet"])
     assert code == 2
     assert "not a readable checkpoint" in _one_error_line(capsys)
 
@@ -40,7 +40,7 @@ def test_corrupt_checkpoint_exits_2(tiny_scene, tmp_path, capsys):
 def test_scene_without_depths_exits_2(tiny_scene, tmp_path, capsys):
     shutil.rmtree(tiny_scene / "depths")
     code = main(["train", "--preset", "tiny", "--data", str(tiny_scene), "--out", str(tmp_path / "run"),
-                 "--no-progress"])
+                 "--quiet"])
     assert code == 2
     assert "depth" in _one_error_line(capsys)
 
@@ -48,7 +48,7 @@ def test_scene_without_depths_exits_2(tiny_scene, tmp_path, capsys):
 def test_cli_trains_and_stops_at_max_steps(tiny_scene, tmp_path, capsys):
     run = tmp_path / "run"
     code = main(["train", "--preset", "tiny", "--data", str(tiny_scene), "--out", str(run), "--max-steps", "1",
-                 "--set", "model.num_hypotheses=[8, 4, 2]", "--no-progress", "--export-on-stop"])
+                 "--set", "model.num_hypotheses=[8, 4, 2]", "--quiet", "--export-on-stop"])
     assert code == 0
     assert (run / "checkpoint.safetensors").is_file() and (run / "model.safetensors").is_file()
     assert "stopped at step 1" in capsys.readouterr().out
@@ -61,11 +61,11 @@ def test_init_starts_from_weights_and_the_card_says_so(tiny_scene, tmp_path):
 
     first = tmp_path / "first"
     assert main(["train", "--preset", "tiny", "--data", str(tiny_scene), "--out", str(first), "--max-steps", "1",
-                 "--no-progress", "--export-on-stop"]) == 0
+                 "--quiet", "--export-on-stop"]) == 0
     second = tmp_path / "second"
     assert main(["train", "--preset", "tiny", "--data", str(tiny_scene), "--out", str(second), "--max-steps", "1",
                  "--set", "lr=1e-12", "--set", "model.distance_network=\"separate\"", "--init",
-                 str(first / "model.safetensors"), "--no-progress", "--export-on-stop"]) == 0
+                 str(first / "model.safetensors"), "--quiet", "--export-on-stop"]) == 0
     before, after = read_tensors(first / "model.safetensors"), read_tensors(second / "model.safetensors")
     shared = [k for k in after if k in before and "running" not in k and "num_batches" not in k]
     assert shared and all(torch.allclose(before[k], after[k], atol=1e-6) for k in shared)
@@ -80,18 +80,18 @@ def test_init_starts_from_weights_and_the_card_says_so(tiny_scene, tmp_path):
 def test_init_with_mismatched_shapes_exits_2(tiny_scene, tmp_path, capsys):
     first = tmp_path / "first"
     assert main(["train", "--preset", "tiny", "--data", str(tiny_scene), "--out", str(first), "--max-steps", "1",
-                 "--no-progress", "--export-on-stop"]) == 0
+                 "--quiet", "--export-on-stop"]) == 0
     capsys.readouterr()
     code = main(["train", "--preset", "tiny", "--data", str(tiny_scene), "--out", str(tmp_path / "b"),
                  "--set", "model.feature_channels=[16, 8, 4]", "--init", str(first / "model.safetensors"),
-                 "--max-steps", "1", "--no-progress"])
+                 "--max-steps", "1", "--quiet"])
     assert code == 2
     assert "has shape" in _one_error_line(capsys)
 
 
 def test_second_run_on_the_same_out_is_refused_without_resume_or_overwrite(tiny_scene, tmp_path, capsys):
     run = tmp_path / "run"
-    common = ["train", "--preset", "tiny", "--data", str(tiny_scene), "--out", str(run), "--no-progress"]
+    common = ["train", "--preset", "tiny", "--data", str(tiny_scene), "--out", str(run), "--quiet"]
     base = [*common, "--max-steps", "1", "--set", "model.num_hypotheses=[8, 4, 2]"]
     assert main([*base, "--export-on-stop"]) == 0
     capsys.readouterr()

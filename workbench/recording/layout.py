@@ -26,6 +26,8 @@ Training recordings: ``train/{name}`` Scalars on the ``step`` timeline.
 
 from __future__ import annotations
 
+from ramvsnet.regions import MASKED_REGIONS
+
 __all__ = [
     "APPLICATION_ID", "CAMERAS", "MESH", "POINTS", "REGION_CLASSES", "STAGE", "STEP", "TRAIN", "VIEW", "VOLUMES",
     "WORLD", "camera", "camera_child", "train_scalar", "volume",
@@ -46,8 +48,9 @@ CAMERAS = "world/cameras"
 VOLUMES = "volumes"
 TRAIN = "train"
 
-#: Class ids of the region masks (SegmentationImage), with the AnnotationContext logged at ``world/cameras``.
-REGION_CLASSES: dict[str, int] = {"boundary": 1, "textureless": 2}
+#: Class ids of the region masks (SegmentationImage), with the AnnotationContext logged at ``world/cameras``: the
+#: ids of :mod:`ramvsnet.regions` (boundary 1, textureless 2; 0 = other).
+REGION_CLASSES: dict[str, int] = {region.name: region.id for region in MASKED_REGIONS}
 
 
 def camera(view: int) -> str:

@@ -13,8 +13,8 @@ import numpy as np
 
 from ramvsnet.errors import InputError
 
-__all__ = ["EntityContents", "RecordingContents", "TensorRecord", "check_recording", "read_component", "read_contents",
-           "read_tensors"]
+__all__ = ["OLDEST_READABLE", "EntityContents", "RecordingContents", "RecordingHeader", "TensorRecord",
+           "check_recording", "read_component", "read_contents", "read_header", "read_tensors"]
 
 
 @dataclass
@@ -46,28 +46,92 @@ class RecordingContents:
     blueprint_entities: list[str]
 
 
-def check_recording(path: str | Path):
-    """Open ``path`` with RrdReader and check it holds a recording; returns the reader.
+#: rerun-sdk 0.41 reads .rrd files from Rerun 0.23 on (older ones: "incompatible with the local Rerun version";
+#: measured with the bundled ``rerun`` binary on headers of 0.21–0.42). Newer files only get a Rerun warning and may
+#: not load: refused here.
+OLDEST_READABLE = (0, 23)
+
+_MAGIC = b"RRF2"  # the .rrd stream header: magic, then the writer's version (major, minor, patch, meta), options
+_LEGACY_MAGICS = (b"RRF0", b"RRF1", b"RRIS")
+
+
+@dataclass(frozen=True)
+class RecordingHeader:
+    """What the first 12 bytes of an .rrd say: the writing Rerun version, as (major, minor, patch)."""
+
+    version: tuple[int, int, int]
+
+    @property
+    def version_text(self) -> str:
+        return ".".join(str(n) for n in self.version)
+
+
+def read_header(path: str | Path) -> RecordingHeader:
+    """The stream header of ``path``.
 
     Raises:
-        InputError: one line: the file is missing, not a Rerun file, written by an incompatible Rerun version, or
-            holds no recording.
+        InputError: one line: the file is missing, too short, not a Rerun file, or in an encoding older than this
+            SDK reads (naming the file and both versions where the header has one).
     """
-    from rerun.chunk import RrdReader
-
     path = Path(path)
     if not path.is_file():
         raise InputError(path, "", "no such recording file")
+    with path.open("rb") as stream:
+        head = stream.read(12)
+    if len(head) < 12 or head[:4] not in (_MAGIC, *_LEGACY_MAGICS):
+        raise InputError(path, "", "not a Rerun recording (no .rrd header); write one with `ramvsnet record`")
+    version = (head[4], head[5], head[6])
+    header = RecordingHeader(version)
+    if head[:4] != _MAGIC or version[:2] < OLDEST_READABLE:
+        raise InputError(path, "", f"written by Rerun {header.version_text}; this rerun-sdk {_sdk_version()} reads "
+                                   f"recordings from {OLDEST_READABLE[0]}.{OLDEST_READABLE[1]} on: re-record it "
+                                   f"with `ramvsnet record`")
+    if version[:2] > _sdk_version_tuple()[:2]:
+        raise InputError(path, "", f"written by Rerun {header.version_text}, newer than this rerun-sdk "
+                                   f"{_sdk_version()}: upgrade rerun-sdk or re-record it with `ramvsnet record`")
+    return header
+
+
+def check_recording(path: str | Path):
+    """Check ``path`` is a whole recording this SDK can read (header, then every frame); returns the RrdReader.
+
+    Raises:
+        InputError: one line, and no Rerun warning before it: the file is missing, not a Rerun file, written by
+            an incompatible Rerun version (both versions named), truncated or damaged, or holds no recording.
+    """
+    import warnings
+
+    from rerun.chunk import RrdReader
+
+    path = Path(path)
+    header = read_header(path)
     try:
-        reader = RrdReader(path)
-        recordings = reader.recordings()
+        with warnings.catch_warnings():
+            # A file without its footer (cut off while written, or streamed by `rerun --save`) gets a Rerun warning
+            # about a "legacy format" before any error: the line below says what is wrong instead.
+            warnings.simplefilter("ignore")
+            reader = RrdReader(path)
+            recordings = reader.recordings()
     except (RuntimeError, ValueError, OSError) as error:
         first_line = str(error).splitlines()[0] if str(error) else type(error).__name__
-        raise InputError(path, "", f"not a Rerun recording this version (rerun-sdk {_sdk_version()}) can read "
-                                   f"({first_line}); write one with `ramvsnet record`") from None
+        what = ("truncated or damaged" if "exceeds file size" in first_line or "unexpected end" in
+                first_line.lower() else "unreadable")
+        versions = ("" if header.version[:2] == _sdk_version_tuple()[:2] else
+                    f"written by Rerun {header.version_text}, read with rerun-sdk {_sdk_version()}: ")
+        raise InputError(path, "", f"{what} Rerun recording ({versions}{_short(first_line)}); write it again with "
+                                   "`ramvsnet record`") from None
     if not recordings:
         raise InputError(path, "", "a Rerun file without a recording (only a blueprint?)")
     return reader
+
+
+def _short(message: str) -> str:
+    """Rerun's error without the path it repeats."""
+    return message.split(": ", 1)[1] if message.startswith("Failed to read RRD file at") else message
+
+
+def _sdk_version_tuple() -> tuple[int, ...]:
+    return tuple(int(part) for part in _sdk_version().split(".")[:3] if part.isdigit())
 
 
 def _sdk_version() -> str:

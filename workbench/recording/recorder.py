@@ -28,14 +28,17 @@ from ramvsnet.inference.run_folder import RunFolder, RunInfo, StageVolumes
 from ramvsnet.io.atomic import atomic_path
 from ramvsnet.models.confidence import expected_index, photometric_confidence
 from ramvsnet.models.fusion import FusionRule
+from ramvsnet.regions import TEXTURELESS, exclusive_masks
 from workbench.recording import layout
-from workbench.recording.blueprint import annotation_context, run_blueprint
+from workbench.recording.blueprint import annotation_context, reference_eye, run_blueprint
 from workbench.recording.geometry_files import read_mesh_file, read_points_file
 from workbench.recording.ground_truth import SceneTruth, ViewTruth, on_stage_grid
 
-__all__ = ["RecordConfig", "RecordSummary", "record_run", "stage_maps"]
+__all__ = ["SDF_RANGE", "RecordConfig", "RecordSummary", "record_run", "stage_maps"]
 
 _DIM_NAMES = ("hypothesis", "height", "width")
+#: The value range logged with every distance tensor.
+SDF_RANGE = (-1.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -156,7 +159,10 @@ def _log_stage(rec: rr.RecordingStream, view: int, stage: StageVolumes, maps: St
                dtype: np.dtype) -> None:
     rec.log(layout.volume(view, "prob"), rr.Tensor(stage.prob.astype(dtype), dim_names=_DIM_NAMES))
     if stage.sdf is not None:
-        rec.log(layout.volume(view, "sdf"), rr.Tensor(stage.sdf.astype(dtype), dim_names=_DIM_NAMES))
+        # S is a tanh output: its range is [−1, 1] whatever one stage's values span, so 0 (the surface) keeps
+        # one colour across stages and views.
+        rec.log(layout.volume(view, "sdf"), rr.Tensor(stage.sdf.astype(dtype), dim_names=_DIM_NAMES,
+                                                      value_range=SDF_RANGE))
     rec.log(layout.volume(view, "depth"), rr.DepthImage(maps.depth, meter=1.0))
     rec.log(layout.volume(view, "confidence"), rr.Image(maps.confidence))
     if maps.kept_mass is not None:
@@ -174,7 +180,10 @@ def _log_final(rec: rr.RecordingStream, run: RunFolder, view: int, truth: ViewTr
         rec.log(layout.camera_child(view, "gt_depth"), rr.DepthImage(truth.depth, meter=1.0))
         rec.log(layout.camera_child(view, "error"),
                 rr.DepthImage(_error(depth, truth.depth), meter=1.0, colormap="turbo"))
-    for name, mask in (("boundary", truth.boundary), ("textureless", truth.textureless)):
+    textureless = truth.textureless
+    if textureless is not None and truth.boundary is not None:  # the overlap rule: boundary wins
+        textureless = exclusive_masks(textureless, truth.boundary)[TEXTURELESS.name]
+    for name, mask in (("boundary", truth.boundary), ("textureless", textureless)):
         if mask is not None:
             classes = np.where(mask, layout.REGION_CLASSES[name], 0).astype(np.uint8)
             rec.log(layout.camera_child(view, f"regions/{name}"), rr.SegmentationImage(classes))
@@ -242,7 +251,8 @@ def record_run(run_dir: str | Path, out: str | Path, config: RecordConfig = Reco
         rec = rr.RecordingStream(layout.APPLICATION_ID)
         try:
             first = run.read_volumes(view_ids[0])
-            rec.save(tmp, default_blueprint=run_blueprint(view_ids, has_sdf))
+            eye = reference_eye(run.read_cam(view_ids[0]), run.read_depth(view_ids[0]))
+            rec.save(tmp, default_blueprint=run_blueprint(view_ids, has_sdf, eye))
             _log_properties(rec, run, info)
             has_points, has_mesh = _log_world(rec, run)
             for view in view_ids:

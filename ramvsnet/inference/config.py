@@ -1,0 +1,80 @@
+"""The options of one inference run (:class:`InferenceConfig`), shared by the runner and ``ramvsnet.pipeline``.
+
+Importing this module is light (no torch); checking a config imports the model's constants.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from ramvsnet.errors import InputError
+
+__all__ = ["InferenceConfig"]
+
+
+@dataclass(frozen=True)
+class InferenceConfig:
+    """Options of one inference run; :class:`ramvsnet.pipeline.InferConfig` adds the weights, device and output.
+
+    Each field is named after its ``ramvsnet infer`` option, which is also the option an error names.
+
+    Attributes:
+        num_views: views per forward pass, the reference included, N ≥ 2; fewer when pair.txt lists fewer sources
+            (``--views``).
+        theta: fusion threshold on |S| in (0, 1], or None for the model's own (``ModelConfig.theta``; ``--theta``).
+        fusion_stages: "all" or "last" (``ModelConfig.fusion_stages``), or None for the model's own
+            (``--fusion-stages``).
+        max_size: resize so the longer image side is at most this many pixels (≥ 32), or None to keep the scene's
+            size (``--max-size``).
+        save_volumes: also write volumes/<id>.npz (float16 probabilities and distances), needed by ``mesh``,
+            re-fusion and the workbench (``--save-volumes``).
+        precision: "auto" (bf16 on CPUs with native bf16), "bf16" or "fp32" (``--precision``).
+        views: reference views to run, or None for all (``--only``).
+        progress: show a progress bar (``--quiet`` turns it off).
+        fusion_fallback: "all" or "drop" (``ModelConfig.fusion_fallback``), or None for the model's own
+            (``--fusion-fallback``).
+        min_kept_mass: ε of the guarded rule in [0, 1) (``ModelConfig.fusion_min_kept_mass``), or None for the
+            model's own (``--min-kept-mass``).
+        planes: hypotheses per stage (N1, N2, N3), each 2-256, or None for the default derived from the weights'
+            card (``--planes``; :func:`ramvsnet.inference.planes.default_planes`).
+        card: the weights' card (for the default plane counts); empty keeps the trained counts.
+
+    Raises:
+        InputError: on construction, for a value the command line refuses, naming its option.
+    """
+
+    num_views: int = 5
+    theta: float | None = None
+    fusion_stages: str | None = None
+    max_size: int | None = None
+    save_volumes: bool = False
+    precision: str = "auto"
+    views: tuple[int, ...] | None = None
+    progress: bool = True
+    planes: tuple[int, int, int] | None = None
+    fusion_fallback: str | None = None
+    min_kept_mass: float | None = None
+    card: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        from ramvsnet.inference.planes import parse_planes
+        from ramvsnet.models.cascade import SIZE_MULTIPLE
+        from ramvsnet.models.config import FUSION_FALLBACKS, FUSION_STAGES
+
+        if self.num_views < 2:
+            raise InputError("--views", "", f"needs at least 2 views (a reference and a source), got {self.num_views}")
+        if self.theta is not None and not 0.0 < self.theta <= 1.0:
+            raise InputError("--theta", "", f"must lie in (0, 1], got {self.theta}")
+        if self.fusion_stages is not None and self.fusion_stages not in FUSION_STAGES:
+            raise InputError("--fusion-stages", "", f"must be one of {FUSION_STAGES}, got {self.fusion_stages!r}")
+        if self.max_size is not None and self.max_size < SIZE_MULTIPLE:
+            raise InputError("--max-size", "", f"must be at least {SIZE_MULTIPLE} pixels, got {self.max_size}")
+        if self.fusion_fallback is not None and self.fusion_fallback not in FUSION_FALLBACKS:
+            raise InputError("--fusion-fallback", "",
+                             f"must be one of {FUSION_FALLBACKS}, got {self.fusion_fallback!r}")
+        if self.min_kept_mass is not None and not 0.0 <= self.min_kept_mass < 1.0:
+            raise InputError("--min-kept-mass", "", f"must lie in [0, 1), got {self.min_kept_mass}")
+        if self.planes is not None:
+            parse_planes(",".join(str(p) for p in self.planes))
+        if self.precision not in ("auto", "bf16", "fp32"):
+            raise InputError("--precision", "", f"must be auto, bf16 or fp32, got {self.precision!r}")
