@@ -94,10 +94,12 @@ def train(data: list[Path], work: Path, jobs: int = 2) -> None:
         list(pool.map(one, VARIANTS))
 
 
-def _score_rows(work: Path) -> list[tuple[str, str, dict]]:
-    """(row, variant, InferConfig fields) for every trained variant."""
+def _score_rows(work: Path, only: list[str] | None = None) -> list[tuple[str, str, dict]]:
+    """(row, variant, InferConfig fields) for every trained variant (of ``only``, when given)."""
     rows = []
     for name, model, _, _ in VARIANTS:
+        if only and name not in only:
+            continue
         weights = work / name / "model.safetensors"
         if not weights.exists():
             print(f"components: {name} is not trained ({weights} missing); left out", file=sys.stderr)
@@ -107,8 +109,8 @@ def _score_rows(work: Path) -> list[tuple[str, str, dict]]:
     return rows
 
 
-def evaluate(work: Path) -> dict[str, float]:
-    """Scores every trained variant on the held-out data; returns the flat ``components_*`` keys."""
+def evaluate(work: Path, only: list[str] | None = None) -> dict[str, float]:
+    """Scores every trained variant (of ``only``) on the held-out data; returns the flat ``components_*`` keys."""
     from bench.ablation import REALISTIC, SCENES, SEED, VIEWS, _scene_metrics
     from bench.colmap_capture import capture_scene, sfm_scores
     from ramvsnet.evaluation.run_depth import REGIONS
@@ -117,7 +119,7 @@ def evaluate(work: Path) -> dict[str, float]:
     from ramvsnet.synth.config import SynthConfig
     from ramvsnet.synth.scene_writer import generate_scenes
 
-    rows = _score_rows(work)
+    rows = _score_rows(work, only)
     flat: dict[str, float] = {}
     table = ["| variant | realistic AbsRel | boundary | textureless | motorcycle ½ AbsRel | boundary | "
              "capture AbsRel (SfM) |", "|---|---|---|---|---|---|---|"]
@@ -150,6 +152,8 @@ def evaluate(work: Path) -> dict[str, float]:
                          f"{motorcycle['boundary']['abs_rel']:.4f} | {float(sfm['abs_rel']):.4f} |")
             print(table[-1], file=sys.stderr, flush=True)
     for name, _, _, _ in VARIANTS:
+        if only and name not in only:
+            continue
         log = work / name / "log.jsonl"
         if log.exists():
             lines = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
@@ -168,11 +172,12 @@ def main() -> None:
     train_parser.add_argument("--jobs", type=int, default=2)
     eval_parser = sub.add_parser("eval")
     eval_parser.add_argument("--work", type=Path, required=True)
+    eval_parser.add_argument("--only", nargs="+", help="score only these variants")
     args = parser.parse_args()
     if args.phase == "train":
         train(args.data, args.work, args.jobs)
     else:
-        print(json.dumps(evaluate(args.work), indent=2))
+        print(json.dumps(evaluate(args.work, args.only), indent=2))
 
 
 if __name__ == "__main__":

@@ -58,6 +58,10 @@ def build_parser() -> argparse.ArgumentParser:
         description="Region-Aware MVSNet: synthesise scenes, train, infer, fuse, mesh, evaluate and inspect.",
     )
     parser.add_argument("--version", action="version", version=f"ramvsnet {__version__}")
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="also print the library's info lines (-vv: debug lines)")
+    parser.add_argument("-q", "--quiet-messages", action="store_true",
+                        help="print errors only, no warnings and no progress bars")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in COMMAND_MODULES:
         try:
@@ -76,6 +80,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    from ramvsnet.cli.messages import configure_messages
+
+    configure_messages(-1 if args.quiet_messages else args.verbose)
+    if args.quiet_messages and hasattr(args, "quiet"):
+        args.quiet = True
     # a signal handler can only be set from the main thread (a command run from a worker thread keeps SIG_DFL)
     installed = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _terminate) if installed else None

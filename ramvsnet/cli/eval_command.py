@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from ramvsnet.cli.options import add_quiet_flag
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
@@ -28,6 +30,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--crop", type=Path, help="Tanks and Temples crop volume .json")
     parser.add_argument("--theta", type=str, help="comma list, e.g. 0.1,0.2,0.5,1.0: θ ablation (re-fuse, fuse, "
                         "DTU metrics per θ; needs volumes/)")
+    add_quiet_flag(parser)
     parser.set_defaults(func=run)
 
 
@@ -45,13 +48,12 @@ def _thetas(text: str) -> list[float]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ramvsnet.cli.fuse_command import short_warnings
     from ramvsnet.pipeline import EvalConfig, evaluate
 
-    short_warnings()
     config = EvalConfig(gt=args.gt, tau=args.tau, downsample=args.downsample, max_dist=args.max_dist,
                         obs_mask=args.obs_mask, ground_plane=args.ground_plane, alignment=args.alignment,
-                        crop=args.crop, thetas=tuple(_thetas(args.theta)) if args.theta else ())
+                        crop=args.crop, thetas=tuple(_thetas(args.theta)) if args.theta else (),
+                        progress=not args.quiet)
     result = evaluate(args.run, config)
     if result.theta_ablation is not None:
         print("theta  accuracy  completeness  overall", file=sys.stderr)

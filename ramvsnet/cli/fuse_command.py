@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import warnings
 from pathlib import Path
 
 
@@ -28,15 +27,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def short_warnings() -> None:
-    """Print warnings as one line: ``warning: <message>``."""
-    warnings.formatwarning = lambda message, *args, **kwargs: f"warning: {message}\n"  # type: ignore[assignment]
-
-
 def run(args: argparse.Namespace) -> int:
     from ramvsnet.pipeline import FuseConfig, fuse
 
-    short_warnings()
     config = FuseConfig(theta=args.theta, min_confidence=args.conf, min_views=args.min_views,
                         max_reproj_px=args.reproj, max_rel_depth=args.rel_depth, num_sources=args.sources,
                         dynamic=args.dynamic, progress=not args.quiet)

@@ -30,10 +30,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ramvsnet.cli.fuse_command import short_warnings
     from ramvsnet.pipeline import MeshConfig, mesh
 
-    short_warnings()
     config = MeshConfig(voxel=args.voxel, max_voxels=args.max_voxels, all_pixels=args.all_pixels,
                         tsdf=not args.no_tsdf, progress=not args.quiet)
     result = mesh(args.run, config)

@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ramvsnet.cli.options import add_quiet_flag
 from ramvsnet.errors import InputError
+from ramvsnet.io.output_path import check_output_file
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -23,6 +25,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--volume-dtype", choices=("float16", "float32"), default="float16",
                         help="precision of the probability and distance tensors (default float16: half the size)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing file")
+    add_quiet_flag(parser)
     parser.set_defaults(func=run)
 
 
@@ -33,7 +36,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(args.out, "", "the recording must end in .rrd")
     if args.out.exists() and not args.overwrite:
         raise InputError(args.out, "", "already exists; pass --overwrite to replace it")
-    config = RecordConfig(views=tuple(args.only) if args.only else None, volume_dtype=args.volume_dtype)
+    check_output_file(args.out, "--out")  # before any work: a path under a file, in /proc or read-only
+    config = RecordConfig(views=tuple(args.only) if args.only else None, volume_dtype=args.volume_dtype,
+                          progress=not args.quiet)
     summary = record_run(args.run, args.out, config)
     extras = [name for name, present in (("GT error", summary.has_truth), ("points", summary.has_points),
                                          ("mesh", summary.has_mesh)) if present]

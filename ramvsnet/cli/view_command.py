@@ -16,11 +16,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "camera frustums with their images, the points coloured by RGB, confidence, error or region, "
                     "a θ slider that re-fuses the current view live, a click on the highlighted image plots P and S "
                     "of every stage at that pixel, hypothesis planes and signed-distance slices, per-region error "
-                    "statistics, and an A/B switch with --compare. Open the printed URL in a browser. It listens on "
+                    "statistics, a θ-diagnostics plot (AbsRel per region against θ), downloads of the cloud, the "
+                    "mesh and the current depth, and an A/B switch with --compare. A run written without "
+                    "--save-volumes opens too, with the stored depth maps only (the θ slider and the volume panels "
+                    "off). Open the printed URL in a browser. It listens on "
                     "127.0.0.1 only; from another machine use `ssh -L 8080:127.0.0.1:8080 HOST`, or --host 0.0.0.0 "
                     "to share it on the network.")
-    parser.add_argument("run", type=Path, metavar="RUN|FILE.rrd", help="run folder of `ramvsnet infer ... "
-                        "--save-volumes`, or a recording of `ramvsnet record` whose run folder still exists")
+    parser.add_argument("run", type=Path, metavar="RUN|FILE.rrd", help="run folder of `ramvsnet infer` (with "
+                        "--save-volumes for θ and the volume panels), or a recording of `ramvsnet record` whose run "
+                        "folder still exists")
     parser.add_argument("--compare", type=Path, metavar="RUN_B", help="a second run of the same scene (e.g. the "
                         "casmvsnet baseline) to switch to with the A/B control")
     parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this "
@@ -63,6 +67,9 @@ def run(args: argparse.Namespace) -> int:
     viewers = [RunViewer(load_run_data(path)) for path in paths]
     app = WorkbenchApp(viewers, host=args.host, port=args.port)
     print(f"ramvsnet view: serving {paths[0]} at {app.url}  (Ctrl-C to stop)")
+    for viewer in viewers:
+        if not viewer.has_volumes:
+            print(f"  volume panels off: {viewer.data.volumes_note}")
     if args.host in ("127.0.0.1", "localhost"):
         print(f"  from another machine: ssh -L {app.port}:127.0.0.1:{app.port} THIS_HOST, then open "
               f"http://127.0.0.1:{app.port}")

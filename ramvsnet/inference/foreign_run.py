@@ -36,8 +36,8 @@ the folder is written under a temporary name and renamed when complete.
 
 from __future__ import annotations
 
+import logging
 import math
-import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -61,6 +61,8 @@ from ramvsnet.io.cam_file import CamFile, write_cam_file
 from ramvsnet.io.images import write_image
 from ramvsnet.io.pair_file import write_pair_file
 from ramvsnet.io.pfm import write_pfm
+
+_log = logging.getLogger(__name__)
 
 __all__ = ["ForeignStage", "ForeignView", "write_run"]
 
@@ -381,9 +383,9 @@ def write_run(out: str | Path, views: Sequence[ForeignView], *, model_name: str,
         last = c.stages[-1]
         share = _depth_mismatch(c.depth, last.prob, last.hypotheses, last.sdf, theta)
         if share > DEPTH_MISMATCH_SHARE:
-            warnings.warn(f"view {c.view_id}: depth differs from the {'θ-fused ' if has_distance else ''}expectation "
-                          f"over the last stage's volumes at {100 * share:.0f}% of its pixels; the workbench's stage "
-                          "maps and θ slider show that expectation, depth/ keeps the network's depth", stacklevel=2)
+            _log.warning(f"view {c.view_id}: depth differs from the {'θ-fused ' if has_distance else ''}expectation "
+                         f"over the last stage's volumes at {100 * share:.0f}% of its pixels; the workbench's stage "
+                         "maps and θ slider show that expectation, depth/ keeps the network's depth")
 
     config = {**dict(model_config or {}), "num_hypotheses": planes, "distance_branch": has_distance,
               "foreign": True}

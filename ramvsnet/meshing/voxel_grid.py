@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import logging
 import math
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
+
+_log = logging.getLogger(__name__)
 
 __all__ = ["VoxelGrid", "grid_around"]
 
@@ -41,8 +43,8 @@ def grid_around(points: np.ndarray, voxel: float, margin: float, max_voxels: int
     count = np.prod(np.ceil(extent / voxel) + 1)
     if count > max_voxels:
         coarser = float((np.prod(extent) / max_voxels) ** (1 / 3)) * 1.01
-        warnings.warn(f"a {voxel:g}-unit grid would need {int(count)} voxels (more than {max_voxels}); using "
-                      f"{coarser:.4g}-unit voxels instead", stacklevel=2)
+        _log.warning(f"a {voxel:g}-unit grid would need {int(count)} voxels (more than {max_voxels}); using "
+                     f"{coarser:.4g}-unit voxels instead")
         voxel = coarser
     shape = tuple(int(math.ceil(e / voxel)) + 1 for e in extent)
     return VoxelGrid(origin=low.astype(np.float64), voxel=float(voxel), shape=shape)  # type: ignore[arg-type]

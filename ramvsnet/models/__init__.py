@@ -1,4 +1,5 @@
-"""The networks: FPN/RFP features, cost aggregation, 3D U-Net, heads, θ-fusion, the cascade, weight files.
+"""The networks: FPN/RFP features, cost aggregation, 3D U-Net, heads, θ-fusion, the cascade, weight files, and
+``execution.py``, how a forward runs (the reference path and the fast inference path).
 
 Import the cascade and the weight helpers from their modules (``ramvsnet.models.cascade``,
 ``ramvsnet.models.weights``); this package exposes the light, dependency-free pieces.

@@ -17,26 +17,22 @@ Images are normalised inside the model with the ImageNet mean and standard devia
 so callers never normalise (``config.image_normalization = "none"``, set for imported cascade-stereo weights,
 feeds them as given).
 
-Inference precision (eval mode without autograd): with ``inference_precision = "auto"`` (default) the 2D and 3D
-convolutions run under bf16 autocast on CPUs with native bf16 (AVX-512-BF16/AMX), channels-last for the 3D U-Net;
-warping (geometry and sampling), cost accumulation, softmax, tanh, fusion, depth and confidence stay float32. Set
-``model.inference_precision = "fp32"`` for full float32. Training (or any pass with autograd) is always float32:
-bf16 Conv3d backward is unreliable on this torch's CPU kernels.
-
-Inference cost volumes (``_chunked_cost``): built a few hypothesis planes at a time (about ``COST_CHUNK_ELEMENTS``
-per warped chunk), sampled with OpenCV's remap (``warp_sampler``), straight into the U-Net's bf16 channels-last-3d
-layout, so the accumulation runs in cache and no full float32 cost volume exists. Training warps whole stages with
-``grid_sample`` so autograd sees one graph.
+How a forward runs is not in this file: an :class:`~ramvsnet.models.execution.ExecutionPlan`, chosen once per
+forward (:meth:`CascadeMVSNet.execution_plan`), supplies the autocast context, the image and feature layouts, the
+cost volume of each stage and the U-Net's input layout. With autograd (training) it is the reference path: float32,
+``grid_sample``, one whole-stage cost volume, contiguous layouts (bf16 Conv3d backward is unreliable on this
+torch's CPU kernels). Without autograd it is the fast path: bf16 autocast per ``inference_precision``, OpenCV's
+remap per ``warp_sampler``, the cost built a few planes at a time in channels-last-3d; see ``execution.py``.
+Warping geometry, cost accumulation, softmax, tanh, fusion, depth and confidence are float32 on both paths.
 
 Loops: over the 3 stages and over views (FPN per view, warp-and-accumulate per source view) — each bounds the peak
-memory to one view's intermediates; at inference also over plane chunks (see above); no loop touches pixels.
+memory to one view's intermediates; the fast path also loops over plane chunks; no loop touches pixels.
 """
 
 from __future__ import annotations
 
-import contextlib
 from collections.abc import Iterator
-from typing import Literal
+from functools import partial
 
 import torch
 from torch import Tensor, nn
@@ -45,10 +41,11 @@ from ramvsnet.data.batch import MVSBatch
 from ramvsnet.errors import InputError
 from ramvsnet.geometry.hypotheses import base_interval, refined_hypotheses, stage1_hypotheses
 from ramvsnet.geometry.projection import scale_intrinsics_for_stride
-from ramvsnet.geometry.warping import Sampler, WarpResult, homography_warp, resolve_sampler
+from ramvsnet.geometry.warping import Sampler, WarpResult, homography_warp
 from ramvsnet.models.confidence import expected_index, photometric_confidence
 from ramvsnet.models.config import ModelConfig
 from ramvsnet.models.cost_volume import build_aggregation
+from ramvsnet.models.execution import COST_CHUNK_ELEMENTS, ExecutionPlan, Precision, choose_plan
 from ramvsnet.models.fpn import FeaturePyramid
 from ramvsnet.models.fusion import fuse_planes, weighted_depth
 from ramvsnet.models.heads import DistanceHead, DistanceNetwork, ProbabilityHead
@@ -56,26 +53,17 @@ from ramvsnet.models.outputs import MVSOutput, StageOutput
 from ramvsnet.models.regularization import CostRegularization
 from ramvsnet.models.rfp import RecursiveFeaturePyramid
 
+# COST_CHUNK_ELEMENTS and Precision are execution.py's, re-exported; execution_plan reads this module's
+# COST_CHUNK_ELEMENTS at every forward, so setting ``cascade.COST_CHUNK_ELEMENTS`` changes the fast path's chunks.
+__all__ = ["COST_CHUNK_ELEMENTS", "SIZE_MULTIPLE", "STAGE_STRIDES", "CascadeMVSNet", "Precision"]
+
 #: Total stride of each stage's feature map relative to the input image.
 STAGE_STRIDES = (4, 2, 1)
-#: Elements of one warped volume chunk at inference (see ``CascadeMVSNet._chunked_cost``): 4 MB of float32.
-COST_CHUNK_ELEMENTS = 1 << 20
 #: Input height and width must be multiples of this (1/4 features through three stride-2 U-Net levels).
 SIZE_MULTIPLE = 32
 
 _IMAGENET_MEAN = (0.485, 0.456, 0.406)
 _IMAGENET_STD = (0.229, 0.224, 0.225)
-
-Precision = Literal["auto", "bf16", "fp32"]
-
-
-def _bf16_supported(device: torch.device) -> bool:
-    if device.type != "cpu":
-        return False
-    try:
-        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
-    except (AttributeError, RuntimeError):
-        return False
 
 
 class CascadeMVSNet(nn.Module):
@@ -86,10 +74,11 @@ class CascadeMVSNet(nn.Module):
 
     Attributes:
         inference_precision: ``"auto"`` (bf16 autocast on CPUs with native bf16, else float32), ``"bf16"`` or
-            ``"fp32"``; only used in eval mode without autograd.
+            ``"fp32"``; only used in eval mode without autograd (the fast path of ``execution.py``).
         warp_sampler: ``"auto"`` (OpenCV's remap for CPU float32 inference, 2–4× faster than grid_sample, bilinear
-            weights quantised to 1/32 pixel), ``"torch"`` (grid_sample, exact) or ``"opencv"``; only used in eval
-            mode without autograd (training always samples with grid_sample).
+            weights quantised to 1/32 pixel; grid_sample under ``config.warp_convention = "cascade-stereo"``),
+            ``"torch"`` (grid_sample, exact) or ``"opencv"``; only used without autograd (training always samples
+            with grid_sample).
     """
 
     def __init__(self, config: ModelConfig | None = None) -> None:
@@ -140,14 +129,16 @@ class CascadeMVSNet(nn.Module):
         if not bool((depth_max > depth_min).all()):
             raise InputError(src, "depth_max", "must be greater than depth_min")
 
+    def execution_plan(self, device: torch.device | str) -> ExecutionPlan:
+        """The plan a forward on ``device`` would use now (autograd state, mode, ``inference_precision``,
+        ``warp_sampler``, ``config.warp_convention``); see ``execution.py``."""
+        return choose_plan(device, training=self.training, precision=self.inference_precision,
+                           sampler=self.warp_sampler, convention=self.config.warp_convention,
+                           chunk_elements=COST_CHUNK_ELEMENTS)
+
     def _use_bf16(self, device: torch.device) -> bool:
-        if self.training or torch.is_grad_enabled():
-            return False
-        if self.inference_precision == "fp32":
-            return False
-        if self.inference_precision == "bf16":
-            return True
-        return _bf16_supported(device)
+        """Whether a forward on ``device`` would run its convolutions in bf16 (``execution_plan(device).bf16``)."""
+        return self.execution_plan(device).bf16
 
     def _fuses(self, stage_index: int) -> bool:
         """Whether stage ``stage_index`` (0-based) θ-fuses its depth in the current mode."""
@@ -157,7 +148,7 @@ class CascadeMVSNet(nn.Module):
 
     # ------------------------------------------------------------------ forward
     def forward(self, images: Tensor, intrinsics: Tensor, extrinsics: Tensor, depth_min: Tensor,
-                depth_max: Tensor, *, theta: float | None = None) -> MVSOutput:
+                depth_max: Tensor, *, theta: float | None = None, plan: ExecutionPlan | None = None) -> MVSOutput:
         """Depth of the reference view (view 0) at three scales.
 
         Args:
@@ -166,6 +157,9 @@ class CascadeMVSNet(nn.Module):
             extrinsics: (B, V, 4, 4) world→camera, scene units.
             depth_min, depth_max: (B,) reference depth range, scene units.
             theta: fusion threshold overriding ``config.theta`` (only used when the model fuses).
+            plan: how to run this forward (default :meth:`execution_plan`); e.g.
+                ``ExecutionPlan.reference(device)`` runs the reference path at inference. The fast path is for
+                passes without autograd.
 
         Returns:
             :class:`MVSOutput` with three :class:`StageOutput` (1/4, 1/2, full resolution).
@@ -179,26 +173,18 @@ class CascadeMVSNet(nn.Module):
         extrinsics = extrinsics.to(torch.float32)
         depth_min = depth_min.to(torch.float32)
         depth_max = depth_max.to(torch.float32)
-        use_bf16 = self._use_bf16(device)
-        autocast = (torch.autocast(device_type=device.type, dtype=torch.bfloat16) if use_bf16
-                    else contextlib.nullcontext())
+        plan = self.execution_plan(device) if plan is None else plan
 
         num_views = images.shape[1]
         # Features per stage and view; a loop over views keeps the FPN's full-resolution intermediates to one view.
         stage_features: list[list[Tensor]] = [[], [], []]
-        inference = not torch.is_grad_enabled()
-        with autocast:
+        with plan.autocast():
             for v in range(num_views):
                 image = images[:, v].to(torch.float32)
                 if self.config.image_normalization == "imagenet":
                     image = (image - self.image_mean) / self.image_std
-                if inference:  # oneDNN's preferred layout for 2D convs; no layout reorders between layers
-                    image = image.contiguous(memory_format=torch.channels_last)
-                for s, feat in enumerate(self.features(image)):
-                    # The warp samples float32 features (bf16 would also round its sampling grid). At inference
-                    # they stay channels-last: CPU grid_sample is faster on NHWC input (its output is NCHW).
-                    layout = torch.channels_last if inference else torch.contiguous_format
-                    stage_features[s].append(feat.to(torch.float32, memory_format=layout))
+                for s, feat in enumerate(self.features(plan.prepare_image(image))):
+                    stage_features[s].append(plan.prepare_features(feat))
         del images
 
         cfg = self.config
@@ -224,17 +210,11 @@ class CascadeMVSNet(nn.Module):
                 spacing = (depth_max - depth_min) / (num - 1)
             elif prev_depth is not None and cfg.hypothesis_window == "cascade-stereo":
                 spacing = interval * (num / (num - 1))
-            with autocast:
-                if torch.is_grad_enabled():
-                    warps = self._warp_sources(feats, k_stage, extrinsics, hypotheses, "torch",
-                                               cfg.warp_convention)
-                    # The reference enters elementwise ops with the NCDHW warped volumes: same layout (fast path).
-                    cost = self.aggregations[s](feats[0].contiguous(), warps)
-                    del warps
-                else:
-                    cost = self._chunked_cost(s, feats, k_stage, extrinsics, hypotheses, use_bf16)
-                del feats
-                stage = self._regularize_and_predict(s, cost, hypotheses, spacing, theta, use_bf16)
+            warp_sources = partial(self._warp_sources, feats, k_stage, extrinsics, convention=cfg.warp_convention)
+            with plan.autocast():
+                cost = plan.prepare_for_unet(plan.build_cost(self.aggregations[s], feats[0], warp_sources, hypotheses))
+                del feats, warp_sources
+                stage = self._regularize_and_predict(s, cost, hypotheses, spacing, theta)
             stages.append(stage)
             prev_depth = stage.depth.detach()  # only the last stage may drop pixels, so every centre has a depth
         return MVSOutput(stages=tuple(stages))
@@ -248,48 +228,15 @@ class CascadeMVSNet(nn.Module):
     @staticmethod
     def _warp_sources(feats: list[Tensor], intrinsics: Tensor, extrinsics: Tensor,
                       hypotheses: Tensor, sampler: Sampler, convention: str = "aligned") -> Iterator[WarpResult]:
-        """Lazily warps each source view (1..V-1) into the reference view, one at a time (bounded memory)."""
+        """Lazily warps each source view (1..V-1) into the reference view at ``hypotheses`` (B, D, H, W), one at a
+        time (bounded memory)."""
         for v in range(1, len(feats)):
             yield homography_warp(feats[v], intrinsics[:, v], extrinsics[:, v], intrinsics[:, 0], extrinsics[:, 0],
                                   hypotheses, sampler=sampler, convention=convention)
 
-    def _chunked_cost(self, s: int, feats: list[Tensor], intrinsics: Tensor, extrinsics: Tensor,
-                      hypotheses: Tensor, use_bf16: bool) -> Tensor:
-        """Inference: the cost volume built a few hypothesis planes at a time, straight into the U-Net's layout.
-
-        Warping and aggregating a whole stage at once streams several 168 MB float32 volumes through memory per
-        source view (the accumulation is memory-bound); in chunks of about ``COST_CHUNK_ELEMENTS`` per volume
-        the warped features and the running sums stay in cache across the source views. Each chunk is written
-        into the (B, C, D, H, W) cost in the U-Net's dtype (bf16 under autocast) and channels-last-3d layout, so
-        no full float32 cost volume exists. Both aggregations are independent across hypothesis planes (variance
-        per voxel; the adaptive weight net's kernels span no neighbouring planes), so chunks are exact.
-        """
-        b, d, h, w = hypotheses.shape
-        c = feats[0].shape[1]
-        dtype = torch.bfloat16 if use_bf16 else torch.float32
-        cost = torch.empty((b, d, h, w, c), dtype=dtype, device=hypotheses.device).permute(0, 4, 1, 2, 3)
-        # The reference must share the warped chunks' layout, or every elementwise op falls off its fast path:
-        # OpenCV's remap returns channels-last chunks (C innermost), grid_sample contiguous NCDHW ones.
-        sampler = self.warp_sampler
-        if sampler == "auto" and self.config.warp_convention == "cascade-stereo":
-            sampler = "torch"  # remap's 1/32-pixel weights move imported models' depth by ~2 % of the range
-        opencv = resolve_sampler(sampler, feats[0]) == "opencv"
-        ref = feats[0].contiguous(memory_format=torch.channels_last if opencv else torch.contiguous_format)
-        step = max(1, COST_CHUNK_ELEMENTS // (b * c * h * w))
-        for start in range(0, d, step):
-            stop = min(d, start + step)
-            warps = self._warp_sources(feats, intrinsics, extrinsics, hypotheses[:, start:stop], sampler,
-                                       self.config.warp_convention)
-            cost[:, :, start:stop] = self.aggregations[s](ref, warps)
-            del warps
-        return cost
-
-    def _regularize_and_predict(self, s: int, cost: Tensor, hypotheses: Tensor, interval: Tensor, theta: float,
-                                use_bf16: bool) -> StageOutput:
-        if not torch.is_grad_enabled():
-            # The conv dtype and oneDNN's channels-last layout (a no-op for the chunked cost, built that way).
-            dtype = torch.bfloat16 if use_bf16 else cost.dtype
-            cost = cost.to(dtype=dtype, memory_format=torch.channels_last_3d)
+    def _regularize_and_predict(self, s: int, cost: Tensor, hypotheses: Tensor, interval: Tensor,
+                                theta: float) -> StageOutput:
+        """The U-Net, the heads and depth of stage ``s`` from its cost (B, C, D, H, W) at ``hypotheses``."""
         trunk = self.regularizations[s](cost)
         distance = None
         if self.distance_networks is not None:

@@ -1,7 +1,9 @@
 """Cost-volume aggregation over views: CasMVSNet's variance and the paper's adaptive aggregation (eq. 3).
 
 Both take the reference features V₀ (B, C, H, W) and an iterable of :class:`~ramvsnet.geometry.warping.WarpResult`,
-one per source view, and return the cost volume (B, C, D, H, W) in float32.
+one per source view, and return the cost volume (B, C, D, H, W) in float32. They compute the cost only: how a
+forward runs them (all planes at once or a few at a time, which sampler, bf16 autocast, layouts) is the execution
+plan's business (``execution.py``); nothing here depends on it.
 
 Accumulation: source views are consumed one at a time and added into running sums, so peak memory is that of a few
 volumes whatever the number of views N (the caller passes a generator that warps each source lazily). This is the
@@ -107,8 +109,8 @@ class AdaptiveAggregation(nn.Module):
     valid voxels, then a 1×3×3 conv (``hidden`` → 1, spatial context within each hypothesis plane) and a sigmoid;
     the one weight channel is broadcast over the C feature channels. The sizes are ours (the paper only says "a few
     3D conv layers"); they keep the cost to a few percent of the network. The kernel spans no neighbouring planes,
-    so each plane's weight depends on that plane only: inference can build the cost volume a few planes at a time
-    (``CascadeMVSNet._chunked_cost``) exactly. The 1×1×1 conv runs as a float32 matrix product on the
+    so each plane's weight depends on that plane only: the cost volume can be built a few planes at a time
+    (``ExecutionPlan.build_cost``) exactly. The 1×1×1 conv runs as a float32 matrix product on the
     (B, C, D·H·W) layout of the warped volume, which needs no layout or dtype copy of the C-channel volume.
 
     Args:
@@ -132,18 +134,16 @@ class AdaptiveAggregation(nn.Module):
             (B, 1, D, H, W) float32 in (0, 1).
         """
         b, c, d, h, w = squared_difference.shape
-        device = squared_difference.device.type
         inference = not torch.is_grad_enabled()
-        with torch.autocast(device_type=device, enabled=False):
+        with torch.autocast(device_type=squared_difference.device.type, enabled=False):
             weight = self.project.weight.view(1, -1, c).to(torch.float32).expand(b, -1, -1)
             bias = self.project.bias.to(torch.float32).view(1, -1, 1).expand(b, -1, 1)
             hidden = torch.baddbmm(bias, weight, squared_difference.reshape(b, c, d * h * w))  # (B, k, D·H·W)
             hidden = (hidden.relu_() if inference else hidden.relu()).view(b, -1, d, h, w)
             if valid is not None:
                 hidden = hidden.mul_(valid) if inference else hidden * valid
-        if inference:  # one copy into the conv dtype and oneDNN's channels-last layout
-            dtype = torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else hidden.dtype
-            hidden = hidden.to(dtype=dtype, memory_format=torch.channels_last_3d)
+        # The 1×3×3 conv reads the float32 hidden layer as it is (autocast casts it): a copy into channels-last-3d
+        # first is slower for this 4-channel layer and gives the same values.
         return torch.sigmoid(self.weight_conv(hidden).to(torch.float32))
 
     def forward(self, ref: Tensor, warps: Iterable[WarpResult]) -> Tensor:

@@ -44,6 +44,7 @@ class EvalConfig:
         crop: Tanks and Temples crop volume .json (``--crop``).
         thetas: θ values in (0, 1] for the ablation (needs RUN/volumes/ and GT points); empty: no ablation
             (``--theta``).
+        progress: a progress bar over the θ ablation's values when stderr is a terminal (``--quiet``: off).
 
     Raises:
         InputError: on construction, for a value the command line refuses, naming its option.
@@ -58,6 +59,7 @@ class EvalConfig:
     alignment: Path | None = None
     crop: Path | None = None
     thetas: tuple[float, ...] = ()
+    progress: bool = False
 
     def __post_init__(self) -> None:
         # written so that NaN fails every test (a comparison with NaN is False)
@@ -254,7 +256,10 @@ def evaluate(run: str | os.PathLike[str], config: EvalConfig | None = None) -> E
         if gt_points is None:
             raise InputError(gt_root, "gt/points.ply", "the θ ablation needs GT points")
         rows = []
-        for theta in config.thetas:
+        from tqdm import tqdm
+
+        for theta in tqdm(config.thetas, unit="θ", desc="θ ablation", disable=None if config.progress else True,
+                          leave=False):
             refused = load_run_views(run_folder, lambda view, t=theta: refuse_view(run_folder, view, t))
             cloud = fuse_views(refused)
             rows.append(ThetaRow(theta, dtu_metrics(cloud.points.astype(np.float64), gt_points, obs, plane,

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import logging
 import os
 import threading
+import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -14,6 +16,8 @@ from ramvsnet.inference.config import InferenceConfig
 if TYPE_CHECKING:
     from ramvsnet.inference.run_folder import RunInfo
     from ramvsnet.predictor import Predictor
+
+_log = logging.getLogger(__name__)
 
 __all__ = ["InferConfig", "InferResult", "infer"]
 
@@ -99,8 +103,10 @@ def _loaded_predictor(weights: Path, device: object) -> tuple[Predictor, threadi
         key = None  # unreadable: load_model names the file and the problem
     with _LOADED_LOCK:
         if key is None or key not in _LOADED:
+            start = time.perf_counter()
             entry = (Predictor(load_model(weights, device=device), weights=Path(weights), card=read_card(weights)),
                      threading.Lock())
+            _log.info(f"loaded {weights} on {device} in {time.perf_counter() - start:.2f} s")
             if key is None:
                 return entry
             while len(_LOADED) >= _LOADED_MAX:
@@ -164,4 +170,6 @@ def infer(scene: str | os.PathLike[str], out: str | os.PathLike[str], config: In
                 info = infer_scene(folder, model, weights, tmp, replace(config, card=dict(network.card)), name)
             finally:  # infer_scene sets the plane counts and the fusion rule on the network
                 model.config = network.config
+    _log.info(f"{name}: {len(info.view_ids)} views of {scene} with {weights}, θ = {info.theta:g}, planes per stage "
+              f"{tuple(info.model_config.get('num_hypotheses', ()))}")
     return InferResult(path=out, info=info, weights=weights)

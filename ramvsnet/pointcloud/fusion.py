@@ -9,7 +9,7 @@ by the reference image.
 
 from __future__ import annotations
 
-import warnings
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,6 +19,8 @@ from ramvsnet.geometry.projection import depth_to_world
 from ramvsnet.pointcloud.consistency import pad_source_depths, reproject_through_sources
 from ramvsnet.pointcloud.levels import ConsistencyLevel, apply_levels, dynamic_levels, static_levels
 from ramvsnet.pointcloud.run_views import RunViews
+
+_log = logging.getLogger(__name__)
 
 __all__ = ["FusedCloud", "FusionConfig", "fuse_views"]
 
@@ -121,11 +123,11 @@ def fuse_views(views: RunViews, config: FusionConfig = FusionConfig(), device: s
         masks[ref].view(-1)[pixels] = result.mask
         fused[ref].view(-1)[pixels] = result.depth.to(fused.dtype)
     if skipped:
-        warnings.warn(f"views {skipped} have too few source views for any consistency level "
-                      f"(need ≥ {min(lvl.min_views for lvl in levels)}); they contribute no points", stacklevel=2)
+        _log.warning(f"views {skipped} have too few source views for any consistency level "
+                     f"(need ≥ {min(lvl.min_views for lvl in levels)}); they contribute no points")
     if partial:
-        warnings.warn(f"views {partial} have fewer than {max(lvl.min_views for lvl in levels)} source views; "
-                      "the levels needing more can never hold there and were skipped", stacklevel=2)
+        _log.warning(f"views {partial} have fewer than {max(lvl.min_views for lvl in levels)} source views; "
+                     "the levels needing more can never hold there and were skipped")
     world = depth_to_world(fused, ks, es)  # (V, H, W, 3)
     flat_mask = masks.reshape(v, -1)
     points = world[masks].cpu().numpy().astype(np.float32)

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+import logging
 import os
-import warnings
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -14,6 +14,8 @@ from ramvsnet.errors import InputError
 from ramvsnet.inference.run_folder import RunFolder
 from ramvsnet.io.images import read_image
 from ramvsnet.io.pair_file import read_pair_file
+
+_log = logging.getLogger(__name__)
 
 __all__ = ["RunViews", "load_run_views"]
 
@@ -98,10 +100,9 @@ def load_run_views(run: RunFolder, depth_of: Callable[[int], np.ndarray] | None 
         listed = [src for src, _ in pairs.get(view, [])]
         missing = [src for src in listed if src not in index]
         if view not in pairs:
-            warnings.warn(f"{run.pair_path}: view {view} is not listed; it has no source views", stacklevel=2)
+            _log.warning(f"{run.pair_path}: view {view} is not listed; it has no source views")
         elif missing:
-            warnings.warn(f"{run.pair_path}: view {view}: source views {missing} are not in the run; skipped",
-                          stacklevel=2)
+            _log.warning(f"{run.pair_path}: view {view}: source views {missing} are not in the run; skipped")
         sources.append([index[src] for src in listed if src in index and src != view])
     return RunViews(view_ids=list(info.view_ids), depths=np.stack(depths), confidences=np.stack(confs),
                     intrinsics=np.stack(ks), extrinsics=np.stack(es), images=np.stack(images), sources=sources)

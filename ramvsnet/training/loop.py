@@ -292,9 +292,9 @@ def _train(request: TrainRequest, ctx: DistributedContext) -> TrainResult:
 
     rerun = None
     if request.rerun is not None and ctx.is_main:
-        from ramvsnet.training.rerun_log import RerunTrainingLog
+        from ramvsnet.training.rerun_log import TrainingRecorder
 
-        rerun = RerunTrainingLog(request.rerun)
+        rerun = TrainingRecorder(request.rerun, volumes=bool(config.rerun_volume_every))
 
     records: list[StepRecord] = []
     pending: list[StepRecord] = []

@@ -8,11 +8,12 @@ from ramvsnet.cli import build_parser
 
 
 @pytest.mark.parametrize("command", [["train", "--data", "d", "--out", "o"], ["synth", "out"],
+                                     ["record", "run", "--out", "r.rrd"], ["eval", "run"],
                                      ["import", "colmap", "m", "--images", "i", "--out", "o"],
                                      ["infer", "scene", "--out", "o"], ["fuse", "run"], ["mesh", "run"]])
 @pytest.mark.parametrize("flag", ["--quiet", "--no-progress"])
 def test_one_progress_flag_everywhere(command, flag):
-    if flag == "--no-progress" and command[0] in ("infer", "fuse", "mesh"):
+    if flag == "--no-progress" and command[0] in ("infer", "fuse", "mesh", "record", "eval"):
         pytest.skip("the earlier name existed only in train, synth and import")
     args = build_parser().parse_args([*command, flag])
     assert args.quiet is True

@@ -127,3 +127,14 @@ def test_read_only_folder_is_refused(tmp_path: Path) -> None:
             check_output_file(locked / "x.rrd", "--rerun")
     finally:
         locked.chmod(0o700)
+
+
+@pytest.mark.parametrize("name", [n for n in BAD_FILES if n != "a folder"])
+def test_record_out_that_cannot_be_written(tmp_path: Path, capsys: pytest.CaptureFixture[str], name: str) -> None:
+    """Checked before the run is read: one line naming the recording, nothing written."""
+    build, text = BAD_FILES[name]
+    out = build(tmp_path)
+    _skip_without_pseudo_fs(out)
+    before = _snapshot(tmp_path)
+    _one_line_exit_2(["record", str(tmp_path / "no-run"), "--out", str(out)], capsys, out, text)
+    assert _snapshot(tmp_path) == before

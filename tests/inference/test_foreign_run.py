@@ -238,11 +238,12 @@ def test_theta_without_distance_and_existing_folder_are_refused(scene: Path, pla
     assert RunFolder.open(again.root).info().view_ids == [0, 1, 2]
 
 
-def test_depth_that_is_not_the_expectation_warns(scene: Path, tmp_path: Path) -> None:
+def test_depth_that_is_not_the_expectation_warns(scene: Path, tmp_path: Path, caplog) -> None:
     views = stand_in_views(scene)
     views[0] = dataclasses.replace(views[0], depth=views[0].depth + 3.0)
-    with pytest.warns(UserWarning, match="view 0: depth differs"):
+    with caplog.at_level("WARNING", logger="ramvsnet"):
         write_run(tmp_path / "run", views, model_name="standin")
+    assert any("view 0: depth differs" in r.getMessage() for r in caplog.records)
 
 
 def test_torch_tensors_and_plane_vectors_are_accepted(scene: Path, tmp_path: Path) -> None:

@@ -94,6 +94,10 @@ def test_record_holds_every_view_and_stage(recording_run: Path, tmp_path: Path) 
             if view == 0:  # the float16 file values, exactly
                 for s, stage in enumerate(stages, start=1):
                     np.testing.assert_array_equal(tensors[s].values.astype(np.float32), getattr(stage, name))
+        # S carries its tanh range, so the viewer maps every stage's S to one colour scale
+        ranges = read_component(out, layout.volume(view, "sdf"), "Tensor:value_range", "stage")
+        assert ranges == {1: [[-1.0, 1.0]], 2: [[-1.0, 1.0]], 3: [[-1.0, 1.0]]}
+        assert not read_component(out, layout.volume(view, "prob"), "Tensor:value_range", "stage")
     assert "Points3D:positions" in entities[layout.POINTS].components and entities[layout.POINTS].static
     positions = next(iter(read_component(out, layout.POINTS, "Points3D:positions").values()))
     assert len(positions) == num_points
@@ -208,3 +212,18 @@ def test_training_recorder_logs_losses_on_step(tmp_path: Path) -> None:
     aborted.log_losses(0, {"total": 1.0})
     aborted.abort()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["train.rrd"]
+
+
+def test_blueprint_opens_through_the_first_camera_with_translucent_images() -> None:
+    from workbench.recording.blueprint import IMAGE_OPACITY_3D, reference_eye, run_blueprint
+
+    class Cam:  # a camera at (10, 0, 0) looking along +z, y down
+        extrinsic = np.array([[1.0, 0, 0, -10.0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+
+    eye = reference_eye(Cam(), np.full((4, 4), 600.0, np.float32))
+    assert eye.position == (10.0, 0.0, 0.0) and eye.look_target == (10.0, 0.0, 600.0) and eye.up == (0.0, -1.0, 0.0)
+    blueprint = run_blueprint([0, 1], has_sdf=True, eye=eye)
+    world = blueprint.root_container.contents[0]
+    assert world.name == "world" and world.properties["EyeControls3D"] is not None
+    assert set(world.visualizer_overrides) == {layout.camera_child(0, "image"), layout.camera_child(1, "image")}
+    assert 0.0 < IMAGE_OPACITY_3D < 1.0

@@ -100,6 +100,26 @@ def test_client_that_leaves_and_returns_finds_the_app_working(app: WorkbenchApp)
         assert app.settings.theta == pytest.approx(0.8)
 
 
+@pytest.mark.filterwarnings("ignore:Queued a .* on a closed connection")  # the file for the gone client
+def test_client_closed_mid_update_leaves_the_app_working(app: WorkbenchApp) -> None:
+    """A client that sends θ changes (and a download request) and closes its socket at once, while the server is
+    still re-fusing and pushing, leaves the server serving the next client."""
+    app.set_view(0)
+    for value in (0.2, 0.6, 0.35):
+        leaving = _client(app)
+        leaving.send("GuiUpdateMessage", uuid=_slider_uuid(leaving, "θ"), updates={"value": value})
+        leaving.send("GuiUpdateMessage", uuid=app.download_buttons["depth"]._impl.uuid, updates={"value": True})
+        leaving.close()  # gone before the update (and the file) reach it
+    with _client(app) as client:
+        client.send("GuiUpdateMessage", uuid=_slider_uuid(client, "θ"), updates={"value": 0.9})
+        deadline_cloud = client.wait_for(
+            lambda m: _is_current_cloud(m) and np.allclose(_points(m), app.viewer.cloud(
+                0, 3, app.viewer.depth(0, 3, 0.9), app.settings.min_confidence, app.settings.color,
+                app.settings.outlier_threshold).points), TIMEOUT)
+        assert deadline_cloud is not None, "the next client got no update at θ = 0.9"
+        assert app.settings.theta == pytest.approx(0.9)
+
+
 def test_ab_switch_and_controls(app: WorkbenchApp) -> None:
     app.set_view(2)
     app.set_theta(0.3)
@@ -144,15 +164,67 @@ def test_port_in_use_is_one_line_and_exit_2(run_path: Path, capsys: pytest.Captu
     _one_line_error(capsys, "--port", str(port))
 
 
-def test_rrd_and_missing_volumes_are_one_line_and_exit_2(run_path: Path, tmp_path: Path,
-                                                         capsys: pytest.CaptureFixture[str]) -> None:
+def test_rrd_without_run_folder_is_one_line_and_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     recording = tmp_path / "run.rrd"
     recording.write_bytes(b"")
     assert main(["view", str(recording), "--port", str(_free_port())]) == 2
     _one_line_error(capsys, "ramvsnet replay")
+
+
+def test_run_without_volumes_opens_with_the_volume_panels_off(run_path: Path, capsys: pytest.CaptureFixture[str],
+                                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    """``ramvsnet view`` on a run of ``infer`` without --save-volumes serves (no refusal) and says what adds the
+    volumes; the GUI has the stored depth, the volume panels off, and a note naming the command."""
+    from ramvsnet.cli import view_command
+    from workbench.viewer import app as app_module
+
     novol = make_run(run_path.parent, volumes=False)
-    assert main(["view", str(novol), "--port", str(_free_port())]) == 2
-    _one_line_error(capsys, "--save-volumes")
+    opened: list[WorkbenchApp] = []
+    original = app_module.WorkbenchApp.__init__
+
+    def recording_init(self, *args, **kwargs) -> None:
+        original(self, *args, **kwargs)
+        opened.append(self)
+
+    def interrupt(_seconds: float) -> None:  # the serve loop's sleep: stop as Ctrl-C would, after a look
+        app = opened[0]
+        with _client(app) as client:
+            note = [m for m in client.messages if m.type == "GuiMarkdownMessage"
+                    and "volume panels off" in m.fields["props"]["_markdown"]]
+            assert note and "--save-volumes" in note[0].fields["props"]["_markdown"]
+        app.pick_pixel(3.0, 4.0)  # a click changes nothing and raises nothing
+        app.set_view(1)
+        assert app.download("depth")[0] == f"00000001_theta{app.viewer.data.theta:.2f}.pfm"
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(app_module.WorkbenchApp, "__init__", recording_init)
+    monkeypatch.setattr(view_command.time, "sleep", interrupt)
+    assert main(["view", str(novol), "--port", str(_free_port())]) == 0
+    out = capsys.readouterr().out
+    assert f"ramvsnet infer {run_path.parent / 'scene'} --out {novol} --save-volumes" in out
+    app = opened[0]
+    assert not app.viewer.has_volumes
+    for folder in (app.pixel_folder, app.planes_folder, app.slices_folder, app.diagnostics_folder):
+        assert not folder.visible
+    assert app.theta_slider.disabled and app.stage_dropdown.disabled and not app.kept_image.visible
+    assert "--save-volumes" in app.volumes_md.content and app.volumes_md.visible
+    assert "pass fusion" in app.count_md.content and "stored depth" in app.count_md.content
+    np.testing.assert_array_equal(app.viewer.depth(0, 1, 0.5), app.viewer.view(0).depth)
+
+
+def test_ab_between_a_run_with_and_one_without_volumes(run_path: Path) -> None:
+    with_volumes = RunViewer(load_run_data(run_path))
+    without = RunViewer(load_run_data(make_run(run_path.parent, volumes=False)))
+    app = WorkbenchApp([with_volumes, without], port=0)
+    try:
+        assert app.pixel_folder.visible and app.settings.stage == 3
+        app.set_run(1)
+        assert not app.pixel_folder.visible and app.settings.stage == 1 and app.theta_slider.disabled
+        app.set_run(0)
+        assert app.pixel_folder.visible and app.settings.stage == 3 and not app.theta_slider.disabled
+        assert not app.volumes_md.visible
+    finally:
+        app.stop()
 
 
 def test_rrd_resolves_to_its_recorded_run_folder(run_path: Path, tmp_path: Path,

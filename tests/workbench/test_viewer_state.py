@@ -19,6 +19,7 @@ from ramvsnet.models.cascade import CascadeMVSNet
 from ramvsnet.models.config import ModelConfig
 from ramvsnet.models.fusion import theta_fusion
 from ramvsnet.models.weights import save_weights
+from ramvsnet.regions import BOUNDARY, TEXTURELESS
 from tests.scene_factory import write_plane_scene
 from workbench.viewer.picking import FrustumPlane, frustum_fov_aspect, frustum_plane_depth, pixel_from_click
 from workbench.viewer.run_data import RunData, load_run_data
@@ -201,7 +202,7 @@ def test_region_statistics_match_numpy() -> None:
     textureless = rng.random((20, 30)) < 0.3
     boundary = rng.random((20, 30)) < 0.2
     labels = region_labels(textureless, boundary, (20, 30))
-    assert (labels[boundary] == 2).all() and (labels[textureless & ~boundary] == 1).all()
+    assert (labels[boundary] == BOUNDARY.id).all() and (labels[textureless & ~boundary] == TEXTURELESS.id).all()
     stats = {s.region: s for s in region_statistics(error, labels, threshold=3.0)}
     assert list(stats) == ["all", *REGION_NAMES]
     masks = {"all": np.ones_like(boundary), "other": ~textureless & ~boundary, "textureless": textureless & ~boundary,
@@ -273,10 +274,27 @@ def test_click_ray_hits_the_projected_pixel(seed: int) -> None:
     assert pixel_from_click(center, beside - center, plane) is None
 
 
-def test_run_without_volumes_says_what_to_rerun(run_path: Path) -> None:
+def test_run_without_volumes_loads_with_the_stored_depth_and_a_note(run_path: Path) -> None:
     novol = make_run(run_path.parent, volumes=False)
-    with pytest.raises(InputError, match="--save-volumes"):
-        load_run_data(novol)
+    data = load_run_data(novol)
+    assert not data.has_volumes and not data.has_distance and data.layouts == {}
+    assert f"ramvsnet infer {run_path.parent / 'scene'} --out {novol} --save-volumes" in data.volumes_note
+    viewer = RunViewer(data)
+    assert viewer.num_stages(0) == 1 and viewer.stage_shapes(0) == [(0, HEIGHT, WIDTH)]
+    np.testing.assert_array_equal(viewer.depth(0, 1, 0.3), data.view(0).depth)  # every θ: the stored map
+    assert viewer.kept_mass(0, 1, 0.3) is None and viewer.curves(0, 3.0, 4.0, 0.3) == []
+    assert viewer.theta_sweep(0) is None and not viewer.has_distance(0)
+    assert viewer.cloud(0, 1, viewer.depth(0, 1, 0.3), 0.0, ColorMode.RGB, None).points.shape == (HEIGHT * WIDTH, 3)
+    with pytest.raises(ValueError, match="--save-volumes"):
+        viewer.stages(0)
+
+
+def test_run_missing_one_views_volumes_is_refused(run_path: Path, tmp_path: Path) -> None:
+    partial = tmp_path / "partial"
+    shutil.copytree(run_path, partial)
+    (partial / "volumes" / "00000001.npz").unlink()
+    with pytest.raises(InputError):
+        load_run_data(partial)
 
 
 def test_casmvsnet_run_uses_plain_expectation(run_path: Path) -> None:

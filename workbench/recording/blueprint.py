@@ -18,7 +18,7 @@ import rerun.blueprint as rrb
 from ramvsnet.regions import MASKED_REGIONS, OVERLAY_ALPHA
 from workbench.recording import layout
 
-__all__ = ["MAX_VIEW_TABS", "Eye", "annotation_context", "reference_eye", "run_blueprint", "training_blueprint"]
+__all__ = ["MAX_VIEW_TABS", "Eye", "annotation_context", "reference_eye", "run_blueprint"]
 
 #: Opacity of the camera images in the 3D world view.
 IMAGE_OPACITY_3D = 0.35
@@ -98,12 +98,6 @@ def run_blueprint(view_ids: Sequence[int], has_sdf: bool, eye: Eye | None = None
     tabs = [_view_tab(v, has_sdf) for v in view_ids[:MAX_VIEW_TABS]]
     body = rrb.Horizontal(world, rrb.Tabs(*tabs), column_shares=[2, 3]) if tabs else world
     return rrb.Blueprint(body, rrb.TimePanel(timeline=layout.STAGE), collapse_panels=False)
-
-
-def training_blueprint() -> rrb.Blueprint:
-    """The default blueprint of a training recording: every ``train/*`` series in one plot over ``step``."""
-    return rrb.Blueprint(rrb.TimeSeriesView(origin=layout.TRAIN, name="losses"),
-                         rrb.TimePanel(timeline=layout.STEP))
 
 
 def annotation_context() -> rr.AnnotationContext:

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 import torch
+from tqdm import tqdm
 
 from ramvsnet.errors import InputError
 from ramvsnet.inference.run_folder import RunFolder, RunInfo, StageVolumes
@@ -48,10 +49,12 @@ class RecordConfig:
     Attributes:
         views: record only these reference views (default: every view of the run).
         volume_dtype: "float16" (default: half the size) or "float32" for the probability and distance tensors.
+        progress: a progress bar over the views when stderr is a terminal (``record`` unless ``--quiet``).
     """
 
     views: tuple[int, ...] | None = None
     volume_dtype: str = "float16"
+    progress: bool = False
 
 
 @dataclass(frozen=True)
@@ -255,7 +258,8 @@ def record_run(run_dir: str | Path, out: str | Path, config: RecordConfig = Reco
             rec.save(tmp, default_blueprint=run_blueprint(view_ids, has_sdf, eye))
             _log_properties(rec, run, info)
             has_points, has_mesh = _log_world(rec, run)
-            for view in view_ids:
+            for view in tqdm(view_ids, unit="view", desc="record", disable=None if config.progress else True,
+                             leave=False):
                 stages, first = (first, None) if first is not None else (run.read_volumes(view), None)
                 num_stages = len(stages)
                 view_truth = truth.view(view)

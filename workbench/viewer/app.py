@@ -3,7 +3,11 @@
 Scene: every view's camera frustum with its image (the current one highlighted), the current view's θ-fused points
 (``/cloud/current``, rebuilt on every θ, confidence, stage or colour change), the other views' points from
 ``depth/`` (``/cloud/others``), ``points.ply`` and ``mesh.ply`` on toggles. Clicking the current view's image plane
-picks a pixel and plots P and S over every stage's hypotheses at it.
+picks a pixel and plots P and S over every stage's hypotheses at it. The "θ diagnostics" panel plots AbsRel per
+region against θ for the current view (computed once per view on a worker thread, see :meth:`WorkbenchApp.
+wait_for_diagnostics`), with a marker at the current θ. A run without volumes opens with the stored depth maps only:
+the θ slider, the pixel curves, the planes, the slices and the diagnostics are off, and a note names the command
+that adds the volumes.
 
 Handlers are public methods (:meth:`WorkbenchApp.set_theta`, :meth:`WorkbenchApp.click`, ...) so tests and
 benchmarks drive the same code the GUI does; GUI callbacks only call them. All state changes hold one lock:
@@ -14,20 +18,33 @@ from __future__ import annotations
 
 import threading
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from ramvsnet.errors import InputError
+from ramvsnet.pointcloud.fusion import FusionConfig
 from ramvsnet.pointcloud.ply import load_ply
 from workbench.network import check_port_free, url_host
 from workbench.viewer.picking import pixel_from_click
-from workbench.viewer.plots import curves_figure, slice_figure
+from workbench.viewer.plots import curves_figure, move_theta_marker, slice_figure, theta_sweep_figure
 from workbench.viewer.state import ColorMode, RunViewer, ViewCloud, image_of, subsample_pixels
 
 __all__ = ["Settings", "WorkbenchApp", "check_port_free"]  # check_port_free: re-exported
 
 _MAX_FRUSTUM_IMAGE_PX = 320
+#: Frustum line width, as a fraction of the frustum size (``RunViewer.frustum_scale``).
+FRUSTUM_LINE_FRACTION = 0.01
+#: Side of one depth-map point in the 3D view, in frustum sizes per image pixel along the longer image side: at 4,
+#: neighbouring points of a view touch when seen from near its camera.
+POINT_SIZE_PER_PIXEL = 4.0
+#: Side of one point of a fused ``points.ply``, as a fraction of the frustum size.
+PLY_POINT_FRACTION = 0.005
+
+#: "frustum images" choices: (size of the other views' frustums relative to the current one's, images drawn).
+FRUSTUM_IMAGE_MODES: dict[str, tuple[float, bool]] = {"small": (0.3, True), "full": (1.0, True), "off": (1.0, False)}
 
 
 @dataclass
@@ -50,6 +67,9 @@ class Settings:
     slice_index: int = 0
     pixel: tuple[float, float] = (0.0, 0.0)
     point_count: int = field(default=0)
+    fused_count: int | None = None
+    frustum_images: str = "small"
+    outliers_by_theta: bool = False
 
 
 def _downsample(cloud: ViewCloud, view_id: int, fraction: float) -> ViewCloud:
@@ -109,6 +129,10 @@ class WorkbenchApp:
             raise InputError("--port", str(port), f"{host}:{port} is in use; pick another port with --port")
         self.host = host
         self.timings_ms: dict[str, float] = {}
+        # θ sweeps (several re-fusions of a view) run here, off the lock, so a view change is not held up by them.
+        self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="theta-sweep")
+        self._sweep_jobs: dict[tuple[int, int], Future] = {}
+        self._sweep_figures: dict[tuple[int, int], object] = {}  # (run, view) → its plotly figure, built once
         try:
             self._build_scene_static()
             self._build_gui()
@@ -132,8 +156,12 @@ class WorkbenchApp:
         return self.runs[self.settings.run]
 
     def _default_outlier_threshold(self) -> float:
-        """Two hypothesis spacings of the last stage at the first view's centre (scene units)."""
+        """Two hypothesis spacings of the last stage at the first view's centre (scene units); without volumes 1 %
+        of the first view's median depth."""
         viewer = self.runs[0]
+        if not viewer.has_volumes:
+            depth = viewer.view(self.view_ids[0]).depth
+            return round(max(0.01 * float(np.median(depth[depth > 0])) if (depth > 0).any() else 1.0, 1e-3), 3)
         last = viewer.stages(self.view_ids[0])[-1]
         _, h, w = last.shape
         column = last.hypotheses[:, h // 2, w // 2].numpy()
@@ -145,29 +173,24 @@ class WorkbenchApp:
     def _build_scene_static(self) -> None:
         scene = self.server.scene
         viewer = self.runs[0]
-        centers = np.stack([viewer.view(v).center for v in self.view_ids])
         ups = np.stack([-viewer.view(v).extrinsic[1, :3] for v in self.view_ids])
         up = ups.mean(0)
         up = up / max(np.linalg.norm(up), 1e-9)
         scene.set_up_direction(tuple(float(x) for x in up))
+        # Open looking through the first reference camera (its own frustum carries no image: nothing hides the
+        # points it studies), with its vertical field of view.
         view0 = viewer.view(self.view_ids[0])
         depth0 = float(np.median(view0.depth[view0.depth > 0])) if (view0.depth > 0).any() else 1.0
-        look_at = view0.center + view0.extrinsic[2, :3] * depth0
-        self.server.initial_camera.position = tuple(float(x) for x in centers.mean(0) - 0.3 * depth0
-                                                    * view0.extrinsic[2, :3] + 0.2 * depth0 * up)
-        self.server.initial_camera.look_at = tuple(float(x) for x in look_at)
-        self.server.initial_camera.up = tuple(float(x) for x in up)
+        forward, down = view0.extrinsic[2, :3], view0.extrinsic[1, :3]
+        self.server.initial_camera.position = tuple(float(x) for x in view0.center)
+        self.server.initial_camera.look_at = tuple(float(x) for x in view0.center + forward * depth0)
+        self.server.initial_camera.up = tuple(float(x) for x in -down)
+        self.server.initial_camera.fov = float(viewer.frustum(self.view_ids[0]).fov)
         self.server.initial_camera.near = 0.01 * depth0
         self.server.initial_camera.far = 100.0 * depth0
         self._frustums = {}
-        for view_id in self.view_ids:
-            plane = viewer.frustum(view_id)
-            self._frustums[view_id] = scene.add_camera_frustum(
-                f"/frustums/view_{view_id:08d}", fov=plane.fov, aspect=plane.aspect, scale=viewer.frustum_scale,
-                thickness=0.01 * viewer.frustum_scale, image=_small(viewer.view(view_id).image), format="jpeg",
-                wxyz=_quaternion_wxyz(plane.rotation), position=tuple(float(x) for x in plane.position),
-                color=(120, 120, 120))
-            self._frustums[view_id].on_click(lambda event, v=view_id: self._frustum_clicked(v, event))
+        self._frustum_state: dict[int, tuple[float, bool]] = {}
+        self._refresh_frustums()
         self._mesh_handle = None
         self._ply_handle = None
         self.server.scene.on_click()(self._scene_clicked)
@@ -188,6 +211,7 @@ class WorkbenchApp:
             self.stage_dropdown.on_update(lambda _: self._changed("stage", int(self.stage_dropdown.value),
                                                                   self.set_stage))
             self.info_md = gui.add_markdown("")
+            self.volumes_md = gui.add_markdown("")
         with gui.add_folder("Fusion and points"):
             self.theta_slider = gui.add_slider("θ (|S| ≤ θ)", min=0.01, max=1.0, step=0.01,
                                                initial_value=float(np.clip(round(s.theta, 2), 0.01, 1.0)))
@@ -203,26 +227,49 @@ class WorkbenchApp:
             self.outlier_number = gui.add_number("outlier error >", initial_value=s.outlier_threshold, min=0.0,
                                                  step=0.001)
             self.outlier_number.on_update(lambda _: self.set_outlier_threshold(float(self.outlier_number.value)))
+            self.theta_effect_checkbox = gui.add_checkbox(
+                "outliers: closer / farther than θ = 1", initial_value=False,
+                hint="green: θ-fusion at this θ moved the outlier closer to GT than θ = 1 (the plain expectation) "
+                     "puts it; purple: farther; red: unchanged")
+            self.theta_effect_checkbox.on_update(lambda _: self.set_outliers_by_theta(
+                self.theta_effect_checkbox.value))
             self.others_checkbox = gui.add_checkbox("other views' points", initial_value=True)
             self.others_checkbox.on_update(lambda _: self.set_show_others(self.others_checkbox.value))
             self.mesh_checkbox = gui.add_checkbox("mesh.ply", initial_value=False)
             self.mesh_checkbox.on_update(lambda _: self.set_show_mesh(self.mesh_checkbox.value))
             self.ply_checkbox = gui.add_checkbox("points.ply", initial_value=False)
             self.ply_checkbox.on_update(lambda _: self.set_show_ply(self.ply_checkbox.value))
+            self.frustum_dropdown = gui.add_dropdown("frustum images", list(FRUSTUM_IMAGE_MODES),
+                                                     initial_value=s.frustum_images)
+            self.frustum_dropdown.on_update(lambda _: self.set_frustum_images(self.frustum_dropdown.value))
             self.count_md = gui.add_markdown("")
             self.depth_image = gui.add_image(np.zeros((8, 8, 3), np.uint8), label="depth (θ-fused)")
             self.kept_image = gui.add_image(np.zeros((8, 8, 3), np.uint8),
                                             label="kept probability mass at θ (0..1)")
             self.stats_md = gui.add_markdown("")
-        with gui.add_folder("Pixel (click the highlighted image)"):
+        self.diagnostics_folder = gui.add_folder("θ diagnostics", expand_by_default=False)
+        with self.diagnostics_folder:
+            self.diagnostics_md = gui.add_markdown("")
+            self.theta_plot = gui.add_plotly(theta_sweep_figure(None, s.theta, None), aspect=1.2)
+        with gui.add_folder("Downloads", expand_by_default=False):
+            self.download_buttons = {}
+            for kind, label in (("points", "fused cloud (points.ply)"), ("mesh", "mesh (mesh.ply)"),
+                                ("depth", "current view's depth at θ (PFM)")):
+                button = gui.add_button(label)
+                button.on_click(lambda event, k=kind: self._download_clicked(k, event))
+                self.download_buttons[kind] = button
+        self.pixel_folder = gui.add_folder("Pixel (click the highlighted image)")
+        with self.pixel_folder:
             self.pixel_md = gui.add_markdown("")
             self.curves_plot = gui.add_plotly(curves_figure([], None, s.theta), aspect=1.2)
-        with gui.add_folder("Hypothesis planes", expand_by_default=False):
+        self.planes_folder = gui.add_folder("Hypothesis planes", expand_by_default=False)
+        with self.planes_folder:
             self.plane_slider = gui.add_slider("plane", min=0, max=1, step=1, initial_value=0)
             self.plane_slider.on_update(lambda _: self._changed("plane", int(self.plane_slider.value), self.set_plane))
             self.plane_p_image = gui.add_image(np.zeros((8, 8, 3), np.uint8), label="P of the plane")
             self.plane_s_image = gui.add_image(np.zeros((8, 8, 3), np.uint8), label="S of the plane (−1..1)")
-        with gui.add_folder("Distance slices", expand_by_default=False):
+        self.slices_folder = gui.add_folder("Distance slices", expand_by_default=False)
+        with self.slices_folder:
             self.slice_axis_dropdown = gui.add_dropdown("along", ["row", "column"], initial_value="row")
             self.slice_axis_dropdown.on_update(lambda _: self._changed(
                 "slice_axis", self.slice_axis_dropdown.value, lambda a: self.set_slice(a, self.settings.slice_index)))
@@ -252,6 +299,14 @@ class WorkbenchApp:
             self._refresh_curves()
             self._refresh_slice()
 
+    def set_outliers_by_theta(self, value: bool) -> None:
+        """Colour the current view's outliers by θ's effect (closer to / farther from GT than at θ = 1)."""
+        with self.lock:
+            self.settings.outliers_by_theta = bool(value)
+            if self.theta_effect_checkbox.value != bool(value):
+                self.theta_effect_checkbox.value = bool(value)
+            self._refresh_current()
+
     def set_view(self, view_id: int) -> None:
         with self.lock:
             if view_id not in self.view_ids:
@@ -268,9 +323,10 @@ class WorkbenchApp:
 
     def set_run(self, index: int) -> None:
         with self.lock:
+            at_last = self.settings.stage == self.viewer.num_stages(self.settings.view)
             self.settings.run = index
             stages = self.viewer.num_stages(self.settings.view)
-            self.settings.stage = min(self.settings.stage, stages)
+            self.settings.stage = stages if at_last else min(self.settings.stage, stages)
             self._refresh_all()
 
     def set_min_confidence(self, value: float) -> None:
@@ -347,21 +403,103 @@ class WorkbenchApp:
             return
         self.click(np.array(event.ray_origin), np.array(event.ray_direction))
 
+    def download(self, kind: str) -> tuple[str, bytes]:
+        """(file name, content) of a download: ``points`` (points.ply), ``mesh`` (mesh.ply) or ``depth`` (the
+        current view's last-stage depth at the current θ, as PFM). FileNotFoundError when the run lacks the file."""
+        import tempfile
+
+        from ramvsnet.io.pfm import write_pfm
+
+        with self.lock:
+            data, s = self.viewer.data, self.settings
+            if kind in ("points", "mesh"):
+                path = data.points_path if kind == "points" else data.mesh_path
+                if path is None:
+                    command = "fuse" if kind == "points" else "mesh"
+                    raise FileNotFoundError(f"the run has no {kind}.ply (run `ramvsnet {command} RUN`)")
+                return f"{Path(path).parent.name}_{Path(path).name}", Path(path).read_bytes()
+            if kind != "depth":
+                raise ValueError(f"unknown download {kind!r}")
+            depth = self.viewer.depth(s.view, self.viewer.num_stages(s.view), s.theta)
+            theta = s.theta if self.viewer.has_distance(s.view) else data.theta  # else: the stored depth map
+            with tempfile.TemporaryDirectory() as folder:  # write_pfm writes files (atomically)
+                target = Path(folder) / "depth.pfm"
+                write_pfm(target, depth.astype(np.float32))
+                content = target.read_bytes()
+            return f"{s.view:08d}_theta{theta:.2f}.pfm", content
+
+    def _download_clicked(self, kind: str, event) -> None:  # viser GuiEvent
+        if event.client is None or event.client.client_id not in self.server.get_clients():
+            return  # the browser that asked is gone
+        try:
+            name, content = self.download(kind)
+        except FileNotFoundError as error:
+            event.client.add_notification("not available", str(error), auto_close_seconds=5.0)
+            return
+        event.client.send_file_download(name, content)
+
     def stop(self) -> None:
+        self._worker.shutdown(wait=False, cancel_futures=True)
         self.server.stop()
 
+    def wait_for_diagnostics(self, timeout: float = 60.0) -> bool:
+        """Wait until the current view's θ sweep is computed and shown (True), or ``timeout`` seconds pass."""
+        with self.lock:
+            job = self._sweep_jobs.get((self.settings.run, self.settings.view))
+        if job is not None:
+            try:
+                job.result(timeout)
+            except TimeoutError:
+                return False
+        with self.lock:
+            return self.viewer.cached_theta_sweep(self.settings.view)[0]
+
     # ------------------------------------------------------------------------------------------------ refreshes
+
+    def _refresh_frustums(self) -> None:
+        """(Re)draw the frustums whose look changed: the current view's at full size, highlighted, without its
+        image (its points stay visible and clickable through it); the others at the size of
+        :data:`FRUSTUM_IMAGE_MODES` with or without their images."""
+        s = self.settings
+        viewer = self.runs[0]
+        scale_of_others, with_images = FRUSTUM_IMAGE_MODES[s.frustum_images]
+        for view_id in self.view_ids:
+            current = view_id == s.view
+            state = (1.0, False) if current else (scale_of_others, with_images)
+            if self._frustum_state.get(view_id) == state:
+                self._frustums[view_id].color = (255, 60, 0) if current else (120, 120, 120)
+                continue
+            if view_id in self._frustums:
+                self._frustums[view_id].remove()
+            plane = viewer.frustum(view_id)
+            scale = viewer.frustum_scale * state[0]
+            self._frustums[view_id] = self.server.scene.add_camera_frustum(
+                f"/frustums/view_{view_id:08d}", fov=plane.fov, aspect=plane.aspect, scale=scale,
+                thickness=FRUSTUM_LINE_FRACTION * viewer.frustum_scale,
+                image=_small(viewer.view(view_id).image) if state[1] else None,
+                format="jpeg", wxyz=_quaternion_wxyz(plane.rotation), position=tuple(float(x) for x in plane.position),
+                color=(255, 60, 0) if current else (120, 120, 120))
+            self._frustums[view_id].on_click(lambda event, v=view_id: self._frustum_clicked(v, event))
+            self._frustum_state[view_id] = state
+
+    def set_frustum_images(self, mode: str) -> None:
+        """``small`` (the other views' frustums at half size), ``full`` or ``off`` (no images)."""
+        with self.lock:
+            if mode not in FRUSTUM_IMAGE_MODES:
+                raise ValueError(f"frustum images: one of {sorted(FRUSTUM_IMAGE_MODES)}")
+            self.settings.frustum_images = mode
+            self._refresh_frustums()
 
     def _refresh_all(self) -> None:
         s = self.settings
         viewer = self.viewer
-        d, h, w = viewer.stages(s.view)[s.stage - 1].shape
-        for view_id, frustum in self._frustums.items():
-            frustum.color = (255, 60, 0) if view_id == s.view else (120, 120, 120)
+        d, h, w = viewer.stage_shapes(s.view)[s.stage - 1]
+        self._refresh_frustums()
         self.stage_dropdown.options = tuple(str(i) for i in range(1, viewer.num_stages(s.view) + 1))
         self.stage_dropdown.value = str(s.stage)
-        self.plane_slider.max = d - 1
-        s.plane = min(s.plane, d - 1)
+        self.stage_dropdown.disabled = not viewer.has_volumes
+        self.plane_slider.max = max(d - 1, 1)
+        s.plane = max(min(s.plane, d - 1), 0)
         self.plane_slider.value = s.plane
         limit = h - 1 if s.slice_axis == "row" else w - 1
         self.slice_slider.max = limit
@@ -370,16 +508,28 @@ class WorkbenchApp:
         has_gt = viewer.view(s.view).gt_depth is not None
         has_distance = viewer.has_distance(s.view)
         theta_text = f"θ of the run {viewer.data.theta:g}" if has_distance else "no distance volumes"
-        self.info_md.content = (f"**{viewer.data.name}**, {theta_text}; stage {s.stage}: {d} planes at {h}×{w}"
+        stage_text = f"stage {s.stage}: {d} planes at {h}×{w}" if viewer.has_volumes else \
+            f"depth maps of `infer` at θ = {viewer.data.theta:g}, {h}×{w}"
+        self.info_md.content = (f"**{viewer.data.name}**, {theta_text}; {stage_text}"
                                 + ("" if has_gt else f"  \n_{viewer.data.gt_note or 'no GT depth'}_"))
+        # Without volumes: the stored depth maps only; the panels that read the volumes are off, and the note names
+        # the command that adds them.
+        self.volumes_md.content = "" if viewer.has_volumes else f"**volume panels off**: {viewer.data.volumes_note}"
+        self.volumes_md.visible = not viewer.has_volumes
+        for folder in (self.pixel_folder, self.planes_folder, self.slices_folder, self.diagnostics_folder):
+            folder.visible = viewer.has_volumes
+        self.theta_effect_checkbox.disabled = not (has_distance and has_gt)
         # Without distance volumes θ selects nothing (depth is the expectation over all planes): say so, and
         # offer neither the slider nor the S panels.
         self.theta_slider.disabled = not has_distance
-        self.theta_note.content = "" if has_distance else ("_this run has no distance volumes: θ does not apply "
-                                                           "(depth is the expectation over all planes)_")
+        self.theta_note.content = "" if has_distance else (
+            "_this run has no distance volumes: θ does not apply (depth is the expectation over all planes)_"
+            if viewer.has_volumes else "_no volumes: θ cannot re-fuse the stored depth maps_")
         self.plane_s_image.visible = has_distance
         self.mesh_checkbox.disabled = viewer.data.mesh_path is None
         self.ply_checkbox.disabled = viewer.data.points_path is None
+        self.download_buttons["mesh"].disabled = viewer.data.mesh_path is None
+        self.download_buttons["points"].disabled = viewer.data.points_path is None
         self._refresh_current()
         self._refresh_others()
         self._refresh_extras()
@@ -404,35 +554,67 @@ class WorkbenchApp:
         start = time.perf_counter()
         depth = viewer.depth(s.view, s.stage, s.theta)
         fused = time.perf_counter()
-        cloud = viewer.cloud(s.view, s.stage, depth, s.min_confidence, s.color, s.outlier_threshold)
+        effect = viewer.theta_effect(s.view, s.stage, depth) if s.outliers_by_theta else None
+        cloud = viewer.cloud(s.view, s.stage, depth, s.min_confidence, s.color, s.outlier_threshold, effect=effect)
         cloud = _downsample(cloud, s.view, self._fraction(cloud.points.shape[0]))
         self.server.scene.add_point_cloud("/cloud/current", cloud.points, cloud.colors,
-                                          point_size=0.5 * viewer.frustum_scale / max(depth.shape) * 8,
+                                          point_size=POINT_SIZE_PER_PIXEL * viewer.frustum_scale / max(depth.shape),
                                           precision="float32", point_shape="square", point_shading="flat")
         self.server.flush()
         pushed = time.perf_counter()
         self.timings_ms = {"refuse_ms": 1e3 * (fused - start), "points_ms": 1e3 * (pushed - fused)}
         s.point_count = int(cloud.points.shape[0])
-        theta_text = f"θ = {s.theta:.2f}" if viewer.has_distance(s.view) else "no θ: expectation"
+        theta_text = f"θ = {s.theta:.2f}" if viewer.has_distance(s.view) else \
+            "no θ: expectation" if viewer.has_volumes else f"stored depth, θ = {viewer.data.theta:g}"
         pixels = int(depth.size)
         with_depth = int((depth > 0).sum())
         kept = viewer.kept_mass(s.view, s.stage, s.theta)
         low = "" if kept is None else f"; kept mass < 1 % at {100 * float((kept < 0.01).mean()):.1f} % of pixels"
-        self.count_md.content = (f"current view {s.view}: **{s.point_count:,} points** shown; {with_depth:,} of "
-                                 f"{pixels:,} pixels have depth ({theta_text}{low})")
+        self.count_md.content = self._count_text(depth, with_depth, pixels, theta_text, low)
         self.kept_image.visible = kept is not None
         if kept is not None:
             self.kept_image.image = image_of(kept, 0.0, 1.0)
         valid = depth[depth > 0]
         lo, hi = (float(valid.min()), float(valid.max())) if valid.size else (0.0, 1.0)
         self.depth_image.image = image_of(np.where(depth > 0, depth, np.nan), lo, hi)
-        self._refresh_stats(depth)
+        self._refresh_stats(depth, None if effect is None else self._effect_text(depth, effect))
 
-    def _refresh_stats(self, depth: np.ndarray) -> None:
+    def _count_text(self, depth: np.ndarray, with_depth: int, pixels: int, theta_text: str, low: str) -> str:
+        """What the count says: how many of the view's pixels ``ramvsnet fuse`` would keep at this θ (the
+        stricter of its confidence filter and the slider's, then the geometric check against the other views'
+        stored depths), next to the total and the points shown."""
+        s = self.settings
+        viewer = self.viewer
+        s.fused_count = None
+        head = f"current view {s.view}: "
+        if s.stage == viewer.num_stages(s.view):
+            threshold = max(s.min_confidence, FusionConfig().min_confidence)
+            mask = viewer.fusion_mask(s.view, depth, threshold)
+            if mask is not None:
+                s.fused_count = int(mask.sum())
+                head += (f"**{s.fused_count:,} of {pixels:,} points pass fusion** (confidence ≥ {threshold:g} and "
+                         f"the geometric check, {theta_text}); ")
+        else:
+            head += "_fusion's geometric check: last stage only_; "
+        return (head + f"{s.point_count:,} shown; {with_depth:,} of {pixels:,} pixels have depth"
+                + (f" ({theta_text}{low})" if low or s.fused_count is None else ""))
+
+    def _effect_text(self, depth: np.ndarray, effect: np.ndarray) -> str:
+        """How many of the current stage's outliers (``depth`` at the current θ) θ moved closer to or farther from
+        GT than θ = 1, as the points show them."""
+        s = self.settings
+        error = self.viewer.error(s.view, s.stage, depth)
+        outlier = np.nan_to_num(error, nan=0.0) > s.outlier_threshold
+        closer, farther = int((outlier & (effect < 0)).sum()), int((outlier & (effect > 0)).sum())
+        return (f"outliers at θ = {s.theta:.2f} against θ = 1: **{closer:,} closer** (green), **{farther:,} "
+                f"farther** (purple), {int(outlier.sum()) - closer - farther:,} unchanged (red)")
+
+    def _refresh_stats(self, depth: np.ndarray, effect_text: str | None = None) -> None:
         s = self.settings
         viewer = self.viewer
         if s.stage != viewer.num_stages(s.view):
             depth = viewer.depth(s.view, viewer.num_stages(s.view), s.theta)
+        self._refresh_diagnostics(depth)
         stats = viewer.region_stats(s.view, depth, s.outlier_threshold)
         if stats is None:
             self.stats_md.content = "_no GT depth: no error statistics_"
@@ -444,7 +626,57 @@ class WorkbenchApp:
                             f"{100 * st.outlier_fraction:.1f}% |")
             else:
                 rows.append(f"| {st.region} | 0 | – | – | – |")
+        if effect_text is not None:
+            rows.append("\n" + effect_text)
         self.stats_md.content = "\n".join(rows)
+
+    def _refresh_diagnostics(self, depth: np.ndarray) -> None:
+        """The θ-sweep plot of the current view with a marker at the current θ (``depth``: the last stage's at
+        this θ); the sweep itself is computed once per view on the worker thread, which redraws when done."""
+        s = self.settings
+        viewer = self.viewer
+        if not viewer.has_volumes:
+            return
+        done, sweep = viewer.cached_theta_sweep(s.view)
+        if not done:
+            key = (s.run, s.view)
+            if key not in self._sweep_jobs:
+                self.diagnostics_md.content = "_computing AbsRel per region over θ …_"
+                self._sweep_jobs[key] = self._worker.submit(self._sweep_worker, key, viewer.theta_sweep_job(s.view))
+            return
+        at_theta = None if sweep is None else viewer.abs_rel_of(s.view, depth)
+        title = f"view {s.view}, last stage"
+        figure = self._sweep_figures.get((s.run, s.view))
+        if figure is None:  # built once per view (tens of ms); a θ change only moves the marker
+            figure = self._sweep_figures[(s.run, s.view)] = theta_sweep_figure(sweep, s.theta, at_theta, title)
+        else:
+            move_theta_marker(figure, s.theta, at_theta, title)
+        self.theta_plot.figure = figure
+        if sweep is None:
+            self.diagnostics_md.content = "_needs GT depth and distance volumes_"
+        else:
+            best = int(np.nanargmin(sweep.abs_rel["all"])) if np.isfinite(sweep.abs_rel["all"]).any() else 0
+            regions = "" if len(sweep.abs_rel) > 1 else "; the scene has no region masks: all pixels only"
+            self.diagnostics_md.content = (f"θ on {sweep.thetas[0]:g}…{sweep.thetas[-1]:g} "
+                                           f"(step {sweep.thetas[1] - sweep.thetas[0]:g}); lowest AbsRel (all) at "
+                                           f"θ = {sweep.thetas[best]:g}{regions}")
+
+    def _sweep_worker(self, key: tuple[int, int], job) -> None:
+        """Worker thread: compute a sweep off the lock, file it, and redraw if its view is still the current one."""
+        try:
+            sweep = job()
+        except Exception as error:  # shown, not raised: nobody joins the worker
+            with self.lock:
+                self.diagnostics_md.content = f"_θ sweep failed: {error}_"
+                self._sweep_jobs.pop(key, None)
+            return
+        with self.lock:
+            run, view = key
+            self.runs[run].store_theta_sweep(view, sweep)
+            self._sweep_jobs.pop(key, None)
+            if (self.settings.run, self.settings.view) == key:
+                s = self.settings
+                self._refresh_diagnostics(self.viewer.depth(s.view, self.viewer.num_stages(s.view), s.theta))
 
     def _refresh_others(self) -> None:
         s = self.settings
@@ -461,7 +693,7 @@ class WorkbenchApp:
         colors = np.concatenate([c.colors for c in clouds]) if clouds else np.zeros((0, 3), np.uint8)
         size = viewer.view(s.view).size
         self.server.scene.add_point_cloud("/cloud/others", points, colors,
-                                          point_size=0.5 * viewer.frustum_scale / max(size) * 8,
+                                          point_size=POINT_SIZE_PER_PIXEL * viewer.frustum_scale / max(size),
                                           precision="float32", point_shape="square", point_shading="flat")
 
     def _refresh_extras(self) -> None:
@@ -482,11 +714,14 @@ class WorkbenchApp:
             points = np.asarray(cloud.vertices, dtype=np.float32)
             self._ply_handle = self.server.scene.add_point_cloud(
                 "/points_ply", points, colors, precision="float32", point_shape="square", point_shading="flat",
-                point_size=0.5 * self.viewer.frustum_scale / 100)
+                point_size=PLY_POINT_FRACTION * self.viewer.frustum_scale)
 
     def _refresh_curves(self) -> None:
         s = self.settings
         viewer = self.viewer
+        if not viewer.has_volumes:
+            self.last_curves = []
+            return
         u, v = s.pixel
         curves = viewer.curves(s.view, u, v, s.theta)
         gt = viewer.gt_at(s.view, u, v)
@@ -499,13 +734,17 @@ class WorkbenchApp:
 
     def _refresh_plane(self) -> None:
         s = self.settings
+        if not self.viewer.has_volumes:
+            return
         prob, sdf = self.viewer.plane(s.view, s.stage, s.plane)
         self.plane_p_image.image = image_of(prob, 0.0, max(float(prob.max()), 1e-6))
         self.plane_s_image.image = image_of(sdf if sdf is not None else np.zeros_like(prob), -1.0, 1.0)
 
     def _refresh_slice(self) -> None:
         s = self.settings
-        _, h, w = self.viewer.stages(s.view)[s.stage - 1].shape
+        if not self.viewer.has_volumes:
+            return
+        _, h, w = self.viewer.stage_shapes(s.view)[s.stage - 1]
         limit = h - 1 if s.slice_axis == "row" else w - 1
         if self.slice_slider.max != limit:
             self.slice_slider.max = limit

@@ -1,4 +1,5 @@
-"""Plotly figures of the workbench: P and S at a pixel over the hypotheses of every stage, and volume slices."""
+"""Plotly figures of the workbench: P and S at a pixel over the hypotheses of every stage, volume slices, and the
+θ sweep of a view (AbsRel per region against θ)."""
 
 from __future__ import annotations
 
@@ -6,9 +7,10 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from workbench.viewer.state import PixelCurve, VolumeSlice
+from ramvsnet.regions import REGIONS
+from workbench.viewer.state import PixelCurve, ThetaSweep, VolumeSlice
 
-__all__ = ["curves_figure", "slice_figure"]
+__all__ = ["curves_figure", "slice_figure", "theta_sweep_figure"]
 
 _STAGE_COLORS = ("#1f77b4", "#2ca02c", "#d62728", "#9467bd")
 
@@ -65,3 +67,52 @@ def slice_figure(volume_slice: VolumeSlice, title: str = "") -> go.Figure:
     fig.update_xaxes(title_text="column" if volume_slice.axis == "row" else "row", row=len(panels), col=1)
     fig.update_layout(title=title or None, height=420, margin=dict(l=40, r=10, t=40, b=40))
     return fig
+
+
+def _region_color(name: str) -> str:
+    """Plotly colour of a region of :data:`ramvsnet.regions.REGIONS` ("all": black)."""
+    for region in REGIONS:
+        if region.name == name:
+            return "rgb({}, {}, {})".format(*region.colour)
+    return "black"
+
+
+def theta_sweep_figure(sweep: ThetaSweep | None, theta: float, at_theta: dict[str, float] | None,
+                       title: str = "") -> go.Figure:
+    """AbsRel per region (one line each, "all" in black, the regions in their viewer colours) against θ, with a
+    vertical line and one marker per region at the current ``theta`` (``at_theta``: AbsRel per region there;
+    :func:`move_theta_marker` moves them without rebuilding the figure). An empty figure saying why when ``sweep``
+    is None."""
+    fig = go.Figure()
+    if sweep is None:
+        fig.update_layout(title="θ sweep: needs GT depth and distance volumes", height=200)
+        return fig
+    for name, values in sweep.abs_rel.items():
+        color = _region_color(name)
+        fig.add_trace(go.Scatter(x=sweep.thetas, y=values, mode="lines+markers", name=f"{name} ({sweep.pixels[name]} "
+                                 "px)", line=dict(color=color, width=3 if name == "all" else 2),
+                                 marker=dict(size=4), legendgroup=name))
+    for name in sweep.abs_rel:
+        fig.add_trace(go.Scatter(x=[theta], y=[float("nan")], mode="markers", name=f"at θ: {name}",
+                                 marker=dict(color=_region_color(name), size=11, symbol="diamond",
+                                             line=dict(color="white", width=1)), legendgroup=name, showlegend=False))
+    fig.add_shape(type="line", x0=theta, x1=theta, y0=0.0, y1=1.0, yref="paper",
+                  line=dict(color="black", dash="dot"))
+    fig.update_xaxes(title_text="θ", range=[0.0, 1.02])
+    fig.update_yaxes(title_text="AbsRel", rangemode="tozero")
+    fig.update_layout(height=340, margin=dict(l=50, r=10, t=40, b=40), legend=dict(orientation="h", y=-0.25))
+    move_theta_marker(fig, theta, at_theta, title)
+    return fig
+
+
+def move_theta_marker(fig: go.Figure, theta: float, at_theta: dict[str, float] | None, title: str = "") -> None:
+    """Move the current-θ line and markers of a :func:`theta_sweep_figure` in place (``at_theta`` as there)."""
+    if not fig.layout.shapes:
+        return
+    for trace in fig.data:
+        if trace.name.startswith("at θ: "):
+            name = trace.name.removeprefix("at θ: ")
+            trace.x = [theta]
+            trace.y = [float("nan") if at_theta is None else at_theta.get(name, float("nan"))]
+    fig.layout.shapes[0].update(x0=theta, x1=theta)
+    fig.update_layout(title=f"{title + ', ' if title else ''}θ = {theta:.2f}")

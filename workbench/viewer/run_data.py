@@ -1,7 +1,9 @@
 """What the workbench reads from a run folder: per view its image, depth, confidence, camera, GT and regions.
 
 Everything but the volumes is read once at start (a few MB per view); the volumes (tens of MB per view at 512×640)
-are read on demand and cached by :class:`workbench.viewer.state.RunViewer`.
+are read on demand and cached by :class:`workbench.viewer.state.RunViewer`. A run written without
+``--save-volumes`` loads too (:attr:`RunData.has_volumes` False): the viewer then shows the stored depth maps only,
+and :attr:`RunData.volumes_note` names the command that adds the volumes.
 """
 
 from __future__ import annotations
@@ -72,6 +74,9 @@ class RunData:
         gt_note: why there is no GT (empty when there is).
         layouts: view id → its volumes' stage shapes and distance presence, from the headers (checked at load).
         fusion: the run's θ-fusion rule (fusion stages, fallback, ε) from run.json; θ itself is the slider's.
+        has_volumes: whether the run has cached volumes (False: ``infer`` ran without ``--save-volumes``; the
+            viewer has the stored depth maps only, and ``volumes_of`` is never called).
+        volumes_note: without volumes, the sentence naming the command that adds them (empty otherwise).
     """
 
     name: str
@@ -84,10 +89,15 @@ class RunData:
     gt_note: str = ""
     layouts: dict[int, VolumesLayout] = field(default_factory=dict)
     fusion: FusionRule = field(default_factory=lambda: FusionRule(theta=1.0))
+    has_volumes: bool = True
+    volumes_note: str = ""
 
     @property
     def has_distance(self) -> bool:
-        """Whether the run has distance volumes (False: θ does not apply; unknown layouts count as True)."""
+        """Whether the run has distance volumes (False: θ does not apply, or no volumes at all; unknown layouts of a
+        run with volumes count as True)."""
+        if not self.has_volumes:
+            return False
         return not self.layouts or any(layout.has_sdf for layout in self.layouts.values())
 
     def view(self, view_id: int) -> ViewData:
@@ -104,20 +114,23 @@ class RunData:
 def load_run_data(root: str | Path) -> RunData:
     """Read a run folder for the workbench.
 
+    A run without any ``volumes/<id>.npz`` (``infer`` without ``--save-volumes``) loads with
+    :attr:`RunData.has_volumes` False and a :attr:`RunData.volumes_note` naming the command that adds them.
+
     Raises:
-        InputError: not a run folder, or one without ``volumes/`` (names what to re-run), a volumes file whose
-            headers disagree with each other or with run.json (every view's are checked here, before any server
-            starts; no volume data is read), or a missing file of a listed view.
+        InputError: not a run folder, a volumes file whose headers disagree with each other or with run.json (every
+            view's are checked here, before any server starts; no volume data is read), a view without volumes in a
+            run where others have them, or a missing file of a listed view.
     """
     run = RunFolder.open(root)
     info = run.info()
     if not info.view_ids:
         raise InputError(run.root / "run.json", "view_ids", "the run has no views")
-    first = run.volumes_path(info.view_ids[0])
-    if not first.is_file():
-        raise InputError(first, "", f"no cached volumes; the workbench needs them: re-run `ramvsnet infer "
-                                    f"{info.scene} --out {run.root} --save-volumes`")
-    layouts = {view_id: run.volumes_layout(view_id) for view_id in info.view_ids}
+    command = f"ramvsnet infer {info.scene} --out {run.root} --save-volumes"
+    has_volumes = any(run.volumes_path(view_id).is_file() for view_id in info.view_ids)
+    volumes_note = "" if has_volumes else (f"no cached volumes in {run.root}: θ, the pixel curves, the planes and "
+                                           f"the slices need them; add them with `{command}`")
+    layouts = {view_id: run.volumes_layout(view_id) for view_id in info.view_ids} if has_volumes else {}
     truth = SceneTruth(info)  # the same GT on the run's grid as the recordings use
     note = truth.note or ""
     views = []
@@ -140,4 +153,5 @@ def load_run_data(root: str | Path) -> RunData:
                    volumes_of=run.read_volumes,
                    points_path=run.points_path if run.points_path.is_file() else None,
                    mesh_path=run.mesh_path if run.mesh_path.is_file() else None, gt_note=note, layouts=layouts,
-                   fusion=FusionRule.from_config(info.model_config, info.theta))
+                   fusion=FusionRule.from_config(info.model_config, info.theta), has_volumes=has_volumes,
+                   volumes_note=volumes_note)

@@ -5,6 +5,10 @@ torch tensors (an LRU of :attr:`RunViewer.cache_views` views), re-fuses a stage'
 into coloured world points, and extracts the curves, planes and slices of the volumes. The free functions are the
 numerical pieces, each tested against a direct numpy computation.
 
+A run without volumes (``infer`` without ``--save-volumes``) has one pseudo-stage, the stored depth map at the
+run's resolution: :meth:`RunViewer.depth` returns it at every θ, and there are no curves, planes, slices, kept mass
+or θ sweep.
+
 Stage resolution: stage s of S has stride 2^(S−s) (the last stage is at the run's resolution); stage pixel j sits
 at full-resolution pixel stride·j (ARCHITECTURE.md), so full-res pixel (u, v) maps to stage pixel
 (round(u/stride), round(v/stride)) and a full-res map is taken to stage s by ``map[::stride, ::stride]``.
@@ -12,17 +16,24 @@ at full-resolution pixel stride·j (ARCHITECTURE.md), so full-res pixel (u, v) m
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 import torch
 
-from ramvsnet.geometry.projection import scale_intrinsics_for_stride
+from ramvsnet.evaluation.depth_metrics import depth_metrics
+from ramvsnet.geometry.projection import depth_to_world, scale_intrinsics_for_stride
 from ramvsnet.models.fusion import FusionRule
+from ramvsnet.pointcloud.consistency import pad_source_depths, reproject_through_sources
+from ramvsnet.pointcloud.fusion import FusionConfig
+from ramvsnet.pointcloud.levels import apply_levels
 from ramvsnet.pointcloud.refusion import refuse_depth_and_mass
+from ramvsnet.regions import PRECEDENCE, REGION_COLOURS, REGION_NAMES, exclusive_masks, region_labels
 from workbench.viewer.picking import FrustumPlane, frustum_fov_aspect, frustum_plane_depth
 from workbench.viewer.run_data import RunData, ViewData
 
@@ -33,6 +44,8 @@ __all__ = [
     "RegionStats",
     "RunViewer",
     "StageTensors",
+    "THETA_GRID",
+    "ThetaSweep",
     "ViewCloud",
     "VolumeSlice",
     "colorize",
@@ -43,13 +56,20 @@ __all__ = [
     "region_statistics",
     "stage_depth",
     "subsample_pixels",
+    "theta_effect",
     "world_rays",
 ]
 
-#: Region label → name: 0 = other (textured interior), 1 = textureless, 2 = boundary (boundary wins on overlap).
-REGION_NAMES = ("other", "textureless", "boundary")
-_REGION_COLORS = np.array([[160, 160, 160], [40, 120, 255], [255, 170, 0]], dtype=np.uint8)
+# REGION_NAMES (label → name), REGION_COLOURS and region_labels (boundary wins on overlap): ramvsnet.regions.
 _OUTLIER_COLOR = np.array([255, 0, 40], dtype=np.uint8)
+#: Frustum size (scene units) as a fraction of the run's median depth: small enough not to hide the scene.
+FRUSTUM_SCALE_OF_DEPTH = 0.08
+#: Outlier colours of the θ-effect option: θ-fusion at the current θ moved the point closer to GT than θ = 1 (the
+#: plain expectation) puts it, or farther; an unchanged outlier keeps :data:`_OUTLIER_COLOR`.
+CLOSER_COLOR = np.array([0, 200, 90], dtype=np.uint8)
+FARTHER_COLOR = np.array([200, 0, 255], dtype=np.uint8)
+#: θ of the diagnostics sweep (:meth:`RunViewer.theta_sweep`).
+THETA_GRID: tuple[float, ...] = tuple(round(0.05 * i, 2) for i in range(1, 21))
 
 
 class ColorMode(str, enum.Enum):
@@ -138,6 +158,23 @@ class RegionStats:
 
 
 @dataclass(frozen=True)
+class ThetaSweep:
+    """AbsRel of one view's last-stage θ-fused depth against GT, per region, over a θ grid.
+
+    Attributes:
+        thetas: (T,) θ values.
+        abs_rel: region → (T,) AbsRel (mean |depth − GT| / GT over the region's GT pixels; a pixel θ-fusion leaves
+            without depth counts as an error of GT, as in ``ramvsnet eval``): "all", then the regions of
+            :data:`ramvsnet.regions.PRECEDENCE` when the scene has region masks (NaN where a region has no GT pixel).
+        pixels: region → GT pixels counted.
+    """
+
+    thetas: np.ndarray
+    abs_rel: dict[str, np.ndarray]
+    pixels: dict[str, int]
+
+
+@dataclass(frozen=True)
 class ViewCloud:
     """Coloured world points of one view's depth map.
 
@@ -179,14 +216,13 @@ def stage_depth_and_mass(stage: StageTensors, theta: float, rule: FusionRule | N
 def world_rays(intrinsic: np.ndarray, extrinsic: np.ndarray, size: tuple[int, int]) -> torch.Tensor:
     """(H·W, 3) float32 world-space ray per pixel, row-major, scaled so that point = centre + depth · ray.
 
-    ray = Rᵀ K⁻¹ [u, v, 1]ᵀ (camera z = 1), the same back-projection as
-    :func:`ramvsnet.geometry.projection.backproject` followed by ``camera_to_world``.
+    ray = Rᵀ K⁻¹ [u, v, 1]ᵀ (camera z = 1): :func:`ramvsnet.geometry.projection.depth_to_world` at depth 1 minus
+    its point at depth 0 (the centre), in float64.
     """
-    height, width = size
-    v, u = np.meshgrid(np.arange(height, dtype=np.float64), np.arange(width, dtype=np.float64), indexing="ij")
-    pixels = np.stack([u.ravel(), v.ravel(), np.ones(height * width)])  # (3, H·W)
-    rays = extrinsic[:3, :3].T @ np.linalg.inv(intrinsic) @ pixels
-    return torch.from_numpy(np.ascontiguousarray(rays.T, dtype=np.float32))
+    k, e = (torch.from_numpy(np.asarray(a, dtype=np.float64))[None] for a in (intrinsic, extrinsic))
+    unit = depth_to_world(torch.ones((1, *size), dtype=torch.float64), k, e)[0].reshape(-1, 3)
+    centre = depth_to_world(torch.zeros((1, 1, 1), dtype=torch.float64), k, e)[0, 0, 0]
+    return (unit - centre).to(torch.float32).contiguous()
 
 
 def depth_error(depth: np.ndarray, gt: np.ndarray | None) -> np.ndarray | None:
@@ -195,17 +231,6 @@ def depth_error(depth: np.ndarray, gt: np.ndarray | None) -> np.ndarray | None:
         return None
     valid = (gt > 0) & (depth > 0)
     return np.where(valid, np.abs(depth - gt), np.nan).astype(np.float32)
-
-
-def region_labels(textureless: np.ndarray | None, boundary: np.ndarray | None, size: tuple[int, int]
-                  ) -> np.ndarray:
-    """(H, W) uint8 label per pixel (:data:`REGION_NAMES`); all "other" without masks."""
-    labels = np.zeros(size, dtype=np.uint8)
-    if textureless is not None:
-        labels[textureless] = 1
-    if boundary is not None:
-        labels[boundary] = 2
-    return labels
 
 
 def region_statistics(error: np.ndarray, labels: np.ndarray, threshold: float) -> list[RegionStats]:
@@ -267,6 +292,25 @@ def keep_fraction(count: int, max_points: int) -> float:
     return 1.0 if count <= max_points else max_points / count
 
 
+def theta_effect(error: np.ndarray | None, error_at_one: np.ndarray | None, gt: np.ndarray | None) -> np.ndarray | None:
+    """(H, W) int8 per pixel: −1 where the depth at θ is closer to GT than the depth at θ = 1, +1 where farther,
+    0 where equal (within 10⁻⁶ of GT) or unknown (no GT, or no depth at either θ); None without GT.
+
+    Args:
+        error, error_at_one: (H, W) |depth − GT| at θ and at θ = 1 (:func:`depth_error`; NaN where unknown).
+        gt: (H, W) GT depth.
+    """
+    if error is None or error_at_one is None or gt is None:
+        return None
+    diff = error - error_at_one
+    known = np.isfinite(diff)
+    tolerance = 1e-6 * np.abs(gt)
+    out = np.zeros(error.shape, dtype=np.int8)
+    out[known & (diff < -tolerance)] = -1
+    out[known & (diff > tolerance)] = 1
+    return out
+
+
 def _colormap(values: np.ndarray, vmin: float, vmax: float) -> np.ndarray:
     """(N,) values → (N, 3) uint8 RGB with the turbo colormap (NaN → black)."""
     span = max(vmax - vmin, 1e-12)
@@ -278,12 +322,14 @@ def _colormap(values: np.ndarray, vmin: float, vmax: float) -> np.ndarray:
 
 
 def colorize(mode: ColorMode, pixels: np.ndarray, image: np.ndarray, confidence: np.ndarray,
-             error: np.ndarray | None, labels: np.ndarray, outlier_threshold: float | None = None) -> np.ndarray:
+             error: np.ndarray | None, labels: np.ndarray, outlier_threshold: float | None = None,
+             effect: np.ndarray | None = None) -> np.ndarray:
     """(N, 3) uint8 colours of the points at flat ``pixels`` of a view's maps (all (H_s, W_s[, 3])).
 
     RGB: the image; CONFIDENCE: turbo over [0, 1]; ERROR: turbo over [0, 2·threshold] (grey without GT);
-    REGION: grey / blue / orange for other / textureless / boundary. Points whose error exceeds
-    ``outlier_threshold`` are red in every mode.
+    REGION: the colours of :data:`ramvsnet.regions.REGIONS`. Points whose error exceeds ``outlier_threshold`` are
+    red in every mode; with ``effect`` (:func:`theta_effect`) those θ-fusion moved closer to GT than θ = 1 are
+    :data:`CLOSER_COLOR` and those it moved farther :data:`FARTHER_COLOR` (unchanged ones stay red).
     """
     if mode is ColorMode.RGB:
         colors = image.reshape(-1, 3)[pixels]
@@ -296,10 +342,15 @@ def colorize(mode: ColorMode, pixels: np.ndarray, image: np.ndarray, confidence:
     elif mode is ColorMode.ERROR:
         colors = np.full((pixels.size, 3), 128, dtype=np.uint8)
     else:
-        colors = _REGION_COLORS[labels.reshape(-1)[pixels]]
+        colors = REGION_COLOURS[labels.reshape(-1)[pixels]]
     if outlier_threshold is not None and error is not None:
         colors = colors.copy()
-        colors[error.reshape(-1)[pixels] > outlier_threshold] = _OUTLIER_COLOR
+        outlier = error.reshape(-1)[pixels] > outlier_threshold
+        colors[outlier] = _OUTLIER_COLOR
+        if effect is not None:
+            moved = effect.reshape(-1)[pixels]
+            colors[outlier & (moved < 0)] = CLOSER_COLOR
+            colors[outlier & (moved > 0)] = FARTHER_COLOR
     return np.ascontiguousarray(colors, dtype=np.uint8)
 
 
@@ -329,9 +380,12 @@ class RunViewer:
         self._rays: dict[tuple[int, int], torch.Tensor] = {}
         self._labels: dict[int, np.ndarray] = {}
         self._stage_shapes: dict[int, list[tuple[int, int, int]]] = {}
+        self._sources: dict[tuple[int, int], tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
+        self._sweeps: dict[tuple[int, tuple[float, ...]], ThetaSweep | None] = {}
+        self._at_one: dict[tuple[int, int], np.ndarray] = {}  # (view, stage) → depth at θ = 1
         median_depth = float(np.median([np.median(v.depth[v.depth > 0]) if (v.depth > 0).any() else 1.0
                                         for v in data.views]))
-        self.frustum_scale = 0.08 * median_depth
+        self.frustum_scale = FRUSTUM_SCALE_OF_DEPTH * median_depth
 
     # ------------------------------------------------------------------ caches
 
@@ -342,8 +396,16 @@ class RunViewer:
     def view(self, view_id: int) -> ViewData:
         return self.data.view(view_id)
 
+    @property
+    def has_volumes(self) -> bool:
+        """Whether the run has cached volumes (False: one pseudo-stage, the stored depth maps; see the module)."""
+        return self.data.has_volumes
+
     def stages(self, view_id: int) -> list[StageTensors]:
-        """The view's volumes, all stages, as float32 tensors (read once, then cached)."""
+        """The view's volumes, all stages, as float32 tensors (read once, then cached; ValueError without
+        volumes)."""
+        if not self.has_volumes:
+            raise ValueError(f"{self.data.name} has no volumes: {self.data.volumes_note}")
         if view_id in self._volumes:
             self._volumes.move_to_end(view_id)
             return self._volumes[view_id]
@@ -361,6 +423,8 @@ class RunViewer:
         """(D, H_s, W_s) of every stage of the view's volumes; from the headers read at load
         (:attr:`RunData.layouts`) when known, else from the volumes, once; so callers that only need the shapes
         (e.g. the other views' point layer) never load or reload volumes from disk."""
+        if not self.has_volumes:
+            return [(0, *self.view(view_id).size)]  # the stored depth map, no planes
         if view_id not in self._stage_shapes:
             layout = self.data.layouts.get(view_id)
             self._stage_shapes[view_id] = list(layout.stage_shapes) if layout is not None else \
@@ -369,8 +433,8 @@ class RunViewer:
 
     def has_distance(self, view_id: int) -> bool:
         """Whether the view has a distance volume at its last stage (False: θ does not apply, depth is the
-        expectation, there are no S curves, planes or slices)."""
-        return self.stages(view_id)[-1].sdf is not None
+        expectation, there are no S curves, planes or slices; always False without volumes)."""
+        return self.has_volumes and self.stages(view_id)[-1].sdf is not None
 
     def num_stages(self, view_id: int) -> int:
         """Stages of the view's volumes (see :meth:`stage_shapes`)."""
@@ -408,12 +472,17 @@ class RunViewer:
     # --------------------------------------------------------------- depth and points
 
     def depth(self, view_id: int, stage: int, theta: float) -> np.ndarray:
-        """(H_s, W_s) float32 θ-fused depth of the stage, scene units."""
+        """(H_s, W_s) float32 θ-fused depth of the stage, scene units (without volumes: the stored depth map, at
+        every θ)."""
+        if not self.has_volumes:
+            return self.view(view_id).depth
         return stage_depth(self.stages(view_id)[stage - 1], theta, self.data.fusion, stage - 1,
                            self.num_stages(view_id)).numpy()
 
     def kept_mass(self, view_id: int, stage: int, theta: float) -> np.ndarray | None:
         """(H_s, W_s) probability mass of the planes θ-fusion keeps at this θ (None without distance volumes)."""
+        if not self.has_volumes:
+            return None
         mass = stage_depth_and_mass(self.stages(view_id)[stage - 1], theta, self.data.fusion, stage - 1,
                                     self.num_stages(view_id))[1]
         return None if mass is None else mass.numpy()
@@ -421,10 +490,24 @@ class RunViewer:
     def error(self, view_id: int, stage: int, depth: np.ndarray) -> np.ndarray | None:
         return depth_error(depth, self.stage_map(view_id, stage, self.view(view_id).gt_depth))
 
+    def theta_effect(self, view_id: int, stage: int, depth: np.ndarray) -> np.ndarray | None:
+        """(H_s, W_s) :func:`theta_effect` of a stage's θ-fused ``depth`` against the same stage at θ = 1 (the
+        plain expectation); None without GT or distance volumes."""
+        if not self.has_distance(view_id):
+            return None
+        key = (view_id, stage)
+        if key not in self._at_one:
+            self._at_one[key] = self.depth(view_id, stage, 1.0)
+        at_one = self._at_one[key]
+        return theta_effect(self.error(view_id, stage, depth), self.error(view_id, stage, at_one),
+                            self.stage_map(view_id, stage, self.view(view_id).gt_depth))
+
     def cloud(self, view_id: int, stage: int, depth: np.ndarray | torch.Tensor, min_confidence: float,
-              mode: ColorMode, outlier_threshold: float | None, fraction: float = 1.0) -> ViewCloud:
+              mode: ColorMode, outlier_threshold: float | None, fraction: float = 1.0,
+              effect: np.ndarray | None = None) -> ViewCloud:
         """Coloured world points of a stage depth map, keeping depth > 0 and confidence ≥ ``min_confidence``, and
-        of those about ``fraction`` (:func:`subsample_pixels`, chosen before back-projection and colouring)."""
+        of those about ``fraction`` (:func:`subsample_pixels`, chosen before back-projection and colouring);
+        ``effect`` (:meth:`theta_effect`) colours the outliers by θ's effect (:func:`colorize`)."""
         view = self.view(view_id)
         depth_t = torch.as_tensor(depth).reshape(-1)
         confidence = self.stage_map(view_id, stage, view.confidence)
@@ -438,7 +521,7 @@ class RunViewer:
         depth_np = depth_t.numpy().reshape(confidence.shape)
         colors = colorize(mode, pixels_np, self.stage_map(view_id, stage, view.image), confidence,
                           self.error(view_id, stage, depth_np), self.stage_map(view_id, stage, self.labels(view_id)),
-                          outlier_threshold)
+                          outlier_threshold, effect)
         return ViewCloud(points=points.numpy(), colors=colors, pixels=pixels_np)
 
     def stored_cloud(self, view_id: int, min_confidence: float, mode: ColorMode,
@@ -456,8 +539,10 @@ class RunViewer:
         return int(np.clip(round(u / s), 0, w - 1)), int(np.clip(round(v / s), 0, h - 1))
 
     def curves(self, view_id: int, u: float, v: float, theta: float) -> list[PixelCurve]:
-        """P and S over the hypotheses of every stage at full-resolution pixel (u, v)."""
+        """P and S over the hypotheses of every stage at full-resolution pixel (u, v) (none without volumes)."""
         out = []
+        if not self.has_volumes:
+            return out
         for index, stage in enumerate(self.stages(view_id), start=1):
             su, sv = self.stage_pixel(view_id, index, u, v)
             prob = stage.prob[:, sv, su]
@@ -508,9 +593,122 @@ class RunViewer:
             return None
         return region_statistics(error, self.stage_map(view_id, stage, self.labels(view_id)), threshold)
 
+    def theta_sweep_job(self, view_id: int,
+                        thetas: tuple[float, ...] = THETA_GRID) -> Callable[[], ThetaSweep | None]:
+        """A function computing the view's θ sweep (see :meth:`theta_sweep`) from inputs gathered now (the last
+        stage's volumes, GT and region masks). It touches none of the viewer's caches, so it may run on another
+        thread while the viewer serves; :meth:`store_theta_sweep` files its result."""
+        view = self.view(view_id)
+        if view.gt_depth is None or not self.has_distance(view_id):
+            return lambda: None
+        stage = self.num_stages(view_id)
+        volumes, rule = self.stages(view_id)[stage - 1], self.data.fusion
+        gt = self.stage_map(view_id, stage, view.gt_depth)
+        masks = self._sweep_masks(view_id)
+
+        def job() -> ThetaSweep:
+            values: dict[str, list[float]] = {name: [] for name in masks}
+            pixels: dict[str, int] = {}
+            for theta in thetas:  # a loop over θ; each re-fusion is vectorised
+                depth = stage_depth(volumes, float(theta), rule, stage - 1, stage).numpy()
+                for name, mask in masks.items():
+                    metrics = depth_metrics(depth, gt, mask)
+                    values[name].append(metrics.abs_rel)
+                    pixels[name] = metrics.pixels
+            return ThetaSweep(thetas=np.asarray(thetas, dtype=np.float64),
+                              abs_rel={name: np.asarray(v, dtype=np.float64) for name, v in values.items()},
+                              pixels=pixels)
+
+        return job
+
+    def cached_theta_sweep(self, view_id: int,
+                           thetas: tuple[float, ...] = THETA_GRID) -> tuple[bool, ThetaSweep | None]:
+        """(computed?, the sweep) without computing anything."""
+        key = (view_id, tuple(thetas))
+        return key in self._sweeps, self._sweeps.get(key)
+
+    def store_theta_sweep(self, view_id: int, sweep: ThetaSweep | None,
+                          thetas: tuple[float, ...] = THETA_GRID) -> None:
+        self._sweeps[(view_id, tuple(thetas))] = sweep
+
+    def theta_sweep(self, view_id: int, thetas: tuple[float, ...] = THETA_GRID) -> ThetaSweep | None:
+        """AbsRel per region (:class:`ThetaSweep`) of the view's last-stage depth re-fused at every θ of ``thetas``
+        (:func:`stage_depth` under the run's fusion rule, as :meth:`depth`), computed once per view; None without GT
+        or distance volumes."""
+        done, sweep = self.cached_theta_sweep(view_id, thetas)
+        if not done:
+            sweep = self.theta_sweep_job(view_id, thetas)()
+            self.store_theta_sweep(view_id, sweep, thetas)
+        return sweep
+
+    def abs_rel_of(self, view_id: int, depth: np.ndarray) -> dict[str, float] | None:
+        """AbsRel per region (the keys of :meth:`theta_sweep`) of a last-stage ``depth`` of the view; None without
+        GT."""
+        view = self.view(view_id)
+        if view.gt_depth is None:
+            return None
+        gt = self.stage_map(view_id, self.num_stages(view_id), view.gt_depth)
+        return {name: depth_metrics(depth, gt, mask).abs_rel for name, mask in self._sweep_masks(view_id).items()}
+
+    def _sweep_masks(self, view_id: int) -> dict[str, np.ndarray | None]:
+        """"all" (None: every pixel), then the last stage's masks of the regions of :data:`PRECEDENCE` when the
+        view has region masks (:func:`ramvsnet.regions.exclusive_masks`: boundary wins)."""
+        view = self.view(view_id)
+        masks: dict[str, np.ndarray | None] = {"all": None}
+        if view.textureless is None and view.boundary is None:
+            return masks
+        empty = np.zeros(view.size, dtype=bool)
+        regions = exclusive_masks(empty if view.textureless is None else view.textureless,
+                                  empty if view.boundary is None else view.boundary)
+        stage = self.num_stages(view_id)
+        masks.update({r.name: self.stage_map(view_id, stage, regions[r.name]) for r in PRECEDENCE})
+        return masks
+
     def frustum(self, view_id: int) -> FrustumPlane:
         """Where the view's image is drawn (camera pose, fov, aspect, image-plane depth)."""
         view = self.view(view_id)
         fov, aspect = frustum_fov_aspect(view.intrinsic, view.size)
         return FrustumPlane(rotation=view.extrinsic[:3, :3].T.copy(), position=view.center, fov=fov, aspect=aspect,
                             plane_depth=frustum_plane_depth(fov, aspect, self.frustum_scale), size=view.size)
+
+    # --------------------------------------------------------------- what fusion would keep
+
+    def source_views(self, view_id: int, count: int) -> list[int]:
+        """Up to ``count`` other views as geometric-check sources, nearest camera centres first (the viewer has no
+        pair.txt scores; for a rig the nearest centres are the best-overlapping views)."""
+        center = self.view(view_id).center
+        others = [v for v in self.view_ids if v != view_id]
+        return sorted(others, key=lambda v: float(np.linalg.norm(self.view(v).center - center)))[:count]
+
+    def fusion_mask(self, view_id: int, depth: np.ndarray, min_confidence: float,
+                    config: FusionConfig | None = None) -> np.ndarray | None:
+        """(H, W) bool: the pixels of a full-resolution depth map of ``view_id`` that ``ramvsnet fuse`` would keep
+        at this depth: confidence ≥ ``min_confidence`` and the geometric check of ``config`` (static level: at
+        least ``min_views`` sources, capped at the number of sources, within 1 px and 1 % relative depth) against
+        the other views' stored depth maps (``config`` default: :class:`FusionConfig`'s). None when the run has one
+        view (no source to check against)."""
+        config = config or FusionConfig()
+        sources = self.source_views(view_id, config.num_sources)
+        if not sources:
+            return None
+        key = (view_id, len(sources))
+        if key not in self._sources:
+            views = [self.view(v) for v in sources]
+            self._sources[key] = (
+                pad_source_depths(torch.from_numpy(np.stack([v.depth for v in views]).astype(np.float32))),
+                torch.from_numpy(np.stack([v.intrinsic for v in views])),
+                torch.from_numpy(np.stack([v.extrinsic for v in views])))
+        padded, src_k, src_e = self._sources[key]
+        view = self.view(view_id)
+        ref = torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32))
+        confidence = torch.from_numpy(np.ascontiguousarray(view.confidence)).reshape(-1)
+        flat = ref.reshape(-1)
+        pixels = torch.nonzero((flat > 0) & (confidence >= min_confidence))[:, 0]
+        mask = np.zeros(depth.size, dtype=bool)
+        if pixels.numel():
+            reprojection = reproject_through_sources(ref, torch.from_numpy(view.intrinsic),
+                                                     torch.from_numpy(view.extrinsic), padded, src_k, src_e, pixels)
+            levels = tuple(dataclasses.replace(level, min_views=min(level.min_views, len(sources)))
+                           for level in config.resolved_levels())
+            mask[pixels.numpy()] = apply_levels(flat[pixels], reprojection, levels).mask.numpy()
+        return mask.reshape(depth.shape)
