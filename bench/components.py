@@ -9,7 +9,8 @@ row differs from another in one ``ModelConfig`` / ``LossConfig`` field:
 * the Recursive Feature Pyramid, on the baseline and on RA-MVSNet;
 * the distance network: one head on the shared U-Net trunk vs a separate light 3D CNN;
 * the distance term's units: scene units (S error × τ_s, shipped) vs tanh units;
-* a second seed of the baseline, to show how much of a difference is run-to-run noise.
+* a second seed (data order, crops and initialisation) of the baseline and of RA-MVSNet, to show how much of a
+  difference is run-to-run noise.
 
 Small scale: ``synthetic-cpu`` crops (128×160, zoom ≤ 2×, N = 3), 32/16/8 planes, ``STEPS`` steps at lr 1e-3 after
 50 warm-up steps, the distance term from step 0, on the capture-like training scenes of the shipped weights' second
@@ -54,6 +55,7 @@ VARIANTS: tuple[tuple[str, str, tuple[str, ...], int], ...] = (
     ("ra_variance", "ramvsnet", ("model.aggregation=variance",), 0),
     ("ra_adaptive_rfp", "ramvsnet", ("model.rfp=true",), 0),
     ("cas_variance_seed1", "casmvsnet", (), 1),
+    ("ra_adaptive_seed1", "ramvsnet", (), 1),
     ("ra_adaptive_separate_s", "ramvsnet", ("model.distance_network=separate",), 0),
     ("cas_variance_rfp", "casmvsnet", ("model.rfp=true",), 0),
     ("ra_adaptive_tanh_units", "ramvsnet", ("loss.distance_units=tanh",), 0),
