@@ -8,7 +8,7 @@ and :attr:`RunData.volumes_note` names the command that adds the volumes.
 
 from __future__ import annotations
 
-import warnings
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +20,8 @@ from ramvsnet.inference.run_folder import RunFolder, StageVolumes, VolumesLayout
 from ramvsnet.io.images import read_image
 from ramvsnet.models.fusion import FusionRule
 from workbench.recording.ground_truth import SceneTruth
+
+_log = logging.getLogger(__name__)
 
 __all__ = ["RunData", "ViewData", "load_run_data"]
 
@@ -148,7 +150,7 @@ def load_run_data(root: str | Path) -> RunData:
     if not note and not any(v.gt_depth is not None for v in views):
         note = f"no GT depth in {info.scene}"
     if note:
-        warnings.warn(note, stacklevel=2)
+        _log.warning(note)
     return RunData(name=f"{info.model} ({run.root.name})", model=info.model, theta=float(info.theta), views=views,
                    volumes_of=run.read_volumes,
                    points_path=run.points_path if run.points_path.is_file() else None,
