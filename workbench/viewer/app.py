@@ -548,12 +548,18 @@ class WorkbenchApp:
                        for v in self.view_ids if v != s.view))
 
     def _refresh_current(self) -> None:
-        """The θ-dependent part: re-fuse, back-project, push points, depth image, count and statistics."""
+        """The θ-dependent part: re-fuse; push the depth image first (a software-rendered browser takes seconds
+        over a 5 MB point cloud, and the 2D image is the quick answer to a θ change), then back-project and push
+        the points, the count and the statistics."""
         s = self.settings
         viewer = self.viewer
         start = time.perf_counter()
         depth = viewer.depth(s.view, s.stage, s.theta)
         fused = time.perf_counter()
+        valid = depth[depth > 0]
+        lo, hi = (float(valid.min()), float(valid.max())) if valid.size else (0.0, 1.0)
+        self.depth_image.image = image_of(np.where(depth > 0, depth, np.nan), lo, hi)
+        self.server.flush()
         effect = viewer.theta_effect(s.view, s.stage, depth) if s.outliers_by_theta else None
         cloud = viewer.cloud(s.view, s.stage, depth, s.min_confidence, s.color, s.outlier_threshold, effect=effect)
         cloud = _downsample(cloud, s.view, self._fraction(cloud.points.shape[0]))
@@ -574,9 +580,6 @@ class WorkbenchApp:
         self.kept_image.visible = kept is not None
         if kept is not None:
             self.kept_image.image = image_of(kept, 0.0, 1.0)
-        valid = depth[depth > 0]
-        lo, hi = (float(valid.min()), float(valid.max())) if valid.size else (0.0, 1.0)
-        self.depth_image.image = image_of(np.where(depth > 0, depth, np.nan), lo, hi)
         self._refresh_stats(depth, None if effect is None else self._effect_text(depth, effect))
 
     def _count_text(self, depth: np.ndarray, with_depth: int, pixels: int, theta_text: str, low: str) -> str:
