@@ -22,7 +22,7 @@ from ramvsnet.pointcloud.run_views import RunViews
 
 _log = logging.getLogger(__name__)
 
-__all__ = ["FusedCloud", "FusionConfig", "fuse_views"]
+__all__ = ["FusedCloud", "FusionConfig", "check_view", "fuse_views"]
 
 
 @dataclass(frozen=True)
@@ -77,6 +77,35 @@ def _usable_levels(levels: tuple[ConsistencyLevel, ...], num_sources: int) -> tu
     return tuple(lvl for lvl in levels if lvl.min_views <= num_sources)
 
 
+def check_view(depth: torch.Tensor, confidence: torch.Tensor, intrinsic: torch.Tensor, extrinsic: torch.Tensor,
+               padded_sources: torch.Tensor, source_intrinsics: torch.Tensor, source_extrinsics: torch.Tensor,
+               levels: tuple[ConsistencyLevel, ...], min_confidence: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """The photometric filter and the geometric check of one reference view against its sources.
+
+    Args:
+        depth, confidence: (H, W) reference depth (scene units, 0 = none) and confidence.
+        intrinsic, extrinsic: (3, 3) K and (4, 4) world→camera of the reference view.
+        padded_sources: (S, H + 2, W + 2) source depths (:func:`pad_source_depths`); source_intrinsics (S, 3, 3);
+            source_extrinsics (S, 4, 4).
+        levels: consistency levels, tight to loose (:func:`apply_levels`).
+        min_confidence: pixels below it are not checked.
+
+    Returns:
+        (H, W) bool kept pixels and (H, W) float32 averaged depth of the kept pixels (0 elsewhere).
+    """
+    photometric = (confidence >= min_confidence) & (depth > 0)
+    pixels = torch.nonzero(photometric.reshape(-1))[:, 0]
+    mask = torch.zeros(depth.numel(), dtype=torch.bool, device=depth.device)
+    fused = torch.zeros(depth.numel(), dtype=torch.float32, device=depth.device)
+    if pixels.numel():
+        reprojection = reproject_through_sources(depth, intrinsic, extrinsic, padded_sources, source_intrinsics,
+                                                 source_extrinsics, pixels)
+        result = apply_levels(depth.reshape(-1)[pixels], reprojection, levels)
+        mask[pixels] = result.mask
+        fused[pixels] = result.depth.to(fused.dtype)
+    return mask.reshape(depth.shape), fused.reshape(depth.shape)
+
+
 def fuse_views(views: RunViews, config: FusionConfig = FusionConfig(), device: str | torch.device = "cpu",
                progress: bool = False) -> FusedCloud:
     """Fuse all depth maps of a run into one point cloud.
@@ -115,13 +144,8 @@ def fuse_views(views: RunViews, config: FusionConfig = FusionConfig(), device: s
         if not usable:
             skipped.append(views.view_ids[ref])
             continue
-        photometric = (confs[ref] >= config.min_confidence) & (depths[ref] > 0)
-        pixels = torch.nonzero(photometric.reshape(-1))[:, 0]
-        reproj = reproject_through_sources(depths[ref], ks[ref], es[ref], padded[sources], ks[sources], es[sources],
-                                           pixels)
-        result = apply_levels(depths[ref].reshape(-1)[pixels], reproj, usable)
-        masks[ref].view(-1)[pixels] = result.mask
-        fused[ref].view(-1)[pixels] = result.depth.to(fused.dtype)
+        masks[ref], fused[ref] = check_view(depths[ref], confs[ref], ks[ref], es[ref], padded[sources], ks[sources],
+                                            es[sources], usable, config.min_confidence)
     if skipped:
         _log.warning(f"views {skipped} have too few source views for any consistency level "
                      f"(need ≥ {min(lvl.min_views for lvl in levels)}); they contribute no points")

@@ -29,9 +29,8 @@ import torch
 from ramvsnet.evaluation.depth_metrics import depth_metrics
 from ramvsnet.geometry.projection import depth_to_world, scale_intrinsics_for_stride
 from ramvsnet.models.fusion import FusionRule
-from ramvsnet.pointcloud.consistency import pad_source_depths, reproject_through_sources
-from ramvsnet.pointcloud.fusion import FusionConfig
-from ramvsnet.pointcloud.levels import apply_levels
+from ramvsnet.pointcloud.consistency import pad_source_depths
+from ramvsnet.pointcloud.fusion import FusionConfig, check_view
 from ramvsnet.pointcloud.refusion import refuse_depth_and_mass
 from ramvsnet.regions import PRECEDENCE, REGION_COLOURS, REGION_NAMES, exclusive_masks, region_labels
 from workbench.viewer.picking import FrustumPlane, frustum_fov_aspect, frustum_plane_depth
@@ -700,15 +699,9 @@ class RunViewer:
                 torch.from_numpy(np.stack([v.extrinsic for v in views])))
         padded, src_k, src_e = self._sources[key]
         view = self.view(view_id)
-        ref = torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32))
-        confidence = torch.from_numpy(np.ascontiguousarray(view.confidence)).reshape(-1)
-        flat = ref.reshape(-1)
-        pixels = torch.nonzero((flat > 0) & (confidence >= min_confidence))[:, 0]
-        mask = np.zeros(depth.size, dtype=bool)
-        if pixels.numel():
-            reprojection = reproject_through_sources(ref, torch.from_numpy(view.intrinsic),
-                                                     torch.from_numpy(view.extrinsic), padded, src_k, src_e, pixels)
-            levels = tuple(dataclasses.replace(level, min_views=min(level.min_views, len(sources)))
-                           for level in config.resolved_levels())
-            mask[pixels.numpy()] = apply_levels(flat[pixels], reprojection, levels).mask.numpy()
-        return mask.reshape(depth.shape)
+        levels = tuple(dataclasses.replace(level, min_views=min(level.min_views, len(sources)))
+                       for level in config.resolved_levels())
+        mask, _ = check_view(torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32)),
+                             torch.from_numpy(np.ascontiguousarray(view.confidence)), torch.from_numpy(view.intrinsic),
+                             torch.from_numpy(view.extrinsic), padded, src_k, src_e, levels, min_confidence)
+        return mask.numpy()
