@@ -1,4 +1,4 @@
-"""Inference time and peak memory of one reference view: RA-MVSNet vs CasMVSNet at 512×640, N = 5.
+"""Inference time and peak memory of one reference view: RA-MVSNet vs CasMVSNet at 512×640, N = 5, 48/32/8 planes.
 
 Method:
 
@@ -42,6 +42,9 @@ from pathlib import Path
 import torch
 
 HEIGHT, WIDTH, VIEWS = 512, 640, 5
+#: Hypothesis planes per stage of the timed forward: the setting of the speed issue's measurements (the reference
+#: CasMVSNet's 4.75 s was taken at 48/32/8). ``ramvsnet infer`` derives stage 1 from the depth range instead.
+PLANES = (48, 32, 8)
 REPEATS = 5
 MEMORY_REPEATS = 3
 #: ``casdist`` is the baseline plus the distance branch and θ-fusion only (variance aggregation): the cost of the
@@ -72,13 +75,14 @@ def make_inputs(height: int = HEIGHT, width: int = WIDTH, views: int = VIEWS, ba
     return images, intrinsics, extrinsics, depth_min, depth_max
 
 
-def build(name: str):
+def build(name: str, planes: tuple[int, int, int] = PLANES):
     from ramvsnet.models.cascade import CascadeMVSNet
     from ramvsnet.models.config import ModelConfig
 
     torch.manual_seed(0)
-    configs = {"ramvsnet": ModelConfig.ramvsnet(), "casmvsnet": ModelConfig.casmvsnet(),
-               "casdist": ModelConfig.casmvsnet(distance_branch=True, fusion=True)}
+    configs = {"ramvsnet": ModelConfig.ramvsnet(num_hypotheses=planes),
+               "casmvsnet": ModelConfig.casmvsnet(num_hypotheses=planes),
+               "casdist": ModelConfig.casmvsnet(distance_branch=True, fusion=True, num_hypotheses=planes)}
     config = configs[name]
     return CascadeMVSNet(config).eval()
 

@@ -22,6 +22,7 @@ crashes at start-up in a browser without it (headless Chromium, many remote desk
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import signal
@@ -30,6 +31,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import quote
@@ -37,6 +39,8 @@ from urllib.parse import quote
 from ramvsnet.errors import InputError
 from workbench.network import check_port_free, url_host
 from workbench.recording.reader import check_recording
+
+_log = logging.getLogger(__name__)
 
 __all__ = ["DEFAULT_GRPC_PORT", "DEFAULT_PORT", "ReplayConfig", "rerun_binary", "serve_recording", "server_command",
            "streamer_command", "viewer_url"]
@@ -155,8 +159,12 @@ def _stream(path: Path, config: ReplayConfig) -> None:
         raise InputError(path, "", f"the viewer could not load it: {message}")
 
 
-def serve_recording(path: str | Path, config: ReplayConfig = ReplayConfig()) -> int:
+def serve_recording(path: str | Path, config: ReplayConfig = ReplayConfig(),
+                    on_ready: Callable[[str], None] | None = None) -> int:
     """Check ``path`` is a readable recording, then serve it until interrupted (Ctrl-C or SIGTERM).
+
+    ``on_ready`` is called with the viewer's URL once the recording is streamed (the CLI prints it); without it, the
+    URL goes to this module's logger at INFO.
 
     Returns:
         0 after an interrupt; the viewer's exit status if it stops by itself.
@@ -180,7 +188,11 @@ def serve_recording(path: str | Path, config: ReplayConfig = ReplayConfig()) -> 
         try:
             _wait_listening(server, config, log, path)
             _stream(path, config)
-            print(f"serving {path} at {viewer_url(config)} (Ctrl-C to stop)", flush=True)
+            url = viewer_url(config)
+            if on_ready is not None:
+                on_ready(url)
+            else:
+                _log.info(f"serving {path} at {url}")
             return server.wait()
         except KeyboardInterrupt:
             return 0

@@ -52,7 +52,28 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def requested_command(argv: Sequence[str]) -> str | None:
+    """The subcommand ``argv`` names (its first token that is not a top-level option), if it is one of ours.
+
+    Only the top-level flags ``-v``/``-vv``/``--verbose``, ``-q``/``--quiet-messages`` and ``--version`` may precede
+    it; none of them takes a value, so the first other token is the command.
+    """
+    for token in argv:
+        if token.startswith("-"):
+            if token in ("-h", "--help"):
+                return None
+            continue
+        return token if token in COMMAND_MODULES else None
+    return None
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The console script's parser: every subcommand, or with ``only`` just that one.
+
+    Registering a subcommand imports its module, and some pull in torch or the model configs to build their help;
+    ``main`` registers only the command it runs (``ramvsnet fuse`` does not import the training code), and every
+    command for ``ramvsnet --help`` or an unknown command.
+    """
     parser = _Parser(
         prog="ramvsnet",
         description="Region-Aware MVSNet: synthesise scenes, train, infer, fuse, mesh, evaluate and inspect.",
@@ -63,7 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-q", "--quiet-messages", action="store_true",
                         help="print errors only, no warnings and no progress bars")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for name in COMMAND_MODULES:
+    for name in COMMAND_MODULES if only is None else (only,):
         try:
             module = importlib.import_module(f"ramvsnet.cli.{name}_command")
         except ModuleNotFoundError as error:
@@ -75,7 +96,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(only=requested_command(argv))
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()

@@ -25,4 +25,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from workbench.replay import ReplayConfig, serve_recording
 
-    return serve_recording(args.recording, ReplayConfig(host=args.host, port=args.port, grpc_port=args.grpc_port))
+    def announce(url: str) -> None:
+        print(f"serving {args.recording} at {url} (Ctrl-C to stop)", flush=True)
+
+    return serve_recording(args.recording, ReplayConfig(host=args.host, port=args.port, grpc_port=args.grpc_port),
+                           on_ready=announce)
