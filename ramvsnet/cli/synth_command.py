@@ -24,11 +24,15 @@ gives every range and its render-time cost):
                   width), JPEG (quality 75-95). GT depth unchanged.
   --shadows       cast shadows (one occlusion ray per pixel and light), ambient occlusion (8 short rays), and
                   specular materials from matte to glossy (k_s 0.02-0.6, shininess 5-400).
+  --clutter       the objects stand on a table in a room: a table edge, a floor 680-800 mm below, a back wall
+                  (textureless half the time) and 5-8 background objects (cabinets, bins, crates, thin lamps)
+                  1.05-2.1 m out; the visible depth range, so each cam's, grows with them.
   --rig R         dtu (default: the original cap), dtu-varied (distance 550-750 mm, neighbours 50-100 mm
                   apart), stereo (Middlebury-like parallel line of at most 9 views, 50-60 px disparity
                   range at 512 px width),
                   orbit (hand-held ring around the scene).
-  --realistic     --photometric and --shadows together (the rig stays as given).
+  --realistic     --photometric and --shadows together (the rig stays as given, --clutter is separate: the
+                  shipped weights were trained on --realistic scenes, and it keeps rendering those).
 """
 
 
@@ -58,10 +62,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              "(replaces --noise)")
     parser.add_argument("--shadows", action="store_true",
                         help="cast shadows, ambient occlusion and a wider range of specular materials")
+    parser.add_argument("--clutter", action="store_true",
+                        help="a table in a room: table edge, floor, back wall and background objects")
     parser.add_argument("--rig", choices=RIGS, default=defaults.rig,
                         help=f"camera rig (default {defaults.rig}); see the list above")
     parser.add_argument("--realistic", action="store_true",
-                        help="turn on every realism switch (--photometric --shadows); the rig stays as given")
+                        help="--photometric and --shadows together; the rig and --clutter stay as given")
     parser.add_argument("--overwrite", action="store_true",
                         help="allow OUT to hold scenes already; the ones with the same names are replaced")
     add_quiet_flag(parser)
@@ -69,11 +75,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> SynthConfig:
-    """The :class:`SynthConfig` the parsed options ask for (``--realistic`` turns on every switch), validated."""
+    """The :class:`SynthConfig` the parsed options ask for (``--realistic`` = ``--photometric --shadows``),
+    validated."""
     config = SynthConfig(views=args.views, height=args.height, width=args.width, lightings=args.lightings,
                          seed=args.seed, depth_num=args.depth_num, noise_sigma=args.noise,
                          photometric=args.photometric or args.realistic, shadows=args.shadows or args.realistic,
-                         rig=args.rig)
+                         clutter=args.clutter, rig=args.rig)
     config.validate()
     return config
 

@@ -35,6 +35,8 @@ class SynthConfig:
             unused.
         shadows: cast shadows, ambient occlusion and a wider spread of specular materials
             (:mod:`ramvsnet.synth.render`, :func:`ramvsnet.synth.layout.vary_specular`).
+        clutter: the objects stand on a table in a room: a table edge, a floor, a back wall and background objects
+            (:func:`ramvsnet.synth.layout.add_clutter`); the visible depth range, and so each cam's, grows with it.
         rig: one of :data:`RIGS` (:mod:`ramvsnet.synth.rig`); ``"dtu"`` is the original spherical cap.
 
     The switches default to off (and ``rig`` to ``"dtu"``), which renders the same bytes as before they existed.
@@ -51,17 +53,19 @@ class SynthConfig:
     points_per_mm2: float = 1.0
     photometric: bool = False
     shadows: bool = False
+    clutter: bool = False
     rig: str = "dtu"
 
     @property
     def switches(self) -> dict[str, object]:
         """The realism switches as recorded in scene.json."""
-        return {"photometric": bool(self.photometric), "shadows": bool(self.shadows), "rig": self.rig}
+        return {"photometric": bool(self.photometric), "shadows": bool(self.shadows), "clutter": bool(self.clutter),
+                "rig": self.rig}
 
     @property
     def realism_defaults(self) -> bool:
         """True when every switch is off and the rig is ``"dtu"`` (the original generator's output)."""
-        return not self.photometric and not self.shadows and self.rig == RIGS[0]
+        return not self.photometric and not self.shadows and not self.clutter and self.rig == RIGS[0]
 
     @property
     def default_lighting(self) -> int:

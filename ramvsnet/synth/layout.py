@@ -15,6 +15,9 @@ or, for about a quarter of the parts and at least one, a constant albedo (textur
 little Blinn-Phong specular. Lightings (DTU has 7) are world-fixed: ambient plus a key and a fill directional
 light, drawn per scene.
 
+With ``--clutter`` (:func:`add_clutter`) the disc becomes a table top in a room: a table edge, a floor, a back wall
+and background objects, drawn from a generator of their own.
+
 Everything is drawn from the ``numpy.random.Generator`` passed in, so a seed fixes the scene.
 """
 
@@ -34,7 +37,9 @@ __all__ = [
     "Lighting",
     "MaterialTable",
     "SceneGeometry",
+    "add_clutter",
     "build_lightings",
+    "clutter_free_triangles",
     "build_scene",
     "vary_specular",
 ]
@@ -351,3 +356,111 @@ def vary_specular(geometry: SceneGeometry, rng: np.random.Generator) -> SceneGeo
     shininess = np.exp(rng.uniform(np.log(SHININESS_RANGE[0]), np.log(SHININESS_RANGE[1]), size=count))
     materials = replace(table, specular=specular.astype(np.float32), shininess=shininess.astype(np.float32))
     return replace(geometry, materials=materials)
+
+
+#: ``--clutter``: the table's height above the floor and the thickness of its edge, mm.
+TABLE_HEIGHT_MM = (680.0, 800.0)
+TABLE_EDGE_MM = (18.0, 35.0)
+#: ``--clutter``: the floor's radius, and the ring (horizontal distance from the table's centre) where background
+#: objects stand: outside every rig's cameras (at most about 900 mm out), inside the floor.
+FLOOR_RADIUS_MM = 3200.0
+CLUTTER_RING_MM = (1050.0, 2100.0)
+#: ``--clutter``: background objects per scene, and the distance of the back wall from the table's centre.
+CLUTTER_COUNT = (5, 9)
+WALL_DISTANCE_MM = (1500.0, 2400.0)
+#: ``--clutter``: texel size of the room's materials relative to the table's (0.3–0.6 mm per texel there).
+CLUTTER_TEXEL_SCALE = 5.0
+
+
+def _builder_of(table: MaterialTable) -> _MaterialBuilder:
+    builder = _MaterialBuilder()
+    for i, name in enumerate(table.names):
+        builder.add(name, int(table.texture[i]), table.tint[i], float(table.texel_mm[i]), table.frame[i],
+                    table.offset[i], float(table.specular[i]), float(table.shininess[i]))
+    return builder
+
+
+def _clutter_object(kind: str, rng: np.random.Generator, floor_z: float) -> Part:
+    """One background object standing on the floor at the origin of its local frame (z up)."""
+    u = rng.uniform
+    if kind == "cabinet":
+        part = meshes.box(u(300.0, 700.0), u(250.0, 500.0), u(500.0, -floor_z + 350.0))
+    elif kind == "bin":
+        part = meshes.cylinder(u(120.0, 250.0), u(300.0, 700.0))
+    elif kind == "crate":
+        part = meshes.box(u(250.0, 450.0), u(250.0, 450.0), u(200.0, 450.0))
+    else:  # "lamp": a thin pole with a ball, far thinner than anything on the table is wide
+        part = _merge([meshes.cylinder(u(10.0, 18.0), -floor_z + u(150.0, 450.0), 24),
+                       meshes.transform_part(meshes.sphere(u(60.0, 110.0), 32), np.eye(3),
+                                             np.array([0.0, 0.0, -floor_z + u(150.0, 450.0)]))])
+    return meshes.transform_part(part, _rot_z(u(0.0, 2 * np.pi)), np.array([0.0, 0.0, floor_z]))
+
+
+def add_clutter(geometry: SceneGeometry, rng: np.random.Generator) -> SceneGeometry:
+    """``--clutter``: the scene becomes a table top in a room (a DTU-scale object set on a table, seen with what
+    stands behind it).
+
+    Adds, in world mm: the table's edge (an open band under the ground disc's rim, :data:`TABLE_EDGE_MM` deep), a
+    floor disc :data:`TABLE_HEIGHT_MM` below the top, a back wall on the far side from the cameras at
+    :data:`WALL_DISTANCE_MM` (textureless about half the time, as real walls are), and 5–8 background objects
+    (cabinets, bins, crates, thin lamps) on the floor in :data:`CLUTTER_RING_MM`, away from every rig's cameras.
+    The ground disc, the objects on it and their materials are unchanged; the new parts get new materials (photo
+    or material textures, a quarter textureless). Draws come only from ``rng`` (its own stream, so the rest of the
+    scene keeps its draws).
+    """
+    materials = _builder_of(geometry.materials)
+    parts = [Part(geometry.vertices, geometry.triangles)]
+    part_materials = [geometry.triangle_material]
+    normals = [geometry.corner_normals]
+    floor_z = -rng.uniform(*TABLE_HEIGHT_MM)
+
+    def add(name: str, part: Part, textureless: bool) -> None:
+        material = materials.random(name, rng, textureless)
+        row = materials.rows[material]  # room-sized surfaces: coarser texels, so a texture does not tile visibly
+        materials.rows[material] = (*row[:3], row[3] * CLUTTER_TEXEL_SCALE, *row[4:])
+        parts.append(part)
+        part_materials.append(np.full(len(part.triangles), material, np.int32))
+        normals.append(meshes.crease_normals(part.vertices, part.triangles))
+
+    band = meshes.cylinder(GROUND_RADIUS_MM, rng.uniform(*TABLE_EDGE_MM), 160)
+    band_keep = ~np.all(np.isclose(band.vertices[:, 2], 0.0)[band.triangles], axis=1)  # drop the bottom cap
+    band_keep &= ~np.all(np.isclose(band.vertices[:, 2], band.vertices[:, 2].max())[band.triangles], axis=1)
+    band = Part(band.vertices - np.array([0.0, 0.0, band.vertices[:, 2].max()]), band.triangles[band_keep])
+    add("clutter:table_edge", band, textureless=bool(rng.uniform() < 0.5))
+    floor, _ = meshes.disc_ground(FLOOR_RADIUS_MM, rings=24, segments=96)
+    add("clutter:floor", meshes.transform_part(floor, np.eye(3), np.array([0.0, 0.0, floor_z])), False)
+
+    back = np.deg2rad(CAMERA_SIDE_AZIMUTH_DEG + 180.0 + rng.uniform(-25.0, 25.0))
+    distance = rng.uniform(*WALL_DISTANCE_MM)
+    wall = meshes.box(2.2 * distance, 30.0, -floor_z + rng.uniform(600.0, 1200.0))
+    centre = np.array([distance * np.cos(back), distance * np.sin(back), floor_z])
+    wall = meshes.transform_part(wall, _rot_z(back + np.pi / 2), centre)
+    add("clutter:wall", wall, textureless=bool(rng.uniform() < 0.5))
+
+    kinds = ("cabinet", "bin", "crate", "lamp")
+    placed: list[np.ndarray] = []
+    for index in range(int(rng.integers(*CLUTTER_COUNT))):
+        kind = str(rng.choice(kinds))
+        part = _clutter_object(kind, rng, floor_z)
+        for _ in range(50):  # a free spot in the ring, not behind the wall, 150 mm from the others
+            radius = rng.uniform(*CLUTTER_RING_MM)
+            azimuth = back + rng.uniform(-np.pi * 0.75, np.pi * 0.75)
+            xy = np.array([radius * np.cos(azimuth), radius * np.sin(azimuth)])
+            extent = float(np.linalg.norm(part.vertices[:, :2], axis=1).max())
+            beyond_wall = float(xy @ np.array([np.cos(back), np.sin(back)])) + extent > distance - 20.0
+            if not beyond_wall and all(np.linalg.norm(xy - p[:2]) > extent + p[2] + 150.0 for p in placed):
+                placed.append(np.array([xy[0], xy[1], extent]))
+                add(f"clutter:{index}:{kind}", meshes.transform_part(part, np.eye(3), np.array([*xy, 0.0])),
+                    textureless=bool(rng.uniform() < 0.25))
+                break
+
+    merged = _merge(parts)
+    return SceneGeometry(vertices=merged.vertices, triangles=merged.triangles,
+                         triangle_material=np.concatenate(part_materials), corner_normals=np.concatenate(normals),
+                         materials=materials.table(), objects=geometry.objects)
+
+
+def clutter_free_triangles(geometry: SceneGeometry) -> np.ndarray:
+    """(T,) bool: the triangles that are not part of :func:`add_clutter`'s room (the table top and its objects)."""
+    clutter = np.array([name.startswith("clutter:") for name in geometry.materials.names], dtype=bool)
+    return ~clutter[geometry.triangle_material]

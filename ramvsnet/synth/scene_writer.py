@@ -20,7 +20,8 @@ One scene folder::
 Determinism: every random draw comes from ``numpy.random.SeedSequence(seed, spawn_key=(scene index, stream))``
 (stream 0: layout, lights, the ``dtu`` rig, points; stream 1: the noise of view v under lighting k, spawn key
 ``(index, 1, v, k)``; stream 2: view v's camera model under ``--photometric``, ``(index, 2, v)``; stream 3: the
-other rigs; stream 4: the specular materials of ``--shadows``); no file holds a time or a path, so the same seed
+other rigs; stream 4: the specular materials of ``--shadows``; stream 5: the table, room and background objects
+of ``--clutter``); no file holds a time or a path, so the same seed
 and settings give the same bytes. With every switch off (docs/SYNTH.md) a scene is byte-identical to one written
 before the switches existed; otherwise scene.json gains a ``realism`` entry recording them and the per-view
 camera parameters.
@@ -52,7 +53,14 @@ from ramvsnet.io.pfm import write_pfm
 from ramvsnet.io.temp_names import owned_prefix, sweep_stale
 from ramvsnet.synth.config import SynthConfig
 from ramvsnet.synth.destination import STAGING_PREFIX, build_scene_folder, is_scene_folder
-from ramvsnet.synth.layout import SceneGeometry, build_lightings, build_scene, vary_specular
+from ramvsnet.synth.layout import (
+    SceneGeometry,
+    add_clutter,
+    build_lightings,
+    build_scene,
+    clutter_free_triangles,
+    vary_specular,
+)
 from ramvsnet.synth.photometric import CameraParams, draw_camera_params
 from ramvsnet.synth.regions import boundary_mask, shading_creases, textureless_mask
 from ramvsnet.synth.render import RenderSettings, SceneRenderer, sample_albedo
@@ -187,6 +195,8 @@ def render_scene(folder: str | Path, config: SynthConfig, index: int = 0, *,
     rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(index, 0)))
     geometry = build_scene(rng)
     lighting = build_lightings(rng, config.lightings)
+    if config.clutter:
+        geometry = add_clutter(geometry, _stream(config, index, 5))
     if config.shadows:
         geometry = vary_specular(geometry, _stream(config, index, 4))
     renderer = SceneRenderer(geometry, lighting, RenderSettings(noise_sigma=config.noise_sigma,
@@ -246,7 +256,9 @@ def render_scene(folder: str | Path, config: SynthConfig, index: int = 0, *,
             cam = CamFile(extrinsic, rig.intrinsics[view], d_min, interval, config.depth_num, d_max)
             pending.append(pool.submit(write_cam_file, folder / "cams" / f"{_view_id(view)}_cam.txt", cam))
 
-        samples = sample_surface(geometry, config.points_per_mm2, rng)
+        # --clutter: GT points cover the table top and what stands on it (like DTU's evaluation mask), not the room
+        table_only = clutter_free_triangles(geometry) if config.clutter else None
+        samples = sample_surface(geometry, config.points_per_mm2, rng, table_only)
         seen = point_visibility(samples.points, depths, rig.extrinsics, rig.intrinsics)
         kept = samples.subset(seen.any(axis=0))
         seen = seen[:, seen.any(axis=0)]

@@ -31,18 +31,22 @@ class SurfaceSamples:
         return SurfaceSamples(self.points[keep], self.normals[keep], self.material[keep])
 
 
-def sample_surface(geometry: SceneGeometry, density_per_mm2: float, rng: np.random.Generator) -> SurfaceSamples:
-    """Sample about ``density · area`` points uniformly by area over all triangles.
+def sample_surface(geometry: SceneGeometry, density_per_mm2: float, rng: np.random.Generator,
+                   triangles: np.ndarray | None = None) -> SurfaceSamples:
+    """Sample about ``density · area`` points uniformly by area over all triangles (or the selected ones).
 
     Args:
         geometry: the scene.
         density_per_mm2: points per mm² of surface.
         rng: the source of the triangle choice and barycentrics.
+        triangles: (T,) bool, sample only these triangles (None: all; the draws are then as before the option).
 
     Returns:
         The :class:`SurfaceSamples`.
     """
     _, areas = face_normals(geometry.vertices, geometry.triangles)
+    if triangles is not None:
+        areas = np.where(triangles, areas, 0.0)
     count = max(1, int(round(density_per_mm2 * float(areas.sum()))))
     tri = rng.choice(len(areas), size=count, p=areas / areas.sum())
     r1, r2 = rng.random(count), rng.random(count)

@@ -241,3 +241,26 @@ def test_cli_switches_and_bad_rig() -> None:
     assert error.value.source == "--rig"
     with pytest.raises(InputError, match="stereo"):
         SynthConfig(rig="stereo").validate()  # 49 views: too long a line
+
+
+def test_clutter_adds_a_room_but_keeps_gt_points_on_the_table(scenes: dict[str, Path], tmp_path: Path) -> None:
+    from ramvsnet.pointcloud.ply import read_points
+    from ramvsnet.synth.layout import GROUND_RADIUS_MM, TABLE_EDGE_MM
+
+    cluttered = write_scene(tmp_path / "clutter", SynthConfig(**SMALL, clutter=True))
+    plain = scenes["plain"]
+    info = json.loads((cluttered / "scene.json").read_text())
+    assert info["realism"]["clutter"] is True
+    assert any(m["name"].startswith("clutter:") for m in info["materials"])
+    far_plain = max(read_cam_file(plain / "cams" / f"{v:08d}_cam.txt").depth_max for v in range(SMALL["views"]))
+    far = max(read_cam_file(cluttered / "cams" / f"{v:08d}_cam.txt").depth_max for v in range(SMALL["views"]))
+    assert far > 1.5 * far_plain  # the floor and the room lie far beyond the table
+    depth_plain = read_pfm(plain / "depths" / "00000000.pfm")
+    depth = read_pfm(cluttered / "depths" / "00000000.pfm")
+    assert (depth > 0).mean() >= (depth_plain > 0).mean()  # background where the plain scene shows nothing
+    points = read_points(cluttered / "gt" / "points.ply")
+    assert np.all(np.linalg.norm(points[:, :2], axis=1) <= GROUND_RADIUS_MM + 1.0)
+    assert np.all(points[:, 2] >= -TABLE_EDGE_MM[1] - 1.0)
+    a = _tree(cluttered)
+    b = _tree(write_scene(tmp_path / "again", SynthConfig(**SMALL, clutter=True)))
+    assert a == b
