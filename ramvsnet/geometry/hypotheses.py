@@ -1,4 +1,4 @@
-"""Depth hypotheses of the cascade (CasMVSNet sampling; PAPER.md: 64/32/8 planes, interval ratios 4/2/1).
+"""Depth hypotheses of the cascade (CasMVSNet sampling; the paper: 64/32/8 planes, interval ratios 4/2/1).
 
 Stage 1 sweeps the scene's [depth_min, depth_max] uniformly. Later stages centre ``num`` planes on the
 previous stage's depth (detached, upsampled to the stage's grid) with spacing ``ratio_s × base_interval``,

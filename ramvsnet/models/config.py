@@ -1,6 +1,6 @@
 """Configuration of the cascade network: one frozen dataclass, one field per ablation switch.
 
-The paper's ablation (PAPER.md, "Ablation") maps onto single fields:
+The paper's ablation table (Region-Aware MVSNet, CVPR 2023) maps onto single fields:
 
 =====================================  ===============================================================
 row                                    config

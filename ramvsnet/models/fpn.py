@@ -2,7 +2,7 @@
 
 Bottom-up: conv-BN-ReLU blocks 3→8 (full resolution), 8→16 (a stride-2 5×5 conv, 1/2), 16→32 (a stride-2 5×5
 conv, 1/4). Top-down: the 1/4 map is upsampled (nearest, ×2) and added to a 1×1 lateral projection of the finer
-bottom-up map, twice. Output heads give 32 channels at 1/4, 16 at 1/2 and 8 at full resolution (PAPER.md).
+bottom-up map, twice. Output heads give 32 channels at 1/4, 16 at 1/2 and 8 at full resolution (as in the paper).
 
 Stride convention (docs/ARCHITECTURE.md): stride-2 convolutions with padding k//2 put feature pixel j at input
 pixel 2j, so the 1/s maps use ``scale_intrinsics_for_stride(K, s)``.

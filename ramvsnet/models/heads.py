@@ -1,6 +1,6 @@
 """The two heads on the shared U-Net trunk: probability (softmax over depth) and signed distance (tanh).
 
-PAPER.md describes P = softmax(3D-CNN(C)) and S = tanh(3D-CNN(C)). By default both 3D CNNs share the U-Net trunk
+The paper describes P = softmax(3D-CNN(C)) and S = tanh(3D-CNN(C)). By default both 3D CNNs share the U-Net trunk
 (``regularization.py``) and each head is one 3×3×3 conv on the trunk feature (the probability head is CasMVSNet's).
 With ``ModelConfig.distance_network = "separate"``, S comes from :class:`DistanceNetwork`, a light 3D CNN of its own
 on the cost volume C (the paper's "tanh-based 3D CNN"), so the distance supervision trains weights that only it uses

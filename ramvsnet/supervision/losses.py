@@ -1,4 +1,4 @@
-"""The training loss: L = Σ_s w_s · (L1(depth_s) + λ · L1(S_s)) over valid GT (PAPER.md, "Loss").
+"""The training loss: L = Σ_s w_s · (L1(depth_s) + λ · L1(S_s)) over valid GT (the paper's loss).
 
 Per stage s the depth term is the mean absolute error between the stage's depth and its GT over valid
 pixels; the distance term is the mean absolute error between the predicted distance volume S (tanh range)
