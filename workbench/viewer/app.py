@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,7 +31,7 @@ from ramvsnet.pointcloud.ply import load_ply
 from workbench.network import check_port_free, url_host
 from workbench.viewer.picking import pixel_from_click
 from workbench.viewer.plots import curves_figure, move_theta_marker, slice_figure, theta_sweep_figure
-from workbench.viewer.state import ColorMode, RunViewer, ViewCloud, image_of, subsample_pixels
+from workbench.viewer.state import ColorMode, RunViewer, image_of
 
 __all__ = ["Settings", "WorkbenchApp", "check_port_free"]  # check_port_free: re-exported
 
@@ -70,14 +71,6 @@ class Settings:
     fused_count: int | None = None
     frustum_images: str = "small"
     outliers_by_theta: bool = False
-
-
-def _downsample(cloud: ViewCloud, view_id: int, fraction: float) -> ViewCloud:
-    """Keep about ``fraction`` of the points, the same ones every time (:func:`subsample_pixels`)."""
-    if fraction >= 1.0:
-        return cloud
-    keep = subsample_pixels(cloud.pixels, view_id, fraction)
-    return ViewCloud(cloud.points[keep], cloud.colors[keep], cloud.pixels[keep])
 
 
 def _small(image: np.ndarray) -> np.ndarray:
@@ -129,6 +122,7 @@ class WorkbenchApp:
             raise InputError("--port", str(port), f"{host}:{port} is in use; pick another port with --port")
         self.host = host
         self.timings_ms: dict[str, float] = {}
+        self._current_candidates = 0  # the current view's points that pass the filters, before the budget thins them
         # θ sweeps (several re-fusions of a view) run here, off the lock, so a view change is not held up by them.
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="theta-sweep")
         self._sweep_jobs: dict[tuple[int, int], Future] = {}
@@ -205,28 +199,34 @@ class WorkbenchApp:
                 self.run_dropdown.on_update(lambda _: self.set_run(self.run_dropdown.options.index(
                     self.run_dropdown.value)))
             self.view_dropdown = gui.add_dropdown("view", [str(v) for v in self.view_ids], initial_value=str(s.view))
-            self.view_dropdown.on_update(lambda _: self._changed("view", int(self.view_dropdown.value), self.set_view))
+            self.view_dropdown.on_update(lambda _: self._changed("view", lambda: int(self.view_dropdown.value),
+                                                                 self.set_view))
             stages = [str(i) for i in range(1, self.viewer.num_stages(s.view) + 1)]
             self.stage_dropdown = gui.add_dropdown("stage", stages, initial_value=str(s.stage))
-            self.stage_dropdown.on_update(lambda _: self._changed("stage", int(self.stage_dropdown.value),
+            self.stage_dropdown.on_update(lambda _: self._changed("stage", lambda: int(self.stage_dropdown.value),
                                                                   self.set_stage))
             self.info_md = gui.add_markdown("")
             self.volumes_md = gui.add_markdown("")
         with gui.add_folder("Fusion and points"):
             self.theta_slider = gui.add_slider("θ (|S| ≤ θ)", min=0.01, max=1.0, step=0.01,
                                                initial_value=float(np.clip(round(s.theta, 2), 0.01, 1.0)))
-            self.theta_slider.on_update(lambda _: self._changed("theta", self.theta_slider.value, self.set_theta))
+            self.theta_slider.on_update(lambda _: self._changed("theta", lambda: self.theta_slider.value,
+                                                                 self.set_theta))
             self.theta_note = gui.add_markdown("")
             self.conf_slider = gui.add_slider("min confidence", min=0.0, max=1.0, step=0.01, initial_value=0.0)
-            self.conf_slider.on_update(lambda _: self.set_min_confidence(self.conf_slider.value))
+            self.conf_slider.on_update(lambda _: self._changed("min_confidence", lambda: self.conf_slider.value,
+                                                                self.set_min_confidence))
             self.color_dropdown = gui.add_dropdown("colour", [m.value for m in ColorMode], initial_value="rgb")
-            self.color_dropdown.on_update(lambda _: self.set_color(ColorMode(self.color_dropdown.value)))
+            self.color_dropdown.on_update(lambda _: self._changed("color", lambda: ColorMode(self.color_dropdown.value),
+                                                                  self.set_color))
             self.max_points_slider = gui.add_slider("max points (downsampling)", min=10_000, max=4_000_000,
                                                     step=10_000, initial_value=s.max_points)
-            self.max_points_slider.on_update(lambda _: self.set_max_points(int(self.max_points_slider.value)))
+            self.max_points_slider.on_update(lambda _: self._changed(
+                "max_points", lambda: int(self.max_points_slider.value), self.set_max_points))
             self.outlier_number = gui.add_number("outlier error >", initial_value=s.outlier_threshold, min=0.0,
                                                  step=0.001)
-            self.outlier_number.on_update(lambda _: self.set_outlier_threshold(float(self.outlier_number.value)))
+            self.outlier_number.on_update(lambda _: self._changed(
+                "outlier_threshold", lambda: float(self.outlier_number.value), self.set_outlier_threshold))
             self.theta_effect_checkbox = gui.add_checkbox(
                 "outliers: closer / farther than θ = 1", initial_value=False,
                 hint="green: θ-fusion at this θ moved the outlier closer to GT than θ = 1 (the plain expectation) "
@@ -265,29 +265,39 @@ class WorkbenchApp:
         self.planes_folder = gui.add_folder("Hypothesis planes", expand_by_default=False)
         with self.planes_folder:
             self.plane_slider = gui.add_slider("plane", min=0, max=1, step=1, initial_value=0)
-            self.plane_slider.on_update(lambda _: self._changed("plane", int(self.plane_slider.value), self.set_plane))
+            self.plane_slider.on_update(lambda _: self._changed("plane", lambda: int(self.plane_slider.value),
+                                                                 self.set_plane))
             self.plane_p_image = gui.add_image(np.zeros((8, 8, 3), np.uint8), label="P of the plane")
             self.plane_s_image = gui.add_image(np.zeros((8, 8, 3), np.uint8), label="S of the plane (−1..1)")
         self.slices_folder = gui.add_folder("Distance slices", expand_by_default=False)
         with self.slices_folder:
             self.slice_axis_dropdown = gui.add_dropdown("along", ["row", "column"], initial_value="row")
             self.slice_axis_dropdown.on_update(lambda _: self._changed(
-                "slice_axis", self.slice_axis_dropdown.value, lambda a: self.set_slice(a, self.settings.slice_index)))
+                "slice_axis", lambda: self.slice_axis_dropdown.value,
+                lambda a: self.set_slice(a, self.settings.slice_index)))
             self.slice_slider = gui.add_slider("index", min=0, max=1, step=1, initial_value=0)
             self.slice_slider.on_update(lambda _: self._changed(
-                "slice_index", int(self.slice_slider.value), lambda i: self.set_slice(self.settings.slice_axis, i)))
+                "slice_index", lambda: int(self.slice_slider.value),
+                lambda i: self.set_slice(self.settings.slice_axis, i)))
             self.slice_plot = gui.add_plotly(slice_figure_placeholder(), aspect=1.2)
 
     # ------------------------------------------------------------------------------------------------ handlers
 
-    def _changed(self, name: str, value, handler) -> None:
-        """GUI callback: call ``handler(value)`` only when the value differs from :attr:`settings` (handlers set
-        the settings first and then the widgets, so widget echoes do not recompute twice)."""
-        current = getattr(self.settings, name)
-        if isinstance(value, float) and isinstance(current, float) and abs(value - current) < 1e-9:
-            return
-        if value != current:
-            handler(value)
+    def _changed(self, name: str, value: Callable[[], object], handler: Callable[[object], None]) -> None:
+        """GUI callback: call ``handler(value())`` only when the widget's value differs from :attr:`settings`
+        (handlers set the settings first and then the widgets, so widget echoes do not recompute twice).
+
+        The value is read once the lock is held, not when the event arrived: viser queues the callbacks of a
+        dragged slider on its thread pool while an update runs, and each one then reads the latest value, so
+        the first recomputes for it and the rest find nothing changed (the latest value wins; no backlog of stale
+        updates on a large run where one update takes a second)."""
+        with self.lock:
+            value = value()
+            current = getattr(self.settings, name)
+            if isinstance(value, float) and isinstance(current, float) and abs(value - current) < 1e-9:
+                return
+            if value != current:
+                handler(value)
 
     def set_theta(self, theta: float) -> None:
         """Re-fuse the current view with ``theta`` and push its depth image, points and point count."""
@@ -543,9 +553,7 @@ class WorkbenchApp:
 
     def _others_count(self) -> int:
         s = self.settings
-        return int(sum(int(((self.viewer.view(v).depth > 0) & (self.viewer.view(v).confidence
-                                                                >= s.min_confidence)).sum())
-                       for v in self.view_ids if v != s.view))
+        return sum(self.viewer.point_count(v, s.min_confidence) for v in self.view_ids if v != s.view)
 
     def _refresh_current(self) -> None:
         """The θ-dependent part: re-fuse; push the depth image first (a software-rendered browser takes seconds
@@ -554,15 +562,18 @@ class WorkbenchApp:
         s = self.settings
         viewer = self.viewer
         start = time.perf_counter()
-        depth = viewer.depth(s.view, s.stage, s.theta)
+        depth, kept = viewer.depth_and_kept_mass(s.view, s.stage, s.theta)  # one re-fusion for both
         fused = time.perf_counter()
         valid = depth[depth > 0]
         lo, hi = (float(valid.min()), float(valid.max())) if valid.size else (0.0, 1.0)
         self.depth_image.image = image_of(np.where(depth > 0, depth, np.nan), lo, hi)
         self.server.flush()
         effect = viewer.theta_effect(s.view, s.stage, depth) if s.outliers_by_theta else None
-        cloud = viewer.cloud(s.view, s.stage, depth, s.min_confidence, s.color, s.outlier_threshold, effect=effect)
-        cloud = _downsample(cloud, s.view, self._fraction(cloud.points.shape[0]))
+        confidence = viewer.stage_map(s.view, s.stage, viewer.view(s.view).confidence)
+        shown = self._current_candidates = int(np.count_nonzero((depth > 0) & (confidence >= s.min_confidence)))
+        # thinned to the point budget before back-projection and colouring, the same pixels every time
+        cloud = viewer.cloud(s.view, s.stage, depth, s.min_confidence, s.color, s.outlier_threshold,
+                             self._fraction(shown), effect=effect)
         self.server.scene.add_point_cloud("/cloud/current", cloud.points, cloud.colors,
                                           point_size=POINT_SIZE_PER_PIXEL * viewer.frustum_scale / max(depth.shape),
                                           precision="float32", point_shape="square", point_shading="flat")
@@ -574,7 +585,6 @@ class WorkbenchApp:
             "no θ: expectation" if viewer.has_volumes else f"stored depth, θ = {viewer.data.theta:g}"
         pixels = int(depth.size)
         with_depth = int((depth > 0).sum())
-        kept = viewer.kept_mass(s.view, s.stage, s.theta)
         low = "" if kept is None else f"; kept mass < 1 % at {100 * float((kept < 0.01).mean()):.1f} % of pixels"
         self.count_md.content = self._count_text(depth, with_depth, pixels, theta_text, low)
         self.kept_image.visible = kept is not None
@@ -688,7 +698,7 @@ class WorkbenchApp:
             self.server.scene.add_point_cloud("/cloud/others", np.zeros((0, 3), np.float32),
                                               np.zeros((0, 3), np.uint8), visible=False)
             return
-        fraction = self._fraction(int(self.settings.point_count))
+        fraction = self._fraction(self._current_candidates)  # the current view's points before thinning
         # A loop over views, each vectorised; the points are thinned before back-projection and colouring.
         clouds = [viewer.stored_cloud(v, s.min_confidence, s.color, s.outlier_threshold, fraction)
                   for v in self.view_ids if v != s.view]

@@ -1,15 +1,19 @@
 """What the workbench reads from a run folder: per view its image, depth, confidence, camera, GT and regions.
 
-Everything but the volumes is read once at start (a few MB per view); the volumes (tens of MB per view at 512×640)
-are read on demand and cached by :class:`workbench.viewer.state.RunViewer`. A run written without
-``--save-volumes`` loads too (:attr:`RunData.has_volumes` False): the viewer then shows the stored depth maps only,
-and :attr:`RunData.volumes_note` names the command that adds the volumes.
+Everything but the volumes is read once at start (a few MB per view, 17 MB at 1152×864 with GT and region masks;
+the views are read on a few threads); the volumes (tens of MB per view at 512×640, 240 MB as float32 at 1152×864)
+are read on demand, only for the views shown, and cached by :class:`workbench.viewer.state.RunViewer`; at load
+only their headers are checked. A run written without ``--save-volumes`` loads too (:attr:`RunData.has_volumes`
+False): the viewer then shows the stored depth maps only, and :attr:`RunData.volumes_note` names the command that
+adds the volumes.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,6 +28,9 @@ from workbench.recording.ground_truth import SceneTruth
 _log = logging.getLogger(__name__)
 
 __all__ = ["RunData", "ViewData", "load_run_data"]
+
+#: Threads that read the views at load.
+LOAD_THREADS = 4
 
 
 @dataclass(frozen=True)
@@ -135,18 +142,24 @@ def load_run_data(root: str | Path) -> RunData:
     layouts = {view_id: run.volumes_layout(view_id) for view_id in info.view_ids} if has_volumes else {}
     truth = SceneTruth(info)  # the same GT on the run's grid as the recordings use
     note = truth.note or ""
-    views = []
-    for view_id in info.view_ids:
+
+    def load_view(view_id: int) -> ViewData:
         image_path = run.image_path(view_id)
         if not image_path.is_file():
             raise InputError(image_path, "", "missing image of the run; re-run `ramvsnet infer`")
         cam = run.read_cam(view_id)
         depth = run.read_depth(view_id)
         gt = truth.view(view_id)
-        views.append(ViewData(view_id=view_id, image=read_image(image_path), depth=depth.astype(np.float32),
-                              confidence=np.nan_to_num(run.read_confidence(view_id)).astype(np.float32),
-                              intrinsic=np.array(cam.intrinsic), extrinsic=np.array(cam.extrinsic),
-                              gt_depth=gt.depth, textureless=gt.textureless, boundary=gt.boundary))
+        return ViewData(view_id=view_id, image=read_image(image_path), depth=depth.astype(np.float32),
+                        confidence=np.nan_to_num(run.read_confidence(view_id)).astype(np.float32),
+                        intrinsic=np.array(cam.intrinsic), extrinsic=np.array(cam.extrinsic),
+                        gt_depth=gt.depth, textureless=gt.textureless, boundary=gt.boundary)
+
+    # Image decoding and file reads release the GIL: a few threads overlap them. Results come back in run.json
+    # order, so the error raised is the first listed view's, as a loop would raise it.
+    with ThreadPoolExecutor(max_workers=max(1, min(LOAD_THREADS, os.cpu_count() or 1, len(info.view_ids))),
+                            thread_name_prefix="load-view") as pool:
+        views = list(pool.map(load_view, info.view_ids))
     if not note and not any(v.gt_depth is not None for v in views):
         note = f"no GT depth in {info.scene}"
     if note:

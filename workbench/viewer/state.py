@@ -1,9 +1,15 @@
 """The workbench's view-model: everything the GUI shows, computed without a server (pure and tested).
 
 :class:`RunViewer` wraps one run (:class:`workbench.viewer.run_data.RunData`): it caches each view's volumes as
-torch tensors (an LRU of :attr:`RunViewer.cache_views` views), re-fuses a stage's depth for a θ, turns depth maps
-into coloured world points, and extracts the curves, planes and slices of the volumes. The free functions are the
-numerical pieces, each tested against a direct numpy computation.
+torch tensors (an LRU of at most :attr:`RunViewer.cache_views` views and :attr:`RunViewer.cache_bytes` bytes),
+re-fuses a stage's depth for a θ, turns depth maps into coloured world points, and extracts the curves, planes and
+slices of the volumes. The free functions are the numerical pieces, each tested against a direct numpy computation.
+
+Memory on large runs (49 views of 1152×864: about 240 MB of float32 volumes per view): a view's volumes are read
+only when that view is shown (or its θ sweep computed), never for the other views' points, which need only the
+stored depth maps and the stage shapes of the volume headers; every other per-view cache (world rays, the
+geometric check's source depths, depth at θ = 1, point counts) is a small bounded LRU, and the other views' points
+are back-projected and coloured at the kept pixels only (:meth:`RunViewer.stored_cloud`), never on whole grids.
 
 A run without volumes (``infer`` without ``--save-volumes``) has one pseudo-stage, the stored depth map at the
 run's resolution: :meth:`RunViewer.depth` returns it at every θ, and there are no curves, planes, slices, kept mass
@@ -69,6 +75,11 @@ CLOSER_COLOR = np.array([0, 200, 90], dtype=np.uint8)
 FARTHER_COLOR = np.array([200, 0, 255], dtype=np.uint8)
 #: θ of the diagnostics sweep (:meth:`RunViewer.theta_sweep`).
 THETA_GRID: tuple[float, ...] = tuple(round(0.05 * i, 2) for i in range(1, 21))
+#: Default byte budget of the volume cache (:class:`RunViewer`): four views of 1152×864 (64/32/8 planes, float32
+#: probabilities, distances and hypotheses: 239 MB each) fit; the most recent view is always kept.
+CACHE_BYTES = 1 << 30
+#: Entries of the small per-view caches (world-ray grids, geometric-check sources, depth at θ = 1).
+_SMALL_CACHE = 6
 
 
 class ColorMode(str, enum.Enum):
@@ -92,6 +103,10 @@ class StageTensors:
     def shape(self) -> tuple[int, int, int]:
         d, h, w = self.prob.shape
         return int(d), int(h), int(w)
+
+    @property
+    def nbytes(self) -> int:
+        return sum(t.numel() * t.element_size() for t in (self.prob, self.sdf, self.hypotheses) if t is not None)
 
 
 @dataclass(frozen=True)
@@ -369,19 +384,22 @@ class RunViewer:
 
     Args:
         data: the run (:func:`workbench.viewer.run_data.load_run_data`).
-        cache_views: how many views' volumes stay in memory (LRU).
+        cache_views: how many views' volumes stay in memory at most (LRU).
+        cache_bytes: the most bytes the cached volumes may take (LRU; the most recent view is always kept).
     """
 
-    def __init__(self, data: RunData, cache_views: int = 4) -> None:
+    def __init__(self, data: RunData, cache_views: int = 4, cache_bytes: int = CACHE_BYTES) -> None:
         self.data = data
         self.cache_views = cache_views
+        self.cache_bytes = cache_bytes
         self._volumes: OrderedDict[int, list[StageTensors]] = OrderedDict()
-        self._rays: dict[tuple[int, int], torch.Tensor] = {}
+        self._rays: OrderedDict[tuple[int, int], torch.Tensor] = OrderedDict()
         self._labels: dict[int, np.ndarray] = {}
         self._stage_shapes: dict[int, list[tuple[int, int, int]]] = {}
-        self._sources: dict[tuple[int, int], tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
+        self._sources: OrderedDict[tuple[int, int], tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = OrderedDict()
         self._sweeps: dict[tuple[int, tuple[float, ...]], ThetaSweep | None] = {}
-        self._at_one: dict[tuple[int, int], np.ndarray] = {}  # (view, stage) → depth at θ = 1
+        self._at_one: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()  # (view, stage) → depth at θ = 1
+        self._counts: dict[tuple[int, float], int] = {}  # (view, min confidence) → stored points
         median_depth = float(np.median([np.median(v.depth[v.depth > 0]) if (v.depth > 0).any() else 1.0
                                         for v in data.views]))
         self.frustum_scale = FRUSTUM_SCALE_OF_DEPTH * median_depth
@@ -414,9 +432,19 @@ class RunViewer:
                                torch.from_numpy(np.ascontiguousarray(s.hypotheses, dtype=np.float32)))
                   for s in self.data.volumes_of(view_id)]
         self._volumes[view_id] = stages
-        while len(self._volumes) > self.cache_views:
+        while len(self._volumes) > max(self.cache_views, 1) or (
+                len(self._volumes) > 1 and self.cached_volume_bytes > self.cache_bytes):
             self._volumes.popitem(last=False)
         return stages
+
+    @property
+    def cached_volume_views(self) -> list[int]:
+        """The views whose volumes are in memory, least recently used first."""
+        return list(self._volumes)
+
+    @property
+    def cached_volume_bytes(self) -> int:
+        return sum(stage.nbytes for stages in self._volumes.values() for stage in stages)
 
     def stage_shapes(self, view_id: int) -> list[tuple[int, int, int]]:
         """(D, H_s, W_s) of every stage of the view's volumes; from the headers read at load
@@ -432,8 +460,12 @@ class RunViewer:
 
     def has_distance(self, view_id: int) -> bool:
         """Whether the view has a distance volume at its last stage (False: θ does not apply, depth is the
-        expectation, there are no S curves, planes or slices; always False without volumes)."""
-        return self.has_volumes and self.stages(view_id)[-1].sdf is not None
+        expectation, there are no S curves, planes or slices; always False without volumes). From the headers read
+        at load when known, so asking never reads a view's volumes."""
+        if not self.has_volumes:
+            return False
+        layout = self.data.layouts.get(view_id)
+        return layout.has_sdf if layout is not None else self.stages(view_id)[-1].sdf is not None
 
     def num_stages(self, view_id: int) -> int:
         """Stages of the view's volumes (see :meth:`stage_shapes`)."""
@@ -449,16 +481,57 @@ class RunViewer:
             self._labels[view_id] = region_labels(view.textureless, view.boundary, view.size)
         return self._labels[view_id]
 
+    def _stage_intrinsic(self, view_id: int, stage: int) -> np.ndarray:
+        s = self.stride(view_id, stage)
+        intrinsic = self.view(view_id).intrinsic
+        return scale_intrinsics_for_stride(intrinsic, s) if s > 1 else intrinsic
+
     def rays(self, view_id: int, stage: int) -> torch.Tensor:
-        """(H_s·W_s, 3) world rays of the stage's pixel grid (cached)."""
+        """(H_s·W_s, 3) world rays of the stage's pixel grid (cached for the last few (view, stage) pairs: the
+        current view's, which θ re-projects on every change)."""
         key = (view_id, stage)
-        if key not in self._rays:
+        if key in self._rays:
+            self._rays.move_to_end(key)
+            return self._rays[key]
+        _, h, w = self.stage_shapes(view_id)[stage - 1]
+        rays = self._rays[key] = world_rays(self._stage_intrinsic(view_id, stage), self.view(view_id).extrinsic,
+                                            (h, w))
+        while len(self._rays) > _SMALL_CACHE:
+            self._rays.popitem(last=False)
+        return rays
+
+    def rays_at(self, view_id: int, stage: int, pixels: np.ndarray) -> torch.Tensor:
+        """(N, 3) float32 world rays of the flat stage pixels ``pixels`` (v·W_s + u): :meth:`rays` at those pixels
+        (up to float32 rounding), computed for them alone (elementwise, so a pixel's ray does not depend on the
+        others asked for) without building or caching the stage's grid."""
+        _, _, w = self.stage_shapes(view_id)[stage - 1]
+        matrix = self.view(view_id).extrinsic[:3, :3].T @ np.linalg.inv(self._stage_intrinsic(view_id, stage))
+        u = (pixels % w).astype(np.float64)
+        v = (pixels // w).astype(np.float64)
+        out = np.empty((pixels.shape[0], 3), dtype=np.float32)
+        for axis in range(3):  # ray = Rᵀ K⁻¹ [u, v, 1]ᵀ
+            out[:, axis] = matrix[axis, 0] * u + matrix[axis, 1] * v + matrix[axis, 2]
+        return torch.from_numpy(out)
+
+    def full_index(self, view_id: int, stage: int, pixels: np.ndarray) -> np.ndarray:
+        """Flat stage pixels → the flat full-resolution pixels they sit at (stage pixel (u, v) is full-resolution
+        pixel (stride·u, stride·v)), to index full-resolution maps without taking them to the stage."""
+        s = self.stride(view_id, stage)
+        if s == 1:
+            return pixels
+        _, _, w = self.stage_shapes(view_id)[stage - 1]
+        width = self.view(view_id).size[1]
+        return (pixels // w) * s * width + (pixels % w) * s
+
+    def point_count(self, view_id: int, min_confidence: float) -> int:
+        """Pixels of the view's stored depth map with depth > 0 and confidence ≥ ``min_confidence`` (cached)."""
+        key = (view_id, float(min_confidence))
+        if key not in self._counts:
+            if len(self._counts) > 8 * len(self.data.views):
+                self._counts.clear()
             view = self.view(view_id)
-            s = self.stride(view_id, stage)
-            _, h, w = self.stage_shapes(view_id)[stage - 1]
-            k = scale_intrinsics_for_stride(view.intrinsic, s) if s > 1 else view.intrinsic
-            self._rays[key] = world_rays(k, view.extrinsic, (h, w))
-        return self._rays[key]
+            self._counts[key] = int(np.count_nonzero((view.depth > 0) & (view.confidence >= min_confidence)))
+        return self._counts[key]
 
     def stage_map(self, view_id: int, stage: int, array: np.ndarray | None) -> np.ndarray | None:
         """A full-resolution (H, W[, C]) map at the stage's resolution (every stride-th pixel)."""
@@ -480,11 +553,15 @@ class RunViewer:
 
     def kept_mass(self, view_id: int, stage: int, theta: float) -> np.ndarray | None:
         """(H_s, W_s) probability mass of the planes θ-fusion keeps at this θ (None without distance volumes)."""
+        return self.depth_and_kept_mass(view_id, stage, theta)[1]
+
+    def depth_and_kept_mass(self, view_id: int, stage: int, theta: float) -> tuple[np.ndarray, np.ndarray | None]:
+        """:meth:`depth` and :meth:`kept_mass` from one re-fusion."""
         if not self.has_volumes:
-            return None
-        mass = stage_depth_and_mass(self.stages(view_id)[stage - 1], theta, self.data.fusion, stage - 1,
-                                    self.num_stages(view_id))[1]
-        return None if mass is None else mass.numpy()
+            return self.view(view_id).depth, None
+        depth, mass = stage_depth_and_mass(self.stages(view_id)[stage - 1], theta, self.data.fusion, stage - 1,
+                                           self.num_stages(view_id))
+        return depth.numpy(), None if mass is None else mass.numpy()
 
     def error(self, view_id: int, stage: int, depth: np.ndarray) -> np.ndarray | None:
         return depth_error(depth, self.stage_map(view_id, stage, self.view(view_id).gt_depth))
@@ -497,37 +574,62 @@ class RunViewer:
         key = (view_id, stage)
         if key not in self._at_one:
             self._at_one[key] = self.depth(view_id, stage, 1.0)
+            while len(self._at_one) > _SMALL_CACHE:
+                self._at_one.popitem(last=False)
         at_one = self._at_one[key]
         return theta_effect(self.error(view_id, stage, depth), self.error(view_id, stage, at_one),
                             self.stage_map(view_id, stage, self.view(view_id).gt_depth))
 
     def cloud(self, view_id: int, stage: int, depth: np.ndarray | torch.Tensor, min_confidence: float,
               mode: ColorMode, outlier_threshold: float | None, fraction: float = 1.0,
-              effect: np.ndarray | None = None) -> ViewCloud:
+              effect: np.ndarray | None = None, *, grid_rays: bool = True) -> ViewCloud:
         """Coloured world points of a stage depth map, keeping depth > 0 and confidence ≥ ``min_confidence``, and
         of those about ``fraction`` (:func:`subsample_pixels`, chosen before back-projection and colouring);
-        ``effect`` (:meth:`theta_effect`) colours the outliers by θ's effect (:func:`colorize`)."""
+        ``effect`` (:meth:`theta_effect`) colours the outliers by θ's effect (:func:`colorize`). The rays come from
+        the cached grid of :meth:`rays` (``grid_rays``, for a view re-projected often) or from :meth:`rays_at` at
+        the kept pixels only; the colours are computed at the kept pixels only."""
         view = self.view(view_id)
         depth_t = torch.as_tensor(depth).reshape(-1)
-        confidence = self.stage_map(view_id, stage, view.confidence)
-        keep = (depth_t > 0) & (torch.from_numpy(np.ascontiguousarray(confidence)).reshape(-1) >= min_confidence)
+        confidence = np.ascontiguousarray(self.stage_map(view_id, stage, view.confidence)).reshape(-1)
+        keep = (depth_t > 0) & (torch.from_numpy(confidence) >= min_confidence)
         pixels = torch.nonzero(keep).squeeze(1)
         if fraction < 1.0:
             pixels = pixels[torch.from_numpy(subsample_pixels(pixels.numpy(), view_id, fraction))]
-        center = torch.from_numpy(view.center.astype(np.float32))
-        points = torch.addcmul(center, self.rays(view_id, stage)[pixels], depth_t[pixels, None])
         pixels_np = pixels.numpy()
-        depth_np = depth_t.numpy().reshape(confidence.shape)
-        colors = colorize(mode, pixels_np, self.stage_map(view_id, stage, view.image), confidence,
-                          self.error(view_id, stage, depth_np), self.stage_map(view_id, stage, self.labels(view_id)),
-                          outlier_threshold, effect)
+        center = torch.from_numpy(view.center.astype(np.float32))
+        rays = self.rays(view_id, stage)[pixels] if grid_rays else self.rays_at(view_id, stage, pixels_np)
+        points = torch.addcmul(center, rays, depth_t[pixels, None])
+        colors = self._point_colors(view_id, stage, mode, pixels_np, depth_t.numpy(), confidence,
+                                    outlier_threshold, effect)
         return ViewCloud(points=points.numpy(), colors=colors, pixels=pixels_np)
+
+    def _point_colors(self, view_id: int, stage: int, mode: ColorMode, pixels: np.ndarray, depth: np.ndarray,
+                      confidence: np.ndarray, outlier_threshold: float | None,
+                      effect: np.ndarray | None) -> np.ndarray:
+        """:func:`colorize` of the flat stage ``pixels`` from the maps gathered at those pixels (``depth`` and
+        ``confidence`` flat at the stage's resolution): the same colours as from the whole maps, without whole-map
+        temporaries. The error scale without an outlier threshold spans the whole map's errors, so that case
+        colours from the whole maps."""
+        view = self.view(view_id)
+        if mode is ColorMode.ERROR and not outlier_threshold:
+            shape = self.stage_shapes(view_id)[stage - 1][1:]
+            return colorize(mode, pixels, self.stage_map(view_id, stage, view.image), confidence,
+                            self.error(view_id, stage, depth.reshape(shape)),
+                            self.stage_map(view_id, stage, self.labels(view_id)), outlier_threshold, effect)
+        full = self.full_index(view_id, stage, pixels)
+        gt = view.gt_depth
+        error = None if gt is None else depth_error(depth[pixels], gt.reshape(-1)[full])
+        labels = self.labels(view_id).reshape(-1)[full] if mode is ColorMode.REGION else \
+            np.zeros(pixels.shape, dtype=np.uint8)
+        return colorize(mode, np.arange(pixels.shape[0]), view.image.reshape(-1, 3)[full], confidence[pixels], error,
+                        labels, outlier_threshold, None if effect is None else effect.reshape(-1)[pixels])
 
     def stored_cloud(self, view_id: int, min_confidence: float, mode: ColorMode,
                      outlier_threshold: float | None, fraction: float = 1.0) -> ViewCloud:
-        """Points of the depth map ``infer`` wrote (θ of run.json), last stage (``fraction`` as in :meth:`cloud`)."""
+        """Points of the depth map ``infer`` wrote (θ of run.json), last stage (``fraction`` as in :meth:`cloud`),
+        back-projected along :meth:`rays_at` (no ray grid is built or cached for the other views)."""
         return self.cloud(view_id, self.num_stages(view_id), self.view(view_id).depth, min_confidence, mode,
-                          outlier_threshold, fraction)
+                          outlier_threshold, fraction, grid_rays=False)
 
     # --------------------------------------------------------------- curves, planes, slices
 
@@ -697,6 +799,9 @@ class RunViewer:
                 pad_source_depths(torch.from_numpy(np.stack([v.depth for v in views]).astype(np.float32))),
                 torch.from_numpy(np.stack([v.intrinsic for v in views])),
                 torch.from_numpy(np.stack([v.extrinsic for v in views])))
+            while len(self._sources) > 2:  # ten padded depth maps each (42 MB at 1152×864)
+                self._sources.popitem(last=False)
+        self._sources.move_to_end(key)
         padded, src_k, src_e = self._sources[key]
         view = self.view(view_id)
         levels = tuple(dataclasses.replace(level, min_views=min(level.min_views, len(sources)))
