@@ -5,7 +5,8 @@ Method:
 - Inputs: a synthetic DTU-like rig (5 cameras 50 mm apart on a line, looking at a scene at 425–935 mm, f = 800 px at
   640 px width), random images; random-initialised weights (timing and memory do not depend on the values).
 - Both models are in eval mode under ``torch.inference_mode`` with the default ``inference_precision = "auto"``
-  (bf16 autocast on CPUs with native bf16), as ``ramvsnet infer`` runs them.
+  (bf16 autocast on CPUs with native bf16) and the allocator tuned (``ramvsnet.runtime.tune_allocator``), as
+  ``ramvsnet infer`` runs them.
 - Time: one subprocess builds both models, runs one warm-up forward each, then alternates the two models for
   ``REPEATS`` (5) timed forwards each; the figure is the median per model. Alternating keeps slow phases of a shared
   machine from favouring one model, so the ratio is more stable than either time.
@@ -156,6 +157,9 @@ def run() -> dict[str, float]:
 
 def main(argv: list[str]) -> int:
     if argv[:1] == ["--worker"]:
+        from ramvsnet.runtime import tune_allocator
+
+        tune_allocator()  # as the console script does
         result = _worker_time() if argv[1] == "time" else _worker_memory(argv[2])
         print(json.dumps(result))
         return 0

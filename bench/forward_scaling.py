@@ -96,6 +96,9 @@ def run() -> dict[str, float]:
 
 def main(argv: list[str]) -> int:
     if argv[:1] == ["--worker"]:
+        from ramvsnet.runtime import tune_allocator
+
+        tune_allocator()  # as the console script does
         print(json.dumps(_worker(argv[1], int(argv[2]), int(argv[3]))))
         return 0
     print(json.dumps(run(), indent=2, sort_keys=True))

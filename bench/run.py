@@ -44,6 +44,9 @@ def machine_description() -> str:
 
 
 def main(names: list[str]) -> int:
+    from ramvsnet.runtime import tune_allocator
+
+    tune_allocator()  # the in-process benchmarks run as the console script runs its commands
     results: dict[str, object] = {}
     sources: dict[str, str] = {}
     if names and RESULTS.exists():

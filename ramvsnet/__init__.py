@@ -22,11 +22,13 @@ __version__ = "0.1.0"
 _PIPELINE = ("infer", "fuse", "mesh", "evaluate", "InferConfig", "InferResult", "FuseConfig", "FuseResult",
              "MeshConfig", "MeshResult", "EvalConfig", "EvalResult")
 
-__all__ = ["ForeignStage", "ForeignView", "Prediction", "Predictor", "__version__", "load", "write_run", *_PIPELINE]
+__all__ = ["ForeignStage", "ForeignView", "Prediction", "Predictor", "__version__", "load", "tune_allocator",
+           "write_run", *_PIPELINE]
 
 _LAZY = {"load": "ramvsnet.predictor", "Predictor": "ramvsnet.predictor", "Prediction": "ramvsnet.predictor",
          "write_run": "ramvsnet.inference.foreign_run", "ForeignView": "ramvsnet.inference.foreign_run",
-         "ForeignStage": "ramvsnet.inference.foreign_run", **{name: "ramvsnet.pipeline" for name in _PIPELINE}}
+         "ForeignStage": "ramvsnet.inference.foreign_run", "tune_allocator": "ramvsnet.runtime",
+         **{name: "ramvsnet.pipeline" for name in _PIPELINE}}
 
 
 def __getattr__(name: str) -> Any:

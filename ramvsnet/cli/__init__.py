@@ -105,6 +105,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     from ramvsnet.cli.messages import configure_messages
 
     configure_messages(-1 if args.quiet_messages else args.verbose)
+    from ramvsnet.runtime import tune_allocator
+
+    tune_allocator()  # before any tensor work: freed tensors are reused without new page faults
     if args.quiet_messages and hasattr(args, "quiet"):
         args.quiet = True
     # a signal handler can only be set from the main thread (a command run from a worker thread keeps SIG_DFL)
