@@ -25,8 +25,8 @@ import torch
 
 from ramvsnet.io.atomic import atomic_path
 
-BENCHMARKS = ("forward", "forward_scaling", "warping", "sdf_gt", "synth", "fuse", "theta_refusion", "theta_latency",
-              "record", "train", "ablation", "fallback_points", "fuse_command", "large_view")
+BENCHMARKS = ("forward", "forward_scaling", "commands", "warping", "sdf_gt", "synth", "fuse", "theta_refusion",
+              "theta_latency", "record", "train", "ablation", "fallback_points", "fuse_command", "large_view")
 RESULTS = Path(__file__).with_name("results.json")
 SOURCES = Path(__file__).with_name("results_sources.json")
 
