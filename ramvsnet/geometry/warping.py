@@ -174,9 +174,14 @@ def homography_warp(src_features: Tensor, src_intrinsics: Tensor, src_extrinsics
         valid = (z > eps) & (u >= -tol) & (u <= ws - 1 + tol) & (v >= -tol) & (v <= hs - 1 + tol)
         # Valid points are clamped onto the image (round-off at the border); invalid ones are sent two pixels
         # outside, where all four bilinear taps fall in the zero padding, so their features are exactly 0.
-        outside = torch.full_like(u, -2.0)
-        u = torch.where(valid, u.clamp(0, ws - 1), outside)
-        v = torch.where(valid, v.clamp(0, hs - 1), outside)
+        if torch.is_grad_enabled() and uv.requires_grad:
+            outside = torch.full_like(u, -2.0)
+            u = torch.where(valid, u.clamp(0, ws - 1), outside)
+            v = torch.where(valid, v.clamp(0, hs - 1), outside)
+        else:  # the same values in place (uv is this call's own tensor): no new coordinate arrays
+            invalid = valid.logical_not()
+            u = u.clamp_(0, ws - 1).masked_fill_(invalid, -2.0)
+            v = v.clamp_(0, hs - 1).masked_fill_(invalid, -2.0)
         if resolve_sampler(sampler, src_features) == "opencv":
             return WarpResult(features=_remap(src_features, u.float(), v.float(), d, h, w),
                               valid=valid.view(b, d, h, w))

@@ -80,10 +80,16 @@ class VarianceAggregation(nn.Module):
             feats = warp.features.to(torch.float32)
             valid = warp.valid.unsqueeze(1)
             grad = torch.is_grad_enabled() and (feats.requires_grad or ref.requires_grad)
-            if total is None:
+            if total is None and not grad:
+                # Without autograd the first warp becomes the running sum in place: one new volume (Vᵢ²), not
+                # three (fresh outputs cost 3-6× an in-place update here: their memory is cold in cache).
+                total_sq = feats.square().addcmul_(ref5, ref5)
+                total = feats.add_(ref5)
+                count = valid.to(torch.float32) + 1.0  # the reference counts at every voxel
+            elif total is None:
                 total = feats + ref5
                 total_sq = torch.addcmul(ref5 * ref5, feats, feats)
-                count = valid.to(torch.float32) + 1.0  # the reference counts at every voxel
+                count = valid.to(torch.float32) + 1.0
             elif grad:
                 total = total + feats
                 total_sq = torch.addcmul(total_sq, feats, feats)
