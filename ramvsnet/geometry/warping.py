@@ -87,10 +87,12 @@ def source_pixel_coordinates(src_intrinsics: Tensor, src_extrinsics: Tensor, ref
     rays = (k_src @ rel[:, :3, :3] @ torch.linalg.inv(ref_intrinsics.to(dtype))) @ grid
     offset = k_src @ rel[:, :3, 3:4]  # (B, 3, 1)
     depth = depth_hypotheses.to(dtype).reshape(b, 1, d, h * w)
-    pix = rays.unsqueeze(2) * depth + offset.unsqueeze(-1)  # (B, 3, D, H·W)
+    pix = torch.addcmul(offset.unsqueeze(-1), rays.unsqueeze(2), depth)  # (B, 3, D, H·W)
     z = pix[:, 2]
-    safe_z = torch.where(z > eps, z, torch.ones_like(z))
-    return pix[:, :2] / safe_z.unsqueeze(1), z
+    safe_z = torch.where(z > eps, z, 1.0)
+    if torch.is_grad_enabled() and pix.requires_grad:
+        return pix[:, :2] / safe_z.unsqueeze(1), z
+    return pix[:, :2].div_(safe_z.unsqueeze(1)), z  # in place: no new (B, 2, D, H·W) array
 
 
 def resolve_sampler(sampler: Sampler, features: Tensor) -> Literal["torch", "opencv"]:
