@@ -26,7 +26,9 @@ import torch
 from ramvsnet.io.atomic import atomic_path
 
 BENCHMARKS = ("forward", "forward_scaling", "commands", "warping", "sdf_gt", "synth", "fuse", "theta_refusion",
-              "theta_latency", "record", "train", "ablation", "fallback_points", "fuse_command", "large_view")
+              "theta_latency", "record", "train", "ablation", "fallback_points", "fuse_command", "large_view", "gpu")
+#: The keys that hold text (the rest are numbers): the CUDA device's name from ``bench.gpu``.
+TEXT_KEYS = ("cuda_device",)
 RESULTS = Path(__file__).with_name("results.json")
 SOURCES = Path(__file__).with_name("results_sources.json")
 
@@ -77,6 +79,10 @@ def main(names: list[str]) -> int:
             continue
         print(f"bench: {name}: {json.dumps(figures)} ({time.perf_counter() - start:.1f} s)", file=sys.stderr)
         for key, value in figures.items():
+            if isinstance(value, str) and key in TEXT_KEYS:
+                results[key] = value
+                sources[key] = name
+                continue
             if value is None or not math.isfinite(float(value)):
                 print(f"bench: {name}: {key} not measured ({value!r}); left out", file=sys.stderr)
                 results.pop(key, None)

@@ -44,3 +44,30 @@ def test_a_failing_benchmark_removes_its_stale_keys(results_files, monkeypatch):
     assert bench_run.main(["fake_a"]) == 1
     results = json.loads((results_files / "results.json").read_text())
     assert "a_s" not in results and results["b_s"] == 2.0
+
+
+def test_gpu_bench_measures_nothing_without_cuda(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without CUDA the GPU benchmark returns no keys and makes no CUDA call but the availability check."""
+    import torch
+
+    from bench import gpu
+
+    def forbidden(*args: object, **kwargs: object) -> None:
+        raise AssertionError("a CUDA call on a machine without CUDA")
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    for name in ("synchronize", "get_device_name", "max_memory_allocated", "reset_peak_memory_stats", "empty_cache"):
+        monkeypatch.setattr(torch.cuda, name, forbidden)
+    assert gpu.run() == {}
+
+
+def test_gpu_bench_steps_run_on_the_cpu_at_a_tiny_size() -> None:
+    """The forward and AMP training code of ``bench.gpu`` runs (on the CPU here; peak memory is then absent)."""
+    import torch
+
+    from bench import gpu
+
+    forward = gpu._forward("casmvsnet", 64, 96, 2, torch.device("cpu"))
+    assert forward["cuda_forward_s_casmvsnet_64x96_n2"] > 0 and forward["cuda_peak_mb_casmvsnet_64x96_n2"] is None
+    training = gpu._training(torch.device("cpu"), 64, 96, steps=1)
+    assert training["cuda_train_it_per_s_dtu_64x96_b2"] > 0
