@@ -87,6 +87,9 @@ def reproject_through_sources(ref_depth: Tensor, ref_k: Tensor, ref_e: Tensor, s
         A :class:`Reprojection`. A round trip is invalid where the reference has no depth, the point lies behind
         the source camera or lands outside the source image, any of its 4 bilinear neighbours has no depth, or
         the source point lies behind the reference camera.
+
+    Not differentiable: the (S, ·, M) intermediates are updated in place (a fresh output costs several times an
+    in-place update on this kind of memory-bound work).
     """
     device = ref_depth.device
     compute = torch.float64 if ref_depth.dtype == torch.float64 else torch.float32
@@ -115,7 +118,7 @@ def reproject_through_sources(ref_depth: Tensor, ref_k: Tensor, ref_e: Tensor, s
     pix = torch.baddbmm(b_fwd.unsqueeze(-1), m_fwd, lifted.expand(s, 3, -1))  # (S, 3, M)
     z_src = pix[:, 2]
     in_front = z_src > _EPS
-    xy = pix[:, :2] / torch.where(in_front, z_src, 1.0).unsqueeze(1)  # (S, 2, M)
+    xy = pix[:, :2].div_(torch.where(in_front, z_src, 1.0).unsqueeze(1))  # (S, 2, M), in place (see below)
     d_src = F.grid_sample(src_padded.to(compute), xy.transpose(1, 2).unsqueeze(1), mode="bilinear",
                           padding_mode="zeros", align_corners=True)[:, 0, 0]  # (S, M)
     valid = in_front & (d_src > 0)
@@ -125,8 +128,8 @@ def reproject_through_sources(ref_depth: Tensor, ref_k: Tensor, ref_e: Tensor, s
     z_ref = back[:, 2]
     valid &= z_ref > _EPS
     inv_z = torch.where(valid, z_ref, 1.0).reciprocal_()
-    du = back[:, 0] * inv_z - u_ref
-    dv = back[:, 1] * inv_z - v_ref
+    du = back[:, 0].mul_(inv_z).sub_(u_ref)
+    dv = back[:, 1].mul_(inv_z).sub_(v_ref)
     error = du.mul_(du).addcmul_(dv, dv).sqrt_()
     inv_depth = torch.where(depth > 0, depth, 1.0).reciprocal_()
     rel = (z_ref * inv_depth).sub_(1.0).abs_()
