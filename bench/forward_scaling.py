@@ -1,13 +1,15 @@
-"""How inference time and memory grow with image size: 512×640, 864×1152 (DTU's test size) and 1200×1600, N = 5.
+"""How inference time and memory grow with image size: 512×640, 864×1152 (DTU's test size) and 1600×1200, N = 5.
 
 Method:
 
 - The rig, inputs and models of ``bench.forward`` (random images, random-initialised weights, eval mode,
   ``torch.inference_mode``, the default fast path with bf16 autocast where the CPU has it), 48/32/8 planes at every
   size, so the work per pixel is the same and any growth is the implementation's.
-- One fresh subprocess per (model, size): it builds the model and inputs, runs one warm-up forward, then
-  ``REPEATS`` (3) timed forwards (median), then resets the kernel's peak-RSS counter (``/proc/self/clear_refs``)
-  and runs one more forward; the memory figure is VmHWM − VmRSS before that forward, MiB, as in ``bench.forward``.
+- Time: one fresh subprocess per (model, size) builds the model and inputs, runs one warm-up forward, then
+  ``REPEATS`` (3) timed forwards (median).
+- Memory: another fresh subprocess per (model, size) builds the model and inputs, resets the kernel's peak-RSS
+  counter (``/proc/self/clear_refs``) and runs one forward, with no warm-up (the tuned allocator keeps a warm-up's
+  memory, which would hide the forward's); the figure is VmHWM − VmRSS before it, MiB, as in ``bench.forward``.
 - Keys: ``scaling_s_{model}_{H}x{W}`` (whole forward, s), ``scaling_us_per_px_{model}_{H}x{W}`` (that time per
   reference pixel, µs), ``scaling_peak_mb_{model}_{H}x{W}``, and for the two larger sizes
   ``ratio_time_per_px_{model}_{H}x{W}_over_512x640`` (target ≤ 1.2) and
@@ -27,38 +29,42 @@ import sys
 import time
 from pathlib import Path
 
-SIZES = ((512, 640), (864, 1152), (1200, 1600))
+#: 1600×1200 is padded to a multiple of 32 (1216 rows), as ``infer`` pads it; the figures are per padded pixel.
+SIZES = ((512, 640), (864, 1152), (1216, 1600))
 MODELS = ("casmvsnet", "ramvsnet")
 REPEATS = 3
 
 
-def _worker(name: str, height: int, width: int) -> dict[str, float]:
+def _worker(what: str, name: str, height: int, width: int) -> dict[str, float]:
     import torch
 
     from bench.forward import _status_kib, build, make_inputs
 
     model = build(name)
     inputs = make_inputs(height, width)
-    times = []
     with torch.inference_mode():
+        if what == "memory":
+            before = _status_kib("VmRSS")
+            Path("/proc/self/clear_refs").write_text("5")
+            out = model(*inputs)
+            peak = _status_kib("VmHWM")
+            del out
+            return {"peak_mb": (peak - before) / 1024.0}
+        times = []
         model(*inputs)  # warm-up: oneDNN primitives for this size, allocator
         for _ in range(REPEATS):
             start = time.perf_counter()
             model(*inputs)
             times.append(time.perf_counter() - start)
-        before = _status_kib("VmRSS")
-        Path("/proc/self/clear_refs").write_text("5")
-        out = model(*inputs)
-        peak = _status_kib("VmHWM")
-        del out
-    return {"s": statistics.median(times), "peak_mb": (peak - before) / 1024.0}
+    return {"s": statistics.median(times)}
 
 
-def _spawn(name: str, height: int, width: int) -> dict[str, float] | None:
+def _spawn(what: str, name: str, height: int, width: int) -> dict[str, float] | None:
     root = Path(__file__).resolve().parents[1]
     env = dict(os.environ)
     env["PYTHONPATH"] = str(root) + os.pathsep + env.get("PYTHONPATH", "")
-    proc = subprocess.run([sys.executable, "-m", "bench.forward_scaling", "--worker", name, str(height), str(width)],
+    proc = subprocess.run([sys.executable, "-m", "bench.forward_scaling", "--worker", what, name, str(height),
+                           str(width)],
                           cwd=root, env=env, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         tail = proc.stderr.strip().splitlines()[-1:] or [f"exit {proc.returncode}"]
@@ -72,9 +78,10 @@ def run() -> dict[str, float]:
     for name in MODELS:
         per_size = {}
         for height, width in SIZES:
-            measured = _spawn(name, height, width)
-            if measured is None:
+            timed, memory = _spawn("time", name, height, width), _spawn("memory", name, height, width)
+            if timed is None or memory is None:
                 continue
+            measured = {**timed, **memory}
             size = f"{height}x{width}"
             per_size[(height, width)] = measured
             results[f"scaling_s_{name}_{size}"] = measured["s"]
@@ -99,7 +106,7 @@ def main(argv: list[str]) -> int:
         from ramvsnet.runtime import tune_allocator
 
         tune_allocator()  # as the console script does
-        print(json.dumps(_worker(argv[1], int(argv[2]), int(argv[3]))))
+        print(json.dumps(_worker(argv[1], argv[2], int(argv[3]), int(argv[4]))))
         return 0
     print(json.dumps(run(), indent=2, sort_keys=True))
     return 0
