@@ -109,19 +109,13 @@ def _intrinsic(height: int, width: int) -> np.ndarray:
 
 
 def _extrinsic(index: int, grid: int) -> np.ndarray:
-    """World→camera of camera ``index`` of a grid × grid rig at z = 0, 40 mm apart, turned to the sphere."""
+    """World→camera of camera ``index`` of a grid × grid rig at z = 0, 40 mm apart, turned to the sphere (world −y
+    is image up)."""
+    from ramvsnet.synth.rig import look_at
+
     row, col = divmod(index, grid)
     centre = np.array([(col - (grid - 1) / 2) * 40.0, (row - (grid - 1) / 2) * 40.0, 0.0])
-    forward = _SPHERE - centre
-    forward /= np.linalg.norm(forward)
-    right = np.cross(np.array([0.0, 1.0, 0.0]), forward)
-    right /= np.linalg.norm(right)
-    down = np.cross(forward, right)
-    rotation = np.stack([right, down, forward])
-    out = np.eye(4)
-    out[:3, :3] = rotation
-    out[:3, 3] = -rotation @ centre
-    return out
+    return look_at(centre, _SPHERE, up=np.array([0.0, -1.0, 0.0]))
 
 
 def _render(intrinsic: np.ndarray, extrinsic: np.ndarray, size: tuple[int, int]
