@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 from ramvsnet.evaluation.depth_metrics import depth_metrics
-from ramvsnet.geometry.projection import depth_to_world, scale_intrinsics_for_stride
+from ramvsnet.geometry.projection import camera_to_world, depth_to_world, scale_intrinsics_for_stride
 from ramvsnet.models.fusion import FusionRule
 from ramvsnet.pointcloud.consistency import pad_source_depths
 from ramvsnet.pointcloud.fusion import FusionConfig, check_view
@@ -505,13 +505,14 @@ class RunViewer:
         (up to float32 rounding), computed for them alone (elementwise, so a pixel's ray does not depend on the
         others asked for) without building or caching the stage's grid."""
         _, _, w = self.stage_shapes(view_id)[stage - 1]
-        matrix = self.view(view_id).extrinsic[:3, :3].T @ np.linalg.inv(self._stage_intrinsic(view_id, stage))
         u = (pixels % w).astype(np.float64)
         v = (pixels // w).astype(np.float64)
-        out = np.empty((pixels.shape[0], 3), dtype=np.float32)
-        for axis in range(3):  # ray = Rᵀ K⁻¹ [u, v, 1]ᵀ
-            out[:, axis] = matrix[axis, 0] * u + matrix[axis, 1] * v + matrix[axis, 2]
-        return torch.from_numpy(out)
+        k = torch.from_numpy(np.asarray(self._stage_intrinsic(view_id, stage), dtype=np.float64))
+        e = torch.from_numpy(np.asarray(self.view(view_id).extrinsic, dtype=np.float64))[None]
+        cam = torch.linalg.inv(k) @ torch.from_numpy(np.stack([u, v, np.ones_like(u)]))  # K⁻¹ [u, v, 1]ᵀ, (3, N)
+        # the ray is the world point at camera depth 1 minus the centre, as world_rays builds it
+        rays = camera_to_world(cam[None], e) - camera_to_world(torch.zeros((1, 3, 1), dtype=torch.float64), e)
+        return rays[0].T.to(torch.float32).contiguous()
 
     def full_index(self, view_id: int, stage: int, pixels: np.ndarray) -> np.ndarray:
         """Flat stage pixels → the flat full-resolution pixels they sit at (stage pixel (u, v) is full-resolution
