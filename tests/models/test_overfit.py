@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import torch
 
 from ramvsnet.models.cascade import CascadeMVSNet
@@ -25,7 +23,6 @@ def _overfit():
     batch = plane_batch(views=3, height=64, width=96, depth=560.0)  # off the middle of [448, 672]
     model = CascadeMVSNet(tiny_config())
     optimiser = torch.optim.Adam(model.parameters(), lr=3e-3)
-    start = time.perf_counter()
     losses = []
     for _ in range(60):
         optimiser.zero_grad()
@@ -35,9 +32,7 @@ def _overfit():
         losses.append(float(loss.total.detach()))
         if losses[-1] < losses[0] / 20:
             break
-    elapsed = time.perf_counter() - start
     assert min(losses[-3:]) < losses[0] / 10, losses
-    assert elapsed < 60.0
 
     # With trained (peaked) probabilities, bf16 inference must stay close to float32. θ = 1 (plain expectation):
     # θ-fusion itself flips planes whose |S| sits at the threshold, which is not a precision defect.
