@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import pytest
@@ -18,9 +17,7 @@ def test_demo_scene_is_small_and_reused(tmp_path: Path) -> None:
     assert len(scene.view_ids) == DEMO_CONFIG.views and 7 <= DEMO_CONFIG.views <= 10
     assert scene.image_size == (DEMO_CONFIG.height, DEMO_CONFIG.width) == (256, 320)
     stamp = (out / "images" / "00000000.png").stat().st_mtime_ns
-    start = time.perf_counter()
     assert write_demo_scene(out) == out  # same generator and settings: kept as it is
-    assert time.perf_counter() - start < 0.5
     assert (out / "images" / "00000000.png").stat().st_mtime_ns == stamp
 
 

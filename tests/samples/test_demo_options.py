@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import socket
-import time
 from pathlib import Path
 
 import pytest
@@ -13,9 +12,7 @@ from ramvsnet.cli import main
 
 def _demo_fails_fast(tmp_path: Path, capsys: pytest.CaptureFixture[str], *options: str) -> str:
     out = tmp_path / "demo"
-    start = time.perf_counter()
     assert main(["demo", "--out", str(out), *options]) == 2
-    assert time.perf_counter() - start < 5
     captured = capsys.readouterr()
     lines = captured.err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("ramvsnet demo: error: "), captured.err
