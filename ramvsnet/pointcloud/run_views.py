@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import logging
-import os
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,6 +12,7 @@ from ramvsnet.errors import InputError
 from ramvsnet.inference.run_folder import RunFolder
 from ramvsnet.io.images import read_image
 from ramvsnet.io.pair_file import read_pair_file
+from ramvsnet.io.parallel_reads import read_in_threads
 
 _log = logging.getLogger(__name__)
 
@@ -86,10 +85,7 @@ def load_run_views(run: RunFolder, depth_of: Callable[[int], np.ndarray] | None 
         return (depth.astype(np.float32), np.nan_to_num(conf, nan=0.0).astype(np.float32), cam.intrinsic,
                 cam.extrinsic, image)
 
-    # the views are read in parallel (file reads and image decoding release the GIL); map keeps their order and
-    # raises the first error in view order
-    with ThreadPoolExecutor(max_workers=min(8, os.cpu_count() or 1, len(info.view_ids))) as pool:
-        loaded = list(pool.map(load_view, info.view_ids))
+    loaded = read_in_threads(load_view, info.view_ids)  # in view order; the first error in view order
     depths, confs, ks, es, images = (list(column) for column in zip(*loaded))
     if not run.pair_path.is_file():
         raise InputError(run.pair_path, "", "missing pair file of the run")

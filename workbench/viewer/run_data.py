@@ -11,9 +11,7 @@ adds the volumes.
 from __future__ import annotations
 
 import logging
-import os
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,6 +20,7 @@ import numpy as np
 from ramvsnet.errors import InputError
 from ramvsnet.inference.run_folder import RunFolder, StageVolumes, VolumesLayout
 from ramvsnet.io.images import read_image
+from ramvsnet.io.parallel_reads import read_in_threads
 from ramvsnet.models.fusion import FusionRule
 from workbench.recording.ground_truth import SceneTruth
 
@@ -155,11 +154,7 @@ def load_run_data(root: str | Path) -> RunData:
                         intrinsic=np.array(cam.intrinsic), extrinsic=np.array(cam.extrinsic),
                         gt_depth=gt.depth, textureless=gt.textureless, boundary=gt.boundary)
 
-    # Image decoding and file reads release the GIL: a few threads overlap them. Results come back in run.json
-    # order, so the error raised is the first listed view's, as a loop would raise it.
-    with ThreadPoolExecutor(max_workers=max(1, min(LOAD_THREADS, os.cpu_count() or 1, len(info.view_ids))),
-                            thread_name_prefix="load-view") as pool:
-        views = list(pool.map(load_view, info.view_ids))
+    views = read_in_threads(load_view, info.view_ids, LOAD_THREADS)  # in run.json order, first error first
     if not note and not any(v.gt_depth is not None for v in views):
         note = f"no GT depth in {info.scene}"
     if note:
