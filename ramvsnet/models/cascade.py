@@ -31,9 +31,6 @@ memory to one view's intermediates; the fast path also loops over plane chunks; 
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from functools import partial
-
 import torch
 from torch import Tensor, nn
 
@@ -41,14 +38,15 @@ from ramvsnet.data.batch import MVSBatch
 from ramvsnet.errors import InputError
 from ramvsnet.geometry.hypotheses import base_interval, refined_hypotheses, stage1_hypotheses
 from ramvsnet.geometry.projection import scale_intrinsics_for_stride
-from ramvsnet.geometry.warping import Sampler, WarpResult, homography_warp
+from ramvsnet.geometry.warping import Sampler
 from ramvsnet.models.confidence import expected_index, photometric_confidence
 from ramvsnet.models.config import ModelConfig
 from ramvsnet.models.cost_volume import build_aggregation
 from ramvsnet.models.execution import COST_CHUNK_ELEMENTS, ExecutionPlan, Precision, choose_plan
 from ramvsnet.models.fpn import FeaturePyramid
+from ramvsnet.models.fused_cost import SourceViews
 from ramvsnet.models.fusion import fuse_planes, weighted_depth
-from ramvsnet.models.heads import DistanceHead, DistanceNetwork, ProbabilityHead
+from ramvsnet.models.heads import DistanceHead, DistanceNetwork, ProbabilityHead, probability_and_distance
 from ramvsnet.models.outputs import MVSOutput, StageOutput
 from ramvsnet.models.regularization import CostRegularization
 from ramvsnet.models.rfp import RecursiveFeaturePyramid
@@ -75,8 +73,9 @@ class CascadeMVSNet(nn.Module):
     Attributes:
         inference_precision: ``"auto"`` (bf16 autocast on CPUs with native bf16, else float32), ``"bf16"`` or
             ``"fp32"``; only used in eval mode without autograd (the fast path of ``execution.py``).
-        warp_sampler: ``"auto"`` (OpenCV's remap for CPU float32 inference, 2–4× faster than grid_sample, bilinear
-            weights quantised to 1/32 pixel; grid_sample under ``config.warp_convention = "cascade-stereo"``),
+        warp_sampler: ``"auto"`` (the fused native cost kernel for CPU inference where it was built, else OpenCV's
+            remap, 2–4× faster than grid_sample, bilinear weights quantised to 1/32 pixel; grid_sample under
+            ``config.warp_convention = "cascade-stereo"``),
             ``"torch"`` (grid_sample, exact) or ``"opencv"``; only used without autograd (training always samples
             with grid_sample).
     """
@@ -210,7 +209,7 @@ class CascadeMVSNet(nn.Module):
                 spacing = (depth_max - depth_min) / (num - 1)
             elif prev_depth is not None and cfg.hypothesis_window == "cascade-stereo":
                 spacing = interval * (num / (num - 1))
-            warp_sources = partial(self._warp_sources, feats, k_stage, extrinsics, convention=cfg.warp_convention)
+            warp_sources = SourceViews(feats, k_stage, extrinsics, convention=cfg.warp_convention)
             with plan.autocast():
                 cost = plan.prepare_for_unet(plan.build_cost(self.aggregations[s], feats[0], warp_sources, hypotheses))
                 del feats, warp_sources
@@ -225,15 +224,6 @@ class CascadeMVSNet(nn.Module):
                             theta=theta)
 
     # ------------------------------------------------------------------ stage parts
-    @staticmethod
-    def _warp_sources(feats: list[Tensor], intrinsics: Tensor, extrinsics: Tensor,
-                      hypotheses: Tensor, sampler: Sampler, convention: str = "aligned") -> Iterator[WarpResult]:
-        """Lazily warps each source view (1..V-1) into the reference view at ``hypotheses`` (B, D, H, W), one at a
-        time (bounded memory)."""
-        for v in range(1, len(feats)):
-            yield homography_warp(feats[v], intrinsics[:, v], extrinsics[:, v], intrinsics[:, 0], extrinsics[:, 0],
-                                  hypotheses, sampler=sampler, convention=convention)
-
     def _regularize_and_predict(self, s: int, cost: Tensor, hypotheses: Tensor, interval: Tensor,
                                 theta: float) -> StageOutput:
         """The U-Net, the heads and depth of stage ``s`` from its cost (B, C, D, H, W) at ``hypotheses``."""
@@ -242,9 +232,10 @@ class CascadeMVSNet(nn.Module):
         if self.distance_networks is not None:
             distance = self.distance_networks[s](cost)
         del cost
-        prob = self.prob_heads[s](trunk)
         if self.distance_heads is not None:
-            distance = self.distance_heads[s](trunk)
+            prob, distance = probability_and_distance(self.prob_heads[s], self.distance_heads[s], trunk)
+        else:
+            prob = self.prob_heads[s](trunk)
         del trunk
         cfg = self.config
         kept_mass = dropped = None

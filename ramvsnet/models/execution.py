@@ -17,13 +17,18 @@ convolutions           float32 (an outer autocast, e.g.     bf16 autocast when `
                        training AMP, is left in charge)     ``"bf16"``, or ``"auto"`` on a CPU with native bf16
                                                             (AVX-512-BF16/AMX) and the model in eval mode;
                                                             float32 otherwise
-sampler                ``grid_sample`` (exact bilinear)     ``warp_sampler``: ``"auto"`` is OpenCV's remap for
-                                                            CPU float32 features (2–4× faster, weights
-                                                            quantised to 1/32 pixel) except under
-                                                            ``warp_convention = "cascade-stereo"``, where it is
+sampler                ``grid_sample`` (exact bilinear)     ``warp_sampler``: ``"auto"`` is the fused native
+                                                            kernel on the CPU (``fused_cost.py``: exact
+                                                            bilinear, warp and aggregation in one pass) where
+                                                            it was built, else OpenCV's remap for CPU float32
+                                                            features (2–4× faster than grid_sample, weights
+                                                            quantised to 1/32 pixel); under
+                                                            ``warp_convention = "cascade-stereo"`` it is
                                                             ``grid_sample``; ``"torch"`` / ``"opencv"`` as named
-cost volume            one aggregation over all planes of   a few planes at a time (about
-                       the stage (one autograd graph)       :data:`COST_CHUNK_ELEMENTS` per warped chunk),
+cost volume            one aggregation over all planes of   fused: one native pass over all planes, written in
+                       the stage (one autograd graph)       the U-Net's dtype and layout; otherwise a few
+                                                            planes at a time (about
+                                                            :data:`COST_CHUNK_ELEMENTS` per warped chunk),
                                                             written straight into the U-Net's dtype and layout
 layout                 contiguous NCHW / NCDHW              channels-last images and features (oneDNN's 2D
                                                             layout; CPU grid_sample is faster on NHWC input),
@@ -36,10 +41,13 @@ plan (``fpn.py``, ``regularization.py``, ``cost_volume.py``).
 
 Agreement (``tests/models/test_execution_paths.py``: one small network, sharpened so that its probabilities are far
 from uniform, through both paths). float32 with the torch sampler, chunked down to one plane per chunk: the same
-numbers as the reference up to float32 round-off (bound 1e-5 on P; bit-identical on this CPU). Chunks are exact
+numbers as the reference up to float32 round-off (bound 5e-5 on P; 1.5e-5 measured, from the two heads run as one
+two-channel conv at inference). Chunks are exact
 because both aggregations are independent across hypothesis planes (variance per voxel; the adaptive weight net's
 kernels span no neighbouring planes). OpenCV's remap: mean |Δ depth| under 5 % of a plane spacing at every stage
-(measured ≤ 0.6 %). bf16: |Δ P| ≤ 0.1 (measured 0.08) and mean |Δ depth| under 5 % of a plane spacing (≤ 0.9 %).
+(measured ≤ 0.6 %). The fused kernel, float32: probabilities within 1e-4 of the reference (float32 round-off of a
+differently ordered projection; ``tests/models/test_fused_cost.py``).
+bf16: |Δ P| ≤ 0.1 (measured 0.08) and mean |Δ depth| under 5 % of a plane spacing (≤ 0.9 %).
 """
 
 from __future__ import annotations
@@ -54,6 +62,7 @@ import torch
 from torch import Tensor
 
 from ramvsnet.geometry.warping import Sampler, WarpResult, resolve_sampler
+from ramvsnet.models import fused_cost
 
 __all__ = ["COST_CHUNK_ELEMENTS", "Aggregation", "ExecutionPlan", "Precision", "WarpSources", "bf16_supported",
            "choose_plan"]
@@ -97,6 +106,8 @@ class ExecutionPlan:
             by ``resolve_sampler``).
         chunk_elements: elements per warped chunk of the cost volume, or None for one whole-stage aggregation.
         channels_last: images and features channels-last, cost volumes channels-last-3d.
+        fused: cost volumes from the fused native kernel (``fused_cost.py``) wherever it supports the stage
+            (CPU float32 features, aligned warps, variance or adaptive aggregation); other stages as above.
     """
 
     name: PathName
@@ -105,6 +116,7 @@ class ExecutionPlan:
     sampler: Sampler = "torch"
     chunk_elements: int | None = None
     channels_last: bool = False
+    fused: bool = False
 
     @classmethod
     def reference(cls, device: torch.device | str = "cpu") -> ExecutionPlan:
@@ -113,8 +125,9 @@ class ExecutionPlan:
 
     @classmethod
     def fast(cls, device: torch.device | str = "cpu", *, precision: Precision = "auto", sampler: Sampler = "auto",
-             convention: str = "aligned", chunk_elements: int = COST_CHUNK_ELEMENTS) -> ExecutionPlan:
-        """The inference speed path: bf16 per ``precision``, chunked cost, channels-last layouts.
+             convention: str = "aligned", chunk_elements: int = COST_CHUNK_ELEMENTS,
+             fused: bool | None = None) -> ExecutionPlan:
+        """The inference speed path: bf16 per ``precision``, fused or chunked cost, channels-last layouts.
 
         Args:
             device: where the forward runs.
@@ -123,13 +136,18 @@ class ExecutionPlan:
             convention: the model's ``warp_convention``; ``"cascade-stereo"`` turns ``"auto"`` into ``"torch"``
                 (remap's 1/32-pixel weights move imported models' depth by ~2 % of the range).
             chunk_elements: elements per warped chunk (at least one plane per chunk).
+            fused: the fused native kernel; None (default) where it applies: built, on the CPU, ``sampler``
+                ``"auto"`` and the aligned convention (a sampler named explicitly runs that sampler).
         """
         device = torch.device(device)
         bf16 = precision == "bf16" or (precision == "auto" and bf16_supported(device))
+        if fused is None:
+            fused = (sampler == "auto" and convention == "aligned" and device.type == "cpu"
+                     and fused_cost.available())
         if sampler == "auto" and convention == "cascade-stereo":
             sampler = "torch"
         return cls("fast", device_type=device.type, bf16=bf16, sampler=sampler, chunk_elements=chunk_elements,
-                   channels_last=True)
+                   channels_last=True, fused=fused)
 
     # ------------------------------------------------------------------ what the algorithm calls
     def autocast(self) -> AbstractContextManager:
@@ -165,16 +183,22 @@ class ExecutionPlan:
         Args:
             aggregate: the stage's aggregation (``cost_volume.py``).
             ref: (B, C, H, W) float32 reference features V₀ (from :meth:`prepare_features`).
-            warp_sources: warps the source views at a subset of the planes (see :data:`WarpSources`).
+            warp_sources: warps the source views at a subset of the planes (see :data:`WarpSources`); a
+                :class:`~ramvsnet.models.fused_cost.SourceViews` also gives the fused kernel its views.
             hypotheses: (B, D, H, W) plane depths of the stage, scene units.
 
         Returns:
-            (B, C, D, H, W): float32 contiguous from one aggregation (``chunk_elements`` None); otherwise built
+            (B, C, D, H, W): from the fused kernel where ``fused`` and it supports the stage (the conv dtype,
+            channels-last-3d); float32 contiguous from one aggregation (``chunk_elements`` None); otherwise built
             ``max(1, chunk_elements // (B·C·H·W))`` planes at a time into a volume of the conv dtype (bf16 under
             ``bf16``) and channels-last-3d layout. Chunking keeps the warped features and the running sums in
             cache across the source views (a whole stage streams several 168 MB float32 volumes through memory
             per source view at 512×640), and no full float32 cost volume exists.
         """
+        if self.fused and fused_cost.supports(aggregate, warp_sources, ref):
+            cost = fused_cost.fused_cost(aggregate, ref, warp_sources, hypotheses,
+                                         dtype=torch.bfloat16 if self.bf16 else torch.float32)
+            return cost if self.channels_last else cost.contiguous()
         # The reference must share the warped volumes' layout, or every elementwise op falls off its fast path:
         # OpenCV's remap returns channels-last volumes (C innermost), grid_sample contiguous NCDHW ones.
         opencv = resolve_sampler(self.sampler, ref) == "opencv"

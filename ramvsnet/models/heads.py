@@ -10,6 +10,7 @@ besides shaping the shared cost. Softmax and tanh run in float32 even under bf16
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 
@@ -41,6 +42,25 @@ class DistanceHead(nn.Module):
     def forward(self, trunk: Tensor) -> Tensor:
         out = self.conv(trunk).squeeze(1).to(torch.float32)
         return torch.tanh(out)
+
+
+def probability_and_distance(prob_head: ProbabilityHead, distance_head: DistanceHead,
+                             trunk: Tensor) -> tuple[Tensor, Tensor]:
+    """Both heads on one trunk (B, b, D, H, W) → (P, S), each (B, D, H, W) float32.
+
+    Without autograd the two 3×3×3 convs run as one conv with two output channels: a conv with one output channel
+    costs oneDNN about as much as one with two (it is bound by reading the trunk), so this halves the heads' time.
+    With autograd, or where either head has forward hooks (which must see their module's call), the heads run one
+    after the other, as modules.
+    """
+    hooked = any(m._forward_hooks or m._forward_pre_hooks for m in (prob_head, distance_head, prob_head.conv,
+                                                                     distance_head.conv))
+    if torch.is_grad_enabled() or hooked:
+        return prob_head(trunk), distance_head(trunk)
+    weight = torch.cat([prob_head.conv.weight, distance_head.conv.weight])
+    bias = torch.cat([torch.zeros_like(distance_head.conv.bias), distance_head.conv.bias])
+    both = F.conv3d(trunk, weight, bias, padding=1).to(torch.float32)
+    return torch.softmax(both[:, 0], dim=1), torch.tanh(both[:, 1])
 
 
 class DistanceNetwork(nn.Module):

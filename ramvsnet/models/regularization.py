@@ -11,8 +11,9 @@ Any D, H, W work: a transposed conv gives 2·ceil(n/2) ≥ n along each axis and
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor, nn
+
+from ramvsnet.models.native_conv import conv3d_relu, conv_transpose3d_relu
 
 
 def fold_batch_norm(weight: Tensor, bn: nn.modules.batchnorm._BatchNorm, out_dim: int = 0) -> tuple[Tensor, Tensor]:
@@ -37,7 +38,8 @@ def _inference(module: nn.Module) -> bool:
 
 
 class ConvBnReLU3d(nn.Sequential):
-    """Conv3d 3×3×3 (no bias) → BatchNorm3d → ReLU (folded into one conv at inference)."""
+    """Conv3d 3×3×3 (no bias) → BatchNorm3d → ReLU (folded into one conv at inference, through oneDNN's fused
+    conv + ReLU on float32 CPUs: ``native_conv.py``)."""
 
     def __init__(self, in_channels: int, out_channels: int, stride: int = 1) -> None:
         super().__init__(
@@ -51,7 +53,7 @@ class ConvBnReLU3d(nn.Sequential):
             return super().forward(x)
         conv = self[0]
         weight, bias = fold_batch_norm(conv.weight, self[1])
-        return F.relu_(F.conv3d(x, weight, bias, conv.stride, conv.padding))
+        return conv3d_relu(x, weight, bias, conv.stride, conv.padding)
 
 
 class DeconvBnReLU3d(nn.Sequential):
@@ -69,7 +71,7 @@ class DeconvBnReLU3d(nn.Sequential):
             return super().forward(x)
         conv = self[0]
         weight, bias = fold_batch_norm(conv.weight, self[1], out_dim=1)
-        return F.relu_(F.conv_transpose3d(x, weight, bias, conv.stride, conv.padding, conv.output_padding))
+        return conv_transpose3d_relu(x, weight, bias, conv.stride, conv.padding, conv.output_padding)
 
 
 def _crop_to(x: Tensor, like: Tensor) -> Tensor:

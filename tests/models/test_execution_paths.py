@@ -2,10 +2,10 @@
 does to layouts and dtypes, and that one network gives the same answer through both.
 
 Tolerances (documented in ``execution.py``; measured on this small sharpened network in brackets, Xeon with AMX):
-float32 with the torch sampler, chunked (down to one plane per chunk) vs whole-stage: probabilities within 1e-5,
-float32 round-off [bit-identical]. OpenCV's remap (1/32-pixel weights), float32: mean |Δ depth| under 5 % of a
-plane spacing at every stage [≤ 0.6 %]. bf16 autocast: probabilities within 0.1 [0.08] and mean |Δ depth| under
-5 % of a plane spacing at every stage [≤ 0.9 %].
+float32 with the torch sampler, chunked (down to one plane per chunk) vs whole-stage: probabilities within 5e-5,
+float32 round-off [1.5e-5 on a 2-core EPYC: both heads run as one two-channel conv at inference]. OpenCV's remap
+(1/32-pixel weights), float32: mean |Δ depth| under 5 % of a plane spacing at every stage [≤ 0.6 %]. bf16
+autocast: probabilities within 0.1 [0.08] and mean |Δ depth| under 5 % of a plane spacing at every stage [≤ 0.9 %].
 """
 
 from __future__ import annotations
@@ -61,10 +61,10 @@ def test_fp32_fast_path_with_the_torch_sampler_equals_the_reference(preset: str,
     reference = _run(model, ExecutionPlan.reference())
     fast = _run(model, ExecutionPlan.fast(precision="fp32", sampler="torch", chunk_elements=chunk_elements))
     for a, b in zip(fast.stages, reference.stages):
-        torch.testing.assert_close(a.prob_volume, b.prob_volume, atol=1e-5, rtol=1e-4)
+        torch.testing.assert_close(a.prob_volume, b.prob_volume, atol=5e-5, rtol=1e-4)
         torch.testing.assert_close(a.depth, b.depth, atol=1e-3 * float(b.interval), rtol=0)
         if b.distance_volume is not None:
-            torch.testing.assert_close(a.distance_volume, b.distance_volume, atol=1e-5, rtol=1e-4)
+            torch.testing.assert_close(a.distance_volume, b.distance_volume, atol=5e-5, rtol=1e-4)
 
 
 @pytest.mark.parametrize("preset", PRESETS)

@@ -1,0 +1,322 @@
+/* Fused plane-sweep cost volumes for CPU inference: warp, bilinear sampling and aggregation in one pass.
+ *
+ * The Python side (ramvsnet/models/fused_cost.py) owns every check, layout and dtype decision; this file only
+ * computes. It is the same arithmetic as the reference path (ramvsnet/geometry/warping.py and
+ * ramvsnet/models/cost_volume.py), written per voxel so that no warped volume, coordinate array or mask is ever
+ * materialised:
+ *
+ *   for a reference pixel (x, y) and plane depth d, source i:
+ *     (px, py, pz) = M_i (x, y, 1)^T * d + o_i          (M_i = K_src R K_ref^-1, o_i = K_src t, float32)
+ *     valid        = pz > eps and u = px / pz, v = py / pz inside [-tol, Ws-1+tol] x [-tol, Hs-1+tol]
+ *     V_i          = bilinear sample of the source map at (clamp(u), clamp(v)), zero outside (grid_sample,
+ *                    align_corners=True, zero padding), exactly 0 where not valid
+ *
+ *   variance : n = 1 + sum_i valid_i,  var = sum(V^2)/n - (sum(V)/n)^2  (the reference counts), clamped at 0
+ *   adaptive : C = sum_i valid_i W_i (V_i - V_0)^2 / max(sum_i valid_i, 1), with
+ *              W_i = sigmoid(conv_1x3x3(valid_i * relu(P (V_i - V_0)^2 + p))) * valid_i
+ *
+ * Layouts: every feature map is channels-last float32 (H, W, C); plane depths (D, H, W) float32; the output is
+ * (D, H, W, C), float32 or bfloat16 (round to nearest even, as torch converts). One call computes planes
+ * [d0, d1) of one batch item; calls on disjoint plane ranges may run in parallel threads (the GIL is released).
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* On x86-64 the two plane loops are compiled for AVX-512, AVX2 and baseline SSE2 and picked at load time, so one
+ * build runs everywhere and uses the wide vectors where they exist. */
+#if defined(RAMVSNET_TARGET_CLONES) && defined(__GNUC__) && !defined(__clang__)
+#define WIDE_VECTORS __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
+#else
+#define WIDE_VECTORS
+#endif
+
+#define MAX_SOURCES 64
+#define MAX_CHANNELS 256
+#define MAX_HIDDEN 16
+
+typedef struct {
+    const float *ref;       /* (H, W, C) */
+    const float *src[MAX_SOURCES];  /* each (Hs, Ws, C) */
+    const float *geometry;  /* (n_src, 12): M row-major (9), then o (3) */
+    const float *planes;    /* (D, H, W) */
+    void *out;              /* (D, H, W, C) */
+    int out_bf16;
+    int n_src, H, W, C, Hs, Ws, D, d0, d1;
+    float eps, tol;
+} CostJob;
+
+static inline uint16_t to_bf16(float value) {
+    uint32_t bits;
+    memcpy(&bits, &value, sizeof bits);
+    if ((bits & 0x7f800000u) == 0x7f800000u && (bits & 0x007fffffu)) return (uint16_t)((bits >> 16) | 0x40u);
+    bits += 0x7fffu + ((bits >> 16) & 1u);
+    return (uint16_t)(bits >> 16);
+}
+
+static inline void store(const CostJob *job, size_t offset, const float *values, int c) {
+    if (job->out_bf16) {
+        uint16_t *dst = (uint16_t *)job->out + offset;
+        for (int k = 0; k < c; ++k) dst[k] = to_bf16(values[k]);
+    } else {
+        memcpy((float *)job->out + offset, values, sizeof(float) * (size_t)c);
+    }
+}
+
+/* Bilinear taps of source i at reference pixel (x, y), plane depth d: returns 0 where not valid, else fills the
+ * four tap pointers (NULL for taps in the zero padding) and weights. */
+static inline int taps(const CostJob *job, int i, float x, float y, float depth, const float **p, float *w) {
+    const float *g = job->geometry + 12 * i;
+    const float ax = g[0] * x + g[1] * y + g[2];
+    const float ay = g[3] * x + g[4] * y + g[5];
+    const float az = g[6] * x + g[7] * y + g[8];
+    const float pz = az * depth + g[11];
+    if (!(pz > job->eps)) return 0;
+    float u = (ax * depth + g[9]) / pz;
+    float v = (ay * depth + g[10]) / pz;
+    const float umax = (float)(job->Ws - 1), vmax = (float)(job->Hs - 1);
+    if (!(u >= -job->tol && u <= umax + job->tol && v >= -job->tol && v <= vmax + job->tol)) return 0;
+    u = u < 0.f ? 0.f : (u > umax ? umax : u);
+    v = v < 0.f ? 0.f : (v > vmax ? vmax : v);
+    const int x0 = (int)floorf(u), y0 = (int)floorf(v);
+    const float fx = u - (float)x0, fy = v - (float)y0;
+    const int x1ok = x0 + 1 < job->Ws, y1ok = y0 + 1 < job->Hs;
+    const float *base = job->src[i];
+    const size_t row = (size_t)job->Ws * job->C;
+    const float *p00 = base + (size_t)y0 * row + (size_t)x0 * job->C;
+    p[0] = p00;
+    p[1] = x1ok ? p00 + job->C : NULL;
+    p[2] = y1ok ? p00 + row : NULL;
+    p[3] = (x1ok && y1ok) ? p00 + row + job->C : NULL;
+    w[0] = (1.f - fx) * (1.f - fy);
+    w[1] = fx * (1.f - fy);
+    w[2] = (1.f - fx) * fy;
+    w[3] = fx * fy;
+    return 1;
+}
+
+static inline void sample(const float *const *p, const float *w, int c, float *dst) {
+    for (int k = 0; k < c; ++k) dst[k] = w[0] * p[0][k];
+    for (int t = 1; t < 4; ++t) {
+        if (!p[t]) continue;
+        const float *src = p[t];
+        const float wt = w[t];
+        for (int k = 0; k < c; ++k) dst[k] += wt * src[k];
+    }
+}
+
+WIDE_VECTORS static void variance_planes(const CostJob *job) {
+    const int H = job->H, W = job->W, C = job->C;
+    float sum[MAX_CHANNELS], sq[MAX_CHANNELS], feat[MAX_CHANNELS];
+    for (int d = job->d0; d < job->d1; ++d) {
+        for (int y = 0; y < H; ++y) {
+            for (int x = 0; x < W; ++x) {
+                const size_t pixel = (size_t)y * W + x;
+                const float depth = job->planes[(size_t)d * H * W + pixel];
+                const float *ref = job->ref + pixel * C;
+                for (int k = 0; k < C; ++k) { sum[k] = ref[k]; sq[k] = ref[k] * ref[k]; }
+                float n = 1.f;
+                for (int i = 0; i < job->n_src; ++i) {
+                    const float *p[4];
+                    float w[4];
+                    if (!taps(job, i, (float)x, (float)y, depth, p, w)) continue;
+                    sample(p, w, C, feat);
+                    for (int k = 0; k < C; ++k) { sum[k] += feat[k]; sq[k] += feat[k] * feat[k]; }
+                    n += 1.f;
+                }
+                for (int k = 0; k < C; ++k) {
+                    const float mean = sum[k] / n;
+                    const float var = sq[k] / n - mean * mean;
+                    sum[k] = var > 0.f ? var : 0.f;
+                }
+                store(job, ((size_t)d * H * W + pixel) * C, sum, C);
+            }
+        }
+    }
+}
+
+typedef struct {
+    const float *project_t;  /* (C, K): the 1x1x1 conv's weight, transposed so that K is innermost */
+    const float *project_b;  /* (K,) */
+    const float *conv_w;     /* (K, 3, 3) */
+    float conv_b;
+    int K;
+} WeightNet;
+
+/* Pass 1 of source i on row y of plane depths `depths`: (V_i - V_0)^2 into sq_row (W, C), the masked hidden
+ * layer into hid_row (W, K) and the validity into valid_row (W). */
+static inline void adaptive_row_pass1(const CostJob *job, const WeightNet *net, int i, int y, const float *depths,
+                                      float *sq_row, float *hid_row, unsigned char *valid_row) {
+    const int W = job->W, C = job->C, K = net->K;
+    float feat[MAX_CHANNELS];
+    for (int x = 0; x < W; ++x) {
+        const size_t pixel = (size_t)y * W + x;
+        const float *p[4];
+        float w[4];
+        float *hid = hid_row + (size_t)x * K;
+        if (!taps(job, i, (float)x, (float)y, depths[pixel], p, w)) {
+            valid_row[x] = 0;
+            for (int k = 0; k < K; ++k) hid[k] = 0.f;
+            continue;
+        }
+        valid_row[x] = 1;
+        sample(p, w, C, feat);
+        const float *ref = job->ref + pixel * C;
+        float *sqd = sq_row + (size_t)x * C;
+        for (int c = 0; c < C; ++c) { const float diff = feat[c] - ref[c]; sqd[c] = diff * diff; }
+        float acc[MAX_HIDDEN];
+        for (int k = 0; k < K; ++k) acc[k] = net->project_b[k];
+        for (int c = 0; c < C; ++c) {
+            const float *col = net->project_t + (size_t)c * K;
+            const float value = sqd[c];
+            for (int k = 0; k < K; ++k) acc[k] += col[k] * value;
+        }
+        for (int k = 0; k < K; ++k) hid[k] = acc[k] > 0.f ? acc[k] : 0.f;
+    }
+}
+
+/* Returns 0 on success, -1 when a buffer cannot be allocated.
+ *
+ * Rows are streamed: for plane d and row y, each source's pass 1 has already produced rows y and y + 1 (3-row
+ * rings per source), so pass 2 (the 1x3x3 weight conv, the sigmoid and the weighted sum) reads only rows in cache,
+ * and the running sum over sources is one row. */
+WIDE_VECTORS static int adaptive_planes(const CostJob *job, const WeightNet *net) {
+    const int H = job->H, W = job->W, C = job->C, K = net->K, S = job->n_src;
+    const size_t hw = (size_t)H * W;
+    float *sq = malloc(sizeof(float) * (size_t)S * 3 * W * C);    /* rings of (V_i - V_0)^2 rows */
+    float *hidden = malloc(sizeof(float) * (size_t)S * 3 * W * K);
+    unsigned char *valid = malloc((size_t)S * 3 * W);
+    float *total = malloc(sizeof(float) * (size_t)W * C);
+    float *count = malloc(sizeof(float) * (size_t)W);
+    if (!sq || !hidden || !valid || !total || !count) {
+        free(sq); free(hidden); free(valid); free(total); free(count);
+        return -1;
+    }
+#define SQ(i, r) (sq + (((size_t)(i) * 3 + (size_t)((r) % 3)) * W) * C)
+#define HID(i, r) (hidden + (((size_t)(i) * 3 + (size_t)((r) % 3)) * W) * K)
+#define VALID(i, r) (valid + ((size_t)(i) * 3 + (size_t)((r) % 3)) * W)
+    for (int d = job->d0; d < job->d1; ++d) {
+        const float *depths = job->planes + (size_t)d * hw;
+        for (int i = 0; i < S; ++i) adaptive_row_pass1(job, net, i, 0, depths, SQ(i, 0), HID(i, 0), VALID(i, 0));
+        for (int y = 0; y < H; ++y) {
+            if (y + 1 < H)
+                for (int i = 0; i < S; ++i)
+                    adaptive_row_pass1(job, net, i, y + 1, depths, SQ(i, y + 1), HID(i, y + 1), VALID(i, y + 1));
+            memset(total, 0, sizeof(float) * (size_t)W * C);
+            memset(count, 0, sizeof(float) * (size_t)W);
+            for (int i = 0; i < S; ++i) {
+                const unsigned char *ok = VALID(i, y);
+                const float *sq_row = SQ(i, y);
+                const float *rows[3] = {y > 0 ? HID(i, y - 1) : NULL, HID(i, y), y + 1 < H ? HID(i, y + 1) : NULL};
+                for (int x = 0; x < W; ++x) {
+                    if (!ok[x]) continue;
+                    float logit = net->conv_b;
+                    for (int dy = 0; dy < 3; ++dy) {
+                        const float *row = rows[dy];
+                        if (!row) continue;
+                        for (int dx = -1; dx <= 1; ++dx) {
+                            const int xx = x + dx;
+                            if (xx < 0 || xx >= W) continue;
+                            const float *hid = row + (size_t)xx * K;
+                            const float *kern = net->conv_w + dy * 3 + (dx + 1);
+                            for (int k = 0; k < K; ++k) logit += kern[9 * k] * hid[k];
+                        }
+                    }
+                    const float weight = 1.f / (1.f + expf(-logit));
+                    const float *sqd = sq_row + (size_t)x * C;
+                    float *acc = total + (size_t)x * C;
+                    for (int c = 0; c < C; ++c) acc[c] += weight * sqd[c];
+                    count[x] += 1.f;
+                }
+            }
+            for (int x = 0; x < W; ++x) {
+                float *acc = total + (size_t)x * C;
+                const float n = count[x] > 1.f ? count[x] : 1.f;
+                for (int c = 0; c < C; ++c) acc[c] /= n;
+            }
+            store(job, ((size_t)d * hw + (size_t)y * W) * C, total, W * C);
+        }
+    }
+#undef SQ
+#undef HID
+#undef VALID
+    free(sq); free(hidden); free(valid); free(total); free(count);
+    return 0;
+}
+
+static void *address(PyObject *value) {
+    return PyLong_AsVoidPtr(value);
+}
+
+/* Parses the arguments shared by both kernels:
+ * (ref, sources, geometry, planes, out, out_bf16, H, W, C, Hs, Ws, D, d0, d1, eps, tol), addresses as ints. */
+static int parse_job(PyObject *args, CostJob *job, Py_ssize_t first_extra, PyObject **extra) {
+    PyObject *ref, *sources, *geometry, *planes, *out;
+    PyObject *head = PyTuple_GetSlice(args, 0, first_extra);
+    if (!head) return -1;
+    int ok = PyArg_ParseTuple(head, "OOOOOiiiiiiiiiff", &ref, &sources, &geometry, &planes, &out, &job->out_bf16,
+                              &job->H, &job->W, &job->C, &job->Hs, &job->Ws, &job->D, &job->d0, &job->d1,
+                              &job->eps, &job->tol);
+    Py_DECREF(head);
+    if (!ok) return -1;
+    if (!PyTuple_Check(sources)) { PyErr_SetString(PyExc_TypeError, "sources must be a tuple of addresses"); return -1; }
+    job->n_src = (int)PyTuple_GET_SIZE(sources);
+    if (job->n_src < 1 || job->n_src > MAX_SOURCES) { PyErr_SetString(PyExc_ValueError, "1..64 source views"); return -1; }
+    if (job->C < 1 || job->C > MAX_CHANNELS) { PyErr_SetString(PyExc_ValueError, "1..256 channels"); return -1; }
+    if (job->d0 < 0 || job->d1 > job->D || job->d0 > job->d1) { PyErr_SetString(PyExc_ValueError, "bad plane range"); return -1; }
+    job->ref = address(ref);
+    job->geometry = address(geometry);
+    job->planes = address(planes);
+    job->out = address(out);
+    for (int i = 0; i < job->n_src; ++i) job->src[i] = address(PyTuple_GET_ITEM(sources, i));
+    for (Py_ssize_t k = first_extra; extra && k < PyTuple_GET_SIZE(args); ++k) extra[k - first_extra] = PyTuple_GET_ITEM(args, k);
+    return PyErr_Occurred() ? -1 : 0;
+}
+
+static PyObject *variance(PyObject *self, PyObject *args) {
+    (void)self;
+    CostJob job;
+    if (PyTuple_GET_SIZE(args) != 16) { PyErr_SetString(PyExc_TypeError, "variance takes 16 arguments"); return NULL; }
+    if (parse_job(args, &job, 16, NULL) < 0) return NULL;
+    Py_BEGIN_ALLOW_THREADS
+    variance_planes(&job);
+    Py_END_ALLOW_THREADS
+    Py_RETURN_NONE;
+}
+
+/* adaptive(<16 job arguments>, project_t (C, K), project_b, conv_w, conv_b, K) */
+static PyObject *adaptive(PyObject *self, PyObject *args) {
+    (void)self;
+    CostJob job;
+    WeightNet net;
+    PyObject *extra[5];
+    if (PyTuple_GET_SIZE(args) != 21) { PyErr_SetString(PyExc_TypeError, "adaptive takes 21 arguments"); return NULL; }
+    if (parse_job(args, &job, 16, extra) < 0) return NULL;
+    net.project_t = address(extra[0]);
+    net.project_b = address(extra[1]);
+    net.conv_w = address(extra[2]);
+    net.conv_b = (float)PyFloat_AsDouble(extra[3]);
+    net.K = (int)PyLong_AsLong(extra[4]);
+    if (PyErr_Occurred()) return NULL;
+    if (net.K < 1 || net.K > MAX_HIDDEN) { PyErr_SetString(PyExc_ValueError, "1..16 hidden channels"); return NULL; }
+    int status;
+    Py_BEGIN_ALLOW_THREADS
+    status = adaptive_planes(&job, &net);
+    Py_END_ALLOW_THREADS
+    if (status < 0) return PyErr_NoMemory();
+    Py_RETURN_NONE;
+}
+
+static PyMethodDef methods[] = {
+    {"variance", variance, METH_VARARGS, "Variance cost of planes [d0, d1) of one batch item (see the file header)."},
+    {"adaptive", adaptive, METH_VARARGS, "Adaptive (eq. 3) cost of planes [d0, d1) of one batch item."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_fused_cost", "Fused CPU cost-volume kernels.", -1, methods,
+                                    NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__fused_cost(void) { return PyModule_Create(&module); }

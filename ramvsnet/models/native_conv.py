@@ -1,0 +1,66 @@
+"""3D conv + ReLU at CPU float32 inference through oneDNN, where torch's dispatcher would pick its slow path.
+
+``F.conv3d`` and ``F.conv_transpose3d`` choose oneDNN for float32 CPU tensors only when a heuristic made for 2D
+convolutions holds; for a 5D input it reads N·C·D·H > 20480 (or batch > 1, or kernels larger than 3). The deeper
+levels of the cost U-Net miss it: at 512×640 the stage-3 U-Net's second level, (1, 16, 4, 256, 320), gives
+16384, and torch runs its reference ``slow_conv3d`` (im2col + GEMM), about 30× slower than oneDNN on that layer
+(2.1 s against 72 ms on a 2-core EPYC), and ``slow_conv_transpose3d`` about 6× slower. Under bf16 autocast torch
+always takes oneDNN, so this only matters for float32 inference: every CPU without native bf16.
+
+The two functions call oneDNN's fused conv + ReLU (``torch.ops.mkldnn._convolution_pointwise`` and
+``_convolution_transpose_pointwise``, the kernels torch's own inductor emits for this pattern) where they apply:
+CPU, float32 input and weight, no autocast and no autograd. Anywhere else they are ``F.conv3d`` /
+``F.conv_transpose3d`` followed by an in-place ReLU. Same numbers up to float32 round-off
+(``tests/models/test_native_conv.py``).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+__all__ = ["conv3d_relu", "conv_transpose3d_relu", "onednn_available"]
+
+
+def _op(name: str):
+    try:
+        return getattr(torch.ops.mkldnn, name)
+    except (AttributeError, RuntimeError):
+        return None
+
+
+_CONV = _op("_convolution_pointwise")
+_DECONV = _op("_convolution_transpose_pointwise")
+
+
+def onednn_available() -> bool:
+    """Whether this torch build has oneDNN and its fused conv + ReLU kernels."""
+    return torch.backends.mkldnn.is_available() and _CONV is not None and _DECONV is not None
+
+
+def _applies(x: Tensor, weight: Tensor) -> bool:
+    return (x.device.type == "cpu" and x.dtype == torch.float32 and weight.dtype == torch.float32
+            and not torch.is_autocast_enabled("cpu") and not torch.is_grad_enabled() and onednn_available())
+
+
+def _triple(value: int | tuple[int, ...]) -> list[int]:
+    return [value] * 3 if isinstance(value, int) else list(value)
+
+
+def conv3d_relu(x: Tensor, weight: Tensor, bias: Tensor | None, stride: int | tuple[int, int, int],
+                padding: int | tuple[int, int, int]) -> Tensor:
+    """ReLU(conv3d(x)) for x (B, C_in, D, H, W), weight (C_out, C_in, kD, kH, kW); the output keeps x's layout."""
+    if _applies(x, weight):
+        return _CONV(x, weight, bias, _triple(padding), _triple(stride), [1, 1, 1], 1, "relu", [], "")
+    return F.relu_(F.conv3d(x, weight, bias, stride, padding))
+
+
+def conv_transpose3d_relu(x: Tensor, weight: Tensor, bias: Tensor | None, stride: int | tuple[int, int, int],
+                          padding: int | tuple[int, int, int],
+                          output_padding: int | tuple[int, int, int]) -> Tensor:
+    """ReLU(conv_transpose3d(x)) for weight (C_in, C_out, kD, kH, kW); the output keeps x's layout."""
+    if _applies(x, weight):
+        return _DECONV(x, weight, bias, _triple(padding), _triple(output_padding), _triple(stride), [1, 1, 1], 1,
+                       "relu", [], "")
+    return F.relu_(F.conv_transpose3d(x, weight, bias, stride, padding, output_padding))

@@ -1,0 +1,170 @@
+"""The fused native cost kernels (``ramvsnet.models.fused_cost``) against the reference warp and aggregations.
+
+The rig is chosen to reach every branch of the kernel: sources that see part of the reference frustum only
+(outside the image on one side), a source camera standing inside the depth range (hypotheses behind it), plane
+depths that vary per pixel (as in the refined stages), batch 2 and views of different content per batch item.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+
+import pytest
+import torch
+
+from ramvsnet.models import fused_cost
+from ramvsnet.models.cascade import CascadeMVSNet
+from ramvsnet.models.config import ModelConfig
+from ramvsnet.models.cost_volume import AdaptiveAggregation, VarianceAggregation
+from ramvsnet.models.execution import ExecutionPlan
+from ramvsnet.models.fused_cost import SourceViews
+from tests.models.helpers import plane_batch
+
+needs_kernels = pytest.mark.skipif(not fused_cost.available(), reason="the fused kernels were not built")
+
+
+def test_the_install_built_the_kernels_where_a_c_compiler_exists() -> None:
+    """The extension is optional in setup.py, so a failed build would only show as skipped tests: not here."""
+    if shutil.which("cc") or shutil.which("gcc"):
+        assert fused_cost.available(), "a C compiler exists but ramvsnet.models._fused_cost was not built"
+
+
+def _extrinsic(yaw_deg: float, centre: tuple[float, float, float]) -> torch.Tensor:
+    a = math.radians(yaw_deg)
+    rot = torch.tensor([[math.cos(a), 0.0, -math.sin(a)], [0.0, 1.0, 0.0], [math.sin(a), 0.0, math.cos(a)]])
+    e = torch.eye(4)
+    e[:3, :3] = rot
+    e[:3, 3] = -rot @ torch.tensor(centre)
+    return e
+
+
+def _stage(channels: int = 8, height: int = 24, width: int = 40, planes: int = 10, batch: int = 2,
+           seed: int = 0) -> tuple[SourceViews, torch.Tensor]:
+    gen = torch.Generator().manual_seed(seed)
+    k = torch.tensor([[40.0, 0.0, (width - 1) / 2], [0.0, 40.0, (height - 1) / 2], [0.0, 0.0, 1.0]])
+    ext = torch.stack([
+        _extrinsic(0.0, (0.0, 0.0, 0.0)),
+        _extrinsic(4.0, (30.0, 2.0, 0.0)),       # a small baseline
+        _extrinsic(-25.0, (-120.0, 0.0, 10.0)),  # sees part of the frustum only
+        _extrinsic(80.0, (-20.0, 0.0, 500.0)),   # stands inside the depth range, looking across it
+    ])
+    views = ext.shape[0]
+    feats = [torch.randn(batch, channels, height, width, generator=gen).contiguous(memory_format=torch.channels_last)
+             for _ in range(views)]
+    base = torch.linspace(300.0, 800.0, planes).view(1, planes, 1, 1)
+    wobble = 20.0 * torch.rand(batch, 1, height, width, generator=gen)  # per-pixel planes, as refined stages
+    hypotheses = (base + wobble).contiguous()
+    sources = SourceViews(feats, k.expand(batch, views, 3, 3).clone(), ext.expand(batch, views, 4, 4).clone())
+    return sources, hypotheses
+
+
+def _adaptive(channels: int) -> AdaptiveAggregation:
+    torch.manual_seed(1)
+    agg = AdaptiveAggregation(channels)
+    with torch.no_grad():  # weights far from zero, so the weight net matters
+        agg.project.weight.mul_(3.0)
+        agg.weight_conv.weight.mul_(3.0)
+    return agg
+
+
+@needs_kernels
+@pytest.mark.parametrize("kind", ["variance", "adaptive"])
+def test_fused_cost_equals_the_reference_warp_and_aggregation(kind: str) -> None:
+    sources, hypotheses = _stage()
+    agg = VarianceAggregation() if kind == "variance" else _adaptive(8)
+    with torch.inference_mode():
+        reference = agg(sources.features[0], sources(hypotheses, "torch"))
+        fused = fused_cost.fused_cost(agg, sources.features[0], sources, hypotheses)
+        valid = [w.valid for w in sources(hypotheses, "torch")]
+    # the rig reaches every branch: sources valid nowhere, somewhere and everywhere along a ray
+    any_valid = torch.stack(valid).any(0)
+    assert bool(any_valid.any()) and not bool(any_valid.all())
+    assert 0.05 < float(valid[1].float().mean()) <= 1.0 and float(valid[2].float().mean()) < 0.9
+    assert fused.shape == reference.shape and fused.dtype == torch.float32
+    assert fused.is_contiguous(memory_format=torch.channels_last_3d)
+    torch.testing.assert_close(fused, reference, atol=1e-4, rtol=1e-4)
+
+
+@needs_kernels
+def test_bf16_output_is_the_float32_output_rounded_to_nearest_even() -> None:
+    sources, hypotheses = _stage()
+    agg = _adaptive(8)
+    with torch.inference_mode():
+        full = fused_cost.fused_cost(agg, sources.features[0], sources, hypotheses)
+        half = fused_cost.fused_cost(agg, sources.features[0], sources, hypotheses, dtype=torch.bfloat16)
+    assert half.dtype == torch.bfloat16
+    assert torch.equal(half, full.to(torch.bfloat16))
+
+
+@needs_kernels
+def test_an_outer_bf16_autocast_does_not_round_the_geometry() -> None:
+    """The forward runs under bf16 autocast on CPUs with native bf16; the projection matrices must stay float32."""
+    sources, hypotheses = _stage(batch=1)
+    agg = VarianceAggregation()
+    with torch.inference_mode():
+        plain = fused_cost.fused_cost(agg, sources.features[0], sources, hypotheses)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            under = fused_cost.fused_cost(agg, sources.features[0], sources, hypotheses)
+    assert torch.equal(plain, under)
+
+
+@needs_kernels
+@pytest.mark.parametrize("kind", ["variance", "adaptive"])
+def test_the_answer_does_not_depend_on_the_thread_split(kind: str) -> None:
+    sources, hypotheses = _stage(planes=7, batch=1)
+    agg = VarianceAggregation() if kind == "variance" else _adaptive(8)
+    with torch.inference_mode():
+        one = fused_cost.fused_cost(agg, sources.features[0], sources, hypotheses, threads=1)
+        many = fused_cost.fused_cost(agg, sources.features[0], sources, hypotheses, threads=3)
+    assert torch.equal(one, many)
+
+
+@needs_kernels
+def test_supports_only_what_the_kernel_computes() -> None:
+    sources, hypotheses = _stage(batch=1)
+    ref = sources.features[0]
+    with torch.inference_mode():
+        assert fused_cost.supports(VarianceAggregation(), sources, ref)
+        assert not fused_cost.supports(VarianceAggregation(), lambda h, s: iter(()), ref)  # no views to read
+        stereo = SourceViews(sources.features, sources.intrinsics, sources.extrinsics, convention="cascade-stereo")
+        assert not fused_cost.supports(VarianceAggregation(), stereo, ref)
+        assert not fused_cost.supports(torch.nn.Identity(), sources, ref)
+        doubles = SourceViews([f.double() for f in sources.features], sources.intrinsics, sources.extrinsics)
+        assert not fused_cost.supports(VarianceAggregation(), doubles, ref.double())
+    with torch.enable_grad():
+        grad_ref = ref.clone().requires_grad_(True)
+        assert not fused_cost.supports(VarianceAggregation(), sources, grad_ref)
+
+
+@needs_kernels
+def test_the_default_inference_plan_is_fused_and_explicit_samplers_are_not() -> None:
+    assert ExecutionPlan.fast("cpu").fused
+    assert not ExecutionPlan.fast("cpu", sampler="torch").fused
+    assert not ExecutionPlan.fast("cpu", sampler="opencv").fused
+    assert not ExecutionPlan.fast("cpu", convention="cascade-stereo").fused
+    assert not ExecutionPlan.reference("cpu").fused
+
+
+@needs_kernels
+@pytest.mark.parametrize("preset", ["ramvsnet", "casmvsnet"])
+def test_a_fused_forward_equals_the_reference_forward(preset: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    torch.manual_seed(0)
+    model = CascadeMVSNet(getattr(ModelConfig, preset)(num_hypotheses=(8, 4, 4))).eval()
+    calls: list[int] = []
+    kernel = fused_cost.fused_cost
+
+    def counting(*args, **kwargs):
+        calls.append(1)
+        return kernel(*args, **kwargs)
+
+    monkeypatch.setattr(fused_cost, "fused_cost", counting)
+    batch = plane_batch(views=3, height=64, width=96)
+    with torch.inference_mode():
+        args = (batch.images, batch.intrinsics, batch.extrinsics, batch.depth_min, batch.depth_max)
+        reference = model(*args, plan=ExecutionPlan.reference())
+        fused = model(*args, plan=ExecutionPlan.fast(precision="fp32"))
+    assert len(calls) == 3  # every stage's cost came from the kernel
+    for a, b in zip(fused.stages, reference.stages):
+        torch.testing.assert_close(a.prob_volume, b.prob_volume, atol=1e-4, rtol=1e-4)
+        torch.testing.assert_close(a.depth, b.depth, atol=1e-3 * float(b.interval), rtol=0)
