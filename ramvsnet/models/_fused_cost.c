@@ -68,7 +68,7 @@ static inline void store(const CostJob *job, size_t offset, const float *values,
 
 /* Bilinear taps of source i at reference pixel (x, y), plane depth d: returns 0 where not valid, else fills the
  * four tap pointers (NULL for taps in the zero padding) and weights. */
-static inline int taps(const CostJob *job, int i, float x, float y, float depth, const float **p, float *w) {
+static inline __attribute__((always_inline)) int taps(const CostJob *job, int i, float x, float y, float depth, const float **p, float *w) {
     const float *g = job->geometry + 12 * i;
     const float ax = g[0] * x + g[1] * y + g[2];
     const float ay = g[3] * x + g[4] * y + g[5];
@@ -98,7 +98,7 @@ static inline int taps(const CostJob *job, int i, float x, float y, float depth,
     return 1;
 }
 
-static inline void sample(const float *const *p, const float *w, int c, float *dst) {
+static inline __attribute__((always_inline)) void sample(const float *const *p, const float *w, int c, float *dst) {
     for (int k = 0; k < c; ++k) dst[k] = w[0] * p[0][k];
     for (int t = 1; t < 4; ++t) {
         if (!p[t]) continue;
@@ -147,8 +147,9 @@ typedef struct {
 } WeightNet;
 
 /* Pass 1 of source i on row y of plane depths `depths`: (V_i - V_0)^2 into sq_row (W, C), the masked hidden
- * layer into hid_row (W, K) and the validity into valid_row (W). */
-static inline void adaptive_row_pass1(const CostJob *job, const WeightNet *net, int i, int y, const float *depths,
+ * layer into hid_row (K, W + 2: channel-major, one zero column each side, pixel x at column x + 1) and the validity
+ * into valid_row (W). */
+static inline __attribute__((always_inline)) void adaptive_row_pass1(const CostJob *job, const WeightNet *net, int i, int y, const float *depths,
                                       float *sq_row, float *hid_row, unsigned char *valid_row) {
     const int W = job->W, C = job->C, K = net->K;
     float feat[MAX_CHANNELS];
@@ -156,10 +157,11 @@ static inline void adaptive_row_pass1(const CostJob *job, const WeightNet *net, 
         const size_t pixel = (size_t)y * W + x;
         const float *p[4];
         float w[4];
-        float *hid = hid_row + (size_t)x * K;
+        const size_t stride = (size_t)W + 2;
+        float *hid = hid_row + (size_t)x + 1;
         if (!taps(job, i, (float)x, (float)y, depths[pixel], p, w)) {
             valid_row[x] = 0;
-            for (int k = 0; k < K; ++k) hid[k] = 0.f;
+            for (int k = 0; k < K; ++k) hid[k * stride] = 0.f;
             continue;
         }
         valid_row[x] = 1;
@@ -168,13 +170,23 @@ static inline void adaptive_row_pass1(const CostJob *job, const WeightNet *net, 
         float *sqd = sq_row + (size_t)x * C;
         for (int c = 0; c < C; ++c) { const float diff = feat[c] - ref[c]; sqd[c] = diff * diff; }
         float acc[MAX_HIDDEN];
-        for (int k = 0; k < K; ++k) acc[k] = net->project_b[k];
-        for (int c = 0; c < C; ++c) {
-            const float *col = net->project_t + (size_t)c * K;
-            const float value = sqd[c];
-            for (int k = 0; k < K; ++k) acc[k] += col[k] * value;
+        if (K == 4) {  /* the shipped size: a fixed trip count the compiler turns into one vector op per channel */
+            float a4[4] = {net->project_b[0], net->project_b[1], net->project_b[2], net->project_b[3]};
+            for (int c = 0; c < C; ++c) {
+                const float *col = net->project_t + (size_t)c * 4;
+                const float value = sqd[c];
+                for (int k = 0; k < 4; ++k) a4[k] += col[k] * value;
+            }
+            for (int k = 0; k < 4; ++k) acc[k] = a4[k];
+        } else {
+            for (int k = 0; k < K; ++k) acc[k] = net->project_b[k];
+            for (int c = 0; c < C; ++c) {
+                const float *col = net->project_t + (size_t)c * K;
+                const float value = sqd[c];
+                for (int k = 0; k < K; ++k) acc[k] += col[k] * value;
+            }
         }
-        for (int k = 0; k < K; ++k) hid[k] = acc[k] > 0.f ? acc[k] : 0.f;
+        for (int k = 0; k < K; ++k) hid[k * stride] = acc[k] > 0.f ? acc[k] : 0.f;
     }
 }
 
@@ -187,16 +199,18 @@ WIDE_VECTORS static int adaptive_planes(const CostJob *job, const WeightNet *net
     const int H = job->H, W = job->W, C = job->C, K = net->K, S = job->n_src;
     const size_t hw = (size_t)H * W;
     float *sq = malloc(sizeof(float) * (size_t)S * 3 * W * C);    /* rings of (V_i - V_0)^2 rows */
-    float *hidden = malloc(sizeof(float) * (size_t)S * 3 * W * K);
+    const size_t hid_stride = (size_t)W + 2;  /* padded hidden rows, see adaptive_row_pass1 */
+    float *hidden = calloc((size_t)S * 3 * K * hid_stride, sizeof(float));  /* pad columns stay 0 */
+    float *logits = malloc(sizeof(float) * (size_t)W);
     unsigned char *valid = malloc((size_t)S * 3 * W);
     float *total = malloc(sizeof(float) * (size_t)W * C);
     float *count = malloc(sizeof(float) * (size_t)W);
-    if (!sq || !hidden || !valid || !total || !count) {
-        free(sq); free(hidden); free(valid); free(total); free(count);
+    if (!sq || !hidden || !logits || !valid || !total || !count) {
+        free(sq); free(hidden); free(logits); free(valid); free(total); free(count);
         return -1;
     }
 #define SQ(i, r) (sq + (((size_t)(i) * 3 + (size_t)((r) % 3)) * W) * C)
-#define HID(i, r) (hidden + (((size_t)(i) * 3 + (size_t)((r) % 3)) * W) * K)
+#define HID(i, r) (hidden + ((size_t)(i) * 3 + (size_t)((r) % 3)) * K * hid_stride)
 #define VALID(i, r) (valid + ((size_t)(i) * 3 + (size_t)((r) % 3)) * W)
     for (int d = job->d0; d < job->d1; ++d) {
         const float *depths = job->planes + (size_t)d * hw;
@@ -211,20 +225,20 @@ WIDE_VECTORS static int adaptive_planes(const CostJob *job, const WeightNet *net
                 const unsigned char *ok = VALID(i, y);
                 const float *sq_row = SQ(i, y);
                 const float *rows[3] = {y > 0 ? HID(i, y - 1) : NULL, HID(i, y), y + 1 < H ? HID(i, y + 1) : NULL};
+                /* the 1x3x3 weight conv for the whole row: x innermost, no branches (padded rows) */
+                for (int x = 0; x < W; ++x) logits[x] = net->conv_b;
+                for (int dy = 0; dy < 3; ++dy) {
+                    if (!rows[dy]) continue;
+                    for (int k = 0; k < K; ++k) {
+                        const float *h = rows[dy] + (size_t)k * hid_stride;
+                        const float *kern = net->conv_w + 9 * k + 3 * dy;
+                        const float k0 = kern[0], k1 = kern[1], k2 = kern[2];
+                        for (int x = 0; x < W; ++x) logits[x] += k0 * h[x] + k1 * h[x + 1] + k2 * h[x + 2];
+                    }
+                }
                 for (int x = 0; x < W; ++x) {
                     if (!ok[x]) continue;
-                    float logit = net->conv_b;
-                    for (int dy = 0; dy < 3; ++dy) {
-                        const float *row = rows[dy];
-                        if (!row) continue;
-                        for (int dx = -1; dx <= 1; ++dx) {
-                            const int xx = x + dx;
-                            if (xx < 0 || xx >= W) continue;
-                            const float *hid = row + (size_t)xx * K;
-                            const float *kern = net->conv_w + dy * 3 + (dx + 1);
-                            for (int k = 0; k < K; ++k) logit += kern[9 * k] * hid[k];
-                        }
-                    }
+                    const float logit = logits[x];
                     const float weight = 1.f / (1.f + expf(-logit));
                     const float *sqd = sq_row + (size_t)x * C;
                     float *acc = total + (size_t)x * C;
@@ -243,7 +257,7 @@ WIDE_VECTORS static int adaptive_planes(const CostJob *job, const WeightNet *net
 #undef SQ
 #undef HID
 #undef VALID
-    free(sq); free(hidden); free(valid); free(total); free(count);
+    free(sq); free(hidden); free(logits); free(valid); free(total); free(count);
     return 0;
 }
 
