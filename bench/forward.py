@@ -7,6 +7,10 @@ Method:
 - Both models are in eval mode under ``torch.inference_mode`` with the default ``inference_precision = "auto"``
   (bf16 autocast on CPUs with native bf16) and the allocator tuned (``ramvsnet.runtime.tune_allocator``), as
   ``ramvsnet infer`` runs them.
+- Also timed in the same process, alternating: RA-MVSNet and CasMVSNet on the path before the native kernels
+  (``forward_s_<model>_unfused_…``: chunked torch/OpenCV cost volumes, torch's own conv dispatch), so that
+  ``ratio_time_<model>_unfused_over_fused`` is the speed-up of ``fused_cost.py`` and ``native_conv.py`` on this
+  machine, measured in one run.
 - Time: one subprocess builds both models, runs one warm-up forward each, then alternates the two models for
   ``REPEATS`` (5) timed forwards each; the figure is the median per model. Alternating keeps slow phases of a shared
   machine from favouring one model, so the ratio is more stable than either time.
@@ -51,6 +55,9 @@ MEMORY_REPEATS = 3
 #: ``casdist`` is the baseline plus the distance branch and θ-fusion only (variance aggregation): the cost of the
 #: distance branch alone, next to the full RA-MVSNet (which also has the adaptive aggregation).
 MODELS = ("ramvsnet", "casmvsnet", "casdist")
+#: Models also timed on the path before the native kernels (``_unfused``), alternating in the same process, so that
+#: the speed-up is measured on one machine in one run (``ratio_time_<model>_unfused_over_fused``).
+UNFUSED = ("ramvsnet", "casmvsnet")
 _SUFFIX = f"{HEIGHT}x{WIDTH}_n{VIEWS}"
 
 
@@ -111,19 +118,38 @@ def _worker_memory(name: str) -> dict[str, float]:
     return {f"peak_mb_{name}_{_SUFFIX}": (peak - before) / 1024.0}
 
 
+def _unfused(model):
+    """A forward on the fast path as it was before the native kernels: chunked torch/OpenCV cost volumes and
+    torch's own conv dispatch (``native_conv`` off)."""
+    from ramvsnet.models import native_conv
+    from ramvsnet.models.execution import ExecutionPlan
+
+    def forward(*inputs):
+        applies = native_conv._applies
+        native_conv._applies = lambda x, weight: False
+        try:
+            return model(*inputs, plan=ExecutionPlan.fast("cpu", precision=model.inference_precision, fused=False))
+        finally:
+            native_conv._applies = applies
+
+    return forward
+
+
 def _worker_time() -> dict[str, float]:
     models = {name: build(name) for name in MODELS}
+    runs = {name: models[name] for name in MODELS}
+    runs.update({f"{name}_unfused": _unfused(models[name]) for name in UNFUSED})
     inputs = make_inputs()
-    times: dict[str, list[float]] = {name: [] for name in MODELS}
+    times: dict[str, list[float]] = {name: [] for name in runs}
     with torch.inference_mode():
-        for name in MODELS:  # warm-up: oneDNN primitive creation, allocator
-            models[name](*inputs)
+        for name in runs:  # warm-up: oneDNN primitive creation, allocator
+            runs[name](*inputs)
         for _ in range(REPEATS):
-            for name in MODELS:
+            for name in runs:
                 start = time.perf_counter()
-                models[name](*inputs)
+                runs[name](*inputs)
                 times[name].append(time.perf_counter() - start)
-    return {f"forward_s_{name}_{_SUFFIX}": statistics.median(times[name]) for name in MODELS}
+    return {f"forward_s_{name}_{_SUFFIX}": statistics.median(times[name]) for name in runs}
 
 
 def _spawn(*args: str) -> dict[str, float]:
@@ -148,6 +174,9 @@ def run() -> dict[str, float]:
                                          / results[f"forward_s_casmvsnet_{_SUFFIX}"])
     results["ratio_mem_ra_over_cas"] = (results[f"peak_mb_ramvsnet_{_SUFFIX}"]
                                         / results[f"peak_mb_casmvsnet_{_SUFFIX}"])
+    for name in UNFUSED:
+        results[f"ratio_time_{name}_unfused_over_fused"] = (results[f"forward_s_{name}_unfused_{_SUFFIX}"]
+                                                            / results[f"forward_s_{name}_{_SUFFIX}"])
     results["ratio_time_distance_branch_over_cas"] = (results[f"forward_s_casdist_{_SUFFIX}"]
                                                       / results[f"forward_s_casmvsnet_{_SUFFIX}"])
     results["ratio_mem_distance_branch_over_cas"] = (results[f"peak_mb_casdist_{_SUFFIX}"]
