@@ -211,9 +211,10 @@ class CascadeMVSNet(nn.Module):
                 spacing = interval * (num / (num - 1))
             warp_sources = SourceViews(feats, k_stage, extrinsics, convention=cfg.warp_convention)
             with plan.autocast():
-                cost = plan.prepare_for_unet(plan.build_cost(self.aggregations[s], feats[0], warp_sources, hypotheses))
+                costs = [plan.prepare_for_unet(plan.build_cost(self.aggregations[s], feats[0], warp_sources,
+                                                               hypotheses))]
                 del feats, warp_sources
-                stage = self._regularize_and_predict(s, cost, hypotheses, spacing, theta)
+                stage = self._regularize_and_predict(s, costs, hypotheses, spacing, theta)
             stages.append(stage)
             prev_depth = stage.depth.detach()  # only the last stage may drop pixels, so every centre has a depth
         return MVSOutput(stages=tuple(stages))
@@ -224,14 +225,22 @@ class CascadeMVSNet(nn.Module):
                             theta=theta)
 
     # ------------------------------------------------------------------ stage parts
-    def _regularize_and_predict(self, s: int, cost: Tensor, hypotheses: Tensor, interval: Tensor,
+    def _regularize_and_predict(self, s: int, costs: list[Tensor], hypotheses: Tensor, interval: Tensor,
                                 theta: float) -> StageOutput:
-        """The U-Net, the heads and depth of stage ``s`` from its cost (B, C, D, H, W) at ``hypotheses``."""
-        trunk = self.regularizations[s](cost)
+        """The U-Net, the heads and depth of stage ``s`` from its cost (B, C, D, H, W) at ``hypotheses``.
+
+        ``costs`` holds the cost and is emptied, so that the cost is freed as soon as the U-Net's first conv has
+        read it (the largest volume of a forward: 168 MB in float32 at stage 2 for 512×640), which no callee can
+        do while a caller's name holds it.
+        """
         distance = None
         if self.distance_networks is not None:
+            cost = costs.pop()
+            trunk = self.regularizations[s](cost)
             distance = self.distance_networks[s](cost)
-        del cost
+            del cost
+        else:
+            trunk = self.regularizations[s].consume(costs)
         if self.distance_heads is not None:
             prob, distance = probability_and_distance(self.prob_heads[s], self.distance_heads[s], trunk)
         else:

@@ -103,7 +103,14 @@ class CostRegularization(nn.Module):
 
     def forward(self, cost: Tensor) -> Tensor:
         """Args: cost (B, C_in, D, H, W). Returns the trunk feature (B, b, D, H, W)."""
-        skip0 = self.conv0(cost)
+        return self._from_first_level(self.conv0(cost))
+
+    def consume(self, costs: list[Tensor]) -> Tensor:
+        """:meth:`forward` on the one cost in ``costs``, which it pops: the cost is freed once the first conv has
+        read it, not at the end of the U-Net (peak memory; forward hooks do not fire on this call)."""
+        return self._from_first_level(self.conv0(costs.pop()))
+
+    def _from_first_level(self, skip0: Tensor) -> Tensor:
         skip1 = self.down1(skip0)
         skip2 = self.down2(skip1)
         x = self.down3(skip2)

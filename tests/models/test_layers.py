@@ -39,3 +39,23 @@ def test_unet_any_volume_size(size):
     assert prob.shape == dist.shape == (1, *size)
     torch.testing.assert_close(prob.sum(1), torch.ones(1, *size[1:]))
     assert bool((dist.abs() < 1).all())
+
+
+def test_consume_frees_the_cost_once_the_first_conv_has_read_it() -> None:
+    """The cost volume is the largest tensor of a forward; the U-Net must not keep it alive past its first conv."""
+    import weakref
+
+    torch.manual_seed(0)
+    unet = CostRegularization(4).eval()
+    cost = torch.randn(1, 4, 4, 8, 8)
+    with torch.no_grad():  # no autograd graph, which would hold the cost for the backward
+        expected = unet(cost)
+    alive_at_second_level: list[bool] = []
+    ref = weakref.ref(cost)
+    unet.down1.register_forward_pre_hook(lambda module, args: alive_at_second_level.append(ref() is not None))
+    costs = [cost]
+    del cost
+    with torch.no_grad():
+        got = unet.consume(costs)
+    assert costs == [] and alive_at_second_level == [False]
+    torch.testing.assert_close(got, expected)
