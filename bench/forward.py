@@ -23,13 +23,14 @@ Method:
 
 ``python -m bench.forward`` prints the JSON; ``run()`` returns the dict (``bench/run.py`` merges it).
 
-Where the time goes (Xeon with AMX-bf16, 2 cores, torch 2.13 CPU; torch.profiler and per-module timers, one forward):
-CasMVSNet ≈ 3.0 s = plane-sweep warps 1.56 s (12 ``grid_sample`` calls ≈ 1.1 s — the CPU kernel does not
-parallelise at batch 1: the same 0.14 s per stage-1 warp on 1 or 2 threads — plus ≈ 0.45 s of projection
-arithmetic), variance accumulation 0.72 s (memory-bound add/addcmul on 168 MB float32 volumes), 3D U-Nets 0.31 s
-(bf16, channels-last, BN folded), FPN 0.11 s, heads 0.06 s, the rest (bf16 copies of the cost volumes, fusion,
-confidence) ≈ 0.25 s. RA-MVSNet adds the adaptive weight nets (≈ 0.4 s) and the distance heads (≈ 0.15 s).
-Full float32 inference takes ≈ 8 s; bf16 autocast is the largest single gain (convs ≈ 10× faster on AMX).
+Where the time goes (AMD EPYC, 2 cores, no native bf16, so float32; torch.profiler at one thread, 2026-12-19):
+CasMVSNet ≈ 3.0 CPU-s = the 3D U-Nets through oneDNN 2.0 s (conv + ReLU 1.7 s, transposed 0.3 s), the feature
+pyramid and the heads 1.2 s, the fused cost volumes ≈ 1.0 s (``_fused_cost.c``; not in the profiler's table), the
+rest (upsampling, adds, softmax) ≈ 0.3 s. RA-MVSNet adds the adaptive aggregation (≈ +1 s over the variance) and
+the distance head (folded into the probability head's conv). Before the native kernels (``_unfused``) the same
+forward spent 1.6 s more building cost volumes and 1.5 s more in ``slow_conv3d`` / ``slow_conv_transpose3d``.
+On the Xeon with AMX-bf16 (2026-12-15, before the kernels) the U-Nets ran in bf16 in 0.31 s and the cost volumes
+took 2.46 s of a 3.4 s single-thread forward.
 """
 
 from __future__ import annotations
