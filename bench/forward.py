@@ -24,7 +24,8 @@ Method:
 ``python -m bench.forward`` prints the JSON; ``run()`` returns the dict (``bench/run.py`` merges it).
 
 Where the time goes (AMD EPYC, 2 cores, no native bf16, so float32; torch.profiler at one thread, 2026-12-19):
-CasMVSNet ≈ 3.0 CPU-s = the 3D U-Nets through oneDNN 2.0 s (conv + ReLU 1.7 s, transposed 0.3 s), the feature
+CasMVSNet ≈ 3.0 CPU-s timed (under the profiler, whose overhead inflates small ops, its parts add to ≈ 4.5):
+the 3D U-Nets through oneDNN 2.0 s (conv + ReLU 1.7 s, transposed 0.3 s), the feature
 pyramid and the heads 1.2 s, the fused cost volumes ≈ 1.0 s (``_fused_cost.c``; not in the profiler's table), the
 rest (upsampling, adds, softmax) ≈ 0.3 s. RA-MVSNet adds the adaptive aggregation (≈ +1 s over the variance) and
 the distance head (folded into the probability head's conv). Before the native kernels (``_unfused``) the same
