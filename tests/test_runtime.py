@@ -41,4 +41,6 @@ def test_freed_tensors_are_reused_without_new_page_faults() -> None:
         return int(out.strip().splitlines()[-1])
 
     assert faults("plain", 30) - faults("plain", 10) > 20 * 10_000  # ≈ 16384 more per block
-    assert faults("tuned", 30) - faults("tuned", 10) < 10_000  # none per block
+    # none per block: 20 more blocks fault at most a block or two in once (seen once on a loaded 2-core EPYC: one
+    # extra 16384-page block), against 20 × 16384 untuned
+    assert faults("tuned", 30) - faults("tuned", 10) < 3 * 16384

@@ -97,7 +97,9 @@ def test_sign_in_front_positive_behind_negative():
         # On the optical axis the nearest point of the plane z = 100 is straight ahead/behind.
         torch.testing.assert_close(out.distance[0, :, 4, 5], torch.tensor([10.0, 0.0, -10.0], dtype=torch.float64))
         assert (out.distance[:, 0] > 0).all() and (out.distance[:, 2] < 0).all()
-        assert (out.distance[:, 1].abs() < 1e-9).all()
+        # the exact search's ‖q‖² − 2 q·P + ‖P‖² cancels to a float64 round-off of ~1e-12 mm², whose square root
+        # is ~1e-6 mm at 100 mm (1.35e-6 seen on an AMD EPYC; 0 on a Xeon)
+        assert (out.distance[:, 1].abs() < 1e-5).all()
 
 
 def test_invalid_centre_and_border_padding():
