@@ -34,14 +34,17 @@ from torch import Tensor
 
 from ramvsnet.geometry.projection import pixel_grid, relative_transform
 
-__all__ = ["BORDER_TOLERANCE", "Sampler", "WarpResult", "homography_warp", "resolve_sampler",
-           "source_pixel_coordinates"]
+__all__ = ["BEHIND_EPS", "BORDER_TOLERANCE", "Sampler", "WarpResult", "homography_warp", "plane_sweep_matrices",
+           "resolve_sampler", "source_pixel_coordinates"]
 
 Sampler = Literal["auto", "torch", "opencv"]
 
 #: A projection up to this many pixels outside the source image still counts as inside (it is clamped onto the
 #: border), so round-off on an exact border pixel does not drop it.
 BORDER_TOLERANCE = 1e-3
+
+#: Source-camera depths z ≤ this count as behind the source camera (the default ``eps`` of the warp).
+BEHIND_EPS = 1e-6
 
 
 @dataclass
@@ -62,9 +65,20 @@ def _compute_dtype(*tensors: Tensor) -> torch.dtype:
     return torch.float64 if any(t.dtype == torch.float64 for t in tensors) else torch.float32
 
 
+def plane_sweep_matrices(src_intrinsics: Tensor, src_extrinsics: Tensor, ref_intrinsics: Tensor,
+                         ref_extrinsics: Tensor, dtype: torch.dtype | None = None) -> tuple[Tensor, Tensor]:
+    """The per-pixel homography's two terms: M = K_src · R · K_ref⁻¹ (B, 3, 3) and o = K_src · t (B, 3, 1), with
+    ``[R | t] = E_src · E_ref⁻¹``, so that the source pixel of reference pixel p at depth d is ``M p · d + o``
+    dehomogenised. In ``dtype``; by default float32 (float64 if any input is)."""
+    dtype = dtype or _compute_dtype(src_intrinsics, src_extrinsics, ref_intrinsics, ref_extrinsics)
+    k_src = src_intrinsics.to(dtype)
+    rel = relative_transform(ref_extrinsics.to(dtype), src_extrinsics.to(dtype))
+    return k_src @ rel[:, :3, :3] @ torch.linalg.inv(ref_intrinsics.to(dtype)), k_src @ rel[:, :3, 3:4]
+
+
 def source_pixel_coordinates(src_intrinsics: Tensor, src_extrinsics: Tensor, ref_intrinsics: Tensor,
                              ref_extrinsics: Tensor, depth_hypotheses: Tensor,
-                             eps: float = 1e-6) -> tuple[Tensor, Tensor]:
+                             eps: float = BEHIND_EPS) -> tuple[Tensor, Tensor]:
     """Source-image pixel of every (reference pixel, hypothesis depth) pair.
 
     Args:
@@ -80,12 +94,9 @@ def source_pixel_coordinates(src_intrinsics: Tensor, src_extrinsics: Tensor, ref
     """
     b, d, h, w = depth_hypotheses.shape
     dtype = _compute_dtype(src_intrinsics, src_extrinsics, ref_intrinsics, ref_extrinsics, depth_hypotheses)
-    k_src = src_intrinsics.to(dtype)
-    rel = relative_transform(ref_extrinsics.to(dtype), src_extrinsics.to(dtype))
+    homography, offset = plane_sweep_matrices(src_intrinsics, src_extrinsics, ref_intrinsics, ref_extrinsics, dtype)
     grid = pixel_grid(h, w, device=depth_hypotheses.device, dtype=dtype)
-    # (B, 3, H·W): K_src · R · K_ref⁻¹ · [u, v, 1]ᵀ, once for all depths.
-    rays = (k_src @ rel[:, :3, :3] @ torch.linalg.inv(ref_intrinsics.to(dtype))) @ grid
-    offset = k_src @ rel[:, :3, 3:4]  # (B, 3, 1)
+    rays = homography @ grid  # (B, 3, H·W): K_src · R · K_ref⁻¹ · [u, v, 1]ᵀ, once for all depths
     depth = depth_hypotheses.to(dtype).reshape(b, 1, d, h * w)
     pix = torch.addcmul(offset.unsqueeze(-1), rays.unsqueeze(2), depth)  # (B, 3, D, H·W)
     z = pix[:, 2]
@@ -126,7 +137,7 @@ def _remap(src_features: Tensor, u: Tensor, v: Tensor, d: int, h: int, w: int) -
 
 def homography_warp(src_features: Tensor, src_intrinsics: Tensor, src_extrinsics: Tensor,
                     ref_intrinsics: Tensor, ref_extrinsics: Tensor, depth_hypotheses: Tensor,
-                    eps: float = 1e-6, sampler: Sampler = "torch", convention: str = "aligned") -> WarpResult:
+                    eps: float = BEHIND_EPS, sampler: Sampler = "torch", convention: str = "aligned") -> WarpResult:
     """Warp source features onto the reference pixel grid at each hypothesis depth (plane sweep).
 
     Views can be folded into B by the caller. Geometry is computed in float32 (float64 if any input is)

@@ -26,8 +26,14 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from ramvsnet.geometry.projection import relative_transform
-from ramvsnet.geometry.warping import BORDER_TOLERANCE, Sampler, WarpResult, homography_warp
+from ramvsnet.geometry.warping import (
+    BEHIND_EPS,
+    BORDER_TOLERANCE,
+    Sampler,
+    WarpResult,
+    homography_warp,
+    plane_sweep_matrices,
+)
 from ramvsnet.models.cost_volume import AdaptiveAggregation, VarianceAggregation
 
 try:
@@ -36,10 +42,6 @@ except ImportError:  # not built (no C compiler at install time): the torch path
     _kernels = None
 
 __all__ = ["SourceViews", "available", "fused_cost", "supports"]
-
-#: Source depths z ≤ this count as behind the source camera (``homography_warp``'s default eps).
-EPS = 1e-6
-
 
 def available() -> bool:
     """Whether the native kernels were built and import."""
@@ -86,24 +88,18 @@ def supports(aggregation: object, sources: object, ref: Tensor) -> bool:
 
 
 def _geometry(sources: SourceViews) -> Tensor:
-    """(B, V−1, 12) float32: per source view M = K_src R K_ref⁻¹ (row-major) and o = K_src t.
+    """(B, V−1, 12) float32: per source view M = K_src R K_ref⁻¹ (row-major) and o = K_src t
+    (:func:`~ramvsnet.geometry.warping.plane_sweep_matrices`, as the reference warp computes them).
 
     Always float32: the forward runs under bf16 autocast on CPUs with native bf16, which would round these matrix
     products to bf16 (pixel errors of several pixels at 512×640)."""
-    with torch.autocast(device_type="cpu", enabled=False):
-        return _geometry_float32(sources)
-
-
-def _geometry_float32(sources: SourceViews) -> Tensor:
     k = sources.intrinsics.to(torch.float32)
     ext = sources.extrinsics.to(torch.float32)
-    ref_inv = torch.linalg.inv(k[:, 0])
     rows = []
-    for v in range(1, len(sources.features)):
-        rel = relative_transform(ext[:, 0], ext[:, v])
-        m = k[:, v] @ rel[:, :3, :3] @ ref_inv
-        o = k[:, v] @ rel[:, :3, 3:4]
-        rows.append(torch.cat([m.reshape(-1, 9), o.reshape(-1, 3)], dim=1))
+    with torch.autocast(device_type="cpu", enabled=False):
+        for v in range(1, len(sources.features)):
+            m, o = plane_sweep_matrices(k[:, v], ext[:, v], k[:, 0], ext[:, 0])
+            rows.append(torch.cat([m.reshape(-1, 9), o.reshape(-1, 3)], dim=1))
     return torch.stack(rows, dim=1).contiguous()
 
 
@@ -161,7 +157,7 @@ def fused_cost(aggregation: VarianceAggregation | AdaptiveAggregation, ref: Tens
         srcs = tuple(s[i].data_ptr() for s in src_hwc)
         for d0, d1 in _plane_ranges(d, threads or torch.get_num_threads()):
             jobs.append((ref_hwc[i].data_ptr(), srcs, geometry[i].data_ptr(), planes[i].data_ptr(),
-                         out.data_ptr() + i * d * h * w * c * item, bf16, h, w, c, hs, ws, d, d0, d1, EPS,
+                         out.data_ptr() + i * d * h * w * c * item, bf16, h, w, c, hs, ws, d, d0, d1, BEHIND_EPS,
                          BORDER_TOLERANCE, *net_args))
     if len(jobs) == 1:
         kernel(*jobs[0])
@@ -169,6 +165,4 @@ def fused_cost(aggregation: VarianceAggregation | AdaptiveAggregation, ref: Tens
         with ThreadPoolExecutor(max_workers=min(len(jobs), threads or torch.get_num_threads())) as pool:
             for done in [pool.submit(kernel, *job) for job in jobs]:
                 done.result()
-    # The tensors whose addresses the kernel read stay referenced until here.
-    del ref_hwc, src_hwc, planes, geometry, net_args
-    return out.permute(0, 4, 1, 2, 3)
+    return out.permute(0, 4, 1, 2, 3)  # the tensors whose addresses the kernel read were locals until here
