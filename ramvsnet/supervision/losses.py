@@ -13,6 +13,14 @@ of the loss of the shipped weights and barely trained anything. With ``"scene"``
 converted to scene units first, ``τ_s × |S − S*|`` (the distance it stands for near the surface, where
 tanh(x) ≈ x), so both terms are millimetres and λ says directly how much one millimetre of distance error is worth
 against one of depth error.
+
+Weighting across depths (``LossConfig.depth_weighting``). The paper's L1 in scene units (``"none"``, the default)
+suits DTU, where every item lies 425–935 mm away. Mixed training data does not: an item whose GT reaches a wall
+4 m away, or a capture in other units, outweighs a table-top item by its scale alone. ``"inverse_depth"`` multiplies
+every pixel's depth error, and the distance errors of its planes, by ``reference_depth / d*`` (d* its GT depth):
+the relative error, the quantity AbsRel scores, expressed in scene units at ``reference_depth`` (700 mm, the middle
+of DTU's range), so the loss still reads in millimetres on DTU-like items and λ keeps its meaning. The per-stage
+``LossBreakdown.depth`` stays the unweighted L1 in scene units either way.
 """
 
 from __future__ import annotations
@@ -41,12 +49,17 @@ class LossConfig:
         patch_size: k of the sided-distance patch search (the paper: 5).
         distance_units: ``"scene"`` (the S error times τ_s, scene units, like the depth term) or ``"tanh"`` (S
             error as it is); see the module docstring. τ itself is ``ModelConfig.sdf_scale_planes``.
+        depth_weighting: ``"none"`` (every valid pixel alike, the paper) or ``"inverse_depth"`` (each pixel's
+            terms times ``reference_depth / d*``); see the module docstring.
+        reference_depth: the depth, scene units, at which ``"inverse_depth"`` leaves an error as it is (> 0).
     """
 
     stage_weights: tuple[float, ...] = (1.0, 1.0, 1.0)
     distance_weight: float = 0.1
     patch_size: int = 5
     distance_units: Literal["scene", "tanh"] = "scene"
+    depth_weighting: Literal["none", "inverse_depth"] = "none"
+    reference_depth: float = 700.0
 
 
 @dataclass
@@ -55,7 +68,8 @@ class LossBreakdown:
 
     Attributes:
         total: scalar Σ_s w_s · (depth_s + λ · distance_s), differentiable.
-        depth: per-stage mean L1 depth error over valid pixels, scene units.
+        depth: per-stage mean L1 depth error over valid pixels, scene units (unweighted, whatever
+            ``depth_weighting`` says; detached when weighted).
         distance: per-stage mean L1 distance-volume error over valid (pixel, plane) pairs, tanh units, or None
             when the distance term is off or the model has no distance branch.
         distance_loss: per-stage distance term as it enters the loss (before λ and the stage weight), in
@@ -72,14 +86,27 @@ class LossBreakdown:
     distance_total: Tensor | None = None
 
 
-def masked_l1(prediction: Tensor, target: Tensor, mask: Tensor) -> Tensor:
-    """Mean |prediction − target| over ``mask``; 0 (still attached to the graph, zero gradient) when empty.
+def masked_l1(prediction: Tensor, target: Tensor, mask: Tensor, weight: Tensor | None = None) -> Tensor:
+    """Mean |prediction − target| (times ``weight``) over ``mask``; 0 (attached, zero gradient) when empty.
 
-    Masked-out entries never reach the gradient, even where ``target`` is NaN or inf.
+    ``weight`` broadcasts against ``prediction`` (e.g. (B, 1, H, W) for a (B, D, H, W) volume); the mean is over
+    the masked entries' count, so weights of 1 give the plain masked L1. Masked-out entries never reach the
+    gradient, even where ``target`` or ``weight`` is NaN or inf.
     """
     target = torch.where(mask, target, prediction.detach())
-    error = torch.where(mask, (prediction - target).abs(), torch.zeros_like(prediction))
+    error = (prediction - target).abs()
+    if weight is not None:
+        error = error * torch.where(mask, weight.to(error.dtype), torch.zeros((), dtype=error.dtype))
+    error = torch.where(mask, error, torch.zeros_like(prediction))
     return error.sum() / mask.sum().clamp_min(1).to(prediction.dtype)
+
+
+def _pixel_weight(target: StageTarget, config: LossConfig) -> Tensor | None:
+    """(B, H_s, W_s) ``reference_depth / d*`` where the GT is valid (1 elsewhere), or None for ``"none"``."""
+    if config.depth_weighting == "none":
+        return None
+    depth = torch.where(target.mask, target.depth, torch.ones_like(target.depth))
+    return torch.where(target.mask, float(config.reference_depth) / depth.clamp_min(1e-6), torch.ones_like(depth))
 
 
 def _tau(stage: StageOutput, sdf_scale_planes: float) -> Tensor:
@@ -146,14 +173,24 @@ def mvs_loss(output: MVSOutput, batch: MVSBatch, config: LossConfig, distance_en
     for weight, stage in zip(config.stage_weights, stages):  # stages differ in shape
         size = (int(stage.depth.shape[-2]), int(stage.depth.shape[-1]))
         target = stage_target(batch.depth_gt, batch.mask, batch.intrinsics[:, 0], size)
-        depth_term = masked_l1(stage.depth, target.depth.to(stage.depth.dtype), target.mask)
-        depth_terms.append(depth_term)
+        gt_depth = target.depth.to(stage.depth.dtype)
+        pixel_weight = _pixel_weight(target, config)
+        if pixel_weight is None:
+            depth_term = masked_l1(stage.depth, gt_depth, target.mask)
+            depth_terms.append(depth_term)
+        else:  # the logged term stays the plain L1; only the weighted one enters the loss
+            depth_terms.append(masked_l1(stage.depth.detach(), gt_depth, target.mask))
+            depth_term = masked_l1(stage.depth, gt_depth, target.mask, pixel_weight)
         depth_total = depth_total + weight * depth_term
         if use_distance:
             sdf_target, sdf_valid = distance_target(stage, target, config, sdf_scale_planes)
-            distance_term = masked_l1(stage.distance_volume, sdf_target.to(stage.distance_volume.dtype),
-                                      sdf_valid)
-            distance_terms.append(distance_term)
+            sdf_target = sdf_target.to(stage.distance_volume.dtype)
+            if pixel_weight is None:
+                distance_term = masked_l1(stage.distance_volume, sdf_target, sdf_valid)
+                distance_terms.append(distance_term)
+            else:
+                distance_terms.append(masked_l1(stage.distance_volume.detach(), sdf_target, sdf_valid))
+                distance_term = masked_l1(stage.distance_volume, sdf_target, sdf_valid, pixel_weight.unsqueeze(1))
             if config.distance_units == "scene":  # τ_s |S − S*|: mean over the batch of per-item τ
                 distance_term = distance_term * _tau(stage, sdf_scale_planes).mean().to(distance_term.dtype)
             distance_losses.append(distance_term)

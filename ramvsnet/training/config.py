@@ -147,6 +147,10 @@ class TrainConfig:
                                      f"moved to the model config (model.sdf_scale_planes); got {tau!r}")
                 loss.setdefault("distance_units", "tanh")
             object.__setattr__(self, "loss", _build(LossConfig, loss, "TrainConfig.loss"))
+        reference_depth = self.loss.reference_depth
+        if isinstance(reference_depth, bool) or not isinstance(reference_depth, (int, float)) \
+                or not reference_depth > 0:
+            raise InputError(src, "loss.reference_depth", f"must be a number > 0, got {reference_depth!r}")
 
 
 def _build(cls: type, data: dict[str, Any], source: str) -> Any:

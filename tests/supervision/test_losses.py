@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 import torch
 
@@ -184,3 +186,56 @@ def test_masked_l1_ignores_nan_targets():
     out.backward()
     torch.testing.assert_close(out, torch.tensor(1.5))
     torch.testing.assert_close(pred.grad, torch.tensor([0.5, 0.0, -0.5]))
+
+
+def test_inverse_depth_weighting_is_the_relative_error_at_the_reference_depth():
+    batch = make_batch()
+    output, _ = make_output(batch, exact=True)
+    for stage in output.stages:  # an error proportional to the GT depth: 2 % everywhere
+        stage.depth = (stage.depth.detach() * 1.02).requires_grad_(True)
+    plain = mvs_loss(output, batch, LossConfig(), distance_enabled=False)
+    weighted = mvs_loss(output, batch, LossConfig(depth_weighting="inverse_depth", reference_depth=700.0),
+                        distance_enabled=False)
+    torch.testing.assert_close(weighted.total, torch.tensor(3 * 0.02 * 700.0))
+    for a, b in zip(plain.depth, weighted.depth):  # the logged terms stay the plain L1 in scene units
+        torch.testing.assert_close(a, b)
+    assert plain.total.item() == pytest.approx(3 * 0.02 * 102.5, rel=0.03)
+
+
+def test_inverse_depth_weighting_balances_items_of_different_scale():
+    """The same relative error on an item 10x farther costs the same, where the plain L1 costs 10x."""
+    batch = make_batch()
+    far = dataclasses.replace(batch, depth_gt=batch.depth_gt * 10, depth_min=batch.depth_min * 10,
+                              depth_max=batch.depth_max * 10)
+    totals = {}
+    for name, b in (("near", batch), ("far", far)):
+        output, _ = make_output(b, exact=True)
+        for stage in output.stages:
+            stage.depth = (stage.depth.detach() * 0.99).requires_grad_(True)
+        totals[name] = (mvs_loss(output, b, LossConfig(), distance_enabled=False).total,
+                        mvs_loss(output, b, LossConfig(depth_weighting="inverse_depth"), distance_enabled=False).total)
+    torch.testing.assert_close(totals["far"][0], 10 * totals["near"][0])
+    torch.testing.assert_close(totals["far"][1], totals["near"][1])
+
+
+def test_inverse_depth_weighting_of_the_distance_term_and_its_gradient():
+    batch = make_batch()
+    output, leaves = make_output(batch)
+    config = LossConfig(depth_weighting="inverse_depth", distance_units="tanh")
+    loss = mvs_loss(output, batch, config, distance_enabled=True)
+    loss.total.backward()
+    assert all(torch.isfinite(logits.grad).all() and torch.isfinite(raw.grad).all() for logits, raw in leaves)
+    plain = mvs_loss(make_output(batch)[0], batch, LossConfig(distance_units="tanh"), distance_enabled=True)
+    # GT near 100 mm, reference 700 mm: the weighted distance terms are about 7x the plain ones
+    for stage_loss, stage_plain in zip(loss.distance_loss, loss.distance):
+        assert stage_loss.item() == pytest.approx(7.0 * stage_plain.item(), rel=0.06)
+    assert plain.distance is not None
+
+
+def test_reference_depth_is_checked():
+    from ramvsnet.errors import InputError
+    from ramvsnet.training.config import TrainConfig
+    with pytest.raises(InputError, match="loss.reference_depth"):
+        TrainConfig(loss={"depth_weighting": "inverse_depth", "reference_depth": 0})
+    with pytest.raises(InputError, match="depth_weighting"):
+        TrainConfig(loss={"depth_weighting": "inverse"})
