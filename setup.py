@@ -1,7 +1,9 @@
-"""Build step for the one compiled part: the fused CPU cost-volume kernels (``ramvsnet/models/_fused_cost.c``).
+"""Build step for the two compiled parts: the fused CPU cost-volume kernels (``ramvsnet/models/_fused_cost.c``) and
+fusion's consistency check (``ramvsnet/pointcloud/_consistency.c``).
 
-Everything else lives in pyproject.toml. The extension is optional: where no C compiler is available the install
-still succeeds and inference uses the pure-torch path (``ramvsnet.models.fused_cost.available()`` says which).
+Everything else lives in pyproject.toml. Both extensions are optional: where no C compiler is available the install
+still succeeds, and inference and fusion use their pure-torch paths (``ramvsnet.models.fused_cost.available()`` and
+``ramvsnet.pointcloud.native_fusion.available()`` say which).
 """
 
 import platform
@@ -16,5 +18,7 @@ setup(
     ext_modules=[
         Extension("ramvsnet.models._fused_cost", ["ramvsnet/models/_fused_cost.c"], extra_compile_args=flags,
                   optional=True),
+        Extension("ramvsnet.pointcloud._consistency", ["ramvsnet/pointcloud/_consistency.c"],
+                  extra_compile_args=["-O3", "-std=c11"], optional=True),
     ]
 )

@@ -4,9 +4,11 @@ The sphere rig of ``bench.fuse`` (49 exact depth maps of 512×640, 10 source vie
 with :func:`ramvsnet.write_run`, then ``ramvsnet fuse RUN --quiet`` runs as a subprocess, ``REPEATS`` times; the key
 is the median wall time from start to exit (imports, loading the run, fusion, writing points.ply). The inner figures
 are timed in this process on the same folder and named as inner: ``fuse_inner_load_s`` (reading and checking the 49
-views), ``fuse_inner_fusion_s`` (:func:`ramvsnet.pointcloud.fusion.fuse_views`) and ``fuse_inner_write_s`` (the
-binary PLY), plus ``fuse_inner_import_s`` (``python -c "import ramvsnet.cli"`` and the fuse step's imports, in a
-subprocess).
+views), ``fuse_inner_fusion_s`` (:func:`ramvsnet.pointcloud.fusion.fuse_views` as the command runs it: the C
+kernel where built) and ``fuse_inner_write_s`` (the binary PLY), plus ``fuse_inner_import_s`` (``python -c "import
+ramvsnet.cli"`` and the fuse step's imports, in a subprocess). ``fuse_inner_fusion_torch_s`` times the torch path on
+the same views, and ``ratio_fuse_inner_torch_over_native`` compares the two (absent, with the reason printed, where
+the C kernel is not built).
 """
 
 from __future__ import annotations
@@ -74,7 +76,18 @@ def run() -> dict[str, float]:
         fused = time.perf_counter()
         write_points(Path(tmp) / "inner.ply", cloud.points, cloud.colors)
         written = time.perf_counter()
-    return {"fuse_command_s_49x512x640": round(statistics.median(walls), 3),
+        from ramvsnet.pointcloud import native_fusion
+
+        extra: dict[str, float] = {}
+        if native_fusion.available():
+            torch_start = time.perf_counter()
+            fuse_views(views, FusionConfig(num_sources=10), native=False)
+            torch_path = time.perf_counter() - torch_start
+            extra = {"fuse_inner_fusion_torch_s": round(torch_path, 3),
+                     "ratio_fuse_inner_torch_over_native": round(torch_path / (fused - loaded), 2)}
+        else:
+            print("fuse_inner_fusion_torch_s: not measured, the C consistency kernel is not built", file=sys.stderr)
+    return {**extra,"fuse_command_s_49x512x640": round(statistics.median(walls), 3),
             "fuse_inner_import_s": round(imports, 3), "fuse_inner_load_s": round(loaded - start, 3),
             "fuse_inner_fusion_s": round(fused - loaded, 3), "fuse_inner_write_s": round(written - fused, 3),
             "fuse_command_points_49x512x640": float(len(cloud.points))}

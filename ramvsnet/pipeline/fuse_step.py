@@ -94,13 +94,16 @@ def fuse(run: str | os.PathLike[str], config: FuseConfig | None = None) -> FuseR
     from ramvsnet.inference.run_folder import RunFolder
     from ramvsnet.pointcloud.fusion import fuse_views
     from ramvsnet.pointcloud.ply import write_points
-    from ramvsnet.pointcloud.refusion import refuse_view
     from ramvsnet.pointcloud.run_views import load_run_views
 
     config = FuseConfig() if config is None else config
     run_folder = RunFolder.open(Path(run))
     theta = config.theta
-    depth_of = None if theta is None else (lambda view: refuse_view(run_folder, view, theta))
+    depth_of = None
+    if theta is not None:  # θ re-fusion runs the network's rule in torch; plain fusion never imports torch
+        from ramvsnet.pointcloud.refusion import refuse_view
+
+        depth_of = lambda view: refuse_view(run_folder, view, theta)  # noqa: E731
     views = load_run_views(run_folder, depth_of)
     cloud = fuse_views(views, config.fusion_config(), progress=config.progress)
     if len(cloud.points) == 0:

@@ -1,24 +1,28 @@
 """Depth-map fusion: photometric mask, geometric (static or dynamic) consistency, averaging, back-projection.
 
-For each reference view (a loop over views: each step is a batched computation over all pixels and sources):
-keep pixels with confidence ≥ ``min_confidence`` and depth > 0, reproject them through the best ``num_sources``
-source views (:mod:`ramvsnet.pointcloud.consistency`), apply the consistency levels
+For each reference view: keep pixels with confidence ≥ ``min_confidence`` and depth > 0, reproject them through the
+best ``num_sources`` source views (:mod:`ramvsnet.pointcloud.consistency`), apply the consistency levels
 (:mod:`ramvsnet.pointcloud.levels`), and back-project the averaged depth of the kept pixels to world points coloured
 by the reference image.
+
+Two paths give the same cloud: on the CPU, where the C kernel is built, :mod:`ramvsnet.pointcloud.native_fusion`
+(one C loop per view, views in parallel, no torch import); otherwise, and on CUDA, the torch path here (a loop over
+views, each step batched over all pixels and sources). torch is imported only when the torch path runs.
 """
 
 from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
-from ramvsnet.geometry.projection import depth_to_world
-from ramvsnet.pointcloud.consistency import pad_source_depths, reproject_through_sources
-from ramvsnet.pointcloud.levels import ConsistencyLevel, apply_levels, dynamic_levels, static_levels
+from ramvsnet.pointcloud.levels import ConsistencyLevel, dynamic_levels, static_levels
 from ramvsnet.pointcloud.run_views import RunViews
+
+if TYPE_CHECKING:
+    import torch
 
 _log = logging.getLogger(__name__)
 
@@ -93,6 +97,11 @@ def check_view(depth: torch.Tensor, confidence: torch.Tensor, intrinsic: torch.T
     Returns:
         (H, W) bool kept pixels and (H, W) float32 averaged depth of the kept pixels (0 elsewhere).
     """
+    import torch
+
+    from ramvsnet.pointcloud.consistency import reproject_through_sources
+    from ramvsnet.pointcloud.levels import apply_levels
+
     photometric = (confidence >= min_confidence) & (depth > 0)
     pixels = torch.nonzero(photometric.reshape(-1))[:, 0]
     mask = torch.zeros(depth.numel(), dtype=torch.bool, device=depth.device)
@@ -107,20 +116,63 @@ def check_view(depth: torch.Tensor, confidence: torch.Tensor, intrinsic: torch.T
 
 
 def fuse_views(views: RunViews, config: FusionConfig = FusionConfig(), device: str | torch.device = "cpu",
-               progress: bool = False) -> FusedCloud:
+               progress: bool = False, native: bool | None = None) -> FusedCloud:
     """Fuse all depth maps of a run into one point cloud.
 
     Args:
         views: the run's views (:func:`ramvsnet.pointcloud.run_views.load_run_views`).
         config: thresholds.
-        device: torch device for the computation.
+        device: torch device for the torch path.
         progress: show a progress bar over views.
+        native: True for the C kernel (:mod:`ramvsnet.pointcloud.native_fusion`; RuntimeError when not built),
+            False for the torch path, None (default) for the C kernel when it is built and ``device`` is the CPU.
 
     Returns:
         The :class:`FusedCloud`. Views whose levels cannot hold (fewer sources than any level's ``min_views``)
         contribute nothing and are named in a warning.
     """
+    from ramvsnet.pointcloud import native_fusion
+
     levels = config.resolved_levels()
+    v = views.depths.shape[0]
+    jobs: dict[int, tuple[list[int], tuple[ConsistencyLevel, ...]]] = {}
+    skipped: list[int] = []
+    partial: list[int] = []
+    for ref in range(v):
+        sources = list(views.sources[ref][: config.num_sources])
+        usable = _usable_levels(levels, len(sources))
+        if usable and len(usable) < len(levels):
+            partial.append(views.view_ids[ref])
+        if not usable:
+            skipped.append(views.view_ids[ref])
+            continue
+        jobs[ref] = (sources, usable)
+    if skipped:
+        _log.warning(f"views {skipped} have too few source views for any consistency level "
+                     f"(need ≥ {min(lvl.min_views for lvl in levels)}); they contribute no points")
+    if partial:
+        _log.warning(f"views {partial} have fewer than {max(lvl.min_views for lvl in levels)} source views; "
+                     "the levels needing more can never hold there and were skipped")
+    if native is None:
+        native = native_fusion.available() and str(device) == "cpu"
+    if native:
+        masks, fused = native_fusion.fuse_masks_native(views, jobs, config.min_confidence, progress)
+        points, view_index = native_fusion.world_points(masks, fused, views.intrinsics, views.extrinsics)
+    else:
+        masks, fused, points, view_index = _fuse_torch(views, jobs, config.min_confidence, device, progress)
+    colors = views.images.reshape(v, -1, 3)[masks.reshape(v, -1)]
+    return FusedCloud(points=points, colors=colors, view_index=view_index, masks=masks, depths=fused)
+
+
+def _fuse_torch(views: RunViews, jobs: dict[int, tuple[list[int], tuple[ConsistencyLevel, ...]]],
+                min_confidence: float, device: str | torch.device, progress: bool
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The torch path of :func:`fuse_views`: (V, H, W) masks and fused depths, (N, 3) points, (N,) view index."""
+    import torch
+
+    from ramvsnet.geometry.projection import depth_to_world
+    from ramvsnet.pointcloud.consistency import pad_source_depths
+
     v, h, w = views.depths.shape
     depths = torch.from_numpy(views.depths).to(device)
     confs = torch.from_numpy(views.confidences).to(device)
@@ -129,33 +181,17 @@ def fuse_views(views: RunViews, config: FusionConfig = FusionConfig(), device: s
     padded = pad_source_depths(depths)
     masks = torch.zeros((v, h, w), dtype=torch.bool, device=device)
     fused = torch.zeros((v, h, w), dtype=torch.float32, device=device)
-    skipped: list[int] = []
-    partial: list[int] = []
-    order = range(v)
+    order = sorted(jobs)
     if progress:
         from tqdm import tqdm
 
         order = tqdm(order, desc="fuse", unit="view")
     for ref in order:  # loop over reference views; everything inside is batched over pixels and sources
-        sources = views.sources[ref][: config.num_sources]
-        usable = _usable_levels(levels, len(sources))
-        if usable and len(usable) < len(levels):
-            partial.append(views.view_ids[ref])
-        if not usable:
-            skipped.append(views.view_ids[ref])
-            continue
+        sources, usable = jobs[ref]
         masks[ref], fused[ref] = check_view(depths[ref], confs[ref], ks[ref], es[ref], padded[sources], ks[sources],
-                                            es[sources], usable, config.min_confidence)
-    if skipped:
-        _log.warning(f"views {skipped} have too few source views for any consistency level "
-                     f"(need ≥ {min(lvl.min_views for lvl in levels)}); they contribute no points")
-    if partial:
-        _log.warning(f"views {partial} have fewer than {max(lvl.min_views for lvl in levels)} source views; "
-                     "the levels needing more can never hold there and were skipped")
+                                            es[sources], usable, min_confidence)
     world = depth_to_world(fused, ks, es)  # (V, H, W, 3)
-    flat_mask = masks.reshape(v, -1)
+    flat_mask = masks.reshape(v, -1).cpu().numpy()
     points = world[masks].cpu().numpy().astype(np.float32)
-    colors = views.images.reshape(v, -1, 3)[flat_mask.cpu().numpy()]
-    view_index = np.nonzero(flat_mask.cpu().numpy())[0].astype(np.int64)
-    return FusedCloud(points=points, colors=colors, view_index=view_index, masks=masks.cpu().numpy(),
-                      depths=fused.cpu().numpy())
+    view_index = np.nonzero(flat_mask)[0].astype(np.int64)
+    return masks.cpu().numpy(), fused.cpu().numpy(), points, view_index

@@ -17,11 +17,12 @@ loosest level's mask instead, mixing in sources that failed the level that admit
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import torch
-from torch import Tensor
+if TYPE_CHECKING:  # torch only where the torch path runs: the native fusion imports this module without it
+    from torch import Tensor
 
-from ramvsnet.pointcloud.consistency import Reprojection
+    from ramvsnet.pointcloud.consistency import Reprojection
 
 __all__ = ["ConsistencyLevel", "ConsistencyResult", "apply_levels", "dynamic_levels", "static_levels"]
 
@@ -80,6 +81,8 @@ def apply_levels(ref_depth: Tensor, reprojection: Reprojection, levels: tuple[Co
     Returns:
         A :class:`ConsistencyResult`.
     """
+    import torch
+
     if not levels:
         raise ValueError("at least one consistency level is needed")
     allowed = ref_depth > 0
