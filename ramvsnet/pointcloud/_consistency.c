@@ -40,24 +40,29 @@ typedef struct {
 } CheckJob;
 
 /* The bilinear sample of `map` at (x, y); 0 (and *ok = 0) when a neighbour with a non-zero weight is outside the
- * image or has no depth. */
+ * image or has no depth. Inside means x in [0, W - 1] and y in [0, H - 1] (a neighbour beyond the last column or
+ * row then has weight 0). */
 static inline double sample(const float *map, int H, int W, double x, double y, int *ok) {
-    const double fx0 = floor(x), fy0 = floor(y);
-    if (!(fx0 >= -1.0 && fx0 <= W && fy0 >= -1.0 && fy0 <= H)) { *ok = 0; return 0.0; }  /* also NaN */
-    const int x0 = (int)fx0, y0 = (int)fy0;
-    const double ax = x - fx0, ay = y - fy0;
-    const double wx[2] = {1.0 - ax, ax}, wy[2] = {1.0 - ay, ay};
-    double value = 0.0;
-    for (int j = 0; j < 2; ++j) {
-        if (wy[j] == 0.0) continue;
-        const int yy = y0 + j;
-        for (int i = 0; i < 2; ++i) {
-            if (wx[i] == 0.0) continue;
-            const int xx = x0 + i;
-            if (xx < 0 || xx >= W || yy < 0 || yy >= H) { *ok = 0; return 0.0; }
-            const float v = map[(size_t)yy * W + xx];
-            if (!(v > 0.f)) { *ok = 0; return 0.0; }
-            value += wx[i] * wy[j] * v;
+    if (!(x >= 0.0 && x <= W - 1 && y >= 0.0 && y <= H - 1)) { *ok = 0; return 0.0; }  /* also NaN */
+    const int x0 = (int)x, y0 = (int)y;  /* floor: both are >= 0 */
+    const double ax = x - x0, ay = y - y0;
+    const float *row = map + (size_t)y0 * W + x0;
+    const float v00 = row[0];
+    if (!(v00 > 0.f) && (1.0 - ax) * (1.0 - ay) != 0.0) { *ok = 0; return 0.0; }
+    double value = (1.0 - ax) * (1.0 - ay) * v00;
+    if (ax != 0.0) {
+        const float v01 = row[1];
+        if (!(v01 > 0.f) && ax * (1.0 - ay) != 0.0) { *ok = 0; return 0.0; }
+        value += ax * (1.0 - ay) * v01;
+    }
+    if (ay != 0.0) {
+        const float v10 = row[W];
+        if (!(v10 > 0.f) && (1.0 - ax) * ay != 0.0) { *ok = 0; return 0.0; }
+        value += (1.0 - ax) * ay * v10;
+        if (ax != 0.0) {
+            const float v11 = row[W + 1];
+            if (!(v11 > 0.f)) { *ok = 0; return 0.0; }
+            value += ax * ay * v11;
         }
     }
     return value;
@@ -65,8 +70,10 @@ static inline double sample(const float *map, int H, int W, double x, double y, 
 
 static void check_rows(const CheckJob *job) {
     const int H = job->H, W = job->W, S = job->S, L = job->L;
-    double error[MAX_SOURCES], rel[MAX_SOURCES], back_depth[MAX_SOURCES];
+    double error2[MAX_SOURCES], rel[MAX_SOURCES], back_depth[MAX_SOURCES];
+    double px2[MAX_LEVELS];
     unsigned char valid[MAX_SOURCES];
+    for (int l = 0; l < L; ++l) px2[l] = job->levels[3 * l + 1] * job->levels[3 * l + 1];
     for (int v = 0; v < H; ++v) {
         for (int u = 0; u < W; ++u) {
             const size_t p = (size_t)v * W + u;
@@ -74,25 +81,27 @@ static void check_rows(const CheckJob *job) {
             job->mask[p] = 0;
             job->fused[p] = 0.f;
             if (!(job->conf[p] >= job->min_conf && d > 0.0)) continue;
+            const double inv_d = 1.0 / d;
             const double lx = u * d, ly = v * d;
             for (int i = 0; i < S; ++i) {
                 const double *g = job->geometry + 24 * (size_t)i;
                 valid[i] = 0;
                 const double z = g[6] * lx + g[7] * ly + g[8] * d + g[11];
                 if (!(z > EPS)) continue;
-                const double x = (g[0] * lx + g[1] * ly + g[2] * d + g[9]) / z;
-                const double y = (g[3] * lx + g[4] * ly + g[5] * d + g[10]) / z;
+                const double inv_z = 1.0 / z;
+                const double x = (g[0] * lx + g[1] * ly + g[2] * d + g[9]) * inv_z;
+                const double y = (g[3] * lx + g[4] * ly + g[5] * d + g[10]) * inv_z;
                 int ok = 1;
                 const double ds = sample(job->src[i], H, W, x, y, &ok);
                 if (!ok) continue;
                 const double *b = g + 12;
                 const double c = ds * (b[6] * x + b[7] * y + b[8]) + b[11];
                 if (!(c > EPS)) continue;
-                const double du = ds * (b[0] * x + b[1] * y + b[2]) + b[9];
-                const double dv = ds * (b[3] * x + b[4] * y + b[5]) + b[10];
-                const double eu = du / c - u, ev = dv / c - v;
-                error[i] = sqrt(eu * eu + ev * ev);
-                rel[i] = fabs(c / d - 1.0);
+                const double inv_c = 1.0 / c;
+                const double eu = (ds * (b[0] * x + b[1] * y + b[2]) + b[9]) * inv_c - u;
+                const double ev = (ds * (b[3] * x + b[4] * y + b[5]) + b[10]) * inv_c - v;
+                error2[i] = eu * eu + ev * ev;
+                rel[i] = fabs(c * inv_d - 1.0);
                 back_depth[i] = c;
                 valid[i] = 1;
             }
@@ -101,7 +110,7 @@ static void check_rows(const CheckJob *job) {
                 int count = 0;
                 double total = d;
                 for (int i = 0; i < S; ++i) {
-                    if (valid[i] && error[i] < level[1] && rel[i] < level[2]) {
+                    if (valid[i] && error2[i] < px2[l] && rel[i] < level[2]) {
                         ++count;
                         total += back_depth[i];
                     }

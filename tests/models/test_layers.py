@@ -59,3 +59,75 @@ def test_consume_frees_the_cost_once_the_first_conv_has_read_it() -> None:
         got = unet.consume(costs)
     assert costs == [] and alive_at_second_level == [False]
     torch.testing.assert_close(got, expected)
+
+
+@pytest.mark.parametrize("chunk", [1, 2, 3, 7, 9])
+def test_a_cost_in_plane_chunks_gives_the_whole_cost_result(chunk: int) -> None:
+    """conv0 over chunks (neighbour planes carried, zeros at the ends) equals conv0 over the whole cost; the
+    builder is asked for every plane exactly once, in order."""
+    from ramvsnet.models.regularization import PlaneChunks
+
+    torch.manual_seed(0)
+    unet = CostRegularization(4).eval()
+    with torch.no_grad():  # BN statistics away from the identity, so folding matters
+        for module in unet.modules():
+            if isinstance(module, torch.nn.BatchNorm3d):
+                module.running_mean.uniform_(-0.2, 0.2)
+                module.running_var.uniform_(0.5, 1.5)
+    cost = torch.randn(2, 4, 7, 8, 12).contiguous(memory_format=torch.channels_last_3d)
+    asked: list[tuple[int, int]] = []
+
+    def build(start: int, stop: int) -> torch.Tensor:
+        asked.append((start, stop))
+        return cost[:, :, start:stop].contiguous(memory_format=torch.channels_last_3d)
+
+    with torch.no_grad():
+        expected = unet(cost)
+        got = unet.consume([PlaneChunks(build, 7, chunk)])
+    torch.testing.assert_close(got, expected, atol=2e-5, rtol=1e-5)
+    covered = [d for start, stop in asked for d in range(start, stop)]
+    assert covered == list(range(7))
+
+
+def test_plane_chunks_are_refused_outside_inference() -> None:
+    from ramvsnet.models.regularization import PlaneChunks
+
+    unet = CostRegularization(4).eval()
+    chunks = PlaneChunks(lambda a, b: torch.zeros(1, 4, b - a, 8, 8), 4, 2)
+    assert not unet.takes_plane_chunks()  # autograd is on
+    with pytest.raises(RuntimeError, match="inference"):
+        unet.consume([chunks])
+
+
+@pytest.mark.parametrize("size", [(32, 64), (160, 96), (136, 40)])
+def test_the_full_resolution_features_in_bands_equal_the_whole_map(size) -> None:
+    """At inference the FPN's finest output is computed in bands of rows; it must equal the one-shot path
+    (band edges inside the image, the image's own edges, a last band shorter than the others)."""
+    torch.manual_seed(0)
+    net = FeaturePyramid((32, 16, 8)).eval()
+    net.top_down.FULL_BAND_ROWS = 24
+    image = torch.randn(2, 3, *size)
+    with torch.no_grad():
+        banded = net(image)
+        whole = net.top_down(*net.encoder(image))[0]
+    for a, b in zip(banded, whole):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.parametrize("chunk_bytes", [1, 3000, 10**9])
+@pytest.mark.parametrize("planes", [7, 8])
+def test_the_last_upsampling_in_chunks_equals_the_whole_one(chunk_bytes: int, planes: int) -> None:
+    from ramvsnet.models import regularization
+
+    torch.manual_seed(0)
+    unet = CostRegularization(4).eval()
+    cost = torch.randn(1, 4, planes, 10, 14).contiguous(memory_format=torch.channels_last_3d)
+    with torch.no_grad():
+        expected = unet(cost)
+        old = regularization.UPSAMPLE_CHUNK_BYTES
+        regularization.UPSAMPLE_CHUNK_BYTES = chunk_bytes
+        try:
+            got = unet(cost)
+        finally:
+            regularization.UPSAMPLE_CHUNK_BYTES = old
+    torch.testing.assert_close(got, expected, atol=2e-5, rtol=1e-5)
