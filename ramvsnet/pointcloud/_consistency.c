@@ -2,7 +2,8 @@
  *
  * The Python side (ramvsnet/pointcloud/native_fusion.py) owns every check, layout and matrix; this file only
  * computes. It is the arithmetic of the torch path (ramvsnet/pointcloud/consistency.py and levels.py), written per
- * pixel so that no (S, M) intermediate is ever materialised:
+ * row (each source in turn over the row, then the levels per pixel), so that no (S, M) intermediate beyond one
+ * row is ever materialised:
  *
  *   photometric  : checked when conf >= min_conf and d > 0 (d = the reference depth at pixel (u, v))
  *   for source i : (x, y, z) = F_i (u d, v d, d)^T + f_i        (F_i = K_i R_ri K_ref^-1, f_i = K_i t_ri)
@@ -16,7 +17,8 @@
  *
  * Layouts: depth and confidence (H, W) float32; each source depth (H, W) float32 (every view of a run has one
  * size); geometry 24 float64 per source (F row-major, f, B row-major, g); levels (L, 3) float64 (min_views, px,
- * rel). Outputs: mask (H, W) uint8 and fused depth (H, W) float32, written for every pixel. One call is one
+ * rel). Outputs: mask (H, W) uint8 and fused depth (H, W) float32, written for every pixel, and optionally the kept
+ * pixels lifted to world points (float32) with their colours, compacted in row-major order. One call is one
  * reference view; calls for different views may run in parallel threads (the GIL is released).
  */
 #define PY_SSIZE_T_CLEAN
@@ -37,106 +39,150 @@ typedef struct {
     float *fused;
     int H, W, S, L;
     double min_conf;
+    /* optional (points NULL: none): the kept pixels as world points and their colours, in row-major order */
+    const unsigned char *image;  /* (H, W, 3) RGB */
+    const double *to_world;      /* 12: A = R^T K^-1 row-major, then c = -R^T t: X = d A (u, v, 1) + c */
+    float *points;               /* (H * W, 3) room for every pixel; the first `kept` rows are written */
+    unsigned char *colors;       /* (H * W, 3) */
+    Py_ssize_t kept;
 } CheckJob;
 
 /* The bilinear sample of `map` at (x, y); 0 (and *ok = 0) when a neighbour with a non-zero weight is outside the
  * image or has no depth. Inside means x in [0, W - 1] and y in [0, H - 1] (a neighbour beyond the last column or
  * row then has weight 0). */
-static inline double sample(const float *map, int H, int W, double x, double y, int *ok) {
-    if (!(x >= 0.0 && x <= W - 1 && y >= 0.0 && y <= H - 1)) { *ok = 0; return 0.0; }  /* also NaN */
+static inline float sample(const float *map, int H, int W, float x, float y, int *ok) {
+    if (!(x >= 0.f && x <= (float)(W - 1) && y >= 0.f && y <= (float)(H - 1))) { *ok = 0; return 0.f; }  /* NaN */
     const int x0 = (int)x, y0 = (int)y;  /* floor: both are >= 0 */
-    const double ax = x - x0, ay = y - y0;
+    const float ax = x - (float)x0, ay = y - (float)y0;
     const float *row = map + (size_t)y0 * W + x0;
     const float v00 = row[0];
-    if (!(v00 > 0.f) && (1.0 - ax) * (1.0 - ay) != 0.0) { *ok = 0; return 0.0; }
-    double value = (1.0 - ax) * (1.0 - ay) * v00;
-    if (ax != 0.0) {
+    if (!(v00 > 0.f) && (1.f - ax) * (1.f - ay) != 0.f) { *ok = 0; return 0.f; }
+    float value = (1.f - ax) * (1.f - ay) * v00;
+    if (ax != 0.f) {
         const float v01 = row[1];
-        if (!(v01 > 0.f) && ax * (1.0 - ay) != 0.0) { *ok = 0; return 0.0; }
-        value += ax * (1.0 - ay) * v01;
+        if (!(v01 > 0.f) && ax * (1.f - ay) != 0.f) { *ok = 0; return 0.f; }
+        value += ax * (1.f - ay) * v01;
     }
-    if (ay != 0.0) {
+    if (ay != 0.f) {
         const float v10 = row[W];
-        if (!(v10 > 0.f) && (1.0 - ax) * ay != 0.0) { *ok = 0; return 0.0; }
-        value += (1.0 - ax) * ay * v10;
-        if (ax != 0.0) {
+        if (!(v10 > 0.f) && (1.f - ax) * ay != 0.f) { *ok = 0; return 0.f; }
+        value += (1.f - ax) * ay * v10;
+        if (ax != 0.f) {
             const float v11 = row[W + 1];
-            if (!(v11 > 0.f)) { *ok = 0; return 0.0; }
+            if (!(v11 > 0.f)) { *ok = 0; return 0.f; }
             value += ax * ay * v11;
         }
     }
     return value;
 }
 
-static void check_rows(const CheckJob *job) {
+/* One row of reference pixels through source i (geometry g, float): squared reprojection error, relative depth
+ * difference and reprojected depth per pixel, valid[u] = 0 where the round trip does not exist. A row and one
+ * source at a time, so the source map is read along one smooth curve (cache) rather than 10 maps at once. */
+static void row_through_source(const CheckJob *job, int v, const float *g, const float *src, float *error2,
+                               float *rel, float *back_depth, unsigned char *valid) {
+    const int H = job->H, W = job->W;
+    const float *depth = job->depth + (size_t)v * W, *conf = job->conf + (size_t)v * W;
+    const float min_conf = (float)job->min_conf, fv = (float)v;
+    for (int u = 0; u < W; ++u) {
+        valid[u] = 0;
+        const float d = depth[u];
+        if (!(conf[u] >= min_conf && d > 0.f)) continue;
+        const float lx = (float)u * d, ly = fv * d;
+        const float z = g[6] * lx + g[7] * ly + g[8] * d + g[11];
+        if (!(z > (float)EPS)) continue;
+        const float inv_z = 1.f / z;
+        const float x = (g[0] * lx + g[1] * ly + g[2] * d + g[9]) * inv_z;
+        const float y = (g[3] * lx + g[4] * ly + g[5] * d + g[10]) * inv_z;
+        int ok = 1;
+        const float ds = sample(src, H, W, x, y, &ok);
+        if (!ok) continue;
+        const float *b = g + 12;
+        const float c = ds * (b[6] * x + b[7] * y + b[8]) + b[11];
+        if (!(c > (float)EPS)) continue;
+        const float inv_c = 1.f / c;
+        const float eu = (ds * (b[0] * x + b[1] * y + b[2]) + b[9]) * inv_c - (float)u;
+        const float ev = (ds * (b[3] * x + b[4] * y + b[5]) + b[10]) * inv_c - fv;
+        error2[u] = eu * eu + ev * ev;
+        rel[u] = fabsf(c / d - 1.f);
+        back_depth[u] = c;
+        valid[u] = 1;
+    }
+}
+
+static int check_rows(CheckJob *job) {
     const int H = job->H, W = job->W, S = job->S, L = job->L;
-    double error2[MAX_SOURCES], rel[MAX_SOURCES], back_depth[MAX_SOURCES];
+    float geometry[24 * MAX_SOURCES];
     double px2[MAX_LEVELS];
-    unsigned char valid[MAX_SOURCES];
+    for (int k = 0; k < 24 * S; ++k) geometry[k] = (float)job->geometry[k];
     for (int l = 0; l < L; ++l) px2[l] = job->levels[3 * l + 1] * job->levels[3 * l + 1];
+    const size_t n = (size_t)(S > 0 ? S : 1) * W;
+    float *error2 = malloc(sizeof(float) * n), *rel = malloc(sizeof(float) * n), *back = malloc(sizeof(float) * n);
+    unsigned char *valid = malloc(n);
+    if (!error2 || !rel || !back || !valid) { free(error2); free(rel); free(back); free(valid); return -1; }
     for (int v = 0; v < H; ++v) {
+        for (int i = 0; i < S; ++i)
+            row_through_source(job, v, geometry + 24 * i, job->src[i], error2 + (size_t)i * W, rel + (size_t)i * W,
+                               back + (size_t)i * W, valid + (size_t)i * W);
+        const float *depth = job->depth + (size_t)v * W, *conf = job->conf + (size_t)v * W;
         for (int u = 0; u < W; ++u) {
             const size_t p = (size_t)v * W + u;
-            const double d = job->depth[p];
             job->mask[p] = 0;
             job->fused[p] = 0.f;
-            if (!(job->conf[p] >= job->min_conf && d > 0.0)) continue;
-            const double inv_d = 1.0 / d;
-            const double lx = u * d, ly = v * d;
-            for (int i = 0; i < S; ++i) {
-                const double *g = job->geometry + 24 * (size_t)i;
-                valid[i] = 0;
-                const double z = g[6] * lx + g[7] * ly + g[8] * d + g[11];
-                if (!(z > EPS)) continue;
-                const double inv_z = 1.0 / z;
-                const double x = (g[0] * lx + g[1] * ly + g[2] * d + g[9]) * inv_z;
-                const double y = (g[3] * lx + g[4] * ly + g[5] * d + g[10]) * inv_z;
-                int ok = 1;
-                const double ds = sample(job->src[i], H, W, x, y, &ok);
-                if (!ok) continue;
-                const double *b = g + 12;
-                const double c = ds * (b[6] * x + b[7] * y + b[8]) + b[11];
-                if (!(c > EPS)) continue;
-                const double inv_c = 1.0 / c;
-                const double eu = (ds * (b[0] * x + b[1] * y + b[2]) + b[9]) * inv_c - u;
-                const double ev = (ds * (b[3] * x + b[4] * y + b[5]) + b[10]) * inv_c - v;
-                error2[i] = eu * eu + ev * ev;
-                rel[i] = fabs(c * inv_d - 1.0);
-                back_depth[i] = c;
-                valid[i] = 1;
-            }
+            const double d = depth[u];
+            if (!(conf[u] >= job->min_conf && d > 0.0)) continue;
             for (int l = 0; l < L; ++l) {
                 const double *level = job->levels + 3 * (size_t)l;
                 int count = 0;
                 double total = d;
                 for (int i = 0; i < S; ++i) {
-                    if (valid[i] && error2[i] < px2[l] && rel[i] < level[2]) {
+                    const size_t k = (size_t)i * W + u;
+                    if (valid[k] && error2[k] < px2[l] && rel[k] < level[2]) {
                         ++count;
-                        total += back_depth[i];
+                        total += back[k];
                     }
                 }
                 if (count >= level[0]) {
+                    const float fused = (float)(total / (count + 1));
                     job->mask[p] = 1;
-                    job->fused[p] = (float)(total / (count + 1));
+                    job->fused[p] = fused;
+                    if (job->points) {
+                        const double *a = job->to_world, df = fused;
+                        float *point = job->points + 3 * (size_t)job->kept;
+                        for (int r = 0; r < 3; ++r)
+                            point[r] = (float)(df * (a[3 * r] * u + a[3 * r + 1] * v + a[3 * r + 2]) + a[9 + r]);
+                        const unsigned char *rgb = job->image + 3 * p;
+                        unsigned char *color = job->colors + 3 * (size_t)job->kept;
+                        color[0] = rgb[0]; color[1] = rgb[1]; color[2] = rgb[2];
+                        ++job->kept;
+                    }
                     break;
                 }
             }
         }
     }
+    free(error2); free(rel); free(back); free(valid);
+    return 0;
 }
 
 static void *address(PyObject *value) {
     return PyLong_AsVoidPtr(value);
 }
 
-/* check_view(depth, conf, sources (tuple of addresses), geometry, levels, L, mask, fused, H, W, min_conf) */
+/* check_view(depth, conf, sources (tuple of addresses), geometry, levels, L, mask, fused, H, W, min_conf,
+ *            image, to_world, points, colors) -> the number of kept pixels (points written when points != 0) */
 static PyObject *check_view(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *depth, *conf, *sources, *geometry, *levels, *mask, *fused;
+    PyObject *depth, *conf, *sources, *geometry, *levels, *mask, *fused, *image, *to_world, *points, *colors;
     CheckJob job;
-    if (!PyArg_ParseTuple(args, "OOOOOiOOiid", &depth, &conf, &sources, &geometry, &levels, &job.L, &mask, &fused,
-                          &job.H, &job.W, &job.min_conf))
+    if (!PyArg_ParseTuple(args, "OOOOOiOOiidOOOO", &depth, &conf, &sources, &geometry, &levels, &job.L, &mask,
+                          &fused, &job.H, &job.W, &job.min_conf, &image, &to_world, &points, &colors))
         return NULL;
+    job.image = address(image);
+    job.to_world = address(to_world);
+    job.points = address(points);
+    job.colors = address(colors);
+    job.kept = 0;
     if (!PyTuple_Check(sources)) { PyErr_SetString(PyExc_TypeError, "sources must be a tuple of addresses"); return NULL; }
     job.S = (int)PyTuple_GET_SIZE(sources);
     if (job.S > MAX_SOURCES) { PyErr_SetString(PyExc_ValueError, "at most 64 source views"); return NULL; }
@@ -150,10 +196,12 @@ static PyObject *check_view(PyObject *self, PyObject *args) {
     job.fused = address(fused);
     for (int i = 0; i < job.S; ++i) job.src[i] = address(PyTuple_GET_ITEM(sources, i));
     if (PyErr_Occurred()) return NULL;
+    int status;
     Py_BEGIN_ALLOW_THREADS
-    check_rows(&job);
+    status = check_rows(&job);
     Py_END_ALLOW_THREADS
-    Py_RETURN_NONE;
+    if (status < 0) return PyErr_NoMemory();
+    return PyLong_FromSsize_t(job.kept);
 }
 
 static PyMethodDef methods[] = {

@@ -156,10 +156,8 @@ def fuse_views(views: RunViews, config: FusionConfig = FusionConfig(), device: s
     if native is None:
         native = native_fusion.available() and str(device) == "cpu"
     if native:
-        masks, fused = native_fusion.fuse_masks_native(views, jobs, config.min_confidence, progress)
-        points, view_index = native_fusion.world_points(masks, fused, views.intrinsics, views.extrinsics)
-    else:
-        masks, fused, points, view_index = _fuse_torch(views, jobs, config.min_confidence, device, progress)
+        return native_fusion.fuse_native(views, jobs, config.min_confidence, progress)
+    masks, fused, points, view_index = _fuse_torch(views, jobs, config.min_confidence, device, progress)
     colors = views.images.reshape(v, -1, 3)[masks.reshape(v, -1)]
     return FusedCloud(points=points, colors=colors, view_index=view_index, masks=masks, depths=fused)
 

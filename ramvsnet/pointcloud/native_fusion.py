@@ -1,6 +1,6 @@
 """Depth-map fusion on the CPU without torch: the consistency check in C, the rest in numpy.
 
-:func:`fuse_masks_native` and :func:`world_points` give what the torch path of
+:func:`fuse_native` gives what the torch path of
 :func:`ramvsnet.pointcloud.fusion.fuse_views` gives (the same masks up to pixels whose round trip lands within float
 rounding of a threshold, tested) for a fraction of the time and without importing torch, which alone was about half
 of what ``ramvsnet fuse`` took:
@@ -10,16 +10,19 @@ of what ``ramvsnet fuse`` took:
   with no (sources × pixels) intermediate;
 - the camera algebra (two 3×3 matrices and two offsets per source) is folded here in float64, once per view;
 - views run in parallel threads (the C loop releases the GIL);
-- kept pixels are lifted to world points in numpy, in the torch path's order (view, then row-major pixel).
+- the same loop lifts each kept pixel to its world point and copies its colour, in the torch path's order (view,
+  then row-major pixel), so no (V, H, W, 3) map or boolean gather follows.
 """
 
 from __future__ import annotations
 
 import os
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 
 import numpy as np
 
+from ramvsnet.pointcloud.fusion import FusedCloud
 from ramvsnet.pointcloud.levels import ConsistencyLevel
 from ramvsnet.pointcloud.run_views import RunViews
 
@@ -28,7 +31,7 @@ try:
 except ImportError:  # built without a C compiler: fusion uses the torch path
     _kernel = None
 
-__all__ = ["available", "check_view_native", "fuse_masks_native", "source_geometry", "world_points"]
+__all__ = ["NativeView", "available", "check_view_native", "fuse_native", "source_geometry"]
 
 
 def available() -> bool:
@@ -58,10 +61,27 @@ def _address(array: np.ndarray) -> int:
     return int(array.ctypes.data)
 
 
+@dataclass(frozen=True)
+class NativeView:
+    """What the C loop gives for one reference view.
+
+    Attributes:
+        mask: (H, W) bool kept pixels.
+        depth: (H, W) float32 averaged depth of the kept pixels, 0 elsewhere.
+        points: (N, 3) float32 world points of the kept pixels in row-major order, or None when no image was given.
+        colors: (N, 3) uint8 their RGB, or None.
+    """
+
+    mask: np.ndarray
+    depth: np.ndarray
+    points: np.ndarray | None = None
+    colors: np.ndarray | None = None
+
+
 def check_view_native(depth: np.ndarray, confidence: np.ndarray, intrinsic: np.ndarray, extrinsic: np.ndarray,
                       source_depths: list[np.ndarray], source_intrinsics: np.ndarray,
-                      source_extrinsics: np.ndarray, levels: tuple[ConsistencyLevel, ...], min_confidence: float
-                      ) -> tuple[np.ndarray, np.ndarray]:
+                      source_extrinsics: np.ndarray, levels: tuple[ConsistencyLevel, ...], min_confidence: float,
+                      image: np.ndarray | None = None) -> NativeView:
     """The photometric filter and the geometric check of one reference view (the C loop).
 
     Args:
@@ -71,9 +91,11 @@ def check_view_native(depth: np.ndarray, confidence: np.ndarray, intrinsic: np.n
             source_extrinsics (S, 4, 4).
         levels: consistency levels, tight to loose.
         min_confidence: pixels below it are not checked.
+        image: (H, W, 3) uint8 RGB of the reference view: the kept pixels also come back as world points
+            Rᵀ (d K⁻¹ [u, v, 1]ᵀ − t) with these colours.
 
     Returns:
-        (H, W) bool kept pixels and (H, W) float32 averaged depth of the kept pixels (0 elsewhere).
+        A :class:`NativeView`.
     """
     if _kernel is None:
         raise RuntimeError("the native consistency kernel is not built (see ramvsnet.pointcloud.native_fusion)")
@@ -83,16 +105,31 @@ def check_view_native(depth: np.ndarray, confidence: np.ndarray, intrinsic: np.n
     sources = [np.ascontiguousarray(s, dtype=np.float32) for s in source_depths]
     if any(s.shape != (h, w) for s in sources):
         raise ValueError("every source depth map must have the reference's size")
-    geometry = source_geometry(np.asarray(intrinsic, np.float64), np.asarray(extrinsic, np.float64),
-                               np.asarray(source_intrinsics, np.float64), np.asarray(source_extrinsics, np.float64))
+    k, e = np.asarray(intrinsic, np.float64), np.asarray(extrinsic, np.float64)
+    geometry = source_geometry(k, e, np.asarray(source_intrinsics, np.float64),
+                               np.asarray(source_extrinsics, np.float64))
     level_table = np.array([[lvl.min_views, lvl.max_reproj_px, lvl.max_rel_depth] for lvl in levels],
                            dtype=np.float64)
     mask = np.empty((h, w), dtype=np.uint8)
     fused = np.empty((h, w), dtype=np.float32)
-    _kernel.check_view(_address(depth), _address(confidence), tuple(_address(s) for s in sources),
-                       _address(geometry), _address(level_table), len(levels), _address(mask), _address(fused),
-                       h, w, float(min_confidence))
-    return mask.view(np.bool_), fused
+    points = colors = to_world = None
+    if image is not None:
+        image = np.ascontiguousarray(image, dtype=np.uint8)
+        if image.shape != (h, w, 3):
+            raise ValueError(f"image is {image.shape}, expected {(h, w, 3)}")
+        rotation_t = e[:3, :3].T
+        to_world = np.ascontiguousarray(np.concatenate([(rotation_t @ np.linalg.inv(k)).ravel(),
+                                                        -rotation_t @ e[:3, 3]]), dtype=np.float64)
+        points = np.empty((h * w, 3), dtype=np.float32)
+        colors = np.empty((h * w, 3), dtype=np.uint8)
+    kept = _kernel.check_view(_address(depth), _address(confidence), tuple(_address(s) for s in sources),
+                              _address(geometry), _address(level_table), len(levels), _address(mask),
+                              _address(fused), h, w, float(min_confidence),
+                              *(0, 0, 0, 0) if image is None else
+                              (_address(image), _address(to_world), _address(points), _address(colors)))
+    if points is None:
+        return NativeView(mask.view(np.bool_), fused)
+    return NativeView(mask.view(np.bool_), fused, points[:kept].copy(), colors[:kept].copy())
 
 
 def _threads() -> int:
@@ -102,9 +139,9 @@ def _threads() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def fuse_masks_native(views: RunViews, jobs: dict[int, tuple[list[int], tuple[ConsistencyLevel, ...]]],
-                      min_confidence: float, progress: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """Kept masks and fused depths of every view, the views in parallel threads.
+def fuse_native(views: RunViews, jobs: dict[int, tuple[list[int], tuple[ConsistencyLevel, ...]]],
+                min_confidence: float, progress: bool = False) -> FusedCloud:
+    """Every view's check and points, the views in parallel threads.
 
     Args:
         views: the run's views.
@@ -113,19 +150,22 @@ def fuse_masks_native(views: RunViews, jobs: dict[int, tuple[list[int], tuple[Co
         progress: show a progress bar over views.
 
     Returns:
-        (V, H, W) bool masks and (V, H, W) float32 fused depths (0 where not kept).
+        The :class:`~ramvsnet.pointcloud.fusion.FusedCloud`, points in view order, then row-major pixel order.
     """
     v, h, w = views.depths.shape
     depths = np.ascontiguousarray(views.depths, dtype=np.float32)
     masks = np.zeros((v, h, w), dtype=bool)
     fused = np.zeros((v, h, w), dtype=np.float32)
+    points: dict[int, np.ndarray] = {}
+    colors: dict[int, np.ndarray] = {}
 
     def run(ref: int) -> int:
         sources, levels = jobs[ref]
-        masks[ref], fused[ref] = check_view_native(
-            depths[ref], views.confidences[ref], views.intrinsics[ref], views.extrinsics[ref],
-            [depths[s] for s in sources], views.intrinsics[sources], views.extrinsics[sources], levels,
-            min_confidence)
+        result = check_view_native(depths[ref], views.confidences[ref], views.intrinsics[ref], views.extrinsics[ref],
+                                   [depths[s] for s in sources], views.intrinsics[sources],
+                                   views.extrinsics[sources], levels, min_confidence, image=views.images[ref])
+        masks[ref], fused[ref] = result.mask, result.depth
+        points[ref], colors[ref] = result.points, result.colors
         return ref
 
     bar = None
@@ -139,32 +179,11 @@ def fuse_masks_native(views: RunViews, jobs: dict[int, tuple[list[int], tuple[Co
                 bar.update(1)
     if bar is not None:
         bar.close()
-    return masks, fused
-
-
-def world_points(masks: np.ndarray, depths: np.ndarray, intrinsics: np.ndarray, extrinsics: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """The kept pixels lifted to the world: Rᵀ (d K⁻¹ [u, v, 1]ᵀ − t).
-
-    Args:
-        masks: (V, H, W) bool; depths (V, H, W) scene units; intrinsics (V, 3, 3); extrinsics (V, 4, 4)
-            world→camera.
-
-    Returns:
-        (N, 3) float32 world points and (N,) int64 view index, in view order then row-major pixel order.
-    """
-    v, h, w = masks.shape
-    chunks, index = [], []
-    for view in range(v):
-        flat = np.flatnonzero(masks[view])
-        if not flat.size:
-            continue
-        d = depths[view].reshape(-1)[flat].astype(np.float64)
-        pixels = np.stack([flat % w, flat // w, np.ones_like(flat)]).astype(np.float64)  # (3, M)
-        cam = (np.linalg.inv(np.asarray(intrinsics[view], np.float64)) @ pixels) * d
-        rotation, translation = np.asarray(extrinsics[view][:3, :3], np.float64), extrinsics[view][:3, 3]
-        chunks.append((rotation.T @ (cam - translation[:, None])).T.astype(np.float32))
-        index.append(np.full(flat.size, view, dtype=np.int64))
-    if not chunks:
-        return np.zeros((0, 3), np.float32), np.zeros(0, np.int64)
-    return np.concatenate(chunks), np.concatenate(index)
+    order = sorted(points)
+    counts = [len(points[ref]) for ref in order]
+    if not order:
+        return FusedCloud(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint8), np.zeros(0, np.int64), masks,
+                          fused)
+    return FusedCloud(points=np.concatenate([points[ref] for ref in order]),
+                      colors=np.concatenate([colors[ref] for ref in order]),
+                      view_index=np.repeat(np.array(order, dtype=np.int64), counts), masks=masks, depths=fused)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from dataclasses import replace
@@ -15,7 +16,13 @@ from ramvsnet.pointcloud.fusion import FusionConfig, fuse_views
 from ramvsnet.pointcloud.run_views import load_run_views
 from tests.pointcloud.sphere_rig import make_rig, write_run
 
-pytestmark = pytest.mark.skipif(not native_fusion.available(), reason="the C consistency kernel is not built")
+needs_kernel = pytest.mark.skipif(not native_fusion.available(), reason="the C consistency kernel is not built")
+
+
+def test_the_install_built_the_kernel_where_a_c_compiler_exists() -> None:
+    """The extension is optional in setup.py, so a failed build would only show as skipped tests: not here."""
+    if shutil.which("cc") or shutil.which("gcc"):
+        assert native_fusion.available(), "a C compiler exists but ramvsnet.pointcloud._consistency was not built"
 
 
 @pytest.fixture(scope="module")
@@ -33,6 +40,7 @@ def noisy_views(tmp_path_factory):
     return load_run_views(RunFolder.open(root))
 
 
+@needs_kernel
 @pytest.mark.parametrize("config", [FusionConfig(min_views=2, num_sources=5, min_confidence=0.4),
                                     FusionConfig(min_views=3, num_sources=4, max_reproj_px=0.5, max_rel_depth=0.004),
                                     FusionConfig(dynamic=True, num_sources=5, min_confidence=0.0)],
@@ -54,6 +62,7 @@ def test_native_equals_the_torch_path(noisy_views, config) -> None:
         np.testing.assert_array_equal(native.colors, reference.colors)
 
 
+@needs_kernel
 def test_views_with_too_few_sources_keep_nothing_on_both_paths(noisy_views) -> None:
     sources = [list(s[:1]) if i == 0 else list(s) for i, s in enumerate(noisy_views.sources)]
     sparse = replace(noisy_views, sources=sources)
@@ -63,6 +72,7 @@ def test_views_with_too_few_sources_keep_nothing_on_both_paths(noisy_views) -> N
     assert not native.masks[0].any() and not reference.masks[0].any() and native.masks[1:].any()
 
 
+@needs_kernel
 def test_a_view_seen_by_exact_copies_keeps_its_depth() -> None:
     """Two identical cameras: pixels round-trip onto themselves and are kept with their own depth (but at the
     silhouette, where a rounding-size bilinear weight reaches a neighbour without depth)."""
@@ -70,12 +80,15 @@ def test_a_view_seen_by_exact_copies_keeps_its_depth() -> None:
     depth = rig.depths[0]
     k, e = rig.intrinsics[0], rig.extrinsics[0]
     levels = FusionConfig(min_views=1, num_sources=1).resolved_levels()
-    mask, fused = native_fusion.check_view_native(depth, np.ones_like(depth), k, e, [depth], k[None], e[None],
-                                                  levels, 0.5)
+    result = native_fusion.check_view_native(depth, np.ones_like(depth), k, e, [depth], k[None], e[None],
+                                             levels, 0.5, image=np.zeros((*depth.shape, 3), np.uint8))
+    mask, fused = result.mask, result.depth
+    assert len(result.points) == mask.sum()
     assert not mask[depth <= 0].any() and mask[depth > 0].mean() > 0.9
     np.testing.assert_allclose(fused[mask], depth[mask], rtol=1e-6)
 
 
+@needs_kernel
 def test_fusion_without_theta_never_imports_torch(tmp_path) -> None:
     rig = make_rig(4, 24, 32)
     root = write_run(tmp_path / "run", rig)
