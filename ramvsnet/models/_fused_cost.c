@@ -16,8 +16,7 @@
  *              W_i = sigmoid(conv_1x3x3(valid_i * relu(P (V_i - V_0)^2 + p))) * valid_i
  *
  * Layouts: every feature map is channels-last float32 (H, W, C); plane depths (D, H, W) float32; the output is
- * (D, H, W, C), float32 or bfloat16 (round to nearest even, as torch converts), or only its planes from out_d0 on
- * (a plane chunk: plane d is written at d - out_d0). One call computes planes
+ * (D, H, W, C), float32 or bfloat16 (round to nearest even, as torch converts). One call computes planes
  * [d0, d1) of one batch item; calls on disjoint plane ranges may run in parallel threads (the GIL is released).
  */
 #define PY_SSIZE_T_CLEAN
@@ -46,7 +45,7 @@ typedef struct {
     const float *planes;    /* (D, H, W) */
     void *out;              /* (D, H, W, C) */
     int out_bf16;
-    int n_src, H, W, C, Hs, Ws, D, d0, d1, out_d0;
+    int n_src, H, W, C, Hs, Ws, D, d0, d1;
     float eps, tol;
 } CostJob;
 
@@ -59,7 +58,6 @@ static inline uint16_t to_bf16(float value) {
 }
 
 static inline void store(const CostJob *job, size_t offset, const float *values, int c) {
-    offset -= (size_t)job->out_d0 * (size_t)job->H * (size_t)job->W * (size_t)job->C;  /* d0 >= out_d0 */
     if (job->out_bf16) {
         uint16_t *dst = (uint16_t *)job->out + offset;
         for (int k = 0; k < c; ++k) dst[k] = to_bf16(values[k]);
@@ -268,24 +266,21 @@ static void *address(PyObject *value) {
 }
 
 /* Parses the arguments shared by both kernels:
- * (ref, sources, geometry, planes, out, out_bf16, H, W, C, Hs, Ws, D, d0, d1, eps, tol, out_d0), addresses as ints. */
+ * (ref, sources, geometry, planes, out, out_bf16, H, W, C, Hs, Ws, D, d0, d1, eps, tol), addresses as ints. */
 static int parse_job(PyObject *args, CostJob *job, Py_ssize_t first_extra, PyObject **extra) {
     PyObject *ref, *sources, *geometry, *planes, *out;
     PyObject *head = PyTuple_GetSlice(args, 0, first_extra);
     if (!head) return -1;
-    int ok = PyArg_ParseTuple(head, "OOOOOiiiiiiiiiffi", &ref, &sources, &geometry, &planes, &out, &job->out_bf16,
+    int ok = PyArg_ParseTuple(head, "OOOOOiiiiiiiiiff", &ref, &sources, &geometry, &planes, &out, &job->out_bf16,
                               &job->H, &job->W, &job->C, &job->Hs, &job->Ws, &job->D, &job->d0, &job->d1,
-                              &job->eps, &job->tol, &job->out_d0);
+                              &job->eps, &job->tol);
     Py_DECREF(head);
     if (!ok) return -1;
     if (!PyTuple_Check(sources)) { PyErr_SetString(PyExc_TypeError, "sources must be a tuple of addresses"); return -1; }
     job->n_src = (int)PyTuple_GET_SIZE(sources);
     if (job->n_src < 1 || job->n_src > MAX_SOURCES) { PyErr_SetString(PyExc_ValueError, "1..64 source views"); return -1; }
     if (job->C < 1 || job->C > MAX_CHANNELS) { PyErr_SetString(PyExc_ValueError, "1..256 channels"); return -1; }
-    if (job->d0 < 0 || job->d1 > job->D || job->d0 > job->d1 || job->out_d0 < 0 || job->out_d0 > job->d0) {
-        PyErr_SetString(PyExc_ValueError, "bad plane range");
-        return -1;
-    }
+    if (job->d0 < 0 || job->d1 > job->D || job->d0 > job->d1) { PyErr_SetString(PyExc_ValueError, "bad plane range"); return -1; }
     job->ref = address(ref);
     job->geometry = address(geometry);
     job->planes = address(planes);
@@ -298,22 +293,22 @@ static int parse_job(PyObject *args, CostJob *job, Py_ssize_t first_extra, PyObj
 static PyObject *variance(PyObject *self, PyObject *args) {
     (void)self;
     CostJob job;
-    if (PyTuple_GET_SIZE(args) != 17) { PyErr_SetString(PyExc_TypeError, "variance takes 17 arguments"); return NULL; }
-    if (parse_job(args, &job, 17, NULL) < 0) return NULL;
+    if (PyTuple_GET_SIZE(args) != 16) { PyErr_SetString(PyExc_TypeError, "variance takes 16 arguments"); return NULL; }
+    if (parse_job(args, &job, 16, NULL) < 0) return NULL;
     Py_BEGIN_ALLOW_THREADS
     variance_planes(&job);
     Py_END_ALLOW_THREADS
     Py_RETURN_NONE;
 }
 
-/* adaptive(<17 job arguments>, project_t (C, K), project_b, conv_w, conv_b, K) */
+/* adaptive(<16 job arguments>, project_t (C, K), project_b, conv_w, conv_b, K) */
 static PyObject *adaptive(PyObject *self, PyObject *args) {
     (void)self;
     CostJob job;
     WeightNet net;
     PyObject *extra[5];
-    if (PyTuple_GET_SIZE(args) != 22) { PyErr_SetString(PyExc_TypeError, "adaptive takes 22 arguments"); return NULL; }
-    if (parse_job(args, &job, 17, extra) < 0) return NULL;
+    if (PyTuple_GET_SIZE(args) != 21) { PyErr_SetString(PyExc_TypeError, "adaptive takes 21 arguments"); return NULL; }
+    if (parse_job(args, &job, 16, extra) < 0) return NULL;
     net.project_t = address(extra[0]);
     net.project_b = address(extra[1]);
     net.conv_w = address(extra[2]);

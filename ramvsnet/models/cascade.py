@@ -48,7 +48,7 @@ from ramvsnet.models.fused_cost import SourceViews
 from ramvsnet.models.fusion import fuse_planes, weighted_depth
 from ramvsnet.models.heads import DistanceHead, DistanceNetwork, ProbabilityHead, probability_and_distance
 from ramvsnet.models.outputs import MVSOutput, StageOutput
-from ramvsnet.models.regularization import CostRegularization, PlaneChunks
+from ramvsnet.models.regularization import CostRegularization
 from ramvsnet.models.rfp import RecursiveFeaturePyramid
 
 # COST_CHUNK_ELEMENTS and Precision are execution.py's, re-exported; execution_plan reads this module's
@@ -211,22 +211,9 @@ class CascadeMVSNet(nn.Module):
                 spacing = interval * (num / (num - 1))
             warp_sources = SourceViews(feats, k_stage, extrinsics, convention=cfg.warp_convention)
             with plan.autocast():
-                aggregate, ref = self.aggregations[s], feats[0]
-                chunk = plan.cost_plane_chunk(aggregate, ref, warp_sources, hypotheses)
-                unet = self.regularizations[s]
-                if (chunk is not None and self.distance_networks is None and unet.takes_plane_chunks()
-                        and ref.shape[1] >= 2 * unet.out_channels):
-                    # the cost streams into the U-Net's first conv, so the whole volume never exists (worth it
-                    # where the cost has more channels than conv0's output: stages 1 and 2, 32 and 16 vs 8)
-                    def build(start: int, stop: int, aggregate=aggregate, ref=ref, warp_sources=warp_sources,
-                              hypotheses=hypotheses) -> Tensor:
-                        return plan.prepare_for_unet(plan.build_cost(aggregate, ref, warp_sources, hypotheses,
-                                                                     planes=(start, stop)))
-
-                    costs: list[Tensor | PlaneChunks] = [PlaneChunks(build, num, chunk)]
-                else:
-                    costs = [plan.prepare_for_unet(plan.build_cost(aggregate, ref, warp_sources, hypotheses))]
-                del feats, warp_sources, aggregate, ref
+                costs = [plan.prepare_for_unet(plan.build_cost(self.aggregations[s], feats[0], warp_sources,
+                                                               hypotheses))]
+                del feats, warp_sources
                 stage = self._regularize_and_predict(s, costs, hypotheses, spacing, theta)
             stages.append(stage)
             prev_depth = stage.depth.detach()  # only the last stage may drop pixels, so every centre has a depth
@@ -238,15 +225,13 @@ class CascadeMVSNet(nn.Module):
                             theta=theta)
 
     # ------------------------------------------------------------------ stage parts
-    def _regularize_and_predict(self, s: int, costs: list[Tensor | PlaneChunks], hypotheses: Tensor, interval: Tensor,
+    def _regularize_and_predict(self, s: int, costs: list[Tensor], hypotheses: Tensor, interval: Tensor,
                                 theta: float) -> StageOutput:
         """The U-Net, the heads and depth of stage ``s`` from its cost (B, C, D, H, W) at ``hypotheses``.
 
         ``costs`` holds the cost and is emptied, so that the cost is freed as soon as the U-Net's first conv has
         read it (the largest volume of a forward: 168 MB in float32 at stage 2 for 512×640), which no callee can
-        do while a caller's name holds it. On the fused inference path that cost is a :class:`PlaneChunks`
-        instead, which the first conv reads a chunk of planes at a time (never with a separate distance U-Net,
-        which reads the whole cost too).
+        do while a caller's name holds it.
         """
         distance = None
         if self.distance_networks is not None:

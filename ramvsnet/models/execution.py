@@ -64,16 +64,11 @@ from torch import Tensor
 from ramvsnet.geometry.warping import Sampler, WarpResult, resolve_sampler
 from ramvsnet.models import fused_cost
 
-__all__ = ["COST_CHUNK_ELEMENTS", "STREAM_COST_BYTES", "Aggregation", "ExecutionPlan", "Precision", "WarpSources",
-           "bf16_supported", "choose_plan"]
+__all__ = ["COST_CHUNK_ELEMENTS", "Aggregation", "ExecutionPlan", "Precision", "WarpSources", "bf16_supported",
+           "choose_plan"]
 
 #: Elements of one warped volume chunk on the fast path (see :meth:`ExecutionPlan.build_cost`): 4 MB of float32.
 COST_CHUNK_ELEMENTS = 1 << 20
-
-#: On the fused path a stage's cost volume larger than this streams into the U-Net's first conv this many bytes of
-#: planes at a time (:meth:`ExecutionPlan.cost_plane_chunk`): 16 MB, so the 168 MB float32 stage-2 cost of a
-#: 512×640 view never exists whole.
-STREAM_COST_BYTES = 16 << 20
 
 Precision = Literal["auto", "bf16", "fp32"]
 PathName = Literal["reference", "fast"]
@@ -113,8 +108,6 @@ class ExecutionPlan:
         channels_last: images and features channels-last, cost volumes channels-last-3d.
         fused: cost volumes from the fused native kernel (``fused_cost.py``) wherever it supports the stage
             (CPU float32 features, aligned warps, variance or adaptive aggregation); other stages as above.
-        stream_cost_bytes: on the fused path, a cost volume larger than this is built and consumed by the U-Net's
-            first conv a chunk of planes of about this size at a time (:meth:`cost_plane_chunk`); None never.
     """
 
     name: PathName
@@ -124,7 +117,6 @@ class ExecutionPlan:
     chunk_elements: int | None = None
     channels_last: bool = False
     fused: bool = False
-    stream_cost_bytes: int | None = None
 
     @classmethod
     def reference(cls, device: torch.device | str = "cpu") -> ExecutionPlan:
@@ -134,7 +126,7 @@ class ExecutionPlan:
     @classmethod
     def fast(cls, device: torch.device | str = "cpu", *, precision: Precision = "auto", sampler: Sampler = "auto",
              convention: str = "aligned", chunk_elements: int = COST_CHUNK_ELEMENTS,
-             fused: bool | None = None, stream_cost_bytes: int | None = STREAM_COST_BYTES) -> ExecutionPlan:
+             fused: bool | None = None) -> ExecutionPlan:
         """The inference speed path: bf16 per ``precision``, fused or chunked cost, channels-last layouts.
 
         Args:
@@ -146,7 +138,6 @@ class ExecutionPlan:
             chunk_elements: elements per warped chunk (at least one plane per chunk).
             fused: the fused native kernel; None (default) where it applies: built, on the CPU, ``sampler``
                 ``"auto"`` and the aligned convention (a sampler named explicitly runs that sampler).
-            stream_cost_bytes: see the attribute; None builds every cost whole.
         """
         device = torch.device(device)
         bf16 = precision == "bf16" or (precision == "auto" and bf16_supported(device))
@@ -156,7 +147,7 @@ class ExecutionPlan:
         if sampler == "auto" and convention == "cascade-stereo":
             sampler = "torch"
         return cls("fast", device_type=device.type, bf16=bf16, sampler=sampler, chunk_elements=chunk_elements,
-                   channels_last=True, fused=fused, stream_cost_bytes=stream_cost_bytes)
+                   channels_last=True, fused=fused)
 
     # ------------------------------------------------------------------ what the algorithm calls
     def autocast(self) -> AbstractContextManager:
@@ -185,21 +176,8 @@ class ExecutionPlan:
         layout = torch.channels_last_3d if self.channels_last else torch.contiguous_format
         return cost.to(dtype=dtype, memory_format=layout)
 
-    def cost_plane_chunk(self, aggregate: Aggregation, ref: Tensor, warp_sources: WarpSources,
-                         hypotheses: Tensor) -> int | None:
-        """Planes per chunk when this stage's cost should stream into the U-Net (:meth:`build_cost` with
-        ``planes``), or None to build it whole: only on the fused path, where the fused kernel supports the stage,
-        and for a cost over ``stream_cost_bytes``."""
-        if not self.fused or self.stream_cost_bytes is None or not fused_cost.supports(aggregate, warp_sources, ref):
-            return None
-        b, d, h, w = hypotheses.shape
-        plane_bytes = b * ref.shape[1] * h * w * (2 if self.bf16 else 4)
-        if d * plane_bytes <= self.stream_cost_bytes:
-            return None
-        return max(1, self.stream_cost_bytes // plane_bytes)
-
     def build_cost(self, aggregate: Aggregation, ref: Tensor, warp_sources: WarpSources,
-                   hypotheses: Tensor, planes: tuple[int, int] | None = None) -> Tensor:
+                   hypotheses: Tensor) -> Tensor:
         """One stage's cost volume.
 
         Args:
@@ -208,8 +186,6 @@ class ExecutionPlan:
             warp_sources: warps the source views at a subset of the planes (see :data:`WarpSources`); a
                 :class:`~ramvsnet.models.fused_cost.SourceViews` also gives the fused kernel its views.
             hypotheses: (B, D, H, W) plane depths of the stage, scene units.
-            planes: (start, stop): only those planes (D = stop − start), from the fused kernel; only where
-                :meth:`cost_plane_chunk` gave a chunk size.
 
         Returns:
             (B, C, D, H, W): from the fused kernel where ``fused`` and it supports the stage (the conv dtype,
@@ -221,10 +197,8 @@ class ExecutionPlan:
         """
         if self.fused and fused_cost.supports(aggregate, warp_sources, ref):
             cost = fused_cost.fused_cost(aggregate, ref, warp_sources, hypotheses,
-                                         dtype=torch.bfloat16 if self.bf16 else torch.float32, planes=planes)
+                                         dtype=torch.bfloat16 if self.bf16 else torch.float32)
             return cost if self.channels_last else cost.contiguous()
-        if planes is not None:
-            raise ValueError("plane chunks come from the fused kernel only (see cost_plane_chunk)")
         # The reference must share the warped volumes' layout, or every elementwise op falls off its fast path:
         # OpenCV's remap returns channels-last volumes (C innermost), grid_sample contiguous NCDHW ones.
         opencv = resolve_sampler(self.sampler, ref) == "opencv"

@@ -95,48 +95,6 @@ class TopDown(nn.Module):
         outputs = (self.out_quarter(inner_quarter), self.out_half(inner_half), self.out_full(inner_full))
         return outputs, (inner_full, inner_half, inner_quarter)
 
-    def outputs(self, full: Tensor, half: Tensor, quarter: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """The outputs of :meth:`forward` alone, coarse → fine.
-
-        At inference (eval mode, no autograd) the full-resolution output is computed in bands of rows, so the
-        32-channel full-resolution maps (40 MB each at 512×640, several alive at once) never exist whole: each band
-        of ``FULL_BAND_ROWS`` output rows reads its rows of the upsampled half map and of the lateral projection
-        plus one row either side (zeros beyond the image, the 3×3 conv's own padding).
-        """
-        if self.training or torch.is_grad_enabled() or full.shape[-2] <= self.FULL_BAND_ROWS:
-            return self(full, half, quarter)[0]
-        inner_half = F.interpolate(quarter, size=half.shape[-2:], mode="nearest") + self.lateral_half(half)
-        return self.out_quarter(quarter), self.out_half(inner_half), self._full_in_bands(full, inner_half)
-
-    #: output rows per band of :meth:`outputs` at inference.
-    FULL_BAND_ROWS = 64
-
-    def _full_in_bands(self, full: Tensor, inner_half: Tensor) -> Tensor:
-        """``out_full(upsample(inner_half) + lateral_full(full))``, a band of rows at a time: (B, C, H, W)."""
-        b, _, h, w = full.shape
-        if inner_half.shape[-2:] != (h // 2, w // 2) or h % 2 or w % 2:  # not an exact ×2: the plain path
-            inner_full = F.interpolate(inner_half, size=(h, w), mode="nearest") + self.lateral_full(full)
-            return self.out_full(inner_full)
-        weight = self.out_full.weight
-        layout = torch.channels_last if full.is_contiguous(memory_format=torch.channels_last) else None
-        out = full.new_empty((b, weight.shape[0], h, w))
-        if layout is not None:
-            out = out.contiguous(memory_format=layout)
-        for top in range(0, h, self.FULL_BAND_ROWS):
-            bottom = min(h, top + self.FULL_BAND_ROWS)
-            first, last = max(0, top - 1), min(h, bottom + 1)  # inner rows [first, last)
-            half_rows = inner_half[:, :, first // 2:(last - 1) // 2 + 1]
-            up = half_rows.repeat_interleave(2, dim=2).repeat_interleave(2, dim=3)
-            offset = first - 2 * (first // 2)
-            inner = up[:, :, offset:offset + last - first] + self.lateral_full(full[:, :, first:last])
-            del up, half_rows
-            pad_top, pad_bottom = int(first == top), int(last == bottom)  # the image's own edges
-            if pad_top or pad_bottom:
-                inner = F.pad(inner, (0, 0, pad_top, pad_bottom))
-            out[:, :, top:bottom] = F.conv2d(inner, weight, None, padding=(0, 1))
-            del inner
-        return out
-
 
 class FeaturePyramid(nn.Module):
     """CasMVSNet's FPN: one image → features at 1/4, 1/2 and 1 of its resolution.
@@ -152,4 +110,5 @@ class FeaturePyramid(nn.Module):
 
     def forward(self, image: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """Args: image (B, 3, H, W) normalised. Returns ((B, C1, H/4, W/4), (B, C2, H/2, W/2), (B, C3, H, W))."""
-        return self.top_down.outputs(*self.encoder(image))
+        outputs, _ = self.top_down(*self.encoder(image))
+        return outputs

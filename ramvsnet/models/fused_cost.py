@@ -111,8 +111,7 @@ def _plane_ranges(num_planes: int, workers: int) -> list[tuple[int, int]]:
 
 
 def fused_cost(aggregation: VarianceAggregation | AdaptiveAggregation, ref: Tensor, sources: SourceViews,
-               hypotheses: Tensor, dtype: torch.dtype = torch.float32, threads: int | None = None,
-               planes: tuple[int, int] | None = None) -> Tensor:
+               hypotheses: Tensor, dtype: torch.dtype = torch.float32, threads: int | None = None) -> Tensor:
     """One stage's cost volume in one native pass (see the module docstring); only where :func:`supports`.
 
     Args:
@@ -122,11 +121,9 @@ def fused_cost(aggregation: VarianceAggregation | AdaptiveAggregation, ref: Tens
         hypotheses: (B, D, H, W) plane depths, scene units.
         dtype: the cost's dtype, ``torch.float32`` or ``torch.bfloat16`` (rounded to nearest even).
         threads: worker threads over plane ranges (default ``torch.get_num_threads()``).
-        planes: (start, stop) to compute only those planes of ``hypotheses`` (a chunk of the volume), or None for
-            all of them.
 
     Returns:
-        (B, C, D, H, W) cost in ``dtype``, channels-last-3d; D = stop − start for a chunk.
+        (B, C, D, H, W) cost in ``dtype``, channels-last-3d.
     """
     if _kernels is None:
         raise RuntimeError("the fused cost kernels were not built (see setup.py)")
@@ -139,12 +136,9 @@ def fused_cost(aggregation: VarianceAggregation | AdaptiveAggregation, ref: Tens
         raise ValueError("fused cost volumes need source feature maps of one size")
     ref_hwc = ref.permute(0, 2, 3, 1).contiguous()  # (B, H, W, C): a view for channels-last input
     src_hwc = [f.permute(0, 2, 3, 1).contiguous() for f in sources.features[1:]]
-    first, last = (0, d) if planes is None else (int(planes[0]), int(planes[1]))
-    if not 0 <= first < last <= d:
-        raise ValueError(f"plane range {planes} outside the {d} planes")
-    depths = hypotheses.to(torch.float32).contiguous()
+    planes = hypotheses.to(torch.float32).contiguous()
     geometry = _geometry(sources)
-    out = torch.empty((b, last - first, h, w, c), dtype=dtype)
+    out = torch.empty((b, d, h, w, c), dtype=dtype)
     net_args: tuple = ()
     if isinstance(aggregation, AdaptiveAggregation):
         k = aggregation.project.out_channels
@@ -161,10 +155,10 @@ def fused_cost(aggregation: VarianceAggregation | AdaptiveAggregation, ref: Tens
     jobs = []
     for i in range(b):
         srcs = tuple(s[i].data_ptr() for s in src_hwc)
-        for d0, d1 in _plane_ranges(last - first, threads or torch.get_num_threads()):
-            jobs.append((ref_hwc[i].data_ptr(), srcs, geometry[i].data_ptr(), depths[i].data_ptr(),
-                         out.data_ptr() + i * (last - first) * h * w * c * item, bf16, h, w, c, hs, ws, d,
-                         first + d0, first + d1, BEHIND_EPS, BORDER_TOLERANCE, first, *net_args))
+        for d0, d1 in _plane_ranges(d, threads or torch.get_num_threads()):
+            jobs.append((ref_hwc[i].data_ptr(), srcs, geometry[i].data_ptr(), planes[i].data_ptr(),
+                         out.data_ptr() + i * d * h * w * c * item, bf16, h, w, c, hs, ws, d, d0, d1, BEHIND_EPS,
+                         BORDER_TOLERANCE, *net_args))
     if len(jobs) == 1:
         kernel(*jobs[0])
     else:

@@ -10,9 +10,6 @@ Any D, H, W work: a transposed conv gives 2·ceil(n/2) ≥ n along each axis and
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
-
 import torch
 from torch import Tensor, nn
 
@@ -77,60 +74,11 @@ class DeconvBnReLU3d(nn.Sequential):
         return conv_transpose3d_relu(x, weight, bias, conv.stride, conv.padding, conv.output_padding)
 
 
-#: At inference the U-Net's last transposed conv adds into the first level's volume in chunks of input planes whose
-#: output is about this size (:func:`_add_upsampled`), so its full-size output (84 MB at stage 3 of 512×640, and a
-#: second one while oneDNN converts it out of its blocked layout) never exists whole.
-UPSAMPLE_CHUNK_BYTES = 32 << 20
-
-
-def _add_upsampled(up: DeconvBnReLU3d, x: Tensor, skip: Tensor, chunk_bytes: int) -> Tensor:
-    """``skip += crop(up(x))`` in place, a chunk of x's planes at a time (inference only).
-
-    A 3×3×3 stride-2 transposed conv (padding 1, output padding 1) gives output planes 2a … 2b − 1 from input
-    planes a … b alone, so each chunk of input planes [a, b) runs with plane b as well and keeps its first 2(b − a)
-    output planes; the last chunk keeps all of its own. The sum is :func:`forward`'s to round-off.
-    """
-    d_in = x.shape[2]
-    d_out, h, w = skip.shape[-3:]
-    plane_bytes = skip[:, :, :1].numel() * skip.element_size()
-    per_chunk = max(1, chunk_bytes // max(1, 2 * plane_bytes))
-    if per_chunk >= d_in:
-        return skip.add_(_crop_to(up(x), skip))
-    layout = torch.channels_last_3d if x.is_contiguous(memory_format=torch.channels_last_3d) else None
-    for start in range(0, d_in, per_chunk):
-        stop = min(d_in, start + per_chunk)
-        upper = min(d_in, stop + 1)  # with the next plane, which the last kept outputs also read
-        part = x[:, :, start:upper]
-        part = part.contiguous(memory_format=layout) if layout is not None else part.contiguous()
-        piece = up(part)
-        kept = 2 * (stop - start) if upper > stop else piece.shape[2]
-        first, last = 2 * start, min(d_out, 2 * start + kept)
-        if last > first:
-            skip[:, :, first:last].add_(piece[:, :, : last - first, :h, :w])
-        del piece, part
-    return skip
-
-
 def _crop_to(x: Tensor, like: Tensor) -> Tensor:
     d, h, w = like.shape[-3:]
     if x.shape[-3:] == like.shape[-3:]:
         return x
     return x[..., :d, :h, :w]
-
-
-@dataclass(frozen=True)
-class PlaneChunks:
-    """A cost volume (B, C_in, D, H, W) given a chunk of planes at a time, for :meth:`CostRegularization.consume`.
-
-    Attributes:
-        build: ``build(start, stop)`` → (B, C_in, stop − start, H, W), the cost at planes [start, stop).
-        num_planes: D.
-        chunk_planes: planes per chunk (≥ 1).
-    """
-
-    build: Callable[[int, int], Tensor]
-    num_planes: int
-    chunk_planes: int
 
 
 class CostRegularization(nn.Module):
@@ -157,52 +105,10 @@ class CostRegularization(nn.Module):
         """Args: cost (B, C_in, D, H, W). Returns the trunk feature (B, b, D, H, W)."""
         return self._from_first_level(self.conv0(cost))
 
-    def takes_plane_chunks(self) -> bool:
-        """Whether :meth:`consume` accepts a :class:`PlaneChunks` cost now (eval mode without autograd)."""
-        return _inference(self)
-
-    def consume(self, costs: list[Tensor | PlaneChunks]) -> Tensor:
+    def consume(self, costs: list[Tensor]) -> Tensor:
         """:meth:`forward` on the one cost in ``costs``, which it pops: the cost is freed once the first conv has
-        read it, not at the end of the U-Net (peak memory; forward hooks do not fire on this call).
-
-        A :class:`PlaneChunks` cost (inference only) never exists whole: the first conv reads it a chunk of
-        planes at a time, each chunk with its neighbouring planes (carried over from the previous chunk; zeros
-        beyond the volume's ends, the conv's own padding), so the result is :meth:`forward`'s.
-        """
-        cost = costs.pop()
-        first = self._first_level_in_chunks(cost) if isinstance(cost, PlaneChunks) else self.conv0(cost)
-        del cost  # before the deeper levels run
-        return self._from_first_level(first)
-
-    def _first_level_in_chunks(self, chunks: PlaneChunks) -> Tensor:
-        """conv0 over a cost given in plane chunks: (B, b, D, H, W), channels-last-3d."""
-        if not self.takes_plane_chunks():
-            raise RuntimeError("a cost in plane chunks is for inference (eval mode, no autograd)")
-        conv = self.conv0[0]
-        weight, bias = fold_batch_norm(conv.weight, self.conv0[1])
-        d = chunks.num_planes
-        out: Tensor | None = None
-        carried: Tensor | None = None  # the two planes before the next chunk's new ones
-        for start in range(0, d, chunks.chunk_planes):
-            stop = min(d, start + chunks.chunk_planes)
-            fresh_start = start if carried is None else start + 1
-            parts = [] if carried is None else [carried]
-            if fresh_start < min(d, stop + 1):
-                parts.append(chunks.build(fresh_start, min(d, stop + 1)))
-            if carried is None:
-                parts.insert(0, torch.zeros_like(parts[0][:, :, :1]))
-            if stop == d:
-                parts.append(torch.zeros_like(parts[0][:, :, :1]))
-            window = torch.cat(parts, dim=2) if len(parts) > 1 else parts[0]  # planes [start − 1, stop + 1)
-            del parts
-            piece = conv3d_relu(window, weight, bias, 1, (0, 1, 1))
-            if out is None:
-                b, c, _, h, w = piece.shape
-                out = piece.new_empty((b, d, h, w, c)).permute(0, 4, 1, 2, 3)
-            out[:, :, start:stop] = piece
-            carried = window[:, :, -2:].clone()  # not a view: the window's storage goes now
-            del window, piece
-        return out
+        read it, not at the end of the U-Net (peak memory; forward hooks do not fire on this call)."""
+        return self._from_first_level(self.conv0(costs.pop()))
 
     def _from_first_level(self, skip0: Tensor) -> Tensor:
         skip1 = self.down1(skip0)
@@ -213,7 +119,7 @@ class CostRegularization(nn.Module):
             del skip2
             x = skip1.add_(_crop_to(self.up1(x), skip1))
             del skip1
-            return _add_upsampled(self.up0, x, skip0, UPSAMPLE_CHUNK_BYTES)
+            return skip0.add_(_crop_to(self.up0(x), skip0))
         x = skip2 + _crop_to(self.up2(x), skip2)
         x = skip1 + _crop_to(self.up1(x), skip1)
         return skip0 + _crop_to(self.up0(x), skip0)

@@ -39,7 +39,7 @@ class RecursiveFeaturePyramid(nn.Module):
         outputs1, inner = self.top_down(*self.encoder(image))  # inner: full, half, quarter
         feedback = (self.feedback[0](inner[0]), self.feedback[1](inner[1]), self.feedback[2](inner[2]))
         del inner
-        outputs2 = self.top_down.outputs(*self.encoder_pass2(image, feedback))
+        outputs2, _ = self.top_down(*self.encoder_pass2(image, feedback))
         fused = []
         for gate, out1, out2 in zip(self.gates, outputs1, outputs2):
             g = torch.sigmoid(gate(out2))

@@ -121,22 +121,6 @@ def test_the_answer_does_not_depend_on_the_thread_split(kind: str) -> None:
 
 
 @needs_kernels
-@pytest.mark.parametrize("kind", ["variance", "adaptive"])
-def test_a_plane_chunk_is_that_slice_of_the_whole_volume(kind: str) -> None:
-    sources, hypotheses = _stage(planes=9, batch=2)
-    agg = VarianceAggregation() if kind == "variance" else _adaptive(8)
-    with torch.inference_mode():
-        whole = fused_cost.fused_cost(agg, sources.features[0], sources, hypotheses)
-        for start, stop in ((0, 9), (0, 1), (3, 7), (8, 9)):
-            chunk = fused_cost.fused_cost(agg, sources.features[0], sources, hypotheses, planes=(start, stop),
-                                          threads=2)
-            assert chunk.shape[2] == stop - start
-            assert torch.equal(chunk, whole[:, :, start:stop])
-        with pytest.raises(ValueError, match="plane range"):
-            fused_cost.fused_cost(agg, sources.features[0], sources, hypotheses, planes=(5, 10))
-
-
-@needs_kernels
 def test_supports_only_what_the_kernel_computes() -> None:
     sources, hypotheses = _stage(batch=1)
     ref = sources.features[0]
@@ -184,32 +168,3 @@ def test_a_fused_forward_equals_the_reference_forward(preset: str, monkeypatch: 
     for a, b in zip(fused.stages, reference.stages):
         torch.testing.assert_close(a.prob_volume, b.prob_volume, atol=1e-4, rtol=1e-4)
         torch.testing.assert_close(a.depth, b.depth, atol=1e-3 * float(b.interval), rtol=0)
-
-
-@needs_kernels
-@pytest.mark.parametrize("preset", ["ramvsnet", "casmvsnet"])
-def test_a_cost_streamed_into_the_unet_gives_the_whole_cost_forward(preset: str,
-                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
-    """With a tiny streaming budget the costs of stages 1 and 2 (32 and 16 channels against the U-Net's 8) are built
-    a few planes at a time, stage 3's (8 channels: nothing to gain) whole; the forward is the same."""
-    torch.manual_seed(0)
-    model = CascadeMVSNet(getattr(ModelConfig, preset)(num_hypotheses=(8, 6, 4))).eval()
-    ranges: list[tuple[int, int] | None] = []
-    kernel = fused_cost.fused_cost
-
-    def recording(*args, **kwargs):
-        ranges.append(kwargs.get("planes"))
-        return kernel(*args, **kwargs)
-
-    monkeypatch.setattr(fused_cost, "fused_cost", recording)
-    batch = plane_batch(views=3, height=64, width=96)
-    with torch.inference_mode():
-        args = (batch.images, batch.intrinsics, batch.extrinsics, batch.depth_min, batch.depth_max)
-        whole = model(*args, plan=ExecutionPlan.fast(precision="fp32", stream_cost_bytes=None))
-        assert ranges == [None, None, None]
-        ranges.clear()
-        streamed = model(*args, plan=ExecutionPlan.fast(precision="fp32", stream_cost_bytes=40_000))
-    assert ranges[-1] is None and sum(r is not None for r in ranges) > 2
-    for a, b in zip(streamed.stages, whole.stages):
-        torch.testing.assert_close(a.prob_volume, b.prob_volume, atol=1e-5, rtol=1e-5)
-        torch.testing.assert_close(a.depth, b.depth, atol=1e-4 * float(b.interval), rtol=0)
