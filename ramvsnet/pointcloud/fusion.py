@@ -26,6 +26,9 @@ if TYPE_CHECKING:
 
 _log = logging.getLogger(__name__)
 
+#: reference view index → (its source view indices, best first; the consistency levels that can hold with them)
+ViewJobs = dict[int, tuple[list[int], tuple[ConsistencyLevel, ...]]]
+
 __all__ = ["FusedCloud", "FusionConfig", "check_view", "fuse_views"]
 
 
@@ -135,7 +138,7 @@ def fuse_views(views: RunViews, config: FusionConfig = FusionConfig(), device: s
 
     levels = config.resolved_levels()
     v = views.depths.shape[0]
-    jobs: dict[int, tuple[list[int], tuple[ConsistencyLevel, ...]]] = {}
+    jobs: ViewJobs = {}
     skipped: list[int] = []
     partial: list[int] = []
     for ref in range(v):
@@ -157,15 +160,12 @@ def fuse_views(views: RunViews, config: FusionConfig = FusionConfig(), device: s
         native = native_fusion.available() and str(device) == "cpu"
     if native:
         return native_fusion.fuse_native(views, jobs, config.min_confidence, progress)
-    masks, fused, points, view_index = _fuse_torch(views, jobs, config.min_confidence, device, progress)
-    colors = views.images.reshape(v, -1, 3)[masks.reshape(v, -1)]
-    return FusedCloud(points=points, colors=colors, view_index=view_index, masks=masks, depths=fused)
+    return _fuse_torch(views, jobs, config.min_confidence, device, progress)
 
 
-def _fuse_torch(views: RunViews, jobs: dict[int, tuple[list[int], tuple[ConsistencyLevel, ...]]],
-                min_confidence: float, device: str | torch.device, progress: bool
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The torch path of :func:`fuse_views`: (V, H, W) masks and fused depths, (N, 3) points, (N,) view index."""
+def _fuse_torch(views: RunViews, jobs: ViewJobs, min_confidence: float, device: str | torch.device,
+                progress: bool) -> FusedCloud:
+    """The torch path of :func:`fuse_views`."""
     import torch
 
     from ramvsnet.geometry.projection import depth_to_world
@@ -190,6 +190,7 @@ def _fuse_torch(views: RunViews, jobs: dict[int, tuple[list[int], tuple[Consiste
                                             es[sources], usable, min_confidence)
     world = depth_to_world(fused, ks, es)  # (V, H, W, 3)
     flat_mask = masks.reshape(v, -1).cpu().numpy()
-    points = world[masks].cpu().numpy().astype(np.float32)
-    view_index = np.nonzero(flat_mask)[0].astype(np.int64)
-    return masks.cpu().numpy(), fused.cpu().numpy(), points, view_index
+    return FusedCloud(points=world[masks].cpu().numpy().astype(np.float32),
+                      colors=views.images.reshape(v, -1, 3)[flat_mask],
+                      view_index=np.nonzero(flat_mask)[0].astype(np.int64), masks=masks.cpu().numpy(),
+                      depths=fused.cpu().numpy())

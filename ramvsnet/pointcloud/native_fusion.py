@@ -6,8 +6,8 @@ rounding of a threshold, tested) for a fraction of the time and without importin
 of what ``ramvsnet fuse`` took:
 
 - the per-pixel work, the photometric filter, the round trip through every source and the consistency levels, is
-  one C loop per reference view (``ramvsnet/pointcloud/_consistency.c``, built by the normal install), in float64,
-  with no (sources × pixels) intermediate;
+  one C loop per reference view (``ramvsnet/pointcloud/_consistency.c``, built by the normal install), in float32
+  per pixel like the torch path, with no intermediate beyond one row of (sources × pixels);
 - the camera algebra (two 3×3 matrices and two offsets per source) is folded here in float64, once per view;
 - views run in parallel threads (the C loop releases the GIL);
 - the same loop lifts each kept pixel to its world point and copies its colour, in the torch path's order (view,
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ramvsnet.pointcloud.fusion import FusedCloud
+from ramvsnet.pointcloud.fusion import FusedCloud, ViewJobs
 from ramvsnet.pointcloud.levels import ConsistencyLevel
 from ramvsnet.pointcloud.run_views import RunViews
 
@@ -139,8 +139,7 @@ def _threads() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def fuse_native(views: RunViews, jobs: dict[int, tuple[list[int], tuple[ConsistencyLevel, ...]]],
-                min_confidence: float, progress: bool = False) -> FusedCloud:
+def fuse_native(views: RunViews, jobs: ViewJobs, min_confidence: float, progress: bool = False) -> FusedCloud:
     """Every view's check and points, the views in parallel threads.
 
     Args:
