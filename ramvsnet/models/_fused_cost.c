@@ -34,6 +34,16 @@
 #define WIDE_VECTORS
 #endif
 
+/* 8 floats, for loops the auto-vectoriser leaves scalar; GCC and Clang lower it to the target's vector width */
+typedef float v8f __attribute__((vector_size(32)));
+typedef int v8i __attribute__((vector_size(32)));
+#if defined(__clang__)
+#define SHUFFLE2(a, b, mask) __builtin_shufflevector((a), (b), (mask)[0], (mask)[1], (mask)[2], (mask)[3], \
+                                                     (mask)[4], (mask)[5], (mask)[6], (mask)[7])
+#else
+#define SHUFFLE2(a, b, mask) __builtin_shuffle((a), (b), (mask))
+#endif
+
 #define MAX_SOURCES 64
 #define MAX_CHANNELS 256
 #define MAX_HIDDEN 16
@@ -140,11 +150,22 @@ WIDE_VECTORS static void variance_planes(const CostJob *job) {
 
 typedef struct {
     const float *project_t;  /* (C, K): the 1x1x1 conv's weight, transposed so that K is innermost */
+    float project[MAX_HIDDEN * MAX_CHANNELS];  /* (K, C): the same weight as the conv holds it (copied) */
     const float *project_b;  /* (K,) */
     const float *conv_w;     /* (K, 3, 3) */
     float conv_b;
     int K;
 } WeightNet;
+
+/* The four lane sums of dot[0..3] into out[0..3]: pairs of lanes, then pairs of pairs, then the two halves. */
+static inline __attribute__((always_inline)) void sum4(const v8f *dot, float *out) {
+    const v8i even = {0, 8, 2, 10, 4, 12, 6, 14}, odd = {1, 9, 3, 11, 5, 13, 7, 15};
+    const v8i low = {0, 1, 8, 9, 4, 5, 12, 13}, high = {2, 3, 10, 11, 6, 7, 14, 15};
+    const v8f a = SHUFFLE2(dot[0], dot[1], even) + SHUFFLE2(dot[0], dot[1], odd);
+    const v8f b = SHUFFLE2(dot[2], dot[3], even) + SHUFFLE2(dot[2], dot[3], odd);
+    const v8f c = SHUFFLE2(a, b, low) + SHUFFLE2(a, b, high);
+    for (int k = 0; k < 4; ++k) out[k] = c[k] + c[k + 4];
+}
 
 /* Pass 1 of source i on row y of plane depths `depths`: (V_i - V_0)^2 into sq_row (W, C), the masked hidden
  * layer into hid_row (K, W + 2: channel-major, one zero column each side, pixel x at column x + 1) and the validity
@@ -170,14 +191,21 @@ static inline __attribute__((always_inline)) void adaptive_row_pass1(const CostJ
         float *sqd = sq_row + (size_t)x * C;
         for (int c = 0; c < C; ++c) { const float diff = feat[c] - ref[c]; sqd[c] = diff * diff; }
         float acc[MAX_HIDDEN];
-        if (K == 4) {  /* the shipped size: a fixed trip count the compiler turns into one vector op per channel */
-            float a4[4] = {net->project_b[0], net->project_b[1], net->project_b[2], net->project_b[3]};
-            for (int c = 0; c < C; ++c) {
-                const float *col = net->project_t + (size_t)c * 4;
-                const float value = sqd[c];
-                for (int k = 0; k < 4; ++k) a4[k] += col[k] * value;
+        if (K == 4 && C % 8 == 0) {
+            /* the shipped sizes: per hidden channel k an 8-wide dot product over blocks of 8 channels, then the
+             * four vectors reduced to four sums by shuffles (no scalar horizontal adds) */
+            v8f dot[4] = {{0.f}, {0.f}, {0.f}, {0.f}};
+            for (int c = 0; c < C; c += 8) {
+                v8f value;
+                memcpy(&value, sqd + c, sizeof value);
+                for (int k = 0; k < 4; ++k) {
+                    v8f row;
+                    memcpy(&row, net->project + (size_t)k * C + c, sizeof row);
+                    dot[k] += row * value;
+                }
             }
-            for (int k = 0; k < 4; ++k) acc[k] = a4[k];
+            sum4(dot, acc);
+            for (int k = 0; k < 4; ++k) acc[k] += net->project_b[k];
         } else {
             for (int k = 0; k < K; ++k) acc[k] = net->project_b[k];
             for (int c = 0; c < C; ++c) {
@@ -188,6 +216,28 @@ static inline __attribute__((always_inline)) void adaptive_row_pass1(const CostJ
         }
         for (int k = 0; k < K; ++k) hid[k * stride] = acc[k] > 0.f ? acc[k] : 0.f;
     }
+}
+
+/* One row and one hidden channel of the 1x3x3 weight conv: logits[x] += k0 h[x] + k1 h[x + 1] + k2 h[x + 2] over a
+ * padded hidden row h (W + 2). The restrict pointers let the compiler vectorise over x. */
+static inline __attribute__((always_inline)) void conv_row(float *restrict logits, const float *restrict h,
+                                                           const float *restrict kern, int W) {
+    const float k0 = kern[0], k1 = kern[1], k2 = kern[2];
+    int x = 0;
+    /* 8 pixels per step in GCC/Clang vector types (unaligned loads and stores through memcpy): the auto-vectoriser
+     * leaves this loop scalar once it is inlined into adaptive_planes */
+    const v8f b0 = {k0, k0, k0, k0, k0, k0, k0, k0}, b1 = {k1, k1, k1, k1, k1, k1, k1, k1},
+              b2 = {k2, k2, k2, k2, k2, k2, k2, k2};
+    for (; x + 8 <= W; x += 8) {
+        v8f acc, h0, h1, h2;
+        memcpy(&acc, logits + x, sizeof acc);
+        memcpy(&h0, h + x, sizeof h0);
+        memcpy(&h1, h + x + 1, sizeof h1);
+        memcpy(&h2, h + x + 2, sizeof h2);
+        acc += b0 * h0 + b1 * h1 + b2 * h2;
+        memcpy(logits + x, &acc, sizeof acc);
+    }
+    for (; x < W; ++x) logits[x] += k0 * h[x] + k1 * h[x + 1] + k2 * h[x + 2];
 }
 
 /* Returns 0 on success, -1 when a buffer cannot be allocated.
@@ -229,12 +279,8 @@ WIDE_VECTORS static int adaptive_planes(const CostJob *job, const WeightNet *net
                 for (int x = 0; x < W; ++x) logits[x] = net->conv_b;
                 for (int dy = 0; dy < 3; ++dy) {
                     if (!rows[dy]) continue;
-                    for (int k = 0; k < K; ++k) {
-                        const float *h = rows[dy] + (size_t)k * hid_stride;
-                        const float *kern = net->conv_w + 9 * k + 3 * dy;
-                        const float k0 = kern[0], k1 = kern[1], k2 = kern[2];
-                        for (int x = 0; x < W; ++x) logits[x] += k0 * h[x] + k1 * h[x + 1] + k2 * h[x + 2];
-                    }
+                    for (int k = 0; k < K; ++k)
+                        conv_row(logits, rows[dy] + (size_t)k * hid_stride, net->conv_w + 9 * k + 3 * dy, W);
                 }
                 for (int x = 0; x < W; ++x) {
                     if (!ok[x]) continue;
@@ -316,6 +362,8 @@ static PyObject *adaptive(PyObject *self, PyObject *args) {
     net.K = (int)PyLong_AsLong(extra[4]);
     if (PyErr_Occurred()) return NULL;
     if (net.K < 1 || net.K > MAX_HIDDEN) { PyErr_SetString(PyExc_ValueError, "1..16 hidden channels"); return NULL; }
+    for (int k = 0; k < net.K; ++k)
+        for (int c = 0; c < job.C; ++c) net.project[k * job.C + c] = net.project_t[c * net.K + k];
     int status;
     Py_BEGIN_ALLOW_THREADS
     status = adaptive_planes(&job, &net);

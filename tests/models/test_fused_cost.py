@@ -87,6 +87,26 @@ def test_fused_cost_equals_the_reference_warp_and_aggregation(kind: str) -> None
 
 
 @needs_kernels
+@pytest.mark.parametrize(("channels", "hidden", "width"), [
+    (32, 4, 37),  # the 8-channel dot products over 4 blocks; a row that is no multiple of 8 (the conv's tail)
+    (16, 4, 8),   # one vector block per row and no tail
+    (6, 4, 21),   # channels no multiple of 8: the generic projection
+    (8, 3, 40),   # another hidden width: the generic projection
+])
+def test_every_adaptive_kernel_path_equals_the_reference(channels: int, hidden: int, width: int) -> None:
+    sources, hypotheses = _stage(channels=channels, width=width, batch=1, planes=6)
+    torch.manual_seed(2)
+    agg = AdaptiveAggregation(channels, hidden)
+    with torch.no_grad():
+        agg.project.weight.mul_(3.0)
+        agg.weight_conv.weight.mul_(3.0)
+    with torch.inference_mode():
+        reference = agg(sources.features[0], sources(hypotheses, "torch"))
+        fused = fused_cost.fused_cost(agg, sources.features[0], sources, hypotheses)
+    torch.testing.assert_close(fused, reference, atol=1e-4, rtol=1e-4)
+
+
+@needs_kernels
 def test_bf16_output_is_the_float32_output_rounded_to_nearest_even() -> None:
     sources, hypotheses = _stage()
     agg = _adaptive(8)
