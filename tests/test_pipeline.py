@@ -126,6 +126,7 @@ BAD_CONFIGS = [
     (lambda: InferConfig(device="tpu"), "--device"),
     (lambda: InferConfig(model="mvsnet"), "--model"),
     (lambda: InferConfig(precision="fp8"), "--precision"),
+    (lambda: InferConfig(stage_memory_mb=0.0), "--stage-memory-mb"),
     (lambda: FuseConfig(theta=float("nan")), "--theta"),
     (lambda: FuseConfig(min_confidence=1.5), "--conf"),
     (lambda: FuseConfig(min_views=0), "--min-views"),

@@ -56,6 +56,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--max-size", type=int, help="resize so the longer image side is at most this many pixels")
     parser.add_argument("--save-volumes", action="store_true", help="write volumes/<id>.npz (float16) for the "
                         "workbench, re-fusion with another θ and SDF meshing")
+    parser.add_argument("--stage-memory-mb", type=float, metavar="MB",
+                        help="compute a stage whose cost volume, U-Net and heads would take more than MB MiB in row "
+                             "tiles with halos: the same depths in less memory, slower (default: no limit)")
     parser.add_argument("--precision", choices=("auto", "bf16", "fp32"), default="auto",
                         help="auto: bf16 convolutions on CPUs with native bf16, else fp32 (default auto)")
     parser.add_argument("--device", default="auto", help=device_help())
@@ -75,6 +78,7 @@ def run(args: argparse.Namespace) -> int:
                          min_kept_mass=args.min_kept_mass,
                          planes=parse_planes(args.planes) if args.planes is not None else None,
                          max_size=args.max_size, save_volumes=args.save_volumes, precision=args.precision,
+                         stage_memory_mb=args.stage_memory_mb,
                          device=args.device, views=tuple(args.only) if args.only else None,
                          overwrite=args.overwrite, progress=not args.quiet)
     info = infer(args.scene, args.out, config).info

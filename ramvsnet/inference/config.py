@@ -38,6 +38,9 @@ class InferenceConfig:
         planes: hypotheses per stage (N1, N2, N3), each 2-256, or None for the default derived from the weights'
             card (``--planes``; :func:`ramvsnet.inference.planes.default_planes`).
         card: the weights' card (for the default plane counts); empty keeps the trained counts.
+        stage_memory_mb: MiB one stage's cost volume, U-Net and heads may take at once, or None (no limit): larger
+            stages run in row tiles with halos, same depths, slower (``--stage-memory-mb``;
+            ``ramvsnet/models/tiling.py``).
 
     Raises:
         InputError: on construction, for a value the command line refuses, naming its option.
@@ -54,6 +57,7 @@ class InferenceConfig:
     planes: tuple[int, int, int] | None = None
     fusion_fallback: str | None = None
     min_kept_mass: float | None = None
+    stage_memory_mb: float | None = None
     card: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -76,5 +80,7 @@ class InferenceConfig:
             raise InputError("--min-kept-mass", "", f"must lie in [0, 1), got {self.min_kept_mass}")
         if self.planes is not None:
             parse_planes(",".join(str(p) for p in self.planes))
+        if self.stage_memory_mb is not None and not self.stage_memory_mb > 0:
+            raise InputError("--stage-memory-mb", "", f"must be a positive number of MiB, got {self.stage_memory_mb}")
         if self.precision not in ("auto", "bf16", "fp32"):
             raise InputError("--precision", "", f"must be auto, bf16 or fp32, got {self.precision!r}")

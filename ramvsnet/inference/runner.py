@@ -110,8 +110,8 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
 
     Args:
         scene: the validated scene.
-        model: the network; this sets its eval mode, ``inference_precision``, its plane counts and, when the
-            config names them, ``config.fusion_stages`` (they stay set after the call).
+        model: the network; this sets its eval mode, ``inference_precision``, ``stage_memory_mb``, its plane counts
+            and, when the config names them, ``config.fusion_stages`` (they stay set after the call).
         weights: the weights file the model was loaded from (recorded with its sha256).
         out: the run folder to fill (an empty, usually temporary, folder).
         config: the run's options.
@@ -122,6 +122,7 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
     """
     model.eval()
     model.inference_precision = config.precision  # type: ignore[assignment]
+    model.stage_memory_mb = config.stage_memory_mb
     if config.fusion_stages is not None:
         model.config = replace(model.config, fusion_stages=config.fusion_stages)
     if config.fusion_fallback is not None:

@@ -50,6 +50,7 @@ from ramvsnet.models.heads import DistanceHead, DistanceNetwork, ProbabilityHead
 from ramvsnet.models.outputs import MVSOutput, StageOutput
 from ramvsnet.models.regularization import CostRegularization
 from ramvsnet.models.rfp import RecursiveFeaturePyramid
+from ramvsnet.models.tiling import RowTile, crop_rows_intrinsics, row_tiles, rows_within_budget, stage_bytes_per_row
 
 # COST_CHUNK_ELEMENTS and Precision are execution.py's, re-exported; execution_plan reads this module's
 # COST_CHUNK_ELEMENTS at every forward, so setting ``cascade.COST_CHUNK_ELEMENTS`` changes the fast path's chunks.
@@ -78,6 +79,9 @@ class CascadeMVSNet(nn.Module):
             ``config.warp_convention = "cascade-stereo"``),
             ``"torch"`` (grid_sample, exact) or ``"opencv"``; only used without autograd (training always samples
             with grid_sample).
+        stage_memory_mb: None (default), or the MiB one stage's cost volume, U-Net and heads may take at once:
+            a stage whose estimated working set exceeds it runs in row tiles with halos (``tiling.py``), with the
+            same result, at the price of computing the halo rows twice; inference without autograd only.
     """
 
     def __init__(self, config: ModelConfig | None = None) -> None:
@@ -100,6 +104,7 @@ class CascadeMVSNet(nn.Module):
         self.register_buffer("image_std", torch.tensor(_IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
         self.inference_precision: Precision = "auto"
         self.warp_sampler: Sampler = "auto"
+        self.stage_memory_mb: float | None = None
 
     # ------------------------------------------------------------------ inputs
     @staticmethod
@@ -209,12 +214,19 @@ class CascadeMVSNet(nn.Module):
                 spacing = (depth_max - depth_min) / (num - 1)
             elif prev_depth is not None and cfg.hypothesis_window == "cascade-stereo":
                 spacing = interval * (num / (num - 1))
-            warp_sources = SourceViews(feats, k_stage, extrinsics, convention=cfg.warp_convention)
+            tiles = self._row_tiles(plan, feats[0].shape[0], feats[0].shape[1], num, h, w)
             with plan.autocast():
-                costs = [plan.prepare_for_unet(plan.build_cost(self.aggregations[s], feats[0], warp_sources,
-                                                               hypotheses))]
-                del feats, warp_sources
-                stage = self._regularize_and_predict(s, costs, hypotheses, spacing, theta)
+                if len(tiles) == 1:
+                    warp_sources = SourceViews(feats, k_stage, extrinsics, convention=cfg.warp_convention)
+                    costs = [plan.prepare_for_unet(plan.build_cost(self.aggregations[s], feats[0], warp_sources,
+                                                                   hypotheses))]
+                    del feats, warp_sources
+                    prob, distance = self._volumes(s, costs)
+                else:
+                    prob, distance = self._tiled_volumes(s, plan, tiles, feats, k_stage, extrinsics, hypotheses)
+                    del feats
+                stage = self._predict(s, prob, distance, hypotheses, spacing, theta)
+                del prob, distance
             stages.append(stage)
             prev_depth = stage.depth.detach()  # only the last stage may drop pixels, so every centre has a depth
         return MVSOutput(stages=tuple(stages))
@@ -225,9 +237,58 @@ class CascadeMVSNet(nn.Module):
                             theta=theta)
 
     # ------------------------------------------------------------------ stage parts
-    def _regularize_and_predict(self, s: int, costs: list[Tensor], hypotheses: Tensor, interval: Tensor,
-                                theta: float) -> StageOutput:
-        """The U-Net, the heads and depth of stage ``s`` from its cost (B, C, D, H, W) at ``hypotheses``.
+    def _row_tiles(self, plan: ExecutionPlan, batch: int, channels: int, planes: int, height: int,
+                   width: int) -> list[RowTile]:
+        """The row tiles of a stage (``tiling.py``): one whole tile unless ``stage_memory_mb`` is set and the
+        stage's estimated working set exceeds it, at inference without autograd. The separate distance network
+        (``config.distance_network = "network"``) is never tiled (its receptive field is not covered by
+        :data:`~ramvsnet.models.tiling.HALO_ROWS`)."""
+        if (self.stage_memory_mb is None or self.training or torch.is_grad_enabled()
+                or self.distance_networks is not None):
+            return row_tiles(height, None)
+        per_row = stage_bytes_per_row(batch, channels, planes, width, self.config.unet_base_channels,
+                                      2 if plan.bf16 else 4)
+        return row_tiles(height, rows_within_budget(self.stage_memory_mb, per_row))
+
+    def _tiled_volumes(self, s: int, plan: ExecutionPlan, tiles: list[RowTile], feats: list[Tensor],
+                       intrinsics: Tensor, extrinsics: Tensor, hypotheses: Tensor) -> tuple[Tensor, Tensor | None]:
+        """:meth:`_volumes` of stage ``s`` a band of rows at a time (``tiling.py``): per tile, the reference
+        features and planes cut to the tile's rows, its camera moved with the cut, the source views whole.
+
+        Args:
+            feats: the stage's V feature maps (B, C, H, W), index 0 the reference.
+            intrinsics: (B, V, 3, 3) of the stage's feature maps; extrinsics (B, V, 4, 4).
+            hypotheses: (B, D, H, W) plane depths.
+
+        Returns:
+            (prob, distance): (B, D, H, W) each (distance None without the distance branch), the rows of every
+            tile's kept band.
+        """
+        prob = distance = None
+        for tile in tiles:
+            rows = slice(tile.in_start, tile.in_stop)
+            tile_feats = [feats[0][:, :, rows]] + feats[1:]
+            sources = SourceViews(tile_feats, crop_rows_intrinsics(intrinsics, tile.in_start), extrinsics,
+                                  convention=self.config.warp_convention)
+            costs = [plan.prepare_for_unet(plan.build_cost(self.aggregations[s], tile_feats[0], sources,
+                                                           hypotheses[:, :, rows]))]
+            del tile_feats, sources
+            tile_prob, tile_distance = self._volumes(s, costs)
+            if prob is None:
+                b, d, _, w = tile_prob.shape
+                prob = tile_prob.new_empty((b, d, hypotheses.shape[2], w))
+                if tile_distance is not None:
+                    distance = tile_distance.new_empty((b, d, hypotheses.shape[2], w))
+            prob[:, :, tile.out_start:tile.out_stop] = tile_prob[:, :, tile.keep]
+            if distance is not None and tile_distance is not None:
+                distance[:, :, tile.out_start:tile.out_stop] = tile_distance[:, :, tile.keep]
+            del tile_prob, tile_distance
+        assert prob is not None  # at least one tile
+        return prob, distance
+
+    def _volumes(self, s: int, costs: list[Tensor]) -> tuple[Tensor, Tensor | None]:
+        """The U-Net and the heads of stage ``s`` on its cost (B, C, D, H, W): (prob, distance), (B, D, H, W)
+        each, distance None without the distance branch.
 
         ``costs`` holds the cost and is emptied, so that the cost is freed as soon as the U-Net's first conv has
         read it (the largest volume of a forward: 168 MB in float32 at stage 2 for 512×640), which no callee can
@@ -246,6 +307,11 @@ class CascadeMVSNet(nn.Module):
         else:
             prob = self.prob_heads[s](trunk)
         del trunk
+        return prob, distance
+
+    def _predict(self, s: int, prob: Tensor, distance: Tensor | None, hypotheses: Tensor, interval: Tensor,
+                 theta: float) -> StageOutput:
+        """Depth, confidence and θ-fusion of stage ``s`` from its volumes (B, D, H, W) at ``hypotheses``."""
         cfg = self.config
         kept_mass = dropped = None
         with torch.autocast(device_type=prob.device.type, enabled=False):

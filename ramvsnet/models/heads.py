@@ -10,8 +10,17 @@ besides shaping the shared cost. Softmax and tanh run in float32 even under bf16
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor, nn
+
+from ramvsnet.models import native_conv
+
+
+def _head_conv(conv: nn.Conv3d, trunk: Tensor) -> Tensor:
+    """A head's 3×3×3 conv: the module's call with autograd or hooks, else the same conv through
+    :func:`~ramvsnet.models.native_conv.conv3d` (torch's dispatcher would run its slow path on small stages)."""
+    if torch.is_grad_enabled() or conv._forward_hooks or conv._forward_pre_hooks:
+        return conv(trunk)
+    return native_conv.conv3d(trunk, conv.weight, conv.bias, conv.stride, conv.padding)
 
 
 class ProbabilityHead(nn.Module):
@@ -22,7 +31,7 @@ class ProbabilityHead(nn.Module):
         self.conv = nn.Conv3d(trunk_channels, 1, 3, padding=1, bias=False)
 
     def forward(self, trunk: Tensor) -> Tensor:
-        logits = self.conv(trunk).squeeze(1).to(torch.float32)
+        logits = _head_conv(self.conv, trunk).squeeze(1).to(torch.float32)
         return torch.softmax(logits, dim=1)
 
 
@@ -40,7 +49,7 @@ class DistanceHead(nn.Module):
         self.conv = nn.Conv3d(trunk_channels, 1, 3, padding=1)
 
     def forward(self, trunk: Tensor) -> Tensor:
-        out = self.conv(trunk).squeeze(1).to(torch.float32)
+        out = _head_conv(self.conv, trunk).squeeze(1).to(torch.float32)
         return torch.tanh(out)
 
 
@@ -59,7 +68,7 @@ def probability_and_distance(prob_head: ProbabilityHead, distance_head: Distance
         return prob_head(trunk), distance_head(trunk)
     weight = torch.cat([prob_head.conv.weight, distance_head.conv.weight])
     bias = torch.cat([torch.zeros_like(distance_head.conv.bias), distance_head.conv.bias])
-    both = F.conv3d(trunk, weight, bias, padding=1).to(torch.float32)
+    both = native_conv.conv3d(trunk, weight, bias, 1, 1).to(torch.float32)
     return torch.softmax(both[:, 0], dim=1), torch.tanh(both[:, 1])
 
 

@@ -1,9 +1,10 @@
-"""3D conv + ReLU at CPU float32 inference through oneDNN, where torch's dispatcher would pick its slow path.
+"""3D convs (+ ReLU) at CPU float32 inference through oneDNN, where torch's dispatcher would pick its slow path.
 
 ``F.conv3d`` and ``F.conv_transpose3d`` choose oneDNN for float32 CPU tensors only when a heuristic made for 2D
 convolutions holds; for a 5D input it reads N·C·D·H > 20480 (or batch > 1, or kernels larger than 3). The deeper
-levels of the cost U-Net miss it: at 512×640 the stage-3 U-Net's second level, (1, 16, 4, 256, 320), gives
-16384, and torch runs its reference ``slow_conv3d`` (im2col + GEMM), about 30× slower than oneDNN on that layer
+levels of the cost U-Net miss it, and so do the heads wherever D·H·b ≤ 20480 (stage 3 of any view up to 320 rows,
+or a row tile of one): at 512×640 the stage-3 U-Net's second level, (1, 16, 4, 256, 320), gives 16384, and torch
+runs its reference ``slow_conv3d`` (im2col + GEMM), about 30× slower than oneDNN on that layer
 (2.1 s against 72 ms on a 2-core EPYC), and ``slow_conv_transpose3d`` about 6× slower. Under bf16 autocast torch
 always takes oneDNN, so this only matters for float32 inference: every CPU without native bf16.
 
@@ -20,7 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-__all__ = ["conv3d_relu", "conv_transpose3d_relu", "onednn_available"]
+__all__ = ["conv3d", "conv3d_relu", "conv_transpose3d_relu", "onednn_available"]
 
 
 def _op(name: str):
@@ -54,6 +55,14 @@ def conv3d_relu(x: Tensor, weight: Tensor, bias: Tensor | None, stride: int | tu
     if _applies(x, weight):
         return _CONV(x, weight, bias, _triple(padding), _triple(stride), [1, 1, 1], 1, "relu", [], "")
     return F.relu_(F.conv3d(x, weight, bias, stride, padding))
+
+
+def conv3d(x: Tensor, weight: Tensor, bias: Tensor | None, stride: int | tuple[int, int, int],
+           padding: int | tuple[int, int, int]) -> Tensor:
+    """conv3d(x) without an activation (the heads), through oneDNN where :func:`conv3d_relu` would take it."""
+    if _applies(x, weight):
+        return _CONV(x, weight, bias, _triple(padding), _triple(stride), [1, 1, 1], 1, "none", [], "")
+    return F.conv3d(x, weight, bias, stride, padding)
 
 
 def conv_transpose3d_relu(x: Tensor, weight: Tensor, bias: Tensor | None, stride: int | tuple[int, int, int],

@@ -152,3 +152,19 @@ def test_run_json_scene_is_absolute_folder_mode_follows_umask_and_no_lock_is_lef
     assert Path(scene).is_absolute() and Path(scene) == odd_scene.resolve()
     assert (tmp_path / "run").stat().st_mode & 0o777 == 0o755
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no run.lock, no .tmp- folder
+
+
+def test_infer_stage_memory_gives_the_same_depths_in_row_tiles(plane_scene, tmp_path, capsys):
+    whole, tiled = tmp_path / "whole", tmp_path / "tiled"
+    common = ["--model", "casmvsnet", "--views", "2", "--planes", "16,8,4", "--quiet"]
+    assert main(["infer", str(plane_scene), "--out", str(whole), *common]) == 0
+    assert main(["infer", str(plane_scene), "--out", str(tiled), "--stage-memory-mb", "0.01", *common]) == 0
+    for path in sorted((whole / "depth").iterdir()):
+        a, b = read_pfm(path), read_pfm(tiled / "depth" / path.name)
+        np.testing.assert_allclose(b, a, rtol=1e-4, atol=1e-3)
+    capsys.readouterr()
+    assert main(["infer", str(plane_scene), "--out", str(tmp_path / "bad"), "--stage-memory-mb", "-1",
+                 "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--stage-memory-mb" in err[0]
+    assert not (tmp_path / "bad").exists()

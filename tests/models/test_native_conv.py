@@ -6,6 +6,7 @@ from __future__ import annotations
 import pytest
 import torch
 import torch.nn.functional as F
+from torch.profiler import ProfilerActivity, profile
 
 from ramvsnet.models import native_conv
 from ramvsnet.models.heads import DistanceHead, ProbabilityHead, probability_and_distance
@@ -72,3 +73,26 @@ def test_both_heads_in_one_conv_equal_the_two_heads() -> None:
         prob, distance = probability_and_distance(prob_head, distance_head, trunk)
         (prob.sum() + distance.sum()).backward()
     assert prob_head.conv.weight.grad is not None and distance_head.conv.weight.grad is not None
+
+
+@pytest.mark.skipif(not native_conv.onednn_available(), reason="torch built without oneDNN")
+def test_the_heads_take_onednn_on_small_stages_and_hooks_still_see_their_conv() -> None:
+    """A stage-3 trunk of 288 rows (a row tile, or a 288-row view) has D·H·b = 18432 ≤ 20480, where torch's own
+    conv3d would run slow_conv3d: the heads' convs go through oneDNN, with the same numbers."""
+    torch.manual_seed(0)
+    prob_head, distance_head = ProbabilityHead(8).eval(), DistanceHead(8).eval()
+    trunk = torch.randn(1, 8, 8, 288, 12).contiguous(memory_format=CL)
+    with torch.inference_mode():
+        want_p = torch.softmax(F.conv3d(trunk, prob_head.conv.weight, None, 1, 1).squeeze(1), dim=1)
+        want_s = torch.tanh(F.conv3d(trunk, distance_head.conv.weight, distance_head.conv.bias, 1, 1).squeeze(1))
+        with profile(activities=[ProfilerActivity.CPU]) as prof:
+            got_p, got_s = prob_head(trunk), distance_head(trunk)
+    names = {event.key for event in prof.key_averages()}
+    assert "aten::slow_conv3d_forward" not in names and "mkldnn::_convolution_pointwise" in names
+    torch.testing.assert_close(got_p, want_p, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(got_s, want_s, atol=1e-5, rtol=1e-5)
+    seen: list[int] = []
+    prob_head.conv.register_forward_hook(lambda *_: seen.append(1))
+    with torch.inference_mode():
+        torch.testing.assert_close(prob_head(trunk), want_p, atol=1e-5, rtol=1e-5)
+    assert seen == [1]

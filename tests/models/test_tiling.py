@@ -1,0 +1,122 @@
+"""Row tiles of a stage (ramvsnet/models/tiling.py): the bands, the receptive field they rely on, and a tiled forward
+equal to the whole one."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ramvsnet.models import tiling
+from ramvsnet.models.cascade import CascadeMVSNet
+from ramvsnet.models.config import ModelConfig
+from ramvsnet.models.cost_volume import AdaptiveAggregation
+from ramvsnet.models.execution import ExecutionPlan
+from ramvsnet.models.heads import DistanceHead, ProbabilityHead
+from ramvsnet.models.regularization import CostRegularization
+from ramvsnet.models.tiling import HALO_ROWS, ROW_MULTIPLE, crop_rows_intrinsics, row_tiles
+
+from .helpers import plane_batch
+
+
+@settings(max_examples=200, deadline=None)
+@given(blocks=st.integers(1, 80), rows_per_tile=st.integers(1, 700))
+def test_the_kept_bands_partition_the_rows_with_a_halo_inside_every_cut(blocks: int, rows_per_tile: int) -> None:
+    height = blocks * ROW_MULTIPLE
+    tiles = row_tiles(height, rows_per_tile)
+    assert tiles[0].out_start == 0 and tiles[-1].out_stop == height
+    for before, after in zip(tiles[:-1], tiles[1:]):
+        assert before.out_stop == after.out_start  # in order, no gap, no overlap
+    for tile in tiles:
+        assert tile.out_start % ROW_MULTIPLE == 0 and tile.in_start % ROW_MULTIPLE == 0
+        assert 0 <= tile.in_start <= tile.out_start < tile.out_stop <= tile.in_stop <= height
+        assert tile.in_start == 0 or tile.out_start - tile.in_start >= HALO_ROWS
+        assert tile.in_stop == height or tile.in_stop - tile.out_stop >= HALO_ROWS
+        if len(tiles) > 1:
+            assert tile.in_stop - tile.in_start <= max(rows_per_tile, 2 * HALO_ROWS + ROW_MULTIPLE)
+    if rows_per_tile >= height:
+        assert len(tiles) == 1
+
+
+def test_no_budget_or_a_large_one_is_one_tile() -> None:
+    assert row_tiles(256, None) == [tiling.RowTile(0, 256, 0, 256)]
+    assert len(row_tiles(256, 256)) == 1
+    assert tiling.rows_within_budget(None, 1000) is None
+    assert tiling.rows_within_budget(1.0, 2**10) == 2**10
+
+
+def test_cropping_rows_moves_only_the_reference_principal_row() -> None:
+    k = torch.tensor([[100.0, 0.5, 30.0], [0.0, 100.0, 40.0], [0.0, 0.0, 1.0]]).expand(2, 3, 3, 3).clone()
+    cropped = crop_rows_intrinsics(k, 16)
+    assert float(cropped[0, 0, 1, 2]) == 24.0 and float(k[0, 0, 1, 2]) == 40.0  # a copy
+    cropped[:, 0, 1, 2] += 16
+    assert torch.equal(cropped, k)
+
+
+def test_the_receptive_field_of_a_stage_lies_within_the_halo() -> None:
+    """A change of one row of the cost reaches the heads' outputs only within HALO_ROWS rows: the adaptive weight
+    conv, the U-Net and both heads' convs, in float64 with positive weights (every input passes on; the heads'
+    convs before softmax and tanh, which would saturate)."""
+    torch.manual_seed(0)
+    channels, planes, height, width = 8, 4, 160, 16
+    agg, unet = AdaptiveAggregation(channels), CostRegularization(channels, 8)
+    prob_head, distance_head = ProbabilityHead(8), DistanceHead(8)
+    modules = (agg, unet, prob_head, distance_head)
+    with torch.no_grad():
+        for module in modules:
+            module.eval()
+            if module is not agg:  # the weight net computes in float32 whatever its input
+                module.double()
+            for p in module.parameters():
+                p.abs_().add_(0.01)
+    cost = torch.rand(1, channels, planes, height, width, dtype=torch.float64)
+
+    def heads(c: torch.Tensor) -> torch.Tensor:
+        weight = agg.view_weights(c.float()).double()  # the weight net sees the row through its 1×3×3 conv
+        trunk = unet(c * weight)
+        return torch.cat([prob_head.conv(trunk), distance_head.conv(trunk)], dim=1)
+
+    radius = 0
+    with torch.inference_mode():
+        before = heads(cost)
+        for row in range(80, 80 + ROW_MULTIPLE):  # every phase of the stride-2 grids
+            changed = cost.clone()
+            changed[:, :, :, row] += 1.0
+            rows = torch.nonzero((heads(changed) - before).abs().amax(dim=(0, 1, 2, 4)) > 0).flatten()
+            radius = max(radius, row - int(rows.min()), int(rows.max()) - row)
+    assert radius <= HALO_ROWS
+    assert radius >= HALO_ROWS - ROW_MULTIPLE  # the halo is not far larger than needed
+
+
+@pytest.mark.parametrize("preset", ["ramvsnet", "casmvsnet"])
+@pytest.mark.parametrize("precision", ["fp32"])
+def test_a_tiled_forward_equals_the_whole_forward(preset: str, precision: str) -> None:
+    torch.manual_seed(0)
+    model = CascadeMVSNet(getattr(ModelConfig, preset)(num_hypotheses=(8, 4, 4))).eval()
+    batch = plane_batch(views=3, height=192, width=32)
+    args = (batch.images, batch.intrinsics, batch.extrinsics, batch.depth_min, batch.depth_max)
+    with torch.inference_mode():
+        whole = model(*args, plan=ExecutionPlan.fast(precision=precision))
+        model.stage_memory_mb = 0.0  # the smallest tiles: 8 kept rows each, at every stage
+        tiled = model(*args, plan=ExecutionPlan.fast(precision=precision))
+        counts = [len(model._row_tiles(ExecutionPlan.fast(precision=precision), 1, c, d, h, 8))
+                  for c, d, h in ((32, 8, 48), (16, 4, 96), (8, 4, 192))]
+    assert counts == [6, 12, 24]
+    for a, b in zip(tiled.stages, whole.stages):
+        torch.testing.assert_close(a.prob_volume, b.prob_volume, atol=1e-5, rtol=1e-4)
+        if b.distance_volume is not None:
+            torch.testing.assert_close(a.distance_volume, b.distance_volume, atol=1e-5, rtol=1e-4)
+        torch.testing.assert_close(a.depth, b.depth, atol=1e-4 * float(b.interval), rtol=0)
+
+
+def test_training_and_autograd_never_tile() -> None:
+    model = CascadeMVSNet(ModelConfig.casmvsnet(num_hypotheses=(8, 4, 4)))
+    model.stage_memory_mb = 0.0
+    plan = ExecutionPlan.reference()
+    assert len(model._row_tiles(plan, 1, 8, 4, 192, 32)) == 1  # training mode
+    model.eval()
+    with torch.enable_grad():
+        assert len(model._row_tiles(plan, 1, 8, 4, 192, 32)) == 1
+    with torch.no_grad():
+        assert len(model._row_tiles(plan, 1, 8, 4, 192, 32)) > 1
