@@ -1,0 +1,143 @@
+"""A uniform weight soup: the element-wise mean of fine-tunes of one model that started from the same weights.
+
+Fine-tunes of one set of weights on different data stay in one basin of the loss, and averaging them (Wortsman et
+al., "Model soups", ICML 2022) tends to keep what each learnt while averaging out the noise of batch-1 training on a
+CPU budget. This project's rounds 5 and 6 each started from the round-4 weights and each lost accuracy somewhere
+(bench/RESULTS.md); their mean with round 4 is what the ingredients are for.
+
+Rules:
+
+- every ingredient is a weights file of this project (``models/weights.py``) with the same architecture: the
+  configs may differ only in the inference settings (θ, fusion stages, fallback, plane counts, which a soup takes
+  from the first ingredient), and the tensors must match by name, shape and dtype;
+- floating-point tensors (weights, biases, BatchNorm running statistics) are averaged in float64 and stored in
+  their dtype; integer tensors (BatchNorm's step counters) are taken from the first ingredient;
+- the card records each ingredient's path, sha256 and card (``soup.ingredients``) and the command; metrics measured
+  on the soup belong to a later step (θ selection, ``bench.ablation``).
+
+``python -m ramvsnet.training.soup OUT.safetensors A.safetensors B.safetensors [...]`` writes the soup and its card
+as ``OUT.json`` next to it (both atomically); a bad ingredient gets one line naming the file and the field, exit 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import fields, replace
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from ramvsnet.errors import InputError
+from ramvsnet.io.atomic import atomic_path
+from ramvsnet.io.digest import sha256_of
+from ramvsnet.models.config import ModelConfig
+
+__all__ = ["INFERENCE_FIELDS", "soup_tensors", "write_soup"]
+
+#: ModelConfig fields a soup's ingredients may differ in: they change inference, not the tensors' meaning.
+INFERENCE_FIELDS = ("theta", "fusion_stages", "fusion_fallback", "fusion_min_kept_mass", "num_hypotheses")
+
+
+def _architecture(config: ModelConfig) -> dict[str, Any]:
+    return {f.name: getattr(config, f.name) for f in fields(config) if f.name not in INFERENCE_FIELDS}
+
+
+def soup_tensors(ingredients: list[dict[str, torch.Tensor]], names: list[str]) -> dict[str, torch.Tensor]:
+    """The element-wise mean of floating-point tensors (float64 sums, stored in each tensor's dtype); integer
+    tensors from the first ingredient.
+
+    Args:
+        ingredients: state dicts, at least one, all with the same names, shapes and dtypes (checked).
+        names: a label per ingredient for errors (its file).
+
+    Raises:
+        InputError: naming the ingredient and the tensor that does not match the first.
+    """
+    if not ingredients:
+        raise InputError("soup", "ingredients", "needs at least one weights file")
+    first = ingredients[0]
+    for label, tensors in zip(names[1:], ingredients[1:]):
+        missing, extra = sorted(set(first) - set(tensors)), sorted(set(tensors) - set(first))
+        if missing or extra:
+            raise InputError(label, "tensors", f"differ from {names[0]}'s: missing {missing[:3]}, extra {extra[:3]}")
+        for key, t in tensors.items():
+            if t.shape != first[key].shape or t.dtype != first[key].dtype:
+                raise InputError(label, key, f"is {tuple(t.shape)} {t.dtype}, {names[0]} has "
+                                             f"{tuple(first[key].shape)} {first[key].dtype}")
+    out = {}
+    for key, t in first.items():
+        if t.is_floating_point():
+            total = torch.zeros(t.shape, dtype=torch.float64)
+            for tensors in ingredients:
+                total += tensors[key].to(torch.float64)
+            out[key] = (total / len(ingredients)).to(t.dtype)
+        else:
+            out[key] = t.clone()
+    return out
+
+
+def write_soup(out: Path, paths: list[Path], command: list[str] | None = None) -> Path:
+    """Writes the uniform soup of the weights files ``paths`` to ``out`` and its card to ``out.json``.
+
+    Args:
+        out: the soup's ``.safetensors`` path (its folder is created).
+        paths: two or more weights files of one architecture (see the module docstring).
+        command: the command line to record (default: this module's, with these paths).
+
+    Returns:
+        ``out``.
+
+    Raises:
+        InputError: naming the file and the field that keeps it out of the soup.
+    """
+    from ramvsnet.models.cascade import CascadeMVSNet
+    from ramvsnet.models.weights import read_card, read_config, read_tensors, save_weights
+
+    paths = [Path(p) for p in paths]
+    if len(paths) < 2:
+        raise InputError("soup", "ingredients", f"needs at least two weights files, got {len(paths)}")
+    configs = [read_config(p) for p in paths]
+    base = _architecture(configs[0])
+    for path, config in zip(paths[1:], configs[1:]):
+        for key, value in _architecture(config).items():
+            if value != base[key]:
+                raise InputError(str(path), f"config.{key}", f"is {value!r}, {paths[0]} has {base[key]!r}: "
+                                                             "not the same architecture")
+    model = CascadeMVSNet(replace(configs[0]))
+    model.load_state_dict(soup_tensors([read_tensors(p) for p in paths], [str(p) for p in paths]), strict=True)
+    card = {
+        "soup": {
+            "rule": "uniform: element-wise mean of the floating-point tensors (float64 sums), integer tensors from "
+                    "the first ingredient; the config (θ, fusion and plane settings included) from the first",
+            "ingredients": [{"path": str(p), "sha256": sha256_of(p), "card": read_card(p)} for p in paths],
+        },
+        "command": command or ["python", "-m", "ramvsnet.training.soup", str(out), *map(str, paths)],
+    }
+    out = Path(out)
+    save_weights(model, out, card=card)
+    with atomic_path(out.with_suffix(".json")) as tmp:
+        tmp.write_text(json.dumps(card, indent=2) + "\n")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m ramvsnet.training.soup", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("out", type=Path, help="the soup (.safetensors); its card goes to OUT.json")
+    parser.add_argument("ingredients", type=Path, nargs="+", help="two or more weights files of one model")
+    args = parser.parse_args(argv)
+    try:
+        write_soup(args.out, args.ingredients, command=["python", "-m", "ramvsnet.training.soup",
+                                                        *map(str, [args.out, *args.ingredients])])
+    except InputError as error:
+        print(f"soup: error: {error}", file=sys.stderr)
+        return 2
+    print(args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
