@@ -52,10 +52,10 @@ def _timed(args: list[str]) -> float:
 
 def _first_page(run_dir: Path) -> tuple[float, float]:
     """(s to the page's first HTTP 200, s to the first client's scene) of one ``ramvsnet view``."""
-    from bench.large_view import _connect, _free_port, _is_cloud, _markdown, _Viewer, _wait
+    from bench.viewer_session import ViewerProcess, connect, free_port, is_cloud, markdown_text, wait_for_message
 
-    port = _free_port()
-    viewer = _Viewer(run_dir, port)
+    port = free_port()
+    viewer = ViewerProcess(run_dir, port)
     try:
         page = None
         while page is None:
@@ -66,18 +66,18 @@ def _first_page(run_dir: Path) -> tuple[float, float]:
                         page = time.perf_counter() - viewer.start
             except OSError:
                 time.sleep(0.02)
-        client = _connect(viewer, f"ws://127.0.0.1:{port}", 120.0)
+        client = connect(viewer, f"ws://127.0.0.1:{port}", 120.0)
         try:
             seen: dict[str, float] = {}
 
             def ready(message) -> bool:
-                if _is_cloud("/cloud/current")(message):
+                if is_cloud("/cloud/current")(message):
                     seen["current"] = message.received
-                elif "pass fusion" in _markdown(message):
+                elif "pass fusion" in markdown_text(message):
                     seen["count"] = message.received
                 return len(seen) == 2
 
-            _wait(client, ready, 120.0, "initial scene")
+            wait_for_message(client, ready, 120.0, "initial scene")
             while viewer.line_time("serving") is None:
                 viewer.check_alive()
                 client.receive(0.05)

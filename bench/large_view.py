@@ -61,17 +61,24 @@ import json
 import math
 import os
 import shutil
-import signal
-import socket
 import statistics
-import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
+
+from bench.viewer_session import (
+    ViewerProcess,
+    connect,
+    free_port,
+    is_cloud,
+    markdown_text,
+    point_count,
+    tree_peak_rss_mb,
+    wait_for_message,
+)
 
 H, W = 864, 1152
 VIEWS = 49
@@ -279,115 +286,6 @@ def build_run(cache: str | Path | None = None, views: int = VIEWS, size: tuple[i
 # ------------------------------------------------------------------------------------------------ the measurement
 
 
-def _free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
-
-
-def _tree(pid: int) -> list[int]:
-    """The process and its descendants (from /proc/<pid>/task/*/children)."""
-    out, index = [pid], 0
-    while index < len(out):
-        for task in Path(f"/proc/{out[index]}/task").glob("*"):
-            try:
-                out.extend(int(child) for child in (task / "children").read_text().split())
-            except OSError:
-                pass
-        index += 1
-    return out
-
-
-def tree_peak_rss_mb(pid: int) -> float | None:
-    """Sum of VmHWM (peak resident set) over the process tree, MiB; None when /proc has none."""
-    total, found = 0, False
-    for member in _tree(pid):
-        try:
-            for line in Path(f"/proc/{member}/status").read_text().splitlines():
-                if line.startswith("VmHWM:"):
-                    total += int(line.split()[1])
-                    found = True
-        except OSError:
-            pass
-    return total / 1024 if found else None
-
-
-def _markdown(message) -> str:
-    """The markdown text a message sets (a new markdown element, or an update of one), else ''."""
-    if message.type == "GuiMarkdownMessage":
-        return str(message.fields["props"].get("_markdown", ""))
-    if message.type == "GuiUpdateMessage":
-        return str(message.fields.get("updates", {}).get("_markdown", ""))
-    return ""
-
-
-def _is_cloud(name: str):
-    return lambda m: m.type == "PointCloudMessage" and m.fields["name"] == name
-
-
-def _point_count(message) -> int:
-    return int(np.asarray(message.fields["props"]["points"]).size // 3)
-
-
-class _Viewer:
-    """A ``ramvsnet view`` subprocess and the output it printed (with arrival times)."""
-
-    def __init__(self, run_dir: Path, port: int) -> None:
-        script = Path(sys.executable).parent / "ramvsnet"
-        command = [str(script)] if script.is_file() else [sys.executable, "-m", "ramvsnet"]
-        self.lines: list[tuple[float, str]] = []
-        self.start = time.perf_counter()
-        self.process = subprocess.Popen(command + ["view", str(run_dir), "--host", "127.0.0.1", "--port", str(port)],
-                                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                        env={**os.environ, "PYTHONUNBUFFERED": "1"})
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        assert self.process.stdout is not None
-        for line in self.process.stdout:
-            self.lines.append((time.perf_counter(), line.rstrip()))
-
-    def line_time(self, text: str) -> float | None:
-        return next((t for t, line in self.lines if text in line), None)
-
-    def check_alive(self) -> None:
-        if self.process.poll() is not None:
-            tail = "\n".join(line for _, line in self.lines[-20:])
-            raise RuntimeError(f"ramvsnet view exited with {self.process.returncode}:\n{tail}")
-
-    def stop(self) -> None:
-        if self.process.poll() is None:
-            self.process.send_signal(signal.SIGINT)  # the command stops on Ctrl-C
-            try:
-                self.process.wait(20)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
-        self._reader.join(5)
-
-
-def _connect(viewer: _Viewer, url: str, timeout: float):
-    from workbench.viewer.wire import WireClient
-
-    deadline = time.perf_counter() + timeout
-    while True:
-        viewer.check_alive()
-        try:
-            return WireClient(url, open_timeout=5.0)
-        except Exception:  # not listening yet (refused, reset, handshake cut short)
-            if time.perf_counter() > deadline:
-                raise
-            time.sleep(0.05)
-
-
-def _wait(client, predicate, timeout: float, what: str):
-    message = client.wait_for(predicate, timeout)
-    if message is None:
-        raise RuntimeError(f"no {what} within {timeout:.0f} s")
-    return message
-
-
 def _uuid_by_label(client, message_type: str, label: str) -> str:
     found = [m for m in client.messages if m.type == message_type and m.fields["props"].get("label") == label]
     if not found:
@@ -451,25 +349,25 @@ def measure(run_dir: Path, key: str = KEY, points: int = POINTS, open_timeout: f
     budget = points + 10_000
     view_ids = RunFolder.open(run_dir).info().view_ids
     height, width = RunFolder.open(run_dir).read_depth(view_ids[0]).shape
-    port = _free_port()
-    viewer = _Viewer(run_dir, port)
+    port = free_port()
+    viewer = ViewerProcess(run_dir, port)
     client = None
     step = "opening"
     try:
-        client = _connect(viewer, f"ws://127.0.0.1:{port}", open_timeout)
+        client = connect(viewer, f"ws://127.0.0.1:{port}", open_timeout)
         seen: dict[str, float] = {}
 
         def scene_ready(message) -> bool:
-            if _is_cloud("/cloud/current")(message):
+            if is_cloud("/cloud/current")(message):
                 seen["current"] = message.received
-            elif _is_cloud("/cloud/others")(message) and _point_count(message) > 0:
+            elif is_cloud("/cloud/others")(message) and point_count(message) > 0:
                 seen["others"] = message.received
-            elif "pass fusion" in _markdown(message):
+            elif "pass fusion" in markdown_text(message):
                 seen["count"] = message.received
             return len(seen) == 3
 
         remaining = open_timeout - (time.perf_counter() - viewer.start)
-        _wait(client, scene_ready, remaining, "initial scene (both point clouds and the point count)")
+        wait_for_message(client, scene_ready, remaining, "initial scene (both point clouds and the point count)")
         while viewer.line_time("serving") is None:
             viewer.check_alive()
             client.receive(0.05)
@@ -481,7 +379,7 @@ def measure(run_dir: Path, key: str = KEY, points: int = POINTS, open_timeout: f
         _log(f"open: {ready - viewer.start:.1f} s, VmHWM {out[f'view_open_rss_mb_{key}']:.0f} MiB")
 
         step = "the θ sweep of the first view"
-        swept = client.wait_for(lambda m: "lowest AbsRel" in _markdown(m), timeout)
+        swept = client.wait_for(lambda m: "lowest AbsRel" in markdown_text(m), timeout)
         if swept is not None:
             out[f"view_sweep_s_{key}"] = swept.received - ready
         else:
@@ -496,9 +394,11 @@ def measure(run_dir: Path, key: str = KEY, points: int = POINTS, open_timeout: f
         slices = _plot_in_folder(client, "Distance slices")
         sent = time.perf_counter()
         client.send("GuiUpdateMessage", uuid=budget_slider, updates={"value": budget})
-        current = _wait(client, _is_cloud("/cloud/current"), timeout, "/cloud/current after the budget change")
-        others = _wait(client, _is_cloud("/cloud/others"), timeout, "/cloud/others after the budget change")
-        shown = _point_count(current) + _point_count(others)
+        current = wait_for_message(client, is_cloud("/cloud/current"), timeout,
+                                   "/cloud/current after the budget change")
+        others = wait_for_message(client, is_cloud("/cloud/others"), timeout,
+                                  "/cloud/others after the budget change")
+        shown = point_count(current) + point_count(others)
         if shown < points:
             raise RuntimeError(f"only {shown:,} points shown at a budget of {budget:,}")
         out[f"view_points_ms_{shown_key}"] = 1e3 * (others.received - sent)
@@ -510,9 +410,9 @@ def measure(run_dir: Path, key: str = KEY, points: int = POINTS, open_timeout: f
         for repeat, value in enumerate([0.5] + [round(float(x), 2) for x in np.linspace(0.05, 0.95, REPEATS)]):
             sent = time.perf_counter()
             client.send("GuiUpdateMessage", uuid=theta, updates={"value": value})
-            cloud = _wait(client, _is_cloud("/cloud/current"), timeout, f"/cloud/current at θ = {value}")
-            done = _wait(client, lambda m: m.type == "GuiUpdateMessage" and m.fields["uuid"] == slices, timeout,
-                         f"the slice plot at θ = {value}")
+            cloud = wait_for_message(client, is_cloud("/cloud/current"), timeout, f"/cloud/current at θ = {value}")
+            done = wait_for_message(client, lambda m: m.type == "GuiUpdateMessage" and m.fields["uuid"] == slices,
+                                    timeout, f"the slice plot at θ = {value}")
             if repeat:
                 to_points.append(1e3 * (cloud.received - sent))
                 to_done.append(1e3 * (done.received - sent))
@@ -528,7 +428,7 @@ def measure(run_dir: Path, key: str = KEY, points: int = POINTS, open_timeout: f
             sent = time.perf_counter()
             client.send("ScenePointerMessage", event_type="click", ray_origin=origin, ray_direction=direction,
                         screen_pos=((0.5, 0.5),), modifier=None)
-            _wait(client, lambda m: m.type == "GuiUpdateMessage" and m.fields["uuid"] == curves, timeout,
+            wait_for_message(client, lambda m: m.type == "GuiUpdateMessage" and m.fields["uuid"] == curves, timeout,
                   f"the curves of pixel ({u:.0f}, {v:.0f})")
             if repeat:
                 clicks.append(1e3 * (time.perf_counter() - sent))
@@ -541,8 +441,8 @@ def measure(run_dir: Path, key: str = KEY, points: int = POINTS, open_timeout: f
         for view in (view_ids[len(view_ids) // 2], view_ids[-1], view_ids[0]):
             sent = time.perf_counter()
             client.send("GuiUpdateMessage", uuid=view_dropdown, updates={"value": str(view)})
-            cloud = _wait(client, _is_cloud("/cloud/current"), timeout, f"/cloud/current of view {view}")
-            _wait(client, lambda m: m.type == "GuiUpdateMessage" and m.fields["uuid"] == slices, timeout,
+            cloud = wait_for_message(client, is_cloud("/cloud/current"), timeout, f"/cloud/current of view {view}")
+            wait_for_message(client, lambda m: m.type == "GuiUpdateMessage" and m.fields["uuid"] == slices, timeout,
                   f"the end of the change to view {view}")
             if view != view_ids[0]:
                 switches.append(cloud.received - sent)
