@@ -23,7 +23,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from ramvsnet.geometry.projection import relative_transform
+from ramvsnet.geometry.warping import plane_sweep_matrices
 
 __all__ = ["Reprojection", "pad_source_depths", "reproject_through_sources"]
 
@@ -58,11 +58,10 @@ def pad_source_depths(depths: Tensor) -> Tensor:
 
 
 def _pixel_transform(k_to: Tensor, e_to: Tensor, k_from: Tensor, e_from: Tensor) -> tuple[Tensor, Tensor]:
-    """(…, 3, 3) M and (…, 3) b with  K_to · (E_to E_from⁻¹) · (d · K_from⁻¹ [u, v, 1]) = d · M [u, v, 1] + b."""
-    rel = relative_transform(e_from, e_to)
-    m = k_to @ rel[..., :3, :3] @ torch.linalg.inv(k_from)
-    b = (k_to @ rel[..., :3, 3:4])[..., 0]
-    return m, b
+    """(…, 3, 3) M and (…, 3) b with  K_to · (E_to E_from⁻¹) · (d · K_from⁻¹ [u, v, 1]) = d · M [u, v, 1] + b: the
+    plane sweep's two terms (:func:`~ramvsnet.geometry.warping.plane_sweep_matrices`) in float64."""
+    m, b = plane_sweep_matrices(k_to, e_to, k_from, e_from, dtype=torch.float64)
+    return m, b[..., 0]
 
 
 def _normaliser(height: int, width: int, dtype: torch.dtype, device: torch.device) -> Tensor:

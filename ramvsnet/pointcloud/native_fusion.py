@@ -41,7 +41,8 @@ def available() -> bool:
 
 def _pixel_transform(k_to: np.ndarray, e_to: np.ndarray, k_from: np.ndarray, e_from: np.ndarray
                      ) -> tuple[np.ndarray, np.ndarray]:
-    """(3, 3) M and (3,) b with K_to (E_to E_from⁻¹) (d K_from⁻¹ [u, v, 1]) = d M [u, v, 1] + b."""
+    """(3, 3) M and (3,) b with K_to (E_to E_from⁻¹) (d K_from⁻¹ [u, v, 1]) = d M [u, v, 1] + b: the numpy twin of
+    :func:`~ramvsnet.geometry.warping.plane_sweep_matrices`, since fusion without θ never imports torch."""
     rel = e_to @ np.linalg.inv(e_from)
     return k_to @ rel[:3, :3] @ np.linalg.inv(k_from), k_to @ rel[:3, 3]
 
