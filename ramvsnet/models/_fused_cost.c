@@ -18,6 +18,8 @@
  * Layouts: every feature map is channels-last float32 (H, W, C); plane depths (D, H, W) float32; the output is
  * (D, H, W, C), float32 or bfloat16 (round to nearest even, as torch converts). One call computes planes
  * [d0, d1) of one batch item; calls on disjoint plane ranges may run in parallel threads (the GIL is released).
+ * A row tile passes its reference rows, planes and output only, with row0 its first row in the whole view: the
+ * geometry reads the view's own row numbers, so a tile's cost is bit-identical to those rows of the whole cost.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -57,6 +59,7 @@ typedef struct {
     int out_bf16;
     int n_src, H, W, C, Hs, Ws, D, d0, d1;
     float eps, tol;
+    int row0;  /* the reference rows are [row0, row0 + H) of the view the geometry was computed for (row tiles) */
 } CostJob;
 
 static inline uint16_t to_bf16(float value) {
@@ -132,7 +135,7 @@ WIDE_VECTORS static void variance_planes(const CostJob *job) {
                 for (int i = 0; i < job->n_src; ++i) {
                     const float *p[4];
                     float w[4];
-                    if (!taps(job, i, (float)x, (float)y, depth, p, w)) continue;
+                    if (!taps(job, i, (float)x, (float)(y + job->row0), depth, p, w)) continue;
                     sample(p, w, C, feat);
                     for (int k = 0; k < C; ++k) { sum[k] += feat[k]; sq[k] += feat[k] * feat[k]; }
                     n += 1.f;
@@ -180,7 +183,7 @@ static inline __attribute__((always_inline)) void adaptive_row_pass1(const CostJ
         float w[4];
         const size_t stride = (size_t)W + 2;
         float *hid = hid_row + (size_t)x + 1;
-        if (!taps(job, i, (float)x, (float)y, depths[pixel], p, w)) {
+        if (!taps(job, i, (float)x, (float)(y + job->row0), depths[pixel], p, w)) {
             valid_row[x] = 0;
             for (int k = 0; k < K; ++k) hid[k * stride] = 0.f;
             continue;
@@ -312,14 +315,14 @@ static void *address(PyObject *value) {
 }
 
 /* Parses the arguments shared by both kernels:
- * (ref, sources, geometry, planes, out, out_bf16, H, W, C, Hs, Ws, D, d0, d1, eps, tol), addresses as ints. */
+ * (ref, sources, geometry, planes, out, out_bf16, H, W, C, Hs, Ws, D, d0, d1, eps, tol, row0), addresses as ints. */
 static int parse_job(PyObject *args, CostJob *job, Py_ssize_t first_extra, PyObject **extra) {
     PyObject *ref, *sources, *geometry, *planes, *out;
     PyObject *head = PyTuple_GetSlice(args, 0, first_extra);
     if (!head) return -1;
-    int ok = PyArg_ParseTuple(head, "OOOOOiiiiiiiiiff", &ref, &sources, &geometry, &planes, &out, &job->out_bf16,
+    int ok = PyArg_ParseTuple(head, "OOOOOiiiiiiiiiffi", &ref, &sources, &geometry, &planes, &out, &job->out_bf16,
                               &job->H, &job->W, &job->C, &job->Hs, &job->Ws, &job->D, &job->d0, &job->d1,
-                              &job->eps, &job->tol);
+                              &job->eps, &job->tol, &job->row0);
     Py_DECREF(head);
     if (!ok) return -1;
     if (!PyTuple_Check(sources)) { PyErr_SetString(PyExc_TypeError, "sources must be a tuple of addresses"); return -1; }
@@ -339,22 +342,22 @@ static int parse_job(PyObject *args, CostJob *job, Py_ssize_t first_extra, PyObj
 static PyObject *variance(PyObject *self, PyObject *args) {
     (void)self;
     CostJob job;
-    if (PyTuple_GET_SIZE(args) != 16) { PyErr_SetString(PyExc_TypeError, "variance takes 16 arguments"); return NULL; }
-    if (parse_job(args, &job, 16, NULL) < 0) return NULL;
+    if (PyTuple_GET_SIZE(args) != 17) { PyErr_SetString(PyExc_TypeError, "variance takes 17 arguments"); return NULL; }
+    if (parse_job(args, &job, 17, NULL) < 0) return NULL;
     Py_BEGIN_ALLOW_THREADS
     variance_planes(&job);
     Py_END_ALLOW_THREADS
     Py_RETURN_NONE;
 }
 
-/* adaptive(<16 job arguments>, project_t (C, K), project_b, conv_w, conv_b, K) */
+/* adaptive(<17 job arguments>, project_t (C, K), project_b, conv_w, conv_b, K) */
 static PyObject *adaptive(PyObject *self, PyObject *args) {
     (void)self;
     CostJob job;
     WeightNet net;
     PyObject *extra[5];
-    if (PyTuple_GET_SIZE(args) != 21) { PyErr_SetString(PyExc_TypeError, "adaptive takes 21 arguments"); return NULL; }
-    if (parse_job(args, &job, 16, extra) < 0) return NULL;
+    if (PyTuple_GET_SIZE(args) != 22) { PyErr_SetString(PyExc_TypeError, "adaptive takes 22 arguments"); return NULL; }
+    if (parse_job(args, &job, 17, extra) < 0) return NULL;
     net.project_t = address(extra[0]);
     net.project_b = address(extra[1]);
     net.conv_w = address(extra[2]);

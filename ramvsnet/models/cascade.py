@@ -50,7 +50,7 @@ from ramvsnet.models.heads import DistanceHead, DistanceNetwork, ProbabilityHead
 from ramvsnet.models.outputs import MVSOutput, StageOutput
 from ramvsnet.models.regularization import CostRegularization
 from ramvsnet.models.rfp import RecursiveFeaturePyramid
-from ramvsnet.models.tiling import RowTile, crop_rows_intrinsics, row_tiles, rows_within_budget, stage_bytes_per_row
+from ramvsnet.models.tiling import RowTile, row_tiles, rows_within_budget, stage_bytes_per_row
 
 # COST_CHUNK_ELEMENTS and Precision are execution.py's, re-exported; execution_plan reads this module's
 # COST_CHUNK_ELEMENTS at every forward, so setting ``cascade.COST_CHUNK_ELEMENTS`` changes the fast path's chunks.
@@ -253,7 +253,7 @@ class CascadeMVSNet(nn.Module):
     def _tiled_volumes(self, s: int, plan: ExecutionPlan, tiles: list[RowTile], feats: list[Tensor],
                        intrinsics: Tensor, extrinsics: Tensor, hypotheses: Tensor) -> tuple[Tensor, Tensor | None]:
         """:meth:`_volumes` of stage ``s`` a band of rows at a time (``tiling.py``): per tile, the reference
-        features and planes cut to the tile's rows, its camera moved with the cut, the source views whole.
+        features and planes cut to the tile's rows (``SourceViews.row_offset``), the source views whole.
 
         Args:
             feats: the stage's V feature maps (B, C, H, W), index 0 the reference.
@@ -268,8 +268,8 @@ class CascadeMVSNet(nn.Module):
         for tile in tiles:
             rows = slice(tile.in_start, tile.in_stop)
             tile_feats = [feats[0][:, :, rows]] + feats[1:]
-            sources = SourceViews(tile_feats, crop_rows_intrinsics(intrinsics, tile.in_start), extrinsics,
-                                  convention=self.config.warp_convention)
+            sources = SourceViews(tile_feats, intrinsics, extrinsics, convention=self.config.warp_convention,
+                                  row_offset=tile.in_start)
             costs = [plan.prepare_for_unet(plan.build_cost(self.aggregations[s], tile_feats[0], sources,
                                                            hypotheses[:, :, rows]))]
             del tile_feats, sources

@@ -57,18 +57,31 @@ class SourceViews:
         intrinsics: (B, V, 3, 3) intrinsics of the feature maps (scaled for the stage's stride).
         extrinsics: (B, V, 4, 4) world→camera.
         convention: the model's warp convention (``"aligned"`` or ``"cascade-stereo"``).
+        row_offset: the reference features (and the planes warped with them) are rows [row_offset, row_offset + H)
+            of the reference view whose camera ``intrinsics[:, 0]`` is (a row tile, ``tiling.py``); 0 for the
+            whole view.
     """
 
     features: list[Tensor]
     intrinsics: Tensor
     extrinsics: Tensor
     convention: str = "aligned"
+    row_offset: int = 0
+
+    def reference_intrinsics(self) -> Tensor:
+        """(B, 3, 3) the camera of the reference features as given: the principal row moved by ``row_offset``."""
+        k = self.intrinsics[:, 0]
+        if self.row_offset:
+            k = k.clone()
+            k[:, 1, 2] -= self.row_offset
+        return k
 
     def __call__(self, hypotheses: Tensor, sampler: Sampler) -> Iterator[WarpResult]:
         """Warps each source view (1..V−1) at ``hypotheses`` (B, D, H, W), lazily, one view at a time."""
+        k_ref = self.reference_intrinsics()
         for v in range(1, len(self.features)):
             yield homography_warp(self.features[v], self.intrinsics[:, v], self.extrinsics[:, v],
-                                  self.intrinsics[:, 0], self.extrinsics[:, 0], hypotheses, sampler=sampler,
+                                  k_ref, self.extrinsics[:, 0], hypotheses, sampler=sampler,
                                   convention=self.convention)
 
 
@@ -88,7 +101,8 @@ def supports(aggregation: object, sources: object, ref: Tensor) -> bool:
 
 
 def _geometry(sources: SourceViews) -> Tensor:
-    """(B, V−1, 12) float32: per source view M = K_src R K_ref⁻¹ (row-major) and o = K_src t
+    """(B, V−1, 12) float32: per source view M = K_src R K_ref⁻¹ (row-major) and o = K_src t, for the whole
+    reference view (the kernel adds ``row_offset`` to a tile's row numbers)
     (:func:`~ramvsnet.geometry.warping.plane_sweep_matrices`, as the reference warp computes them).
 
     Always float32: the forward runs under bf16 autocast on CPUs with native bf16, which would round these matrix
@@ -158,7 +172,7 @@ def fused_cost(aggregation: VarianceAggregation | AdaptiveAggregation, ref: Tens
         for d0, d1 in _plane_ranges(d, threads or torch.get_num_threads()):
             jobs.append((ref_hwc[i].data_ptr(), srcs, geometry[i].data_ptr(), planes[i].data_ptr(),
                          out.data_ptr() + i * d * h * w * c * item, bf16, h, w, c, hs, ws, d, d0, d1, BEHIND_EPS,
-                         BORDER_TOLERANCE, *net_args))
+                         BORDER_TOLERANCE, int(sources.row_offset), *net_args))
     if len(jobs) == 1:
         kernel(*jobs[0])
     else:

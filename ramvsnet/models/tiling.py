@@ -11,8 +11,11 @@ cover the image once. Tile starts are multiples of :data:`ROW_MULTIPLE`, so the 
 are the whole stage's grids (``tests/models/test_tiling.py`` holds the tiled forward to the whole one and measures
 the receptive field against :data:`HALO_ROWS`).
 
-The reference view's feature rows and plane depths are cut to the tile; its camera moves with the cut (the principal
-point's row minus ``in_start``, :func:`crop_rows_intrinsics`); the source views stay whole.
+The reference view's feature rows and plane depths are cut to the tile, with the tile's first row as
+``SourceViews.row_offset``; the source views stay whole. The fused cost kernel then projects with the whole view's
+camera and row numbers, so a tile's cost is bit-identical to those rows of the whole cost, and so are the volumes
+(the U-Net and heads compute each kept row from the same inputs); the torch warps move the reference camera's
+principal row with the cut instead, equal to float32 round-off.
 
 Tiling costs time, the halo rows computed twice: at stage 2 of 512×640 (256 rows) two tiles compute 2 × 160 rows,
 25 % more. It is off by default and set by a per-stage memory budget (``CascadeMVSNet.stage_memory_mb``,
@@ -24,10 +27,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from torch import Tensor
-
-__all__ = ["HALO_ROWS", "ROW_MULTIPLE", "RowTile", "crop_rows_intrinsics", "row_tiles", "rows_within_budget",
-           "stage_bytes_per_row"]
+__all__ = ["HALO_ROWS", "ROW_MULTIPLE", "RowTile", "row_tiles", "rows_within_budget", "stage_bytes_per_row"]
 
 #: Rows (at the stage's resolution) that a tile computes beyond each cut: at least the receptive-field radius of the
 #: weight conv, the U-Net (three stride-2 levels and their transposed convs) and the heads' 3×3×3 convs, which is 31
@@ -98,11 +98,3 @@ def rows_within_budget(budget_mb: float | None, bytes_per_row: int) -> int | Non
     if budget_mb is None:
         return None
     return max(1, int(budget_mb * 2**20 // max(1, bytes_per_row)))
-
-
-def crop_rows_intrinsics(intrinsics: Tensor, start: int, view: int = 0) -> Tensor:
-    """(B, V, 3, 3) intrinsics with view ``view``'s image cut to start at row ``start``: its principal point's row
-    minus ``start`` (a copy; the other views unchanged)."""
-    cropped = intrinsics.clone()
-    cropped[:, view, 1, 2] -= start
-    return cropped

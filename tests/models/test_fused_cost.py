@@ -107,6 +107,28 @@ def test_every_adaptive_kernel_path_equals_the_reference(channels: int, hidden: 
 
 
 @needs_kernels
+@pytest.mark.parametrize("kind", ["variance", "adaptive"])
+def test_a_row_tile_with_its_row_offset_is_those_rows_of_the_whole_cost(kind: str) -> None:
+    """``SourceViews.row_offset``: the kernel projects a tile's rows as the whole view's, bit for bit; the torch
+    warps of the same tile (the reference camera moved by the offset) agree to round-off."""
+    sources, hypotheses = _stage()
+    agg = VarianceAggregation() if kind == "variance" else _adaptive(8)
+    rows = slice(5, 17)
+    tile = SourceViews([sources.features[0][:, :, rows], *sources.features[1:]], sources.intrinsics,
+                       sources.extrinsics, row_offset=rows.start)
+    with torch.inference_mode():
+        whole = fused_cost.fused_cost(agg, sources.features[0], sources, hypotheses)
+        part = fused_cost.fused_cost(agg, tile.features[0], tile, hypotheses[:, :, rows])
+        torch_part = agg(tile.features[0], tile(hypotheses[:, :, rows], "torch"))
+    interior = slice(1, -1)  # the adaptive weight conv's padding at the cut rows differs from the whole view's
+    assert torch.equal(part[:, :, :, interior], whole[:, :, :, rows][:, :, :, interior])
+    if kind == "variance":
+        assert torch.equal(part, whole[:, :, :, rows])
+    torch.testing.assert_close(torch_part[:, :, :, interior], whole[:, :, :, rows][:, :, :, interior],
+                               atol=1e-4, rtol=1e-4)
+
+
+@needs_kernels
 def test_bf16_output_is_the_float32_output_rounded_to_nearest_even() -> None:
     sources, hypotheses = _stage()
     agg = _adaptive(8)

@@ -8,14 +8,14 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ramvsnet.models import tiling
+from ramvsnet.models import fused_cost, tiling
 from ramvsnet.models.cascade import CascadeMVSNet
 from ramvsnet.models.config import ModelConfig
 from ramvsnet.models.cost_volume import AdaptiveAggregation
 from ramvsnet.models.execution import ExecutionPlan
 from ramvsnet.models.heads import DistanceHead, ProbabilityHead
 from ramvsnet.models.regularization import CostRegularization
-from ramvsnet.models.tiling import HALO_ROWS, ROW_MULTIPLE, crop_rows_intrinsics, row_tiles
+from ramvsnet.models.tiling import HALO_ROWS, ROW_MULTIPLE, row_tiles
 
 from .helpers import plane_batch
 
@@ -44,14 +44,6 @@ def test_no_budget_or_a_large_one_is_one_tile() -> None:
     assert len(row_tiles(256, 256)) == 1
     assert tiling.rows_within_budget(None, 1000) is None
     assert tiling.rows_within_budget(1.0, 2**10) == 2**10
-
-
-def test_cropping_rows_moves_only_the_reference_principal_row() -> None:
-    k = torch.tensor([[100.0, 0.5, 30.0], [0.0, 100.0, 40.0], [0.0, 0.0, 1.0]]).expand(2, 3, 3, 3).clone()
-    cropped = crop_rows_intrinsics(k, 16)
-    assert float(cropped[0, 0, 1, 2]) == 24.0 and float(k[0, 0, 1, 2]) == 40.0  # a copy
-    cropped[:, 0, 1, 2] += 16
-    assert torch.equal(cropped, k)
 
 
 def test_the_receptive_field_of_a_stage_lies_within_the_halo() -> None:
@@ -90,20 +82,29 @@ def test_the_receptive_field_of_a_stage_lies_within_the_halo() -> None:
 
 
 @pytest.mark.parametrize("preset", ["ramvsnet", "casmvsnet"])
-@pytest.mark.parametrize("precision", ["fp32"])
-def test_a_tiled_forward_equals_the_whole_forward(preset: str, precision: str) -> None:
+@pytest.mark.parametrize("plan", ["fused", "torch"])
+def test_a_tiled_forward_equals_the_whole_forward(preset: str, plan: str) -> None:
+    """Bit-identical on the fused path (the kernel projects with the whole view's rows); to float32 round-off on
+    the torch warps (the reference camera moves with the cut)."""
+    if plan == "fused" and not fused_cost.available():
+        pytest.skip("fused cost kernels not built")
     torch.manual_seed(0)
     model = CascadeMVSNet(getattr(ModelConfig, preset)(num_hypotheses=(8, 4, 4))).eval()
     batch = plane_batch(views=3, height=192, width=32)
     args = (batch.images, batch.intrinsics, batch.extrinsics, batch.depth_min, batch.depth_max)
+    execution = ExecutionPlan.fast(precision="fp32", fused=plan == "fused")
     with torch.inference_mode():
-        whole = model(*args, plan=ExecutionPlan.fast(precision=precision))
+        whole = model(*args, plan=execution)
         model.stage_memory_mb = 0.0  # the smallest tiles: 8 kept rows each, at every stage
-        tiled = model(*args, plan=ExecutionPlan.fast(precision=precision))
-        counts = [len(model._row_tiles(ExecutionPlan.fast(precision=precision), 1, c, d, h, 8))
-                  for c, d, h in ((32, 8, 48), (16, 4, 96), (8, 4, 192))]
+        tiled = model(*args, plan=execution)
+        counts = [len(model._row_tiles(execution, 1, c, d, h, 8)) for c, d, h in ((32, 8, 48), (16, 4, 96),
+                                                                                  (8, 4, 192))]
     assert counts == [6, 12, 24]
     for a, b in zip(tiled.stages, whole.stages):
+        if plan == "fused":
+            assert torch.equal(a.prob_volume, b.prob_volume) and torch.equal(a.depth, b.depth)
+            assert b.distance_volume is None or torch.equal(a.distance_volume, b.distance_volume)
+            continue
         torch.testing.assert_close(a.prob_volume, b.prob_volume, atol=1e-5, rtol=1e-4)
         if b.distance_volume is not None:
             torch.testing.assert_close(a.distance_volume, b.distance_volume, atol=1e-5, rtol=1e-4)
