@@ -12,8 +12,10 @@ Rules:
   from the first ingredient), and the tensors must match by name, shape and dtype;
 - floating-point tensors (weights, biases, BatchNorm running statistics) are averaged in float64 and stored in
   their dtype; integer tensors (BatchNorm's step counters) are taken from the first ingredient;
-- the card records each ingredient's path, sha256 and card (``soup.ingredients``) and the command; metrics measured
-  on the soup belong to a later step (θ selection, ``bench.ablation``).
+- the card records each ingredient's path, sha256 and card (``soup.ingredients``) and the command, and keeps the
+  first ingredient's ``trained_relative_spacing`` (the trained epipolar step that ``infer``'s default plane counts
+  follow, ``inference/planes.py``): list the weights the others were fine-tuned from first. Metrics measured on the
+  soup belong to a later step (θ selection, ``bench.ablation``).
 
 ``python -m ramvsnet.training.soup OUT.safetensors A.safetensors B.safetensors [...]`` writes the soup and its card
 as ``OUT.json`` next to it (both atomically); a bad ingredient gets one line naming the file and the field, exit 2.
@@ -108,14 +110,18 @@ def write_soup(out: Path, paths: list[Path], command: list[str] | None = None) -
                                                              "not the same architecture")
     model = CascadeMVSNet(replace(configs[0]))
     model.load_state_dict(soup_tensors([read_tensors(p) for p in paths], [str(p) for p in paths]), strict=True)
-    card = {
+    cards = [read_card(p) for p in paths]
+    card: dict[str, Any] = {
         "soup": {
             "rule": "uniform: element-wise mean of the floating-point tensors (float64 sums), integer tensors from "
                     "the first ingredient; the config (θ, fusion and plane settings included) from the first",
-            "ingredients": [{"path": str(p), "sha256": sha256_of(p), "card": read_card(p)} for p in paths],
+            "ingredients": [{"path": str(p), "sha256": sha256_of(p), "card": c} for p, c in zip(paths, cards)],
         },
         "command": command or ["python", "-m", "ramvsnet.training.soup", str(out), *map(str, paths)],
     }
+    if "trained_relative_spacing" in cards[0]:
+        card["trained_relative_spacing"] = cards[0]["trained_relative_spacing"]
+        card["trained_relative_spacing_from"] = str(paths[0])
     out = Path(out)
     save_weights(model, out, card=card)
     with atomic_path(out.with_suffix(".json")) as tmp:

@@ -26,7 +26,7 @@ def _weights(path: Path, seed: int, config: ModelConfig | None = None) -> Path:
                 buffer.fill_(seed + 10)
             elif name.endswith("running_var"):
                 buffer.uniform_(0.5, 2.0)
-    return save_weights(model, path, {"seed": seed})
+    return save_weights(model, path, {"seed": seed, "trained_relative_spacing": {"epipolar_px_median": seed / 4}})
 
 
 def test_the_soup_is_the_mean_of_the_floats_and_the_first_ingredients_counters(tmp_path: Path) -> None:
@@ -46,6 +46,7 @@ def test_the_soup_is_the_mean_of_the_floats_and_the_first_ingredients_counters(t
     assert [i["card"]["seed"] for i in card["soup"]["ingredients"]] == [1, 2, 3]
     assert all(len(i["sha256"]) == 64 for i in card["soup"]["ingredients"])
     assert card["command"][:3] == ["python", "-m", "ramvsnet.training.soup"]
+    assert card["trained_relative_spacing"] == {"epipolar_px_median": 0.25}  # the first ingredient's: its base
     assert json.loads(out.with_suffix(".json").read_text()) == card
 
 
