@@ -118,7 +118,7 @@ class Predictor:
 
     def predict(self, images: Any, intrinsics: Any, extrinsics: Any, depth_range: tuple[float, float], *,
                 theta: float | None = None, planes: tuple[int, int, int] | str | None = None,
-                precision: str = "auto") -> Prediction:
+                precision: str = "auto", stage_memory_mb: float | None = None) -> Prediction:
         """Depth of view 0 from V ≥ 2 views.
 
         Args:
@@ -129,6 +129,8 @@ class Predictor:
             theta: θ override in (0, 1]; None = the weights'.
             planes: (N1, N2, N3) or "N1,N2,N3"; None = the default for this depth range.
             precision: "auto", "bf16" or "fp32".
+            stage_memory_mb: None, or the MiB one stage's cost, U-Net and heads may take at once: larger stages run
+                in row tiles with halos, the same depth in less memory, slower (``ramvsnet/models/tiling.py``).
         """
         imgs = _images(images)
         v, _, height, width = imgs.shape
@@ -153,8 +155,12 @@ class Predictor:
             planes = default_planes(self._trained.num_hypotheses, self.card, [length])
         if precision not in ("auto", "bf16", "fp32"):
             raise InputError("Predictor.predict", "precision", f"must be auto, bf16 or fp32, got {precision!r}")
+        if stage_memory_mb is not None and not float(stage_memory_mb) > 0:
+            raise InputError("Predictor.predict", "stage_memory_mb", f"must be a positive number of MiB, got "
+                             f"{stage_memory_mb!r}")
         imgs = pad_images(imgs)
         model = self.model
+        model.stage_memory_mb = None if stage_memory_mb is None else float(stage_memory_mb)
         model.config = replace(self._trained, num_hypotheses=tuple(planes))
         model.inference_precision = precision  # type: ignore[assignment]
         device = next(model.parameters()).device

@@ -37,6 +37,10 @@ def test_predict_matches_infer_for_numpy_and_torch_inputs(plane_scene, tmp_path)
     np.testing.assert_allclose(again.depth, pred.depth, rtol=1e-5, atol=1e-3)
     assert len(pred.stages) == 3 and pred.stages[-1].prob.shape[1:] == images.shape[1:3]
     assert pred.kept_mass is not None and pred.kept_mass.shape == pred.depth.shape
+    tiled = predictor.predict(images, k, e, scene.views[0].cam.depth_range, precision="fp32", stage_memory_mb=0.01)
+    np.testing.assert_allclose(tiled.depth, pred.depth, rtol=1e-5, atol=1e-3)
+    with pytest.raises(InputError, match="stage_memory_mb"):
+        predictor.predict(images, k, e, scene.views[0].cam.depth_range, stage_memory_mb=0)
 
 
 def scene_sources(root):
