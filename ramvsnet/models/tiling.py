@@ -18,8 +18,9 @@ camera and row numbers, so a tile's cost is bit-identical to those rows of the w
 principal row with the cut instead, equal to float32 round-off.
 
 Tiling costs time, the halo rows computed twice: at stage 2 of 512×640 (256 rows) two tiles compute 2 × 160 rows,
-25 % more. It is off by default and set by a per-stage memory budget (``CascadeMVSNet.stage_memory_mb``,
-``ramvsnet infer --stage-memory-mb``).
+25 % more. A tile keeps at least :data:`MIN_KEPT_ROWS` rows, so no stage costs more than about twice its whole-stage
+work, and a budget below that tile's working set is exceeded. It is off by default and set by a per-stage memory
+budget (``CascadeMVSNet.stage_memory_mb``, ``ramvsnet infer --stage-memory-mb``).
 """
 
 from __future__ import annotations
@@ -27,7 +28,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["HALO_ROWS", "ROW_MULTIPLE", "RowTile", "row_tiles", "rows_within_budget", "stage_bytes_per_row"]
+__all__ = ["HALO_ROWS", "MIN_KEPT_ROWS", "ROW_MULTIPLE", "RowTile", "row_tiles", "rows_within_budget",
+           "stage_bytes_per_row"]
 
 #: Rows (at the stage's resolution) that a tile computes beyond each cut: at least the receptive-field radius of the
 #: weight conv, the U-Net (three stride-2 levels and their transposed convs) and the heads' 3×3×3 convs, which is 31
@@ -36,6 +38,9 @@ __all__ = ["HALO_ROWS", "ROW_MULTIPLE", "RowTile", "row_tiles", "rows_within_bud
 HALO_ROWS = 32
 #: Tile starts and cuts are multiples of this: the U-Net's three stride-2 levels.
 ROW_MULTIPLE = 8
+#: The fewest rows a tile keeps: below 2 · HALO_ROWS the halos would cost more than twice the kept rows (a budget
+#: smaller than such a tile's working set is exceeded rather than paid for with a many-fold slower stage).
+MIN_KEPT_ROWS = 2 * HALO_ROWS
 
 
 @dataclass(frozen=True)
@@ -53,25 +58,26 @@ class RowTile:
         return slice(self.out_start - self.in_start, self.out_stop - self.in_start)
 
 
-def row_tiles(height: int, rows_per_tile: int | None, halo: int = HALO_ROWS) -> list[RowTile]:
+def row_tiles(height: int, rows_per_tile: int | None, halo: int = HALO_ROWS,
+              min_kept: int = MIN_KEPT_ROWS) -> list[RowTile]:
     """Bands of kept rows, each at most ``rows_per_tile`` rows computed (halo included).
 
     Args:
         height: the stage's rows (a multiple of :data:`ROW_MULTIPLE` for more than one tile).
         rows_per_tile: the most rows one tile may compute, or None for one tile of the whole stage.
         halo: rows computed beyond each inner cut.
+        min_kept: the fewest rows a tile keeps (a multiple of :data:`ROW_MULTIPLE`).
 
     Returns:
         One whole-stage tile when ``rows_per_tile`` is None or covers the stage; otherwise tiles whose kept rows
-        partition [0, height) in order. A middle tile computes at most ``max(rows_per_tile, 2 · halo +
-        ROW_MULTIPLE)`` rows: the smallest tile keeps :data:`ROW_MULTIPLE` rows (a budget below it gets the least
-        memory tiling can give).
+        partition [0, height) in order. A middle tile computes at most ``max(rows_per_tile, 2 · halo + min_kept)``
+        rows.
     """
     whole = [RowTile(0, height, 0, height)]
     if rows_per_tile is None or rows_per_tile >= height or height % ROW_MULTIPLE:
         return whole
     # kept rows of a middle tile: the computed rows less a halo on each side
-    kept = max(ROW_MULTIPLE, (rows_per_tile - 2 * halo) // ROW_MULTIPLE * ROW_MULTIPLE)
+    kept = max(min_kept, (rows_per_tile - 2 * halo) // ROW_MULTIPLE * ROW_MULTIPLE)
     count = math.ceil(height / kept)
     if count == 1:
         return whole

@@ -21,10 +21,11 @@ from .helpers import plane_batch
 
 
 @settings(max_examples=200, deadline=None)
-@given(blocks=st.integers(1, 80), rows_per_tile=st.integers(1, 700))
-def test_the_kept_bands_partition_the_rows_with_a_halo_inside_every_cut(blocks: int, rows_per_tile: int) -> None:
-    height = blocks * ROW_MULTIPLE
-    tiles = row_tiles(height, rows_per_tile)
+@given(blocks=st.integers(1, 80), rows_per_tile=st.integers(1, 700), min_blocks=st.integers(1, 10))
+def test_the_kept_bands_partition_the_rows_with_a_halo_inside_every_cut(blocks: int, rows_per_tile: int,
+                                                                         min_blocks: int) -> None:
+    height, min_kept = blocks * ROW_MULTIPLE, min_blocks * ROW_MULTIPLE
+    tiles = row_tiles(height, rows_per_tile, min_kept=min_kept)
     assert tiles[0].out_start == 0 and tiles[-1].out_stop == height
     for before, after in zip(tiles[:-1], tiles[1:]):
         assert before.out_stop == after.out_start  # in order, no gap, no overlap
@@ -34,7 +35,8 @@ def test_the_kept_bands_partition_the_rows_with_a_halo_inside_every_cut(blocks: 
         assert tile.in_start == 0 or tile.out_start - tile.in_start >= HALO_ROWS
         assert tile.in_stop == height or tile.in_stop - tile.out_stop >= HALO_ROWS
         if len(tiles) > 1:
-            assert tile.in_stop - tile.in_start <= max(rows_per_tile, 2 * HALO_ROWS + ROW_MULTIPLE)
+            assert tile.in_stop - tile.in_start <= max(rows_per_tile, 2 * HALO_ROWS + min_kept)
+    assert len(tiles) <= -(-height // min_kept)  # no more tiles than bands of min_kept rows
     if rows_per_tile >= height:
         assert len(tiles) == 1
 
@@ -90,16 +92,16 @@ def test_a_tiled_forward_equals_the_whole_forward(preset: str, plan: str) -> Non
         pytest.skip("fused cost kernels not built")
     torch.manual_seed(0)
     model = CascadeMVSNet(getattr(ModelConfig, preset)(num_hypotheses=(8, 4, 4))).eval()
-    batch = plane_batch(views=3, height=192, width=32)
+    batch = plane_batch(views=3, height=512, width=32)
     args = (batch.images, batch.intrinsics, batch.extrinsics, batch.depth_min, batch.depth_max)
     execution = ExecutionPlan.fast(precision="fp32", fused=plan == "fused")
     with torch.inference_mode():
         whole = model(*args, plan=execution)
-        model.stage_memory_mb = 0.0  # the smallest tiles: 8 kept rows each, at every stage
+        model.stage_memory_mb = 0.0  # the smallest tiles: MIN_KEPT_ROWS kept rows each, at every stage
         tiled = model(*args, plan=execution)
-        counts = [len(model._row_tiles(execution, 1, c, d, h, 8)) for c, d, h in ((32, 8, 48), (16, 4, 96),
-                                                                                  (8, 4, 192))]
-    assert counts == [6, 12, 24]
+        counts = [len(model._row_tiles(execution, 1, c, d, h, 8)) for c, d, h in ((32, 8, 128), (16, 4, 256),
+                                                                                  (8, 4, 512))]
+    assert counts == [2, 4, 8]
     for a, b in zip(tiled.stages, whole.stages):
         if plan == "fused":
             assert torch.equal(a.prob_volume, b.prob_volume) and torch.equal(a.depth, b.depth)
@@ -115,9 +117,9 @@ def test_training_and_autograd_never_tile() -> None:
     model = CascadeMVSNet(ModelConfig.casmvsnet(num_hypotheses=(8, 4, 4)))
     model.stage_memory_mb = 0.0
     plan = ExecutionPlan.reference()
-    assert len(model._row_tiles(plan, 1, 8, 4, 192, 32)) == 1  # training mode
+    assert len(model._row_tiles(plan, 1, 8, 4, 256, 32)) == 1  # training mode
     model.eval()
     with torch.enable_grad():
-        assert len(model._row_tiles(plan, 1, 8, 4, 192, 32)) == 1
+        assert len(model._row_tiles(plan, 1, 8, 4, 256, 32)) == 1
     with torch.no_grad():
-        assert len(model._row_tiles(plan, 1, 8, 4, 192, 32)) > 1
+        assert len(model._row_tiles(plan, 1, 8, 4, 256, 32)) > 1
