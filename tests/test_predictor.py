@@ -39,6 +39,7 @@ def test_predict_matches_infer_for_numpy_and_torch_inputs(plane_scene, tmp_path)
     assert pred.kept_mass is not None and pred.kept_mass.shape == pred.depth.shape
     tiled = predictor.predict(images, k, e, scene.views[0].cam.depth_range, precision="fp32", stage_memory_mb=0.01)
     np.testing.assert_allclose(tiled.depth, pred.depth, rtol=1e-5, atol=1e-3)
+    assert predictor.model.stage_memory_mb == 0.01  # reaches the network (tiles: tests/models/test_tiling.py)
     with pytest.raises(InputError, match="stage_memory_mb"):
         predictor.predict(images, k, e, scene.views[0].cam.depth_range, stage_memory_mb=0)
 

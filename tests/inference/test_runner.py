@@ -154,11 +154,24 @@ def test_run_json_scene_is_absolute_folder_mode_follows_umask_and_no_lock_is_lef
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no run.lock, no .tmp- folder
 
 
-def test_infer_stage_memory_gives_the_same_depths_in_row_tiles(plane_scene, tmp_path, capsys):
+def test_infer_stage_memory_gives_the_same_depths_in_row_tiles(tmp_path, capsys, monkeypatch):
+    from ramvsnet.models import cascade
+
+    plane_scene = write_plane_scene(tmp_path / "tall", num_views=3, height=256, width=48)
+    tile_counts: list[int] = []
+    row_tiles = cascade.CascadeMVSNet._row_tiles
+
+    def counting(self, *args):
+        tiles = row_tiles(self, *args)
+        tile_counts.append(len(tiles))
+        return tiles
+
+    monkeypatch.setattr(cascade.CascadeMVSNet, "_row_tiles", counting)
     whole, tiled = tmp_path / "whole", tmp_path / "tiled"
     common = ["--model", "casmvsnet", "--views", "2", "--planes", "16,8,4", "--quiet"]
     assert main(["infer", str(plane_scene), "--out", str(whole), *common]) == 0
     assert main(["infer", str(plane_scene), "--out", str(tiled), "--stage-memory-mb", "0.01", *common]) == 0
+    assert max(tile_counts) == 4  # stage 3's 256 rows in bands of 64
     for path in sorted((whole / "depth").iterdir()):
         a, b = read_pfm(path), read_pfm(tiled / "depth" / path.name)
         np.testing.assert_allclose(b, a, rtol=1e-4, atol=1e-3)
