@@ -160,14 +160,16 @@ typedef struct {
     int K;
 } WeightNet;
 
-/* The four lane sums of dot[0..3] into out[0..3]: pairs of lanes, then pairs of pairs, then the two halves. */
-static inline __attribute__((always_inline)) void sum4(const v8f *dot, float *out) {
+/* The four lane sums of dot[0..3] in lanes 0..3 (and again in 4..7): pairs of lanes, then pairs of pairs, then the
+ * two halves. */
+static inline __attribute__((always_inline)) void sum4(const v8f *dot, v8f *out) {
     const v8i even = {0, 8, 2, 10, 4, 12, 6, 14}, odd = {1, 9, 3, 11, 5, 13, 7, 15};
     const v8i low = {0, 1, 8, 9, 4, 5, 12, 13}, high = {2, 3, 10, 11, 6, 7, 14, 15};
+    const v8i halves = {4, 5, 6, 7, 0, 1, 2, 3};
     const v8f a = SHUFFLE2(dot[0], dot[1], even) + SHUFFLE2(dot[0], dot[1], odd);
     const v8f b = SHUFFLE2(dot[2], dot[3], even) + SHUFFLE2(dot[2], dot[3], odd);
     const v8f c = SHUFFLE2(a, b, low) + SHUFFLE2(a, b, high);
-    for (int k = 0; k < 4; ++k) out[k] = c[k] + c[k + 4];
+    *out = c + SHUFFLE2(c, c, halves);  /* lanes k and k + 4: the sum of dot[k] */
 }
 
 /* Pass 1 of source i on row y of plane depths `depths`: (V_i - V_0)^2 into sq_row (W, C), the masked hidden
@@ -207,15 +209,21 @@ static inline __attribute__((always_inline)) void adaptive_row_pass1(const CostJ
                     dot[k] += row * value;
                 }
             }
-            sum4(dot, acc);
-            for (int k = 0; k < 4; ++k) acc[k] += net->project_b[k];
-        } else {
-            for (int k = 0; k < K; ++k) acc[k] = net->project_b[k];
-            for (int c = 0; c < C; ++c) {
-                const float *col = net->project_t + (size_t)c * K;
-                const float value = sqd[c];
-                for (int k = 0; k < K; ++k) acc[k] += col[k] * value;
-            }
+            const v8f bias = {net->project_b[0], net->project_b[1], net->project_b[2], net->project_b[3],
+                              net->project_b[0], net->project_b[1], net->project_b[2], net->project_b[3]};
+            const v8f zero = {0.f};
+            v8f hidden;
+            sum4(dot, &hidden);
+            hidden += bias;
+            hidden = (v8f)((v8i)hidden & (hidden > zero));  /* ReLU: the lanes above 0 keep their bits */
+            for (int k = 0; k < 4; ++k) hid[k * stride] = hidden[k];
+            continue;
+        }
+        for (int k = 0; k < K; ++k) acc[k] = net->project_b[k];
+        for (int c = 0; c < C; ++c) {
+            const float *col = net->project_t + (size_t)c * K;
+            const float value = sqd[c];
+            for (int k = 0; k < K; ++k) acc[k] += col[k] * value;
         }
         for (int k = 0; k < K; ++k) hid[k * stride] = acc[k] > 0.f ? acc[k] : 0.f;
     }
@@ -297,8 +305,8 @@ WIDE_VECTORS static int adaptive_planes(const CostJob *job, const WeightNet *net
             }
             for (int x = 0; x < W; ++x) {
                 float *acc = total + (size_t)x * C;
-                const float n = count[x] > 1.f ? count[x] : 1.f;
-                for (int c = 0; c < C; ++c) acc[c] /= n;
+                const float inv = 1.f / (count[x] > 1.f ? count[x] : 1.f);
+                for (int c = 0; c < C; ++c) acc[c] *= inv;
             }
             store(job, ((size_t)d * hw + (size_t)y * W) * C, total, W * C);
         }
