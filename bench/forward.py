@@ -60,6 +60,12 @@ MODELS = ("ramvsnet", "casmvsnet", "casdist")
 #: Models also timed on the path before the native kernels (``_unfused``), alternating in the same process, so that
 #: the speed-up is measured on one machine in one run (``ratio_time_<model>_unfused_over_fused``).
 UNFUSED = ("ramvsnet", "casmvsnet")
+#: Models also run with ``stage_memory_mb = TILED_STAGE_MB`` (``<model>_tiled``: stages in row tiles with halos,
+#: ``ramvsnet/models/tiling.py``), timed alternating in the same process and measured in fresh processes as the
+#: others, so that ``ratio_time_<model>_tiled_over_whole`` and ``ratio_mem_<model>_tiled_over_whole`` are the
+#: price and the gain of ``infer --stage-memory-mb TILED_STAGE_MB`` on this machine.
+TILED = ("ramvsnet", "casmvsnet")
+TILED_STAGE_MB = 256.0
 _SUFFIX = f"{HEIGHT}x{WIDTH}_n{VIEWS}"
 
 
@@ -86,9 +92,14 @@ def make_inputs(height: int = HEIGHT, width: int = WIDTH, views: int = VIEWS, ba
 
 
 def build(name: str, planes: tuple[int, int, int] = PLANES):
+    """One of MODELS, random-initialised (seed 0), in eval mode; ``<model>_tiled`` with ``stage_memory_mb``."""
     from ramvsnet.models.cascade import CascadeMVSNet
     from ramvsnet.models.config import ModelConfig
 
+    if name.endswith("_tiled"):
+        model = build(name.removesuffix("_tiled"), planes)
+        model.stage_memory_mb = TILED_STAGE_MB
+        return model
     torch.manual_seed(0)
     configs = {"ramvsnet": ModelConfig.ramvsnet(num_hypotheses=planes),
                "casmvsnet": ModelConfig.casmvsnet(num_hypotheses=planes),
@@ -141,6 +152,7 @@ def _worker_time() -> dict[str, float]:
     models = {name: build(name) for name in MODELS}
     runs = {name: models[name] for name in MODELS}
     runs.update({f"{name}_unfused": _unfused(models[name]) for name in UNFUSED})
+    runs.update({f"{name}_tiled": build(f"{name}_tiled") for name in TILED})
     inputs = make_inputs()
     times: dict[str, list[float]] = {name: [] for name in runs}
     with torch.inference_mode():
@@ -169,7 +181,7 @@ def run() -> dict[str, float]:
     """The models' forward time (s) and peak memory (MiB) at 512×640, N = 5, and the ratios to the baseline."""
     results: dict[str, float] = {}
     results.update(_spawn("time"))
-    for name in MODELS:  # RSS peaks vary by tens of MB between processes (allocator): median of 3 fresh ones
+    for name in (*MODELS, *(f"{m}_tiled" for m in TILED)):  # RSS peaks vary by tens of MB between processes
         key = f"peak_mb_{name}_{_SUFFIX}"
         results[key] = statistics.median(_spawn("memory", name)[key] for _ in range(MEMORY_REPEATS))
     results["ratio_time_ra_over_cas"] = (results[f"forward_s_ramvsnet_{_SUFFIX}"]
@@ -179,6 +191,11 @@ def run() -> dict[str, float]:
     for name in UNFUSED:
         results[f"ratio_time_{name}_unfused_over_fused"] = (results[f"forward_s_{name}_unfused_{_SUFFIX}"]
                                                             / results[f"forward_s_{name}_{_SUFFIX}"])
+    for name in TILED:
+        results[f"ratio_time_{name}_tiled_over_whole"] = (results[f"forward_s_{name}_tiled_{_SUFFIX}"]
+                                                          / results[f"forward_s_{name}_{_SUFFIX}"])
+        results[f"ratio_mem_{name}_tiled_over_whole"] = (results[f"peak_mb_{name}_tiled_{_SUFFIX}"]
+                                                         / results[f"peak_mb_{name}_{_SUFFIX}"])
     results["ratio_time_distance_branch_over_cas"] = (results[f"forward_s_casdist_{_SUFFIX}"]
                                                       / results[f"forward_s_casmvsnet_{_SUFFIX}"])
     results["ratio_mem_distance_branch_over_cas"] = (results[f"peak_mb_casdist_{_SUFFIX}"]
