@@ -138,12 +138,8 @@ def _unfused(model):
     from ramvsnet.models.execution import ExecutionPlan
 
     def forward(*inputs):
-        applies = native_conv._applies
-        native_conv._applies = lambda x, weight: False
-        try:
+        with native_conv.torch_dispatch():
             return model(*inputs, plan=ExecutionPlan.fast("cpu", precision=model.inference_precision, fused=False))
-        finally:
-            native_conv._applies = applies
 
     return forward
 

@@ -17,11 +17,15 @@ CPU, float32 input and weight, no autocast and no autograd. Anywhere else they a
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
+from collections.abc import Iterator
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-__all__ = ["conv3d", "conv3d_relu", "conv_transpose3d_relu", "onednn_available"]
+__all__ = ["conv3d", "conv3d_relu", "conv_transpose3d_relu", "onednn_available", "torch_dispatch"]
 
 
 def _op(name: str):
@@ -40,8 +44,23 @@ def onednn_available() -> bool:
     return torch.backends.mkldnn.is_available() and _CONV is not None and _DECONV is not None
 
 
+#: False inside :func:`torch_dispatch`: every conv goes through torch's own dispatch (a per-context switch).
+_NATIVE = contextvars.ContextVar("ramvsnet_native_conv", default=True)
+
+
+@contextlib.contextmanager
+def torch_dispatch() -> Iterator[None]:
+    """Within this block the functions below call torch's own ``F.conv3d`` / ``F.conv_transpose3d`` everywhere
+    (the path before this module, for benchmarks and comparisons); outside it, nothing changes."""
+    token = _NATIVE.set(False)
+    try:
+        yield
+    finally:
+        _NATIVE.reset(token)
+
+
 def _applies(x: Tensor, weight: Tensor) -> bool:
-    return (x.device.type == "cpu" and x.dtype == torch.float32 and weight.dtype == torch.float32
+    return (_NATIVE.get() and x.device.type == "cpu" and x.dtype == torch.float32 and weight.dtype == torch.float32
             and not torch.is_autocast_enabled("cpu") and not torch.is_grad_enabled() and onednn_available())
 
 

@@ -61,6 +61,25 @@ def test_autograd_bf16_and_autocast_take_torch_ops(monkeypatch: pytest.MonkeyPat
             assert native_conv.conv3d_relu(x, w, b, 1, 1).dtype == torch.bfloat16
 
 
+def test_torch_dispatch_turns_the_kernels_off_inside_its_block_only(monkeypatch: pytest.MonkeyPatch) -> None:
+    calls: list[int] = []
+    real = native_conv._CONV
+
+    def counting(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(native_conv, "_CONV", counting)
+    x, w, b = _inputs((1, 8, 2, 6, 8), 4, transposed=False)
+    with torch.inference_mode():
+        with native_conv.torch_dispatch():
+            inside = native_conv.conv3d_relu(x, w, b, 1, 1)
+        assert calls == []
+        outside = native_conv.conv3d_relu(x, w, b, 1, 1)
+    assert calls == ([1] if native_conv.onednn_available() else [])
+    torch.testing.assert_close(inside, outside, atol=1e-5, rtol=1e-5)
+
+
 def test_both_heads_in_one_conv_equal_the_two_heads() -> None:
     torch.manual_seed(0)
     prob_head, distance_head = ProbabilityHead(8).eval(), DistanceHead(8).eval()
