@@ -16,12 +16,12 @@ of what ``ramvsnet fuse`` took:
 
 from __future__ import annotations
 
-import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
+from ramvsnet.io.parallel_reads import usable_cpus
 from ramvsnet.pointcloud.fusion import FusedCloud, ViewJobs
 from ramvsnet.pointcloud.levels import ConsistencyLevel
 from ramvsnet.pointcloud.run_views import RunViews
@@ -133,12 +133,6 @@ def check_view_native(depth: np.ndarray, confidence: np.ndarray, intrinsic: np.n
     return NativeView(mask.view(np.bool_), fused, points[:kept].copy(), colors[:kept].copy())
 
 
-def _threads() -> int:
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not Linux
-        return max(1, os.cpu_count() or 1)
-
 
 def fuse_native(views: RunViews, jobs: ViewJobs, min_confidence: float, progress: bool = False) -> FusedCloud:
     """Every view's check and points, the views in parallel threads.
@@ -173,7 +167,7 @@ def fuse_native(views: RunViews, jobs: ViewJobs, min_confidence: float, progress
         from tqdm import tqdm
 
         bar = tqdm(total=len(jobs), desc="fuse", unit="view")
-    with ThreadPoolExecutor(max_workers=min(_threads(), max(len(jobs), 1))) as pool:
+    with ThreadPoolExecutor(max_workers=min(usable_cpus(), max(len(jobs), 1))) as pool:
         for _ in pool.map(run, sorted(jobs)):
             if bar is not None:
                 bar.update(1)
