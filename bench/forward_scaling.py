@@ -15,6 +15,9 @@ Method:
   ``ratio_time_per_px_{model}_{H}x{W}_over_512x640`` (target ≤ 1.2) and
   ``ratio_mem_per_px_{model}_{H}x{W}_over_512x640`` (1 = memory linear in pixels).
 
+- Also, per :data:`TILED`, a model with ``stage_memory_mb`` (row tiles) at one size: its time, peak and their
+  ratios to the whole forward there (``ratio_time_<model>_tiled<MiB>_over_whole_<H>x<W>``).
+
 ``python -m bench.forward_scaling`` prints the JSON; ``run()`` returns the dict (``bench/run.py`` merges it). A size
 whose worker fails (for example out of memory) leaves its keys out, with the reason on stderr.
 """
@@ -33,6 +36,9 @@ from pathlib import Path
 SIZES = ((512, 640), (864, 1152), (1216, 1600))
 MODELS = ("casmvsnet", "ramvsnet")
 REPEATS = 3
+#: Also measured: (model, size, budget MiB) with ``stage_memory_mb`` set (row tiles, ``ramvsnet/models/tiling.py``),
+#: keys ``scaling_{s,peak_mb}_{model}_tiled{budget}_{H}x{W}`` and their ratios to the whole forward at that size.
+TILED = (("casmvsnet", 1216, 1600, 700),)
 
 
 def _worker(what: str, name: str, height: int, width: int) -> dict[str, float]:
@@ -40,7 +46,9 @@ def _worker(what: str, name: str, height: int, width: int) -> dict[str, float]:
 
     from bench.forward import _status_kib, build, make_inputs
 
-    model = build(name)
+    base, _, budget = name.partition("@")  # "<model>@<MiB>": the model with stage_memory_mb set
+    model = build(base)
+    model.stage_memory_mb = float(budget) if budget else None
     inputs = make_inputs(height, width)
     with torch.inference_mode():
         if what == "memory":
@@ -98,6 +106,17 @@ def run() -> dict[str, float]:
             size = f"{height}x{width}"
             results[f"ratio_time_per_px_{name}_{size}_over_512x640"] = measured["s"] / scale / base["s"]
             results[f"ratio_mem_per_px_{name}_{size}_over_512x640"] = measured["peak_mb"] / scale / base["peak_mb"]
+    for name, height, width, budget in TILED:
+        size, label = f"{height}x{width}", f"{name}_tiled{budget}"
+        timed, memory = (_spawn(what, f"{name}@{budget}", height, width) for what in ("time", "memory"))
+        if timed is None or memory is None:
+            continue
+        results[f"scaling_s_{label}_{size}"] = timed["s"]
+        results[f"scaling_peak_mb_{label}_{size}"] = memory["peak_mb"]
+        if f"scaling_s_{name}_{size}" in results:
+            results[f"ratio_time_{label}_over_whole_{size}"] = timed["s"] / results[f"scaling_s_{name}_{size}"]
+            results[f"ratio_mem_{label}_over_whole_{size}"] = (memory["peak_mb"]
+                                                               / results[f"scaling_peak_mb_{name}_{size}"])
     return results
 
 
