@@ -17,6 +17,7 @@ from ramvsnet.models.config import ModelConfig
 from ramvsnet.models.fusion import theta_fusion
 from ramvsnet.models.weights import save_weights
 from tests.scene_factory import write_plane_scene
+from tests.spy import count_calls
 
 TINY = dict(num_hypotheses=(8, 4, 4))
 
@@ -158,20 +159,12 @@ def test_infer_stage_memory_gives_the_same_depths_in_row_tiles(tmp_path, capsys,
     from ramvsnet.models import cascade
 
     plane_scene = write_plane_scene(tmp_path / "tall", num_views=3, height=256, width=48)
-    tile_counts: list[int] = []
-    row_tiles = cascade.CascadeMVSNet._row_tiles
-
-    def counting(self, *args):
-        tiles = row_tiles(self, *args)
-        tile_counts.append(len(tiles))
-        return tiles
-
-    monkeypatch.setattr(cascade.CascadeMVSNet, "_row_tiles", counting)
+    tilings = count_calls(monkeypatch, cascade.CascadeMVSNet, "_row_tiles")
     whole, tiled = tmp_path / "whole", tmp_path / "tiled"
     common = ["--model", "casmvsnet", "--views", "2", "--planes", "16,8,4", "--quiet"]
     assert main(["infer", str(plane_scene), "--out", str(whole), *common]) == 0
     assert main(["infer", str(plane_scene), "--out", str(tiled), "--stage-memory-mb", "0.01", *common]) == 0
-    assert max(tile_counts) == 4  # stage 3's 256 rows in bands of 64
+    assert max(len(tiles) for tiles in tilings) == 4  # stage 3's 256 rows in bands of 64
     for path in sorted((whole / "depth").iterdir()):
         a, b = read_pfm(path), read_pfm(tiled / "depth" / path.name)
         np.testing.assert_allclose(b, a, rtol=1e-4, atol=1e-3)

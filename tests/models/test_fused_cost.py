@@ -20,6 +20,7 @@ from ramvsnet.models.cost_volume import AdaptiveAggregation, VarianceAggregation
 from ramvsnet.models.execution import ExecutionPlan
 from ramvsnet.models.fused_cost import SourceViews
 from tests.models.helpers import plane_batch
+from tests.spy import count_calls
 
 needs_kernels = pytest.mark.skipif(not fused_cost.available(), reason="the fused kernels were not built")
 
@@ -193,14 +194,7 @@ def test_the_default_inference_plan_is_fused_and_explicit_samplers_are_not() -> 
 def test_a_fused_forward_equals_the_reference_forward(preset: str, monkeypatch: pytest.MonkeyPatch) -> None:
     torch.manual_seed(0)
     model = CascadeMVSNet(getattr(ModelConfig, preset)(num_hypotheses=(8, 4, 4))).eval()
-    calls: list[int] = []
-    kernel = fused_cost.fused_cost
-
-    def counting(*args, **kwargs):
-        calls.append(1)
-        return kernel(*args, **kwargs)
-
-    monkeypatch.setattr(fused_cost, "fused_cost", counting)
+    calls = count_calls(monkeypatch, fused_cost, "fused_cost")
     batch = plane_batch(views=3, height=64, width=96)
     with torch.inference_mode():
         args = (batch.images, batch.intrinsics, batch.extrinsics, batch.depth_min, batch.depth_max)

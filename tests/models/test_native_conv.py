@@ -10,6 +10,7 @@ from torch.profiler import ProfilerActivity, profile
 
 from ramvsnet.models import native_conv
 from ramvsnet.models.heads import DistanceHead, ProbabilityHead, probability_and_distance
+from tests.spy import count_calls
 
 CL = torch.channels_last_3d
 
@@ -62,21 +63,14 @@ def test_autograd_bf16_and_autocast_take_torch_ops(monkeypatch: pytest.MonkeyPat
 
 
 def test_torch_dispatch_turns_the_kernels_off_inside_its_block_only(monkeypatch: pytest.MonkeyPatch) -> None:
-    calls: list[int] = []
-    real = native_conv._CONV
-
-    def counting(*args, **kwargs):
-        calls.append(1)
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(native_conv, "_CONV", counting)
+    calls = count_calls(monkeypatch, native_conv, "_CONV")
     x, w, b = _inputs((1, 8, 2, 6, 8), 4, transposed=False)
     with torch.inference_mode():
         with native_conv.torch_dispatch():
             inside = native_conv.conv3d_relu(x, w, b, 1, 1)
         assert calls == []
         outside = native_conv.conv3d_relu(x, w, b, 1, 1)
-    assert calls == ([1] if native_conv.onednn_available() else [])
+    assert len(calls) == (1 if native_conv.onednn_available() else 0)
     torch.testing.assert_close(inside, outside, atol=1e-5, rtol=1e-5)
 
 
