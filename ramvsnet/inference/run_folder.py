@@ -92,6 +92,8 @@ class RunInfo:
         device: device the network ran on.
         precision: "fp32" or "bf16".
         save_volumes: whether volumes/ was written.
+        stage_memory_mb: the row-tile budget of ``--stage-memory-mb`` (MiB), or None (whole stages); tiles give the
+            same depths, so this records how the run was computed, not what it means.
     """
 
     model: str
@@ -110,6 +112,7 @@ class RunInfo:
     device: str = "cpu"
     precision: str = "fp32"
     save_volumes: bool = False
+    stage_memory_mb: float | None = None
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), indent=2)
@@ -156,6 +159,13 @@ class RunInfo:
                                                f"{_short(views)}")
         if len(set(views)) != len(views):
             raise InputError(path, "view_ids", "lists a view twice")
+        budget = data.get("stage_memory_mb")
+        if budget is not None:
+            if not (isinstance(budget, (int, float)) and not isinstance(budget, bool) and math.isfinite(budget)
+                    and budget > 0):
+                raise InputError(path, "stage_memory_mb", f"must be a positive number of MiB or null, got "
+                                                          f"{_short(budget)}")
+            checked["stage_memory_mb"] = float(budget)
         theta = data["theta"]
         if not (isinstance(theta, (int, float)) and not isinstance(theta, bool) and 0 < theta <= 1):
             raise InputError(path, "theta", f"must be a number in (0, 1], got {_short(theta)}")

@@ -186,7 +186,7 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
         input_size=scene.image_size, size=size, view_ids=references, timings_s=timings,
         package_version=__version__, torch_version=torch.__version__, device=str(device),
         precision=_effective_precision(model, device),
-        save_volumes=config.save_volumes,
+        save_volumes=config.save_volumes, stage_memory_mb=config.stage_memory_mb,
     )
     with atomic_path(out / "run.json") as tmp:
         tmp.write_text(info.to_json())

@@ -165,6 +165,7 @@ def test_infer_stage_memory_gives_the_same_depths_in_row_tiles(tmp_path, capsys,
     assert main(["infer", str(plane_scene), "--out", str(whole), *common]) == 0
     assert main(["infer", str(plane_scene), "--out", str(tiled), "--stage-memory-mb", "0.01", *common]) == 0
     assert max(len(tiles) for tiles in tilings) == 4  # stage 3's 256 rows in bands of 64
+    assert RunFolder(tiled).info().stage_memory_mb == 0.01 and RunFolder(whole).info().stage_memory_mb is None
     for path in sorted((whole / "depth").iterdir()):
         a, b = read_pfm(path), read_pfm(tiled / "depth" / path.name)
         np.testing.assert_allclose(b, a, rtol=1e-4, atol=1e-3)

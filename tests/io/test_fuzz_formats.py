@@ -78,6 +78,7 @@ VALID_RUN_JSON = json.dumps({
     "model_config": {"num_hypotheses": [4, 3, 2], "theta": 1.0}, "theta": 1.0, "num_views": 3, "scene": "/s",
     "input_size": [8, 12], "size": [8, 12], "view_ids": [0, 1, 2], "timings_s": {"total_s": 1.5},
     "package_version": "0.1", "torch_version": "2", "device": "cpu", "precision": "fp32", "save_volumes": True,
+    "stage_memory_mb": 256.0,
 }, indent=2).encode()
 
 # tokens that break binary and JSON files in interesting ways
@@ -315,6 +316,8 @@ def _check_run_json(data: bytes) -> None:
         assert isinstance(info.theta, float) and math.isfinite(info.theta) and 0 < info.theta <= 1
         assert isinstance(info.num_views, int) and info.num_views >= 1
         assert isinstance(info.save_volumes, bool)
+        budget = info.stage_memory_mb
+        assert budget is None or (isinstance(budget, float) and math.isfinite(budget) and budget > 0)
 
 
 def test_valid_run_json_parses() -> None:
