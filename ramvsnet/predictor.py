@@ -27,6 +27,7 @@ from ramvsnet.errors import InputError
 from ramvsnet.inference.planes import default_planes, epipolar_length_px, parse_planes
 from ramvsnet.inference.runner import pad_images, stage_volumes
 from ramvsnet.models.cascade import CascadeMVSNet
+from ramvsnet.models.tiling import checked_budget
 
 __all__ = ["Prediction", "Predictor", "StagePrediction", "load"]
 
@@ -155,12 +156,10 @@ class Predictor:
             planes = default_planes(self._trained.num_hypotheses, self.card, [length])
         if precision not in ("auto", "bf16", "fp32"):
             raise InputError("Predictor.predict", "precision", f"must be auto, bf16 or fp32, got {precision!r}")
-        if stage_memory_mb is not None and not float(stage_memory_mb) > 0:
-            raise InputError("Predictor.predict", "stage_memory_mb", f"must be a positive number of MiB, got "
-                             f"{stage_memory_mb!r}")
+        budget = checked_budget(stage_memory_mb, "Predictor.predict", "stage_memory_mb")
         imgs = pad_images(imgs)
         model = self.model
-        model.stage_memory_mb = None if stage_memory_mb is None else float(stage_memory_mb)
+        model.stage_memory_mb = budget
         model.config = replace(self._trained, num_hypotheses=tuple(planes))
         model.inference_precision = precision  # type: ignore[assignment]
         device = next(model.parameters()).device

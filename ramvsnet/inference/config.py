@@ -64,6 +64,7 @@ class InferenceConfig:
         from ramvsnet.inference.planes import parse_planes
         from ramvsnet.models.cascade import SIZE_MULTIPLE
         from ramvsnet.models.config import FUSION_FALLBACKS, FUSION_STAGES
+        from ramvsnet.models.tiling import checked_budget
 
         if self.num_views < 2:
             raise InputError("--views", "", f"needs at least 2 views (a reference and a source), got {self.num_views}")
@@ -80,7 +81,6 @@ class InferenceConfig:
             raise InputError("--min-kept-mass", "", f"must lie in [0, 1), got {self.min_kept_mass}")
         if self.planes is not None:
             parse_planes(",".join(str(p) for p in self.planes))
-        if self.stage_memory_mb is not None and not self.stage_memory_mb > 0:
-            raise InputError("--stage-memory-mb", "", f"must be a positive number of MiB, got {self.stage_memory_mb}")
+        checked_budget(self.stage_memory_mb, "--stage-memory-mb", "")
         if self.precision not in ("auto", "bf16", "fp32"):
             raise InputError("--precision", "", f"must be auto, bf16 or fp32, got {self.precision!r}")

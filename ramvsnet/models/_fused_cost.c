@@ -152,8 +152,7 @@ WIDE_VECTORS static void variance_planes(const CostJob *job) {
 }
 
 typedef struct {
-    const float *project_t;  /* (C, K): the 1x1x1 conv's weight, transposed so that K is innermost */
-    float project[MAX_HIDDEN * MAX_CHANNELS];  /* (K, C): the same weight as the conv holds it (copied) */
+    const float *project;    /* (K, C): the 1x1x1 conv's weight as the conv holds it */
     const float *project_b;  /* (K,) */
     const float *conv_w;     /* (K, 3, 3) */
     float conv_b;
@@ -195,7 +194,6 @@ static inline __attribute__((always_inline)) void adaptive_row_pass1(const CostJ
         const float *ref = job->ref + pixel * C;
         float *sqd = sq_row + (size_t)x * C;
         for (int c = 0; c < C; ++c) { const float diff = feat[c] - ref[c]; sqd[c] = diff * diff; }
-        float acc[MAX_HIDDEN];
         if (K == 4 && C % 8 == 0) {
             /* the shipped sizes: per hidden channel k an 8-wide dot product over blocks of 8 channels, then the
              * four vectors reduced to four sums by shuffles (no scalar horizontal adds) */
@@ -219,18 +217,18 @@ static inline __attribute__((always_inline)) void adaptive_row_pass1(const CostJ
             for (int k = 0; k < 4; ++k) hid[k * stride] = hidden[k];
             continue;
         }
+        float acc[MAX_HIDDEN];
         for (int k = 0; k < K; ++k) acc[k] = net->project_b[k];
         for (int c = 0; c < C; ++c) {
-            const float *col = net->project_t + (size_t)c * K;
             const float value = sqd[c];
-            for (int k = 0; k < K; ++k) acc[k] += col[k] * value;
+            for (int k = 0; k < K; ++k) acc[k] += net->project[(size_t)k * C + c] * value;
         }
         for (int k = 0; k < K; ++k) hid[k * stride] = acc[k] > 0.f ? acc[k] : 0.f;
     }
 }
 
 /* One row and one hidden channel of the 1x3x3 weight conv: logits[x] += k0 h[x] + k1 h[x + 1] + k2 h[x + 2] over a
- * padded hidden row h (W + 2). The restrict pointers let the compiler vectorise over x. */
+ * padded hidden row h (W + 2), 8 pixels per vector op. */
 static inline __attribute__((always_inline)) void conv_row(float *restrict logits, const float *restrict h,
                                                            const float *restrict kern, int W) {
     const float k0 = kern[0], k1 = kern[1], k2 = kern[2];
@@ -358,7 +356,7 @@ static PyObject *variance(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
-/* adaptive(<17 job arguments>, project_t (C, K), project_b, conv_w, conv_b, K) */
+/* adaptive(<17 job arguments>, project (K, C), project_b, conv_w, conv_b, K) */
 static PyObject *adaptive(PyObject *self, PyObject *args) {
     (void)self;
     CostJob job;
@@ -366,15 +364,13 @@ static PyObject *adaptive(PyObject *self, PyObject *args) {
     PyObject *extra[5];
     if (PyTuple_GET_SIZE(args) != 22) { PyErr_SetString(PyExc_TypeError, "adaptive takes 22 arguments"); return NULL; }
     if (parse_job(args, &job, 17, extra) < 0) return NULL;
-    net.project_t = address(extra[0]);
+    net.project = address(extra[0]);
     net.project_b = address(extra[1]);
     net.conv_w = address(extra[2]);
     net.conv_b = (float)PyFloat_AsDouble(extra[3]);
     net.K = (int)PyLong_AsLong(extra[4]);
     if (PyErr_Occurred()) return NULL;
     if (net.K < 1 || net.K > MAX_HIDDEN) { PyErr_SetString(PyExc_ValueError, "1..16 hidden channels"); return NULL; }
-    for (int k = 0; k < net.K; ++k)
-        for (int c = 0; c < job.C; ++c) net.project[k * job.C + c] = net.project_t[c * net.K + k];
     int status;
     Py_BEGIN_ALLOW_THREADS
     status = adaptive_planes(&job, &net);

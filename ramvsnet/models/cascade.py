@@ -241,7 +241,7 @@ class CascadeMVSNet(nn.Module):
                    width: int) -> list[RowTile]:
         """The row tiles of a stage (``tiling.py``): one whole tile unless ``stage_memory_mb`` is set and the
         stage's estimated working set exceeds it, at inference without autograd. The separate distance network
-        (``config.distance_network = "network"``) is never tiled (its receptive field is not covered by
+        (``config.distance_network = "separate"``) is never tiled (its receptive field is not covered by
         :data:`~ramvsnet.models.tiling.HALO_ROWS`)."""
         if (self.stage_memory_mb is None or self.training or torch.is_grad_enabled()
                 or self.distance_networks is not None):
@@ -280,7 +280,7 @@ class CascadeMVSNet(nn.Module):
                 if tile_distance is not None:
                     distance = tile_distance.new_empty((b, d, hypotheses.shape[2], w))
             prob[:, :, tile.out_start:tile.out_stop] = tile_prob[:, :, tile.keep]
-            if distance is not None and tile_distance is not None:
+            if distance is not None:
                 distance[:, :, tile.out_start:tile.out_stop] = tile_distance[:, :, tile.keep]
             del tile_prob, tile_distance
         assert prob is not None  # at least one tile

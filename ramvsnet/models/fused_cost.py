@@ -156,11 +156,11 @@ def fused_cost(aggregation: VarianceAggregation | AdaptiveAggregation, ref: Tens
     net_args: tuple = ()
     if isinstance(aggregation, AdaptiveAggregation):
         k = aggregation.project.out_channels
-        project_t = aggregation.project.weight.detach().to(torch.float32).reshape(k, c).t().contiguous()  # (C, K)
+        project = aggregation.project.weight.detach().to(torch.float32).reshape(k, c).contiguous()  # (K, C)
         project_b = aggregation.project.bias.detach().to(torch.float32).contiguous()
         conv_w = aggregation.weight_conv.weight.detach().to(torch.float32).reshape(k, 3, 3).contiguous()
         conv_b = float(aggregation.weight_conv.bias.detach()[0])
-        net_args = (project_t.data_ptr(), project_b.data_ptr(), conv_w.data_ptr(), conv_b, k)
+        net_args = (project.data_ptr(), project_b.data_ptr(), conv_w.data_ptr(), conv_b, k)
         kernel = _kernels.adaptive
     else:
         kernel = _kernels.variance

@@ -28,8 +28,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["HALO_ROWS", "MIN_KEPT_ROWS", "ROW_MULTIPLE", "RowTile", "row_tiles", "rows_within_budget",
-           "stage_bytes_per_row"]
+from ramvsnet.errors import InputError
+
+__all__ = ["HALO_ROWS", "MIN_KEPT_ROWS", "ROW_MULTIPLE", "RowTile", "checked_budget", "row_tiles",
+           "rows_within_budget", "stage_bytes_per_row"]
 
 #: Rows (at the stage's resolution) that a tile computes beyond each cut: at least the receptive-field radius of the
 #: weight conv, the U-Net (three stride-2 levels and their transposed convs) and the heads' 3×3×3 convs, which is 31
@@ -104,3 +106,17 @@ def rows_within_budget(budget_mb: float | None, bytes_per_row: int) -> int | Non
     if budget_mb is None:
         return None
     return max(1, int(budget_mb * 2**20 // max(1, bytes_per_row)))
+
+
+def checked_budget(value: float | None, source: str, field: str) -> float | None:
+    """A stage-memory budget as given by a user: None, or a positive finite number of MiB (as float); InputError
+    naming ``source`` and ``field`` otherwise."""
+    if value is None:
+        return None
+    try:
+        budget = math.nan if isinstance(value, bool) else float(value)
+    except (TypeError, ValueError):
+        budget = math.nan
+    if not (math.isfinite(budget) and budget > 0):
+        raise InputError(source, field, f"must be a positive number of MiB, got {value!r}")
+    return budget

@@ -26,7 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import fields, replace
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -108,7 +108,7 @@ def write_soup(out: Path, paths: list[Path], command: list[str] | None = None) -
             if value != base[key]:
                 raise InputError(str(path), f"config.{key}", f"is {value!r}, {paths[0]} has {base[key]!r}: "
                                                              "not the same architecture")
-    model = CascadeMVSNet(replace(configs[0]))
+    model = CascadeMVSNet(configs[0])
     model.load_state_dict(soup_tensors([read_tensors(p) for p in paths], [str(p) for p in paths]), strict=True)
     cards = [read_card(p) for p in paths]
     card: dict[str, Any] = {
@@ -136,8 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("ingredients", type=Path, nargs="+", help="two or more weights files of one model")
     args = parser.parse_args(argv)
     try:
-        write_soup(args.out, args.ingredients, command=["python", "-m", "ramvsnet.training.soup",
-                                                        *map(str, [args.out, *args.ingredients])])
+        write_soup(args.out, args.ingredients)
     except InputError as error:
         print(f"soup: error: {error}", file=sys.stderr)
         return 2
