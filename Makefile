@@ -10,9 +10,10 @@ TORCH   := torch==2.13.0
 setup: $(STAMP)
 
 # torch is installed first and pinned so that pip never pulls a multi-GB CUDA build. The install compiles the
-# C extensions (setup.py: the fused cost-volume kernels, fusion's consistency check), so a change to them re-runs
-# this step.
-$(STAMP): pyproject.toml setup.py ramvsnet/models/_fused_cost.c ramvsnet/pointcloud/_consistency.c
+# C extensions (setup.py: the fused cost-volume kernels, the heads' conv, fusion's consistency check), so a change
+# to them re-runs this step.
+$(STAMP): pyproject.toml setup.py ramvsnet/models/_fused_cost.c ramvsnet/models/_head_conv.c \
+		ramvsnet/pointcloud/_consistency.c
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -c "import torch" 2>/dev/null || $(BIN)/python -m pip install -q $(TORCH)

@@ -1,7 +1,8 @@
-"""Build step for the two compiled parts: the fused CPU cost-volume kernels (``ramvsnet/models/_fused_cost.c``) and
-fusion's consistency check (``ramvsnet/pointcloud/_consistency.c``).
+"""Build step for the three compiled parts: the fused CPU cost-volume kernels (``ramvsnet/models/_fused_cost.c``), the
+heads' 3×3×3 conv (``ramvsnet/models/_head_conv.c``) and fusion's consistency check
+(``ramvsnet/pointcloud/_consistency.c``).
 
-Everything else lives in pyproject.toml. Both extensions are optional: where no C compiler is available the install
+Everything else lives in pyproject.toml. All extensions are optional: where no C compiler is available the install
 still succeeds, and inference and fusion use their pure-torch paths (``ramvsnet.models.fused_cost.available()`` and
 ``ramvsnet.pointcloud.native_fusion.available()`` say which).
 """
@@ -17,6 +18,8 @@ if platform.machine() in ("x86_64", "AMD64"):
 setup(
     ext_modules=[
         Extension("ramvsnet.models._fused_cost", ["ramvsnet/models/_fused_cost.c"], extra_compile_args=flags,
+                  optional=True),
+        Extension("ramvsnet.models._head_conv", ["ramvsnet/models/_head_conv.c"], extra_compile_args=flags,
                   optional=True),
         Extension("ramvsnet.pointcloud._consistency", ["ramvsnet/pointcloud/_consistency.c"],
                   extra_compile_args=["-O3", "-std=c11"], optional=True),

@@ -68,6 +68,22 @@ class BottomUpEncoder(nn.Module):
         return outputs[0], outputs[1], outputs[2]
 
 
+def add_upsampled(coarse: Tensor, fine: Tensor) -> Tensor:
+    """``fine + F.interpolate(coarse, size=fine's (H, W), mode="nearest")``, the same numbers.
+
+    Args:
+        coarse: (B, C, h, w); fine: (B, C, H, W), typically H = 2h and W = 2w.
+
+    Where (H, W) = (2h, 2w) and ``fine`` is contiguous, the coarse map is broadcast over the 2×2 blocks of
+    ``fine`` instead of being upsampled first, so no upsampled (B, C, H, W) intermediate is written and read back.
+    Not in place: forward hooks may hold ``fine``. Any other size takes ``F.interpolate``.
+    """
+    b, c, h, w = coarse.shape
+    if fine.shape != (b, c, 2 * h, 2 * w) or not fine.is_contiguous() or fine.dtype != coarse.dtype:
+        return F.interpolate(coarse, size=fine.shape[-2:], mode="nearest") + fine
+    return (fine.view(b, c, h, 2, w, 2) + coarse[:, :, :, None, :, None]).view(b, c, 2 * h, 2 * w)
+
+
 class TopDown(nn.Module):
     """The top-down path with lateral 1×1 connections and per-level output convolutions.
 
@@ -90,8 +106,8 @@ class TopDown(nn.Module):
                 ) -> tuple[tuple[Tensor, Tensor, Tensor], tuple[Tensor, Tensor, Tensor]]:
         """Args: the bottom-up maps. Returns (outputs coarse→fine, internal maps full→coarse)."""
         inner_quarter = quarter
-        inner_half = F.interpolate(inner_quarter, size=half.shape[-2:], mode="nearest") + self.lateral_half(half)
-        inner_full = F.interpolate(inner_half, size=full.shape[-2:], mode="nearest") + self.lateral_full(full)
+        inner_half = add_upsampled(inner_quarter, self.lateral_half(half))
+        inner_full = add_upsampled(inner_half, self.lateral_full(full))
         outputs = (self.out_quarter(inner_quarter), self.out_half(inner_half), self.out_full(inner_full))
         return outputs, (inner_full, inner_half, inner_quarter)
 

@@ -20,7 +20,6 @@ uses the torch path.
 from __future__ import annotations
 
 from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import torch
@@ -35,6 +34,7 @@ from ramvsnet.geometry.warping import (
     plane_sweep_matrices,
 )
 from ramvsnet.models.cost_volume import AdaptiveAggregation, VarianceAggregation
+from ramvsnet.models.native_jobs import plane_ranges, run_jobs
 
 try:
     from ramvsnet.models import _fused_cost as _kernels
@@ -117,13 +117,6 @@ def _geometry(sources: SourceViews) -> Tensor:
     return torch.stack(rows, dim=1).contiguous()
 
 
-def _plane_ranges(num_planes: int, workers: int) -> list[tuple[int, int]]:
-    """``num_planes`` split into at most ``workers`` contiguous ranges of near-equal size."""
-    workers = max(1, min(workers, num_planes))
-    bounds = [round(i * num_planes / workers) for i in range(workers + 1)]
-    return [(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
-
-
 def fused_cost(aggregation: VarianceAggregation | AdaptiveAggregation, ref: Tensor, sources: SourceViews,
                hypotheses: Tensor, dtype: torch.dtype = torch.float32, threads: int | None = None) -> Tensor:
     """One stage's cost volume in one native pass (see the module docstring); only where :func:`supports`.
@@ -169,14 +162,9 @@ def fused_cost(aggregation: VarianceAggregation | AdaptiveAggregation, ref: Tens
     jobs = []
     for i in range(b):
         srcs = tuple(s[i].data_ptr() for s in src_hwc)
-        for d0, d1 in _plane_ranges(d, threads or torch.get_num_threads()):
+        for d0, d1 in plane_ranges(d, threads or torch.get_num_threads()):
             jobs.append((ref_hwc[i].data_ptr(), srcs, geometry[i].data_ptr(), planes[i].data_ptr(),
                          out.data_ptr() + i * d * h * w * c * item, bf16, h, w, c, hs, ws, d, d0, d1, BEHIND_EPS,
                          BORDER_TOLERANCE, int(sources.row_offset), *net_args))
-    if len(jobs) == 1:
-        kernel(*jobs[0])
-    else:
-        with ThreadPoolExecutor(max_workers=min(len(jobs), threads or torch.get_num_threads())) as pool:
-            for done in [pool.submit(kernel, *job) for job in jobs]:
-                done.result()
+    run_jobs(kernel, jobs, threads or torch.get_num_threads())
     return out.permute(0, 4, 1, 2, 3)  # the tensors whose addresses the kernel read were locals until here

@@ -12,7 +12,8 @@ The two functions call oneDNN's fused conv + ReLU (``torch.ops.mkldnn._convoluti
 ``_convolution_transpose_pointwise``, the kernels torch's own inductor emits for this pattern) where they apply:
 CPU, float32 input and weight, no autocast and no autograd. Anywhere else they are ``F.conv3d`` /
 ``F.conv_transpose3d`` followed by an in-place ReLU. Same numbers up to float32 round-off
-(``tests/models/test_native_conv.py``).
+(``tests/models/test_native_conv.py``). The heads' convs with one or two outputs go to a native kernel of
+their own instead (``head_conv.py``).
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ from collections.abc import Iterator
 import torch
 import torch.nn.functional as F
 from torch import Tensor
+
+from ramvsnet.models import head_conv
 
 __all__ = ["conv3d", "conv3d_relu", "conv_transpose3d_relu", "onednn_available", "torch_dispatch"]
 
@@ -78,8 +81,15 @@ def conv3d_relu(x: Tensor, weight: Tensor, bias: Tensor | None, stride: int | tu
 
 def conv3d(x: Tensor, weight: Tensor, bias: Tensor | None, stride: int | tuple[int, int, int],
            padding: int | tuple[int, int, int]) -> Tensor:
-    """conv3d(x) without an activation (the heads), through oneDNN where :func:`conv3d_relu` would take it."""
+    """conv3d(x) without an activation (the heads), through oneDNN where :func:`conv3d_relu` would take it.
+
+    A 3×3×3 conv (stride 1, padding 1) with one or two output channels goes to the native kernel of
+    :mod:`~ramvsnet.models.head_conv` where it applies (output contiguous); oneDNN wastes most of each vector on
+    so few outputs."""
     if _applies(x, weight):
+        if (_triple(stride) == [1, 1, 1] and _triple(padding) == [1, 1, 1]
+                and head_conv.supports(x, weight)):
+            return head_conv.head_conv3d(x, weight, bias)
         return _CONV(x, weight, bias, _triple(padding), _triple(stride), [1, 1, 1], 1, "none", [], "")
     return F.conv3d(x, weight, bias, stride, padding)
 

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import pytest
 import torch
+import torch.nn.functional as F
 
-from ramvsnet.models.fpn import FeaturePyramid
+from ramvsnet.models.fpn import FeaturePyramid, add_upsampled
 from ramvsnet.models.heads import DistanceHead, ProbabilityHead
 from ramvsnet.models.regularization import CostRegularization
 from ramvsnet.models.rfp import RecursiveFeaturePyramid
@@ -16,6 +17,23 @@ def test_pyramids_give_three_scales(cls):
     net = cls((32, 16, 8))
     q, h, f = net(torch.randn(2, 3, 32, 64))
     assert q.shape == (2, 32, 8, 16) and h.shape == (2, 16, 16, 32) and f.shape == (2, 8, 32, 64)
+
+
+@pytest.mark.parametrize("coarse_size,fine_size", [((4, 5), (8, 10)), ((3, 4), (7, 9)), ((4, 4), (8, 9))])
+def test_add_upsampled_is_interpolate_plus_add(coarse_size, fine_size):
+    """The broadcast 2×2 path and the interpolate fallback give the numbers (and gradients) of the plain sum."""
+    gen = torch.Generator().manual_seed(0)
+    coarse = torch.randn(2, 3, *coarse_size, generator=gen, requires_grad=True)
+    fine = torch.randn(2, 3, *fine_size, generator=gen, requires_grad=True)
+    with torch.no_grad():
+        assert torch.equal(add_upsampled(coarse, fine), F.interpolate(coarse, size=fine_size, mode="nearest") + fine)
+    out = add_upsampled(coarse, fine)
+    out.pow(2).sum().backward()
+    got = coarse.grad.clone(), fine.grad.clone()
+    coarse.grad = fine.grad = None
+    (F.interpolate(coarse, size=fine_size, mode="nearest") + fine).pow(2).sum().backward()
+    torch.testing.assert_close(got[0], coarse.grad)
+    torch.testing.assert_close(got[1], fine.grad)
 
 
 def test_rfp_feedback_changes_the_features():

@@ -89,9 +89,10 @@ def test_both_heads_in_one_conv_equal_the_two_heads() -> None:
 
 
 @pytest.mark.skipif(not native_conv.onednn_available(), reason="torch built without oneDNN")
-def test_the_heads_take_onednn_on_small_stages_and_hooks_still_see_their_conv() -> None:
+def test_the_heads_take_native_code_on_small_stages_and_hooks_still_see_their_conv() -> None:
     """A stage-3 trunk of 288 rows (a row tile, or a 288-row view) has D·H·b = 18432 ≤ 20480, where torch's own
-    conv3d would run slow_conv3d: the heads' convs go through oneDNN, with the same numbers."""
+    conv3d would run slow_conv3d: the heads' convs go through native code (the head kernel where it was built,
+    else oneDNN), with the same numbers."""
     torch.manual_seed(0)
     prob_head, distance_head = ProbabilityHead(8).eval(), DistanceHead(8).eval()
     trunk = torch.randn(1, 8, 8, 288, 12).contiguous(memory_format=CL)
@@ -101,7 +102,7 @@ def test_the_heads_take_onednn_on_small_stages_and_hooks_still_see_their_conv() 
         with profile(activities=[ProfilerActivity.CPU]) as prof:
             got_p, got_s = prob_head(trunk), distance_head(trunk)
     names = {event.key for event in prof.key_averages()}
-    assert "aten::slow_conv3d_forward" not in names and "mkldnn::_convolution_pointwise" in names
+    assert "aten::slow_conv3d_forward" not in names and "aten::conv3d" not in names
     torch.testing.assert_close(got_p, want_p, atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(got_s, want_s, atol=1e-5, rtol=1e-5)
     seen: list[int] = []
