@@ -19,8 +19,9 @@ setup(
     ext_modules=[
         Extension("ramvsnet.models._fused_cost", ["ramvsnet/models/_fused_cost.c"], extra_compile_args=flags,
                   optional=True),
-        Extension("ramvsnet.models._head_conv", ["ramvsnet/models/_head_conv.c"], extra_compile_args=flags,
-                  optional=True),
+        # fused multiply-adds: ISO C mode (-std=c11) would otherwise keep every multiply and add apart
+        Extension("ramvsnet.models._head_conv", ["ramvsnet/models/_head_conv.c"],
+                  extra_compile_args=[*flags, "-ffp-contract=fast"], optional=True),
         Extension("ramvsnet.pointcloud._consistency", ["ramvsnet/pointcloud/_consistency.c"],
                   extra_compile_args=["-O3", "-std=c11"], optional=True),
     ]

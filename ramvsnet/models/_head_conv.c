@@ -85,10 +85,11 @@ static inline __attribute__((always_inline)) void add_row(v8f *restrict acc, con
         v8f centre = load8(row + (size_t)x0 * C + 8 * b);
         const int inner = x1 < W ? x1 : W - 1; /* pixels before it have a right neighbour */
         int x = x0;
+#pragma GCC unroll 4
         for (; x < inner; ++x) {
             const v8f right = load8(row + (size_t)(x + 1) * C + 8 * b);
             v8f *a = acc + (size_t)(x - x0) * O * CB + b;
-            for (int o = 0; o < O; ++o) a[o * CB] += left * k[0][o] + centre * k[1][o] + right * k[2][o];
+            for (int o = 0; o < O; ++o) a[o * CB] = ((a[o * CB] + left * k[0][o]) + centre * k[1][o]) + right * k[2][o];
             left = centre;
             centre = right;
         }
@@ -103,8 +104,8 @@ static inline __attribute__((always_inline)) void add_row(v8f *restrict acc, con
  * nine input rows stream past. */
 #define X_BLOCK 64
 
-static inline __attribute__((always_inline)) int head_planes_o(const HeadJob *job, const int O) {
-    const int D = job->D, H = job->H, W = job->W, C = job->C, CB = C / 8;
+static inline __attribute__((always_inline)) int head_planes_o(const HeadJob *job, const int O, const int C) {
+    const int D = job->D, H = job->H, W = job->W, CB = C / 8;
     const size_t row_len = (size_t)W * C, plane = (size_t)H * W;
     const size_t acc_bytes = (size_t)X_BLOCK * O * CB * sizeof(v8f);
     v8f *acc = aligned_alloc(32, acc_bytes);
@@ -152,8 +153,11 @@ static inline __attribute__((always_inline)) int head_planes_o(const HeadJob *jo
     return 0;
 }
 
+/* Specialised for 8 channels (the paper's trunk) so that the channel-block loops vanish; any other multiple of 8
+ * takes the general loops. */
 WIDE_VECTORS static int head_planes(const HeadJob *job) {
-    return job->O == 1 ? head_planes_o(job, 1) : head_planes_o(job, 2);
+    if (job->C == 8) return job->O == 1 ? head_planes_o(job, 1, 8) : head_planes_o(job, 2, 8);
+    return job->O == 1 ? head_planes_o(job, 1, job->C) : head_planes_o(job, 2, job->C);
 }
 
 /* conv(in, weight, bias, out, D, H, W, C, O, d0, d1), addresses as ints */
