@@ -30,6 +30,8 @@ pyramid and the heads 1.2 s, the fused cost volumes ≈ 1.0 s (``_fused_cost.c``
 rest (upsampling, adds, softmax) ≈ 0.3 s. RA-MVSNet adds the adaptive aggregation (≈ +1 s over the variance) and
 the distance head (folded into the probability head's conv). Before the native kernels (``_unfused``) the same
 forward spent 1.6 s more building cost volumes and 1.5 s more in ``slow_conv3d`` / ``slow_conv_transpose3d``.
+Since then (2026-12-20, night) the heads' convs run on their own kernel (``head_conv.py``): at one thread
+0.48 → 0.20 CPU-s for RA-MVSNet's three two-output heads, about 0.45 → 0.15 for CasMVSNet's one-output ones.
 On the Xeon with AMX-bf16 (2026-12-15, before the kernels) the U-Nets ran in bf16 in 0.31 s and the cost volumes
 took 2.46 s of a 3.4 s single-thread forward.
 """
