@@ -13,7 +13,7 @@ setup: $(STAMP)
 # C extensions (setup.py: the fused cost-volume kernels, the heads' conv, fusion's consistency check), so a change
 # to them re-runs this step.
 $(STAMP): pyproject.toml setup.py ramvsnet/models/_fused_cost.c ramvsnet/models/_head_conv.c \
-		ramvsnet/pointcloud/_consistency.c
+		ramvsnet/models/_vectors.h ramvsnet/pointcloud/_consistency.c
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -c "import torch" 2>/dev/null || $(BIN)/python -m pip install -q $(TORCH)
