@@ -133,7 +133,6 @@ def check_view_native(depth: np.ndarray, confidence: np.ndarray, intrinsic: np.n
     return NativeView(mask.view(np.bool_), fused, points[:kept].copy(), colors[:kept].copy())
 
 
-
 def fuse_native(views: RunViews, jobs: ViewJobs, min_confidence: float, progress: bool = False) -> FusedCloud:
     """Every view's check and points, the views in parallel threads.
 
