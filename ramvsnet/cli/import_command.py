@@ -10,9 +10,12 @@ from ramvsnet.cli.options import add_quiet_flag
 
 COLMAP_DESCRIPTION = """\
 Import a COLMAP sparse model (cameras, images and points3D, as .bin or .txt) and its images as a scene folder:
-images/, cams/, pair.txt, scene.json, plus sfm/ with each view's observed SfM points. Only undistorted pinhole
-cameras (PINHOLE, SIMPLE_PINHOLE) are taken; for any other model run COLMAP's image_undistorter first and import
-its sparse/ folder with --images pointing at its images/ folder.
+images/, cams/, pair.txt, scene.json, plus sfm/ with each view's observed SfM points. Pinhole cameras
+(PINHOLE, SIMPLE_PINHOLE) are taken as they are. A model with lens distortion (SIMPLE_RADIAL, OPENCV, ...; what
+COLMAP's mapper gives a hand-held capture) is refused unless --undistort: then pycolmap's undistort_images
+(COLMAP's image_undistorter, default options) first writes a pinhole copy of the model and its images into the
+staging folder, and that copy is imported (scene.json's "undistortion" says so). Importing the sparse/ and
+images/ of COLMAP's own image_undistorter gives the same scene.
 
 Views are numbered in COLMAP image-name order (scene.json maps names to ids). Cam files follow this project's
 pixel convention (pixel centres at integer coordinates): the principal point is COLMAP's minus 0.5.
@@ -52,7 +55,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     kinds = parser.add_subparsers(dest="kind", metavar="KIND", parser_class=type(parser))
     parser.set_defaults(func=lambda args: _no_kind(parser))
 
-    colmap = kinds.add_parser("colmap", help="a COLMAP model (bin or txt, PINHOLE/SIMPLE_PINHOLE) as a scene folder",
+    colmap = kinds.add_parser("colmap", help="a COLMAP model (bin or txt; pinhole, or any with --undistort) as a scene "
+                                        "folder",
                               description=COLMAP_DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
     colmap.add_argument("model", type=Path, metavar="MODEL_DIR",
                         help="COLMAP model folder holding cameras, images and points3D (.bin or .txt), e.g. the "
@@ -68,6 +72,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="DEPTH_NUM written in the cam files (default 192)")
     colmap.add_argument("--depth-margin", type=float, default=0.1, metavar="M",
                         help="relative widening of the 1st-99th percentile depth range (default 0.1)")
+    colmap.add_argument("--undistort", action="store_true",
+                        help="undistort non-pinhole cameras with pycolmap first (default: refuse them)")
     colmap.add_argument("--overwrite", action="store_true", help="replace an existing scene folder at --out")
     add_quiet_flag(colmap)
     colmap.set_defaults(func=run_colmap)
@@ -92,7 +98,7 @@ def run_colmap(args: argparse.Namespace) -> int:
     from ramvsnet.importers.colmap import ColmapImportConfig, import_colmap
 
     config = ColmapImportConfig(max_size=args.max_size, sources=args.sources, depth_num=args.depth_num,
-                                depth_margin=args.depth_margin)
+                                depth_margin=args.depth_margin, undistort=args.undistort)
     bars: list[tqdm] = []
 
     def tick(count: int, total: int) -> None:  # the bar starts with the first written view, after every check

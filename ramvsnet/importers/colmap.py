@@ -2,8 +2,10 @@
 
 What is read: ``cameras``, ``images`` and ``points3D`` (``.bin`` or ``.txt``; ``rigs``/``frames`` of COLMAP ≥ 3.12
 are read when present) through ``pycolmap``, and each registered image from ``IMAGES_DIR/<COLMAP image name>``.
-Only undistorted pinhole cameras are taken (``PINHOLE``, ``SIMPLE_PINHOLE``); run COLMAP's ``image_undistorter``
-first for any other model.
+Pinhole cameras (``PINHOLE``, ``SIMPLE_PINHOLE``) are taken as they are. Any other model (lens distortion) is
+refused unless ``ColmapImportConfig.undistort`` (``--undistort``): then pycolmap's ``undistort_images`` (COLMAP's
+``image_undistorter``, :mod:`ramvsnet.importers.undistort`) first writes a pinhole copy of the model and its
+images into the staging folder, and that copy is imported; scene.json's ``undistortion`` block says so.
 
 What is written (a scene folder, docs/FOLDERS.md, plus ``sfm/``)::
 
@@ -53,6 +55,7 @@ import numpy as np
 from ramvsnet import __version__
 from ramvsnet.errors import InputError
 from ramvsnet.geometry.projection import crop_intrinsics, scale_intrinsics_for_resize
+from ramvsnet.importers.undistort import undistort_model, undistorter_name
 from ramvsnet.io.cam_file import DEFAULT_DEPTH_NUM, CamFile, write_cam_file
 from ramvsnet.io.images import read_image, read_image_size, write_image
 from ramvsnet.io.pair_file import PairFile, write_pair_file
@@ -93,12 +96,14 @@ class ColmapImportConfig:
         depth_num: DEPTH_NUM written in the cam files.
         depth_margin: relative widening of the percentile depth range (DEPTH_MIN = lo·(1 − m), DEPTH_MAX =
             hi·(1 + m)).
+        undistort: undistort a model with non-pinhole cameras first (pycolmap) instead of refusing it.
     """
 
     max_size: int | None = None
     sources: int = 10
     depth_num: int = DEFAULT_DEPTH_NUM
     depth_margin: float = 0.1
+    undistort: bool = False
 
     def validate(self) -> None:
         """Raise InputError (naming the option) for an impossible setting."""
@@ -119,11 +124,11 @@ class ColmapView:
     Attributes:
         image_id, camera_id: COLMAP's ids.
         name: COLMAP's image name (a path relative to IMAGES_DIR).
-        model: COLMAP camera model name ("PINHOLE" or "SIMPLE_PINHOLE").
+        model: COLMAP camera model name ("PINHOLE" or "SIMPLE_PINHOLE"; any model where distortion is allowed).
         image_path: the image file.
         size: (H, W) of the image, pixels.
         intrinsic: (3, 3) K in this project's convention (pixel centres at integers: COLMAP's principal point
-            − 0.5).
+            − 0.5); for a distorted camera, the K of its focal lengths and principal point.
         extrinsic: (4, 4) world→camera.
         points: (M,) int64 indices into :attr:`ColmapModel.points` of the SfM points the image observes.
     """
@@ -201,30 +206,30 @@ def _model_format(root: Path) -> str:
     raise InputError(root, "", "holds a mix of .bin and .txt model files; give one complete format")
 
 
-def _intrinsic(camera, source: Path) -> np.ndarray:
-    """K of a pinhole COLMAP camera in this project's pixel convention (principal point − 0.5)."""
+def _intrinsic(camera, source: Path, allow_distortion: bool = False) -> np.ndarray:
+    """K of a COLMAP camera in this project's pixel convention (principal point − 0.5); a camera with lens
+    distortion is refused unless ``allow_distortion`` (then K holds its focal lengths and principal point)."""
     model = camera.model_name
     params = np.asarray(camera.params, dtype=np.float64)
-    if model not in PINHOLE_MODELS:
+    if model not in PINHOLE_MODELS and not allow_distortion:
         raise InputError(source, f"camera {camera.camera_id}",
-                         f"model {model} has lens distortion; run COLMAP's image_undistorter first (it writes "
-                         "PINHOLE cameras and undistorted images)")
-    if model == "SIMPLE_PINHOLE":
-        fx = fy = params[0]
-        cx, cy = params[1], params[2]
-    else:
-        fx, fy, cx, cy = params[:4]
+                         f"model {model} has lens distortion; pass --undistort to undistort it with pycolmap "
+                         "first, or import the sparse/ and images/ of COLMAP's image_undistorter")
+    k = np.asarray(camera.calibration_matrix(), dtype=np.float64)
+    fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
     if not (np.all(np.isfinite(params)) and fx > 0 and fy > 0):
         raise InputError(source, f"camera {camera.camera_id}", f"bad parameters {params.tolist()}")
     return np.array([[fx, 0.0, cx - 0.5], [0.0, fy, cy - 0.5], [0.0, 0.0, 1.0]])
 
 
-def read_colmap_model(model_dir: str | Path, images_dir: str | Path) -> ColmapModel:
+def read_colmap_model(model_dir: str | Path, images_dir: str | Path, *,
+                      allow_distortion: bool = False) -> ColmapModel:
     """Read a COLMAP model and locate its images (headers only; no pixel is decoded).
 
     Args:
         model_dir: folder with ``cameras``, ``images``, ``points3D`` as ``.bin`` or ``.txt``.
         images_dir: folder the COLMAP image names are relative to.
+        allow_distortion: take non-pinhole cameras too (to undistort them next) instead of refusing them.
 
     Returns:
         The :class:`ColmapModel`, views sorted by image name.
@@ -262,7 +267,7 @@ def read_colmap_model(model_dir: str | Path, images_dir: str | Path) -> ColmapMo
         image = reconstruction.images[image_id]
         camera = reconstruction.cameras[image.camera_id]
         field_name = f"image {image_id} '{image.name}'"
-        intrinsic = _intrinsic(camera, cameras_file)
+        intrinsic = _intrinsic(camera, cameras_file, allow_distortion)
         path = images_dir / image.name
         if not path.is_file():
             raise InputError(images_file, field_name, f"not found in {images_dir} (expected {path})")
@@ -406,7 +411,10 @@ def _write_image(view: ColmapView, origin: tuple[int, int], plan: ImportPlan, st
     return target.name
 
 
-def _scene_json(model: ColmapModel, plan: ImportPlan, config: ColmapImportConfig, files: list[str]) -> str:
+def _scene_json(model: ColmapModel, plan: ImportPlan, config: ColmapImportConfig, files: list[str],
+                original: ColmapModel | None = None) -> str:
+    """scene.json of an import; ``original``: the distorted model that ``model`` is the undistorted copy of."""
+    source = original or model
     views = [{
         "id": f"{index:08d}", "image": f"images/{files[index]}", "colmap_name": view.name,
         "colmap_image_id": view.image_id, "colmap_camera_id": view.camera_id, "camera_model": view.model,
@@ -416,10 +424,14 @@ def _scene_json(model: ColmapModel, plan: ImportPlan, config: ColmapImportConfig
     info = {
         "generator": "colmap import",
         "version": __version__,
-        "source": {"model": str(model.root.resolve()), "images": str(model.images_dir.resolve()),
-                   "format": model.format},
+        "source": {"model": str(source.root.resolve()), "images": str(source.images_dir.resolve()),
+                   "format": source.format},
         "units": "those of the COLMAP model (arbitrary scale unless it was geo-registered)",
         "camera_models": sorted({view.model for view in model.views}),
+        "undistortion": None if original is None else {
+            "by": undistorter_name(), "camera_models": sorted({view.model for view in original.views}),
+            "note": "the images and cameras imported are the undistorted copy (PINHOLE); poses and points as in "
+                    "the source"},
         "pixel_convention": "pixel centres at integers: cx, cy = COLMAP's principal point - 0.5",
         "crop": {"size": list(plan.crop_size), "placement": "centred: top = (H - h) // 2, left = (W - w) // 2",
                  "note": "every image cut to the smallest height and width over the views"},
@@ -440,7 +452,7 @@ def _scene_json(model: ColmapModel, plan: ImportPlan, config: ColmapImportConfig
 
 
 def _fill(folder: Path, model: ColmapModel, plan: ImportPlan, config: ColmapImportConfig,
-          progress: Progress | None) -> None:
+          progress: Progress | None, original: ColmapModel | None = None) -> None:
     for sub in ("images", "cams", "sfm"):
         (folder / sub).mkdir()
     files = []
@@ -452,7 +464,7 @@ def _fill(folder: Path, model: ColmapModel, plan: ImportPlan, config: ColmapImpo
         if progress is not None:
             progress(1, len(model.views))
     write_pair_file(folder / "pair.txt", plan.pairs)
-    (folder / "scene.json").write_text(_scene_json(model, plan, config, files), encoding="utf-8")
+    (folder / "scene.json").write_text(_scene_json(model, plan, config, files, original), encoding="utf-8")
 
 
 def import_colmap(model_dir: str | Path, images_dir: str | Path, out: str | Path,
@@ -461,7 +473,9 @@ def import_colmap(model_dir: str | Path, images_dir: str | Path, out: str | Path
     """Import a COLMAP model as the scene folder ``out``, atomically.
 
     Everything is checked before anything is written; the scene is built in a staging folder next to ``out`` and
-    renamed into place when complete.
+    renamed into place when complete. With ``config.undistort``, a model with non-pinhole cameras is first
+    undistorted (:func:`~ramvsnet.importers.undistort.undistort_model`) into that staging folder, and the
+    undistorted copy is planned and imported.
 
     Args:
         model_dir: COLMAP model folder (``cameras``, ``images``, ``points3D``; ``.bin`` or ``.txt``).
@@ -484,9 +498,18 @@ def import_colmap(model_dir: str | Path, images_dir: str | Path, out: str | Path
     config.validate()
     out = Path(out)
     check_scene_destination(out, overwrite)
-    model = read_colmap_model(model_dir, images_dir)
+    model = read_colmap_model(model_dir, images_dir, allow_distortion=config.undistort)
     if len(model.views) < 2:
         raise InputError(model.model_file("images"), "", f"a scene needs at least two registered images, found "
                                                          f"{len(model.views)}")
-    plan = plan_import(model, config)
-    return build_scene_folder(out, lambda folder: _fill(folder, model, plan, config, progress), overwrite=overwrite)
+    if all(view.model in PINHOLE_MODELS for view in model.views):
+        plan = plan_import(model, config)
+        return build_scene_folder(out, lambda folder: _fill(folder, model, plan, config, progress),
+                                  overwrite=overwrite)
+
+    def fill_undistorted(folder: Path) -> None:  # the copy lives in the staging folder, removed with it
+        sparse, images = undistort_model(model.root, model.images_dir, folder.parent / "undistorted")
+        pinhole = read_colmap_model(sparse, images)
+        _fill(folder, pinhole, plan_import(pinhole, config), config, progress, original=model)
+
+    return build_scene_folder(out, fill_undistorted, overwrite=overwrite)

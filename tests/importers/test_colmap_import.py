@@ -23,7 +23,7 @@ from ramvsnet.io.pfm import write_pfm
 from ramvsnet.synth.config import SynthConfig
 from ramvsnet.synth.scene_writer import write_scene
 from ramvsnet.synth.view_selection import view_selection_scores
-from tests.importers.colmap_model import ColmapScene, write_colmap_model
+from tests.importers.colmap_model import ColmapScene, distort_model, write_colmap_model
 
 CONFIG = SynthConfig(views=6, height=64, width=96, lightings=1, seed=3)
 #: The common crop of the perturbed images (view 3 lost a column; the padded views are cut back to 64 rows).
@@ -155,7 +155,81 @@ def test_view_without_sfm_points(synth: Path, tmp_path: Path, capsys: pytest.Cap
 
 def test_distorted_camera_model(synth: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     colmap = write_colmap_model(synth, tmp_path / "colmap", text=False, camera_model="OPENCV")
-    _expect_refusal(tmp_path, colmap, capsys, "cameras.bin", "camera", "OPENCV", "image_undistorter")
+    _expect_refusal(tmp_path, colmap, capsys, "cameras.bin", "camera", "OPENCV", "--undistort", "image_undistorter")
+
+
+def _resampled_into(image: np.ndarray, k_image: np.ndarray, k_target: np.ndarray, size: tuple[int, int]
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """``image`` (pinhole K ``k_image``) seen through a pinhole camera of the same pose with ``k_target`` and
+    ``size``, bilinear; and the mask of target pixels that sample inside ``image`` (a pixel from its border)."""
+    import cv2
+
+    h, w = size
+    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    pix = k_image @ np.linalg.inv(k_target) @ np.stack([u.ravel(), v.ravel(), np.ones(h * w)])
+    map_u, map_v = (pix[0] / pix[2]).reshape(h, w), (pix[1] / pix[2]).reshape(h, w)
+    inside = (map_u >= 1) & (map_u <= image.shape[1] - 2) & (map_v >= 1) & (map_v <= image.shape[0] - 2)
+    out = cv2.remap(image.astype(np.float32), map_u.astype(np.float32), map_v.astype(np.float32), cv2.INTER_LINEAR)
+    return out, inside
+
+
+def _error(image: np.ndarray, k_image: np.ndarray, k_target: np.ndarray, truth: np.ndarray) -> float:
+    """Mean absolute difference (grey levels) between ``truth`` (pinhole ``k_target``) and ``image`` (pinhole
+    ``k_image``, same pose) seen through ``k_target``."""
+    seen, inside = _resampled_into(image, k_image, k_target, truth.shape[:2])
+    assert inside.mean() > 0.6  # the undistorter keeps only valid pixels, the import a common crop
+    return float(np.abs(seen - truth)[inside].mean())
+
+
+def _nudged(k: np.ndarray) -> list[np.ndarray]:
+    """``k`` with its principal point moved half a pixel either way in u and v, and its focal lengths ±1 % (half a
+    pixel at the border of these views): a camera that is wrong by that much."""
+    nudged = []
+    for row, step in ((0, 0.5), (0, -0.5), (1, 0.5), (1, -0.5)):
+        moved = k.copy()
+        moved[row, 2] += step
+        nudged.append(moved)
+    for factor in (1.01, 0.99):
+        scaled = k.copy()
+        scaled[0, 0] *= factor
+        scaled[1, 1] *= factor
+        nudged.append(scaled)
+    return nudged
+
+
+def test_undistort_imports_a_distorted_capture(synth: Path, tmp_path: Path) -> None:
+    """A SIMPLE_RADIAL model (k = 0.3: about 3 px at the corners of these 64×96 views) with images rendered
+    through that lens, imported with --undistort: each imported image, seen through the synthetic view's own
+    pinhole camera, matches the synthetic image better than with that camera moved by half a pixel or scaled by
+    1 %, and far better than the distorted file read as if it were pinhole; the SfM points land on the GT surface."""
+    colmap = write_colmap_model(synth, tmp_path / "colmap", text=False, camera_model="SIMPLE_RADIAL")
+    distort_model(colmap, 0.3)
+    out = tmp_path / "imported"
+    assert _import(colmap, out, "--undistort") == 0
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # the undistorted copy went with staging
+    info = json.loads((out / "scene.json").read_text())
+    assert info["camera_models"] == ["PINHOLE"]
+    assert info["undistortion"]["camera_models"] == ["SIMPLE_RADIAL"]
+    assert info["source"]["model"] == str(colmap.model.resolve())
+    scene = load_scene_folder(out)
+    for new_id, view in enumerate(colmap.order):
+        cam = read_cam_file(out / "cams" / f"{new_id:08d}_cam.txt")
+        np.testing.assert_allclose(cam.extrinsic, colmap.cams[view].extrinsic, atol=1e-6)
+        truth = read_image(synth / "images" / f"{view:08d}.png").astype(np.float32)
+        k_truth = colmap.cams[view].intrinsic
+        imported = read_image(scene.views[new_id].image_path)
+        right = _error(imported, cam.intrinsic, k_truth, truth)
+        nudged = [_error(imported, cam.intrinsic, k, truth) for k in _nudged(k_truth)]
+        assert right < min(nudged), (new_id, right, nudged)
+        k_naive = k_truth.copy()  # the distorted file with the pinhole part of its camera
+        k_naive[1, 2] += colmap.pad_top[view]
+        assert right < 0.7 * _error(read_image(colmap.images / colmap.names[view]), k_naive, k_truth, truth)
+        uvd = np.load(out / "sfm" / f"{new_id:08d}.npy")
+        pix = k_truth @ np.linalg.inv(cam.intrinsic) @ np.stack([uvd[:, 0], uvd[:, 1], np.ones(len(uvd))])
+        rows, cols = np.rint(pix[1] / pix[2]).astype(int), np.rint(pix[0] / pix[2]).astype(int)
+        keep = (rows >= 0) & (rows < truth.shape[0]) & (cols >= 0) & (cols < truth.shape[1])
+        gt = colmap.depths[view][rows[keep], cols[keep]]
+        assert np.median(np.abs(gt - uvd[keep, 2]) / uvd[keep, 2]) < 0.01
 
 
 def test_existing_out_needs_overwrite(synth: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
