@@ -95,6 +95,20 @@ def slider_thumb(page, label: str):
     return page.locator(f"[id='{target}'] [role=slider]")
 
 
+def settled_box(page, locator, tries: int = 50) -> dict[str, float]:
+    """``locator``'s bounding box once two reads 100 ms apart agree: the panel above it can still grow while its images
+    and plots arrive, and a drag that starts from a box read before that lands beside the thumb."""
+    locator.scroll_into_view_if_needed()
+    box = locator.bounding_box()
+    for _ in range(tries):
+        page.wait_for_timeout(100)
+        again = locator.bounding_box()
+        if again == box:
+            return box
+        box = again
+    raise AssertionError(f"the element kept moving for {tries / 10:.0f} s: {box}")
+
+
 def open_folder(page, title: str) -> None:
     page.get_by_text(title, exact=True).first.click()
 
@@ -108,12 +122,13 @@ def test_dragging_theta_changes_depth_image_statistics_and_count(app: WorkbenchA
     before_src, before_count, before_stats = depth_image.get_attribute("src"), count.inner_text(), stats.inner_text()
     assert re.search(r"[\d,]+ of [\d,]+ points pass fusion", before_count), before_count
     thumb = slider_thumb(page, "θ (|S|")
+    box = settled_box(page, thumb)
     track = thumb.locator("xpath=ancestor::*[contains(@class, 'Slider-root')]").bounding_box()
-    box = thumb.bounding_box()
     page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
     page.mouse.down()
     page.mouse.move(track["x"] + 0.8 * track["width"], box["y"] + box["height"] / 2, steps=8)
     page.mouse.up()
+    page.wait_for_function("el => Number(el.getAttribute('aria-valuenow')) > 0.5", arg=thumb.element_handle())
     after_src = wait_changed(page, depth_image, "src", before_src)
     assert after_src != before_src
     wait_changed(page, count, None, before_count)
