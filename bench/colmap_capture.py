@@ -10,6 +10,8 @@ COLMAP capture (:func:`ramvsnet.evaluation.sfm_metrics.sfm_depth_metrics`).
 ``python -m bench.colmap_capture`` builds the capture (20 views, 256×320, seed 2000) in a temporary folder, runs
 ``infer --views 5`` with both bundled models (``ramvsnet``, ``casmvsnet``) and prints JSON: per model abs_rel,
 median_rel, within_1pct (and the point count and coverage), plus wall seconds of each step.
+``--radial-distortion K`` renders the same capture through a ``SIMPLE_RADIAL`` lens with that k and imports it
+with ``--undistort`` (pycolmap's undistorter), as a capture straight from COLMAP's mapper would be.
 """
 
 from __future__ import annotations
@@ -32,10 +34,12 @@ VIEWS, SIZE, SEED, POINTS_PER_VIEW, POINT_NOISE_PX = 20, (256, 320), 2000, 2000,
 
 
 def capture_scene(work: Path, views: int = VIEWS, height: int = SIZE[0], width: int = SIZE[1],
-                  seed: int = SEED) -> Path:
+                  seed: int = SEED, radial_distortion: float = 0.0) -> Path:
     """Render, export and import one capture under ``work``; returns the imported scene folder (``work/scene``,
-    with ``sfm/``). ``work/synth/scene_0000`` holds the rendered scene (with GT), ``work/colmap`` the model."""
-    from ramvsnet.importers.colmap import import_colmap
+    with ``sfm/``). ``work/synth/scene_0000`` holds the rendered scene (with GT), ``work/colmap`` the model; with
+    ``radial_distortion`` k the model has SIMPLE_RADIAL cameras and lens-distorted images, imported with
+    ``undistort``."""
+    from ramvsnet.importers.colmap import ColmapImportConfig, import_colmap
     from ramvsnet.synth.config import SynthConfig
     from ramvsnet.synth.scene_writer import generate_scenes
 
@@ -44,9 +48,9 @@ def capture_scene(work: Path, views: int = VIEWS, height: int = SIZE[0], width: 
     generate_scenes(work / "synth", SynthConfig(views=views, height=height, width=width, seed=seed, lightings=1,
                                                 photometric=True, shadows=True, rig="orbit"), 1)
     colmap = export_colmap(work / "synth" / "scene_0000", work / "colmap", points_per_view=POINTS_PER_VIEW,
-                           seed=seed, point_noise_px=POINT_NOISE_PX)
+                           seed=seed, point_noise_px=POINT_NOISE_PX, radial_distortion=radial_distortion)
     scene = work / "scene"
-    return import_colmap(colmap.model, colmap.images, scene)
+    return import_colmap(colmap.model, colmap.images, scene, ColmapImportConfig(undistort=bool(radial_distortion)))
 
 
 def sfm_scores(run: Path, scene: Path) -> dict[str, float | int]:
@@ -62,14 +66,14 @@ def sfm_scores(run: Path, scene: Path) -> dict[str, float | int]:
     return {name: getattr(metrics, name) for name in metrics.__dataclass_fields__}
 
 
-def main() -> dict:
+def main(radial_distortion: float = 0.0) -> dict:
     from ramvsnet.pipeline import InferConfig, infer
 
     seconds: dict[str, float] = {}
     scores: dict[str, dict] = {}
     with tempfile.TemporaryDirectory(prefix="bench-colmap-") as tmp:
         start = time.perf_counter()
-        scene = capture_scene(Path(tmp))
+        scene = capture_scene(Path(tmp), radial_distortion=radial_distortion)
         seconds["capture"] = round(time.perf_counter() - start, 1)
         for model in MODELS:  # one run per bundled model
             start = time.perf_counter()
@@ -78,9 +82,15 @@ def main() -> dict:
             seconds[f"infer_{model}"] = round(time.perf_counter() - start, 1)
             scores[model] = {k: round(v, 4) if isinstance(v, float) else v for k, v in sfm_scores(run, scene).items()}
     return {"scene": {"views": VIEWS, "size": list(SIZE), "seed": SEED, "rig": "orbit", "realistic": True,
-                      "points_per_view": POINTS_PER_VIEW, "point_noise_px": POINT_NOISE_PX},
+                      "points_per_view": POINTS_PER_VIEW, "point_noise_px": POINT_NOISE_PX,
+                      "radial_distortion": radial_distortion},
             "sfm": scores, "seconds": seconds}
 
 
 if __name__ == "__main__":
-    print(json.dumps(main(), indent=2))
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--radial-distortion", type=float, default=0.0, metavar="K",
+                        help="SIMPLE_RADIAL k of the capture's lens, imported with --undistort (default 0: pinhole)")
+    print(json.dumps(main(parser.parse_args().radial_distortion), indent=2))

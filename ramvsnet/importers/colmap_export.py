@@ -21,6 +21,11 @@ COLMAP has none. Each observation's keypoint is the exact projection of the GT p
 ``point_noise_px`` > 0 the stored 3D point then moves by isotropic Gaussian noise whose standard deviation per axis is
 that many pixels at the point's depth in the view it was drawn from (σ = px · z / fx): triangulation noise with
 unchanged tracks and keypoints, as COLMAP's would be. The default 0 keeps every point exact.
+
+With ``radial_distortion`` k ≠ 0 every camera is ``SIMPLE_RADIAL`` with that k (a phone's or a compact camera's
+lens is k ≈ ±0.02–0.2 in COLMAP's normalised units), each image is re-rendered through that lens (every pixel
+samples the pinhole image where COLMAP's camera model says its ray goes, bilinear, borders reflected) and each
+keypoint is the distorted projection: a capture as COLMAP's mapper leaves it, for ``import colmap --undistort``.
 """
 
 from __future__ import annotations
@@ -69,6 +74,20 @@ class ColmapScene:
     exact_points: np.ndarray
 
 
+def _through_lens(image: np.ndarray, camera, pinhole: np.ndarray) -> np.ndarray:
+    """``image`` (H, W, C) of a pinhole camera (f, cx, cy in COLMAP's pixels, ``pinhole``) as the distorted
+    ``camera`` of the same size and pose sees it: each pixel samples the pinhole image along its ray (bilinear)."""
+    import cv2
+
+    h, w = image.shape[:2]
+    u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)  # COLMAP pixel centres
+    rays = np.asarray(camera.cam_from_img(np.stack([u.ravel(), v.ravel()], axis=1)), dtype=np.float64)  # z = 1
+    f, cx, cy = pinhole
+    map_u = (rays[:, 0] * f + cx - 0.5).reshape(h, w).astype(np.float32)  # array indices of the pinhole image
+    map_v = (rays[:, 1] * f + cy - 0.5).reshape(h, w).astype(np.float32)
+    return cv2.remap(image, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+
+
 def perturb_image(image: np.ndarray, top: int, bottom: int, right: int) -> np.ndarray:
     """(H + top + bottom, W − right, C) ``image`` with its first row repeated ``top`` times above, its last row
     ``bottom`` times below, and its last ``right`` columns removed."""
@@ -102,7 +121,7 @@ def _sample_points(cams: list[CamFile], depths: np.ndarray, points_per_view: int
 def export_colmap(scene: Path, out: Path, *, text: bool = False, points_per_view: int = 2000, seed: int = 0,
                   names: Sequence[str] | None = None, perturb: dict[int, tuple[int, int, int]] | None = None,
                   camera_model: str | None = None, blind_view: int | None = None,
-                  point_noise_px: float = 0.0) -> ColmapScene:
+                  point_noise_px: float = 0.0, radial_distortion: float = 0.0) -> ColmapScene:
     """Write the synthetic scene folder ``scene`` as a COLMAP model in ``out/model`` and images in ``out/images``.
 
     Args:
@@ -117,12 +136,14 @@ def export_colmap(scene: Path, out: Path, *, text: bool = False, points_per_view
         camera_model: force this COLMAP model for every camera (distortion parameters zero).
         blind_view: a synthetic view left out of every track (it observes no SfM point).
         point_noise_px: σ of the 3D noise on each SfM point, in pixels at its depth in the view it was drawn from.
+        radial_distortion: k of ``SIMPLE_RADIAL`` cameras and images rendered through that lens (0: pinhole).
 
     Returns:
-        :class:`ColmapScene`.
+        :class:`ColmapScene` (``cams`` and ``sizes`` are those of the pinhole views the lens was applied to).
 
     Raises:
-        ValueError: too few names, repeated names, or a view with fewer GT pixels than ``points_per_view``.
+        ValueError: too few names, repeated names, a view with fewer GT pixels than ``points_per_view``, or a
+            distortion with another ``camera_model`` than ``SIMPLE_RADIAL`` or a view with fx ≠ fy.
     """
     import pycolmap
 
@@ -132,6 +153,10 @@ def export_colmap(scene: Path, out: Path, *, text: bool = False, points_per_view
     if len(names) < views or len(set(names)) < views:
         raise ValueError(f"names: need {views} distinct names, got {names}")
     perturb = perturb or {}
+    if radial_distortion and camera_model not in (None, "SIMPLE_RADIAL"):
+        raise ValueError(f"radial_distortion needs SIMPLE_RADIAL cameras, not {camera_model}")
+    if radial_distortion:
+        camera_model = "SIMPLE_RADIAL"
     cams = [read_cam_file(scene / "cams" / f"{v:08d}_cam.txt") for v in range(views)]
     depths = np.stack([read_pfm(scene / "depths" / f"{v:08d}.pfm") for v in range(views)])
     rng = np.random.default_rng(seed)
@@ -157,24 +182,36 @@ def export_colmap(scene: Path, out: Path, *, text: bool = False, points_per_view
         top, bottom, right = perturb.get(v, (0, 0, 0))
         source_image = scene / "images" / f"{v:08d}.png"
         image = read_image(source_image)
-        if (top, bottom, right) == (0, 0, 0) and Path(names[v]).suffix.lower() == ".png":
-            shutil.copyfile(source_image, images_dir / names[v])
-        else:
+        plain = (top, bottom, right) == (0, 0, 0) and not radial_distortion
+        if not plain or Path(names[v]).suffix.lower() != ".png":
             image = perturb_image(image, top, bottom, right)
-            write_image(images_dir / names[v], image)
         pad_top.append(top)
         sizes.append((image.shape[0], image.shape[1]))
         k = cam.intrinsic
         square = bool(np.isclose(k[0, 0], k[1, 1], rtol=1e-9))
+        if radial_distortion and not square:
+            raise ValueError(f"view {v}: radial_distortion needs fx = fy, got {k[0, 0]} and {k[1, 1]}")
         model = camera_model or ("SIMPLE_PINHOLE" if v % 2 == 0 and square else "PINHOLE")
         camera = pycolmap.Camera.create_from_model_name(v + 1, model, k[0, 0], image.shape[1], image.shape[0])
         camera.principal_point_x, camera.principal_point_y = k[0, 2] + 0.5, k[1, 2] + top + 0.5
         if len(camera.focal_length_idxs()) == 2:
             camera.focal_length_y = k[1, 1]
-        rec.add_camera_with_trivial_rig(camera)
         e = cam.extrinsic
-        pix = (points @ e[:3, :3].T + e[:3, 3]) @ k.T
+        cam_points = points @ e[:3, :3].T + e[:3, 3]
+        pix = cam_points @ k.T
         uv = pix[:, :2] / pix[:, 2:3] + np.array([0.5, 0.5 + top])
+        if radial_distortion:
+            pinhole = np.array([k[0, 0], camera.principal_point_x, camera.principal_point_y])
+            params = np.asarray(camera.params, dtype=np.float64).copy()
+            params[3] = radial_distortion
+            camera.params = params
+            image = _through_lens(image, camera, pinhole)
+            uv = np.asarray(camera.img_from_cam(cam_points, check_cheirality=False), dtype=np.float64)
+        if plain and Path(names[v]).suffix.lower() == ".png":
+            shutil.copyfile(source_image, images_dir / names[v])
+        else:
+            write_image(images_dir / names[v], image)
+        rec.add_camera_with_trivial_rig(camera)
         pose = pycolmap.Rigid3d(pycolmap.Rotation3d(e[:3, :3]), e[:3, 3])
         rec.add_image_with_trivial_frame(pycolmap.Image(name=names[v], keypoints=uv[seen[v]], camera_id=v + 1,
                                                         image_id=image_ids[v]), pose)

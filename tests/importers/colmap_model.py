@@ -20,42 +20,10 @@ PERTURB = {1: (1, 0, 0), 2: (0, 1, 0), 3: (0, 0, 1)}
 
 
 def write_colmap_model(scene: Path, out: Path, text: bool, points_per_view: int = 300, seed: int = 0,
-                       camera_model: str | None = None, blind_view: int | None = None) -> ColmapScene:
+                       camera_model: str | None = None, blind_view: int | None = None,
+                       radial_distortion: float = 0.0) -> ColmapScene:
     """:func:`export_colmap` of ``scene`` into ``out`` with :data:`NAMES` and :data:`PERTURB`."""
     return export_colmap(scene, out, text=text, points_per_view=points_per_view, seed=seed, names=NAMES,
-                         perturb=PERTURB, camera_model=camera_model, blind_view=blind_view)
+                         perturb=PERTURB, camera_model=camera_model, blind_view=blind_view,
+                         radial_distortion=radial_distortion)
 
-
-def distort_model(colmap: ColmapScene, k1: float) -> None:
-    """Give every camera of ``colmap`` (exported with ``camera_model="SIMPLE_RADIAL"``, so with k = 0) the radial
-    distortion ``k1``, in place: the images are re-rendered through the distorted camera (each pixel samples the
-    pinhole image where COLMAP's model says its ray goes, bilinear) and each keypoint moves to its distorted position.
-    """
-    import cv2
-    import numpy as np
-    import pycolmap
-
-    from ramvsnet.io.images import read_image, write_image
-
-    rec = pycolmap.Reconstruction(str(colmap.model))
-    pinhole = {cid: np.asarray(cam.params, dtype=np.float64).copy() for cid, cam in rec.cameras.items()}
-    for cam in rec.cameras.values():
-        assert cam.model_name == "SIMPLE_RADIAL", cam.model_name
-        params = np.asarray(cam.params, dtype=np.float64).copy()
-        params[3] = k1
-        cam.params = params
-    for image in rec.images.values():  # a loop over images: one remap each
-        cam = rec.cameras[image.camera_id]
-        f, cx, cy = pinhole[image.camera_id][:3]
-        path = colmap.images / image.name
-        sharp = read_image(path)
-        h, w = sharp.shape[:2]
-        u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)  # COLMAP pixel centres
-        rays = cam.cam_from_img(np.stack([u.ravel(), v.ravel()], axis=1))  # (H·W, 2) undistorted, z = 1
-        map_u = (rays[:, 0] * f + cx - 0.5).reshape(h, w).astype(np.float32)  # into the pinhole image's pixels
-        map_v = (rays[:, 1] * f + cy - 0.5).reshape(h, w).astype(np.float32)
-        write_image(path, cv2.remap(sharp, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT))
-        for point in image.points2D:  # references into the image
-            ray = np.append((np.asarray(point.xy, dtype=np.float64) - (cx, cy)) / f, 1.0)
-            point.xy = cam.img_from_cam(ray)
-    rec.write(str(colmap.model))

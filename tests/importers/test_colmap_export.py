@@ -55,3 +55,32 @@ def test_point_noise_px(synth: Path, tmp_path: Path) -> None:
     np.testing.assert_allclose(stored, np.array(sorted(map(tuple, noisy.points))), atol=1e-9)
     assert sum(len(image.points2D) for image in rec.images.values()) == sum(
         len(image.points2D) for image in pycolmap.Reconstruction(str(exact.model)).images.values())
+
+
+def test_radial_distortion(synth: Path, tmp_path: Path) -> None:
+    """SIMPLE_RADIAL cameras with k; each keypoint, undistorted by COLMAP's model, is the pinhole projection of its
+    3D point; the centre pixel keeps its colour while the border moves (k > 0 pushes it outwards)."""
+    import pycolmap
+
+    from ramvsnet.io.images import read_image
+
+    colmap = export_colmap(synth, tmp_path / "colmap", points_per_view=200, radial_distortion=0.2)
+    rec = pycolmap.Reconstruction(str(colmap.model))
+    for image in rec.images.values():
+        camera = rec.cameras[image.camera_id]
+        assert camera.model_name == "SIMPLE_RADIAL" and camera.params[3] == pytest.approx(0.2)
+        view = colmap.names.index(image.name)
+        k, e = colmap.cams[view].intrinsic, colmap.cams[view].extrinsic
+        xy = np.array([p.xy for p in image.points2D])
+        xyz = np.array([rec.points3D[p.point3D_id].xyz for p in image.points2D])
+        rays = np.asarray(camera.cam_from_img(xy))
+        cam = xyz @ e[:3, :3].T + e[:3, 3]
+        np.testing.assert_allclose(rays, cam[:, :2] / cam[:, 2:], atol=1e-6)
+        moved = np.linalg.norm(xy - ((cam @ k.T)[:, :2] / cam[:, 2:] + 0.5), axis=1)
+        assert moved.max() > 1.0  # the lens moves the outer keypoints by pixels
+        distorted, sharp = read_image(colmap.images / image.name), read_image(synth / "images" / f"{view:08d}.png")
+        cy, cx = np.rint(k[1, 2]).astype(int), np.rint(k[0, 2]).astype(int)
+        assert np.abs(distorted[cy, cx].astype(int) - sharp[cy, cx].astype(int)).max() <= 8
+        assert not np.array_equal(distorted, sharp)
+    with pytest.raises(ValueError, match="SIMPLE_RADIAL"):
+        export_colmap(synth, tmp_path / "other", radial_distortion=0.2, camera_model="OPENCV")

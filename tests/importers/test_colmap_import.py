@@ -23,7 +23,7 @@ from ramvsnet.io.pfm import write_pfm
 from ramvsnet.synth.config import SynthConfig
 from ramvsnet.synth.scene_writer import write_scene
 from ramvsnet.synth.view_selection import view_selection_scores
-from tests.importers.colmap_model import ColmapScene, distort_model, write_colmap_model
+from tests.importers.colmap_model import ColmapScene, write_colmap_model
 
 CONFIG = SynthConfig(views=6, height=64, width=96, lightings=1, seed=3)
 #: The common crop of the perturbed images (view 3 lost a column; the padded views are cut back to 64 rows).
@@ -202,8 +202,7 @@ def test_undistort_imports_a_distorted_capture(synth: Path, tmp_path: Path) -> N
     through that lens, imported with --undistort: each imported image, seen through the synthetic view's own
     pinhole camera, matches the synthetic image better than with that camera moved by half a pixel or scaled by
     1 %, and far better than the distorted file read as if it were pinhole; the SfM points land on the GT surface."""
-    colmap = write_colmap_model(synth, tmp_path / "colmap", text=False, camera_model="SIMPLE_RADIAL")
-    distort_model(colmap, 0.3)
+    colmap = write_colmap_model(synth, tmp_path / "colmap", text=False, radial_distortion=0.3)
     out = tmp_path / "imported"
     assert _import(colmap, out, "--undistort") == 0
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # the undistorted copy went with staging
