@@ -5,8 +5,13 @@ pixel) and the predicted S_i = tanh(dist_i / τ), τ = ``sdf_scale_planes`` · �
 front of the surface. For a voxel centre seen by the view at pixel (u, v) (nearest) and camera depth z:
 
 - z inside [d_0, d_{D−1}]: S interpolated linearly along the ray, distance = τ · atanh(S), clipped to ±truncation;
-- z in front of d_0: free space, distance = +truncation;
-- z behind d_{D−1} or outside the image: not observed by this view;
+- z in front of d_0: free space, distance = dist(d_0) + (d_0 − z), clipped to +truncation: continuous at the
+  window's near end (a flat +truncation there would pull the zero crossing of the average towards the views whose
+  window starts just in front of the surface);
+- z behind d_{D−1}, where the window's far end already lies behind the surface (dist(d_{D−1}) < 0): distance =
+  dist(d_{D−1}) − (z − d_{D−1}) down to −truncation, the band behind the surface that a TSDF integrates too;
+  further back, or behind a window that never crossed the surface: not observed by this view;
+- outside the image: not observed by this view;
 - the pixel is outside the view's ``masks`` entry (e.g. rejected by the point-cloud fusion's consistency checks,
   as the TSDF baseline's depth maps are): not observed by this view either, so unreliable pixels (silhouettes,
   occlusions, failed matches) neither add surface nor carve free space.
@@ -98,9 +103,12 @@ def integrate_distance_volumes(volumes: list[StageVolumes], intrinsics: np.ndarr
         s_lo = column[lo, index]
         s_hi = column[lo + 1, index]
         s = (s_lo + frac * (s_hi - s_lo)).clamp(-_MAX_TANH, _MAX_TANH)
-        dist = (torch.atanh(s) * sdf_scale_planes * spacing).clamp(-truncation, truncation)
-        value = torch.where(inside, dist, torch.full_like(dist, truncation))
-        used = inside | free
+        dist = torch.atanh(s) * sdf_scale_planes * spacing  # at z, or at the window's nearer end outside it
+        offset = (t - t.clamp(0, d - 1)) * spacing  # how far z lies beyond the window (< 0 in front of it)
+        extended = dist - offset  # one unit of distance per unit of depth outside the window
+        band = seen & (t > d - 1) & (dist < 0) & (extended > -truncation)  # behind the surface, within truncation
+        value = torch.where(inside, dist, extended).clamp(-truncation, truncation)
+        used = inside | free | band
         total += torch.where(used, value, 0.0)
         count += used.double()
     mean = torch.where(count > 0, total / count.clamp_min(1), truncation)

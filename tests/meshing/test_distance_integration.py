@@ -75,3 +75,28 @@ def test_mesh_reads_tau_from_the_runs_model_config(tmp_path, monkeypatch, tau) -
     monkeypatch.setattr(integration, "integrate_distance_volumes", spy)
     assert main(["mesh", str(run), "--voxel", "4", "--quiet", "--no-tsdf"]) == 0
     assert seen == [tau]
+
+
+@pytest.mark.parametrize("near_end", [96.0, 99.0])
+def test_distance_outside_the_window_continues_the_window(near_end: float) -> None:
+    """One view straight at a plane at depth 100 with exact S on a window of 8 planes (1 unit apart) starting at
+    ``near_end``: along the optical axis the integrated distance is the plane's 100 − z wherever the view observes
+    it, clipped to ±truncation: in front of the window (not a flat +truncation, which would move the average's zero
+    crossing when other views' windows sit elsewhere), inside it, and in a band behind the surface down to
+    −truncation; further back is unobserved."""
+    from ramvsnet.inference.run_folder import StageVolumes
+    from ramvsnet.meshing.voxel_grid import VoxelGrid
+
+    planes, tau, truncation, h, w = 8, 10.0, 6.0, 4, 4
+    depths = near_end + np.arange(planes, dtype=np.float64)
+    hypotheses = np.broadcast_to(depths[:, None, None], (planes, h, w)).astype(np.float32)
+    sdf = np.tanh((100.0 - hypotheses) / tau).astype(np.float32)
+    volumes = [StageVolumes(prob=np.full_like(sdf, 1 / planes), sdf=sdf, hypotheses=hypotheses)]
+    intrinsics = np.array([[[10.0, 0.0, 1.5], [0.0, 10.0, 1.5], [0.0, 0.0, 1.0]]])
+    grid = VoxelGrid(origin=np.array([0.0, 0.0, 85.0]), voxel=0.5, shape=(1, 1, 61))  # z = 85 … 115
+    result = integrate_distance_volumes(volumes, intrinsics, np.eye(4)[None], grid, truncation, tau)
+    z = 85.0 + 0.5 * np.arange(61)
+    distance, observed = result.distance.reshape(-1), result.weight.reshape(-1) > 0
+    np.testing.assert_array_equal(observed, (z < 100.0 + truncation) | (z <= depths[-1]))  # the window: always
+    expected = np.clip(100.0 - z, -truncation, truncation)
+    np.testing.assert_allclose(distance[observed], expected[observed], atol=0.02)  # S linear between planes
