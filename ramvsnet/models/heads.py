@@ -15,24 +15,12 @@ from torch import Tensor, nn
 from ramvsnet.models import native_conv
 
 
-def _hooked(conv: nn.Conv3d) -> bool:
-    return bool(conv._forward_hooks or conv._forward_pre_hooks)
-
-
 def _head_conv(conv: nn.Conv3d, trunk: Tensor) -> Tensor:
     """A head's 3×3×3 conv: the module's call with autograd or hooks, else the same conv through
     :func:`~ramvsnet.models.native_conv.conv3d` (torch's dispatcher would run its slow path on small stages)."""
-    if torch.is_grad_enabled() or _hooked(conv):
+    if torch.is_grad_enabled() or conv._forward_hooks or conv._forward_pre_hooks:
         return conv(trunk)
     return native_conv.conv3d(trunk, conv.weight, conv.bias, conv.stride, conv.padding)
-
-
-def _softmax_(logits: Tensor, dim: int) -> Tensor:
-    """``torch.softmax(logits, dim)`` computed in ``logits``'s own memory (no autograd; the caller owns the tensor):
-    the same max-subtracted exponentials over their sum, without allocating a volume (fresh volumes cost page
-    faults that are a good part of a softmax's time at full resolution)."""
-    logits.sub_(logits.amax(dim, keepdim=True)).exp_()
-    return logits.div_(logits.sum(dim, keepdim=True))
 
 
 class ProbabilityHead(nn.Module):
@@ -43,9 +31,8 @@ class ProbabilityHead(nn.Module):
         self.conv = nn.Conv3d(trunk_channels, 1, 3, padding=1, bias=False)
 
     def forward(self, trunk: Tensor) -> Tensor:
-        if torch.is_grad_enabled() or _hooked(self.conv):  # a hook may hold the conv's output: leave it alone
-            return torch.softmax(self.conv(trunk).squeeze(1).to(torch.float32), dim=1)
-        return _softmax_(_head_conv(self.conv, trunk).squeeze(1).to(torch.float32), dim=1)
+        logits = _head_conv(self.conv, trunk).squeeze(1).to(torch.float32)
+        return torch.softmax(logits, dim=1)
 
 
 class DistanceHead(nn.Module):
@@ -73,8 +60,7 @@ def probability_and_distance(prob_head: ProbabilityHead, distance_head: Distance
     Without autograd the two 3×3×3 convs run as one conv with two output channels: a conv with one output channel
     costs oneDNN about as much as one with two (it is bound by reading the trunk), so this halves the heads' time.
     With autograd, or where either head has forward hooks (which must see their module's call), the heads run one
-    after the other, as modules. Without them P and S are the two channels of that conv's output, turned into
-    probabilities and distances in place (views of one (B, 2, D, H, W) tensor).
+    after the other, as modules.
     """
     hooked = any(m._forward_hooks or m._forward_pre_hooks for m in (prob_head, distance_head, prob_head.conv,
                                                                      distance_head.conv))
@@ -83,7 +69,7 @@ def probability_and_distance(prob_head: ProbabilityHead, distance_head: Distance
     weight = torch.cat([prob_head.conv.weight, distance_head.conv.weight])
     bias = torch.cat([torch.zeros_like(distance_head.conv.bias), distance_head.conv.bias])
     both = native_conv.conv3d(trunk, weight, bias, 1, 1).to(torch.float32)
-    return _softmax_(both[:, 0], dim=1), both[:, 1].tanh_()
+    return torch.softmax(both[:, 0], dim=1), torch.tanh(both[:, 1])
 
 
 class DistanceNetwork(nn.Module):
