@@ -77,3 +77,20 @@ def test_consume_frees_the_cost_once_the_first_conv_has_read_it() -> None:
         got = unet.consume(costs)
     assert costs == [] and alive_at_second_level == [False]
     torch.testing.assert_close(got, expected)
+
+
+def test_heads_without_autograd_equal_the_autograd_path() -> None:
+    """Without autograd both heads run as one two-channel conv (and through the native kernel where it is built);
+    the numbers are those of the module path with autograd, at batch 2."""
+    from ramvsnet.models.heads import probability_and_distance
+
+    torch.manual_seed(0)
+    prob_head, distance_head = ProbabilityHead(8).eval(), DistanceHead(8).eval()
+    trunk = torch.randn(2, 8, 5, 9, 12)
+    want_p, want_s = prob_head(trunk).detach(), distance_head(trunk).detach()  # grad mode: the modules' path
+    with torch.no_grad():
+        alone = prob_head(trunk)
+        prob, distance = probability_and_distance(prob_head, distance_head, trunk)
+    for got, want in ((alone, want_p), (prob, want_p), (distance, want_s)):
+        torch.testing.assert_close(got, want, atol=1e-6, rtol=1e-5)
+    torch.testing.assert_close(prob.sum(dim=1), torch.ones(2, 9, 12), atol=1e-6, rtol=0)
