@@ -182,9 +182,9 @@ def export_colmap(scene: Path, out: Path, *, text: bool = False, points_per_view
         top, bottom, right = perturb.get(v, (0, 0, 0))
         source_image = scene / "images" / f"{v:08d}.png"
         image = read_image(source_image)
-        plain = (top, bottom, right) == (0, 0, 0) and not radial_distortion
-        if not plain or Path(names[v]).suffix.lower() != ".png":
-            image = perturb_image(image, top, bottom, right)
+        copy_file = ((top, bottom, right) == (0, 0, 0) and not radial_distortion
+                     and Path(names[v]).suffix.lower() == ".png")  # the synthetic PNG as it is
+        image = perturb_image(image, top, bottom, right)
         pad_top.append(top)
         sizes.append((image.shape[0], image.shape[1]))
         k = cam.intrinsic
@@ -207,7 +207,7 @@ def export_colmap(scene: Path, out: Path, *, text: bool = False, points_per_view
             camera.params = params
             image = _through_lens(image, camera, pinhole)
             uv = np.asarray(camera.img_from_cam(cam_points, check_cheirality=False), dtype=np.float64)
-        if plain and Path(names[v]).suffix.lower() == ".png":
+        if copy_file:
             shutil.copyfile(source_image, images_dir / names[v])
         else:
             write_image(images_dir / names[v], image)

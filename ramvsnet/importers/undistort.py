@@ -18,7 +18,8 @@ __all__ = ["undistort_model", "undistorter_name"]
 
 
 def undistorter_name() -> str:
-    """What did the undistortion, for provenance (e.g. ``"pycolmap 4.2.1 undistort_images"``)."""
+    """What did the undistortion, for provenance: ``"pycolmap <version> undistort_images (COLMAP's
+    image_undistorter, default options)"``."""
     import pycolmap
 
     return f"pycolmap {pycolmap.__version__} undistort_images (COLMAP's image_undistorter, default options)"

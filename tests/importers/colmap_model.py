@@ -26,4 +26,3 @@ def write_colmap_model(scene: Path, out: Path, text: bool, points_per_view: int 
     return export_colmap(scene, out, text=text, points_per_view=points_per_view, seed=seed, names=NAMES,
                          perturb=PERTURB, camera_model=camera_model, blind_view=blind_view,
                          radial_distortion=radial_distortion)
-
