@@ -8,7 +8,7 @@ blended across an edge. Views without GT are left out.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -19,7 +19,8 @@ from ramvsnet.evaluation.depth_metrics import DepthMetrics, depth_metrics
 from ramvsnet.inference.run_folder import RunFolder
 from ramvsnet.regions import PRECEDENCE, exclusive_masks
 
-__all__ = ["REGIONS", "RegionDepthMetrics", "run_depth_metrics"]
+__all__ = ["REGIONS", "PooledDepths", "RegionDepthMetrics", "pooled_depths", "region_depth_metrics",
+           "run_depth_metrics"]
 
 #: The regions reported besides "all", in the vocabulary's precedence order (:mod:`ramvsnet.regions`): GT boundary,
 #: textureless without boundary (boundary wins where the masks overlap), and the rest.
@@ -46,15 +47,23 @@ class RegionDepthMetrics:
         return out
 
 
-def run_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]],
-                      views: Sequence[int] | None = None, predicted_only: bool = False) -> RegionDepthMetrics | None:
-    """Metrics pooled over every view with GT of every (run, scene) pair; None when no view has GT.
+@dataclass(frozen=True)
+class PooledDepths:
+    """Predicted and GT depth of every scored pixel, flattened and concatenated over views (at the prediction's
+    grid), with the region masks (None where a view lacks them)."""
 
-    ``views`` restricts the pooling to these view ids (of every pair); None = all of each run's views.
-    ``predicted_only``: errors over the pixels with a prediction only (:func:`depth_metrics`).
+    pred: np.ndarray
+    gt: np.ndarray
+    boundary: np.ndarray | None
+    textureless: np.ndarray | None
 
-    Raises:
-        InputError: an unreadable depth map or mask (from the readers).
+
+def pooled_depths(pairs: Sequence[tuple[RunFolder, SceneFolder]], views: Sequence[int] | None = None,
+                  depth_of: Callable[[RunFolder, int], np.ndarray | None] | None = None) -> PooledDepths | None:
+    """The pixels :func:`run_depth_metrics` scores; None when no view has GT.
+
+    ``depth_of(run, view_id)`` gives the (H, W) depth to score (0 = no prediction), or None to leave the view out;
+    default: the run's depth map. ``views`` as in :func:`run_depth_metrics`.
     """
     preds, gts = [], []
     boundaries: list[np.ndarray | None] = []
@@ -67,7 +76,9 @@ def run_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]],
             gt = None if view is None else view.load_depth()
             if gt is None:
                 continue
-            pred = run.read_depth(view_id)
+            pred = run.read_depth(view_id) if depth_of is None else depth_of(run, view_id)
+            if pred is None:
+                continue
             height, width = pred.shape
             preds.append(pred.ravel())
             gts.append(resize_nearest(gt, height, width).ravel())
@@ -76,10 +87,31 @@ def run_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]],
                 masks.append(None if mask is None else resize_nearest(mask, height, width).ravel())
     if not preds:
         return None
-    pred, gt = np.concatenate(preds), np.concatenate(gts)
-    only = predicted_only
-    overall = depth_metrics(pred, gt, predicted_only=only)
-    if any(m is None for m in boundaries + textureless):
+    whole = not any(m is None for m in boundaries + textureless)
+    return PooledDepths(np.concatenate(preds), np.concatenate(gts),
+                        np.concatenate(boundaries) if whole else None,  # type: ignore[arg-type]
+                        np.concatenate(textureless) if whole else None)  # type: ignore[arg-type]
+
+
+def region_depth_metrics(pooled: PooledDepths, predicted_only: bool = False) -> RegionDepthMetrics:
+    """:func:`depth_metrics` of ``pooled`` over every pixel and per region (regions None without masks)."""
+    overall = depth_metrics(pooled.pred, pooled.gt, predicted_only=predicted_only)
+    if pooled.boundary is None or pooled.textureless is None:
         return RegionDepthMetrics(overall, None, None, None)
-    masks = exclusive_masks(np.concatenate(textureless), np.concatenate(boundaries))
-    return RegionDepthMetrics(overall, **{name: depth_metrics(pred, gt, masks[name], only) for name in REGIONS})
+    masks = exclusive_masks(pooled.textureless, pooled.boundary)
+    return RegionDepthMetrics(overall, **{name: depth_metrics(pooled.pred, pooled.gt, masks[name], predicted_only)
+                                          for name in REGIONS})
+
+
+def run_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]],
+                      views: Sequence[int] | None = None, predicted_only: bool = False) -> RegionDepthMetrics | None:
+    """Metrics pooled over every view with GT of every (run, scene) pair; None when no view has GT.
+
+    ``views`` restricts the pooling to these view ids (of every pair); None = all of each run's views.
+    ``predicted_only``: errors over the pixels with a prediction only (:func:`depth_metrics`).
+
+    Raises:
+        InputError: an unreadable depth map or mask (from the readers).
+    """
+    pooled = pooled_depths(pairs, views)
+    return None if pooled is None else region_depth_metrics(pooled, predicted_only)

@@ -19,6 +19,7 @@ import numpy as np
 from ramvsnet.errors import InputError
 
 if TYPE_CHECKING:
+    from ramvsnet.evaluation.distance_surface import DistanceSurfaceMetrics
     from ramvsnet.evaluation.mesh_metrics import MeshMetrics
     from ramvsnet.evaluation.point_metrics import DtuMetrics, TanksMetrics
     from ramvsnet.evaluation.run_depth import RegionDepthMetrics
@@ -105,6 +106,8 @@ class EvalResult:
         run: the run folder.
         scene: the GT scene folder.
         depth: depth metrics pooled over the views with GT, per region; None without GT depth.
+        distance_surface: where the last stage's S alone puts the surface (its zero crossing) against GT depth,
+            for runs with distance volumes (:mod:`ramvsnet.evaluation.distance_surface`).
         sfm: depth at the scene's SfM points (``import colmap`` scenes).
         points_dtu, points_tanks: RUN/points.ply against GT points (DTU; Tanks and Temples at ``tau``).
         mesh, mesh_tsdf: RUN/mesh.ply and RUN/mesh_tsdf.ply against the GT mesh.
@@ -115,6 +118,7 @@ class EvalResult:
     run: str
     scene: str
     depth: RegionDepthMetrics | None = None
+    distance_surface: DistanceSurfaceMetrics | None = None
     sfm: SfmDepthMetrics | None = None
     points_dtu: DtuMetrics | None = None
     points_tanks: TanksMetrics | None = None
@@ -126,6 +130,8 @@ class EvalResult:
         """The metrics as nested dicts, blocks that are None left out, non-finite numbers kept as they are."""
         out: dict[str, Any] = {"run": self.run, "scene": self.scene,
                                "depth": {} if self.depth is None else self.depth.as_dict()}
+        if self.distance_surface is not None:
+            out["distance_surface"] = self.distance_surface.as_dict()
         for name in ("sfm", "points_dtu", "points_tanks", "mesh", "mesh_tsdf"):
             value = getattr(self, name)
             if value is not None:
@@ -199,6 +205,7 @@ def evaluate(run: str | os.PathLike[str], config: EvalConfig | None = None) -> E
     """
     from ramvsnet.data.scene_folder import load_scene_folder
     from ramvsnet.evaluation.alignment_file import read_alignment
+    from ramvsnet.evaluation.distance_surface import distance_surface_metrics
     from ramvsnet.evaluation.gt_match import check_gt_matches_run, check_scene_has_gt
     from ramvsnet.evaluation.mesh_metrics import mesh_metrics
     from ramvsnet.evaluation.point_metrics import (
@@ -232,6 +239,8 @@ def evaluate(run: str | os.PathLike[str], config: EvalConfig | None = None) -> E
     crop = read_crop_volume(config.crop) if config.crop is not None else None
 
     blocks: dict[str, Any] = {"depth": run_depth_metrics([(run_folder, scene)])}
+    if info.save_volumes:  # runs with distance volumes (a casmvsnet run has none: None)
+        blocks["distance_surface"] = distance_surface_metrics([(run_folder, scene)])
     if has_sfm_points(scene.root):
         blocks["sfm"] = sfm_depth_metrics([(run_folder, scene)])
     gt_points = read_points(scene.gt_points_path) if scene.gt_points_path is not None else None
