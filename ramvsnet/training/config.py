@@ -63,6 +63,10 @@ class TrainConfig:
         rerun_volume_every: optimiser steps between volume snapshots in the Rerun recording (0 = none).
         term_probe_every: optimiser steps between measurements of each loss term's share and of its gradient
             norm on the 3D U-Net trunks (two extra backward passes on those steps; 0 = never).
+        trainable: names of the parameters to train, as prefixes of ``CascadeMVSNet.named_parameters()`` at a
+            dot (``"distance_heads"``, ``"regularizations.2"``); every other parameter stays as initialised, and
+            batch norms whose parameters are all frozen keep their running statistics (they run in eval mode).
+            Empty (default): every parameter. E.g. re-fitting the distance heads to a weight soup's trunk.
     """
 
     epochs: int = 16
@@ -88,15 +92,18 @@ class TrainConfig:
     checkpoint_every: int = 500
     rerun_volume_every: int = 0
     term_probe_every: int = 0
+    trainable: tuple[str, ...] = ()
     loss: LossConfig = field(default_factory=LossConfig)
 
     def __post_init__(self) -> None:
         src = "TrainConfig"
-        for name in ("lr_milestones", "adam_betas"):
+        for name in ("lr_milestones", "adam_betas", "trainable"):
             value = getattr(self, name)
             if not isinstance(value, (tuple, list)):
                 raise InputError(src, name, f"must be a list, got {value!r}")
             object.__setattr__(self, name, tuple(value))
+        if any(not isinstance(p, str) or not p.strip(".") for p in self.trainable):
+            raise InputError(src, "trainable", f"must be parameter-name prefixes, got {list(self.trainable)!r}")
         positive_ints = ("epochs", "num_views", "crop_height", "crop_width", "batch_size", "grad_accumulation",
                          "checkpoint_every")
         for name in positive_ints:

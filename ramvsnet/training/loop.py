@@ -151,11 +151,42 @@ def _build_model(model_config: ModelConfig, config: TrainConfig, ctx: Distribute
     core = CascadeMVSNet(model_config)
     if ctx.enabled and config.sync_batchnorm:
         core = torch.nn.SyncBatchNorm.convert_sync_batchnorm(core)
-    core = core.to(ctx.device).train()
+    freeze_untrainable(core, config.trainable)
+    core = core.to(ctx.device)
+    set_training_mode(core)
     if not ctx.enabled:
         return core, core
     ids = [ctx.device.index] if ctx.device.type == "cuda" else None
     return core, torch.nn.parallel.DistributedDataParallel(core, device_ids=ids)
+
+
+def freeze_untrainable(core: torch.nn.Module, trainable: tuple[str, ...]) -> None:
+    """``requires_grad = False`` for every parameter that no prefix of ``trainable`` names (nothing when empty).
+
+    Raises:
+        InputError: a prefix that names no parameter (``TrainConfig.trainable``).
+    """
+    if not trainable:
+        return
+    prefixes = [p.strip(".") for p in trainable]
+    names = [name for name, _ in core.named_parameters()]
+    for prefix in prefixes:
+        if not any(name == prefix or name.startswith(prefix + ".") for name in names):
+            raise InputError("TrainConfig", "trainable", f"{prefix!r} names no parameter of the model "
+                                                         f"(top level: {sorted({n.split('.')[0] for n in names})})")
+    for name, param in core.named_parameters():
+        param.requires_grad_(any(name == p or name.startswith(p + ".") for p in prefixes))
+
+
+def set_training_mode(core: torch.nn.Module) -> None:
+    """``core.train()``, except that batch norms whose parameters are all frozen run in eval mode, so that their
+    running statistics stay as initialised (:func:`freeze_untrainable`)."""
+    core.train()
+    for module in core.modules():
+        if isinstance(module, torch.nn.modules.batchnorm._BatchNorm):
+            params = list(module.parameters())
+            if params and not any(p.requires_grad for p in params):
+                module.eval()
 
 
 def _initialise(core: CascadeMVSNet, path: Path) -> dict[str, Any]:
@@ -262,7 +293,8 @@ def _train(request: TrainRequest, ctx: DistributedContext) -> TrainResult:
 
     seed_everything(config.seed)
     core, model = _build_model(model_config, config, ctx)
-    optimizer = torch.optim.Adam(core.parameters(), lr=config.lr, betas=config.adam_betas,
+    optimizer = torch.optim.Adam([p for p in core.parameters() if p.requires_grad], lr=config.lr,
+                                 betas=config.adam_betas,
                                  weight_decay=config.weight_decay)
     scaler = precision.scaler()
     step, wall_before, skipped_before = 0, 0.0, 0
@@ -354,7 +386,7 @@ def _train(request: TrainRequest, ctx: DistributedContext) -> TrainResult:
                         core.eval()
                         with torch.no_grad():
                             rerun.log_volumes(step, core.forward_batch(micro[0]))
-                        core.train()
+                        set_training_mode(core)
                 step += 1
                 if not result.skipped:
                     bar.set_postfix(loss=f"{result.loss:.4g}", lr=f"{lr:.2e}", refresh=False)

@@ -65,6 +65,8 @@ class TermProbe:
 
 
 def _grad_norm(term: torch.Tensor, params: list[nn.Parameter]) -> float:
+    if not params or not term.requires_grad:  # a frozen trunk (TrainConfig.trainable)
+        return 0.0
     grads = torch.autograd.grad(term, params, retain_graph=True, allow_unused=True)
     squares = [g.float().pow(2).sum() for g in grads if g is not None]
     return float(torch.stack(squares).sum().sqrt().item()) if squares else 0.0

@@ -42,3 +42,31 @@ def test_same_seed_same_losses_and_resume_continues_exactly(tiny_scene, tmp_path
     assert json.loads((tmp_path / "full" / "card.json").read_text()) == card
     model = load_model(full.weights)
     assert model.config == full.model.config
+
+
+def test_trainable_trains_only_what_it_names(tiny_scene, tmp_path):
+    import dataclasses
+
+    import pytest
+
+    from ramvsnet.errors import InputError
+
+    preset = get_preset("tiny")
+    start = train(_request(tiny_scene, tmp_path / "start", max_steps=1, export_on_stop=True))
+    config = dataclasses.replace(preset.train, trainable=("distance_heads",), distance_start_epoch=0)
+    request = TrainRequest(config=config, model_config=build_model_config("ramvsnet", preset), data=[tiny_scene],
+                           out=tmp_path / "heads", progress=False, preset="tiny", max_steps=2,
+                           init_weights=start.weights, export_on_stop=True)
+    result = train(request)
+    before, after = start.model.state_dict(), result.model.state_dict()
+    changed = {name for name in before if not torch.equal(before[name], after[name])}
+    assert changed and all(name.startswith("distance_heads.") for name in changed)
+    assert any(name.startswith("distance_heads.") and name.endswith("weight") for name in changed)
+    # batch norms of the frozen trunk kept their running statistics (the loop ran them in eval mode)
+    assert not any("running_" in name or "num_batches" in name for name in changed)
+    assert read_card(result.weights)["train_config"]["trainable"] == ["distance_heads"]
+    wrong = dataclasses.replace(config, trainable=("distance_head",))
+    with pytest.raises(InputError, match="trainable.*'distance_head' names no parameter"):
+        train(dataclasses.replace(request, config=wrong, out=tmp_path / "wrong"))
+    with pytest.raises(InputError, match="trainable"):
+        dataclasses.replace(config, trainable=("",))
