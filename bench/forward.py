@@ -117,9 +117,9 @@ def _status_kib(field: str) -> int:
     raise RuntimeError(f"{field} not in /proc/self/status")
 
 
-def _worker_memory(name: str) -> dict[str, float]:
-    model = build(name)
-    inputs = make_inputs()
+def forward_peak_mib(forward) -> float:
+    """MiB that one call of ``forward()`` (under inference mode) adds to this process's peak RSS (module
+    docstring: VmHWM after resetting it, or ``ru_maxrss`` where clear_refs is not writable)."""
     before = _status_kib("VmRSS")
     try:
         Path("/proc/self/clear_refs").write_text("5")
@@ -127,10 +127,16 @@ def _worker_memory(name: str) -> dict[str, float]:
     except OSError:
         reset = False
     with torch.inference_mode():
-        out = model(*inputs)
+        out = forward()
     peak = _status_kib("VmHWM") if reset else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     del out
-    return {f"peak_mb_{name}_{_SUFFIX}": (peak - before) / 1024.0}
+    return (peak - before) / 1024.0
+
+
+def _worker_memory(name: str) -> dict[str, float]:
+    model = build(name)
+    inputs = make_inputs()
+    return {f"peak_mb_{name}_{_SUFFIX}": forward_peak_mib(lambda: model(*inputs))}
 
 
 def _unfused(model):
@@ -164,15 +170,20 @@ def _worker_time() -> dict[str, float]:
     return {f"forward_s_{name}_{_SUFFIX}": statistics.median(times[name]) for name in runs}
 
 
-def _spawn(*args: str) -> dict[str, float]:
+def spawn_worker(module: str, *args: str) -> dict[str, float]:
+    """``python -m MODULE --worker ARGS`` in a fresh process from the repository root; its last stdout line as JSON."""
     root = Path(__file__).resolve().parents[1]
     env = dict(os.environ)
     env["PYTHONPATH"] = str(root) + os.pathsep + env.get("PYTHONPATH", "")
-    proc = subprocess.run([sys.executable, "-m", "bench.forward", "--worker", *args], cwd=root, env=env,
+    proc = subprocess.run([sys.executable, "-m", module, "--worker", *args], cwd=root, env=env,
                           capture_output=True, text=True, check=False)
     if proc.returncode != 0:
-        raise RuntimeError(f"bench.forward worker {args} failed:\n{proc.stderr}")
+        raise RuntimeError(f"{module} worker {args} failed:\n{proc.stderr}")
     return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def _spawn(*args: str) -> dict[str, float]:
+    return spawn_worker("bench.forward", *args)
 
 
 def run() -> dict[str, float]:
@@ -201,16 +212,22 @@ def run() -> dict[str, float]:
     return results
 
 
-def main(argv: list[str]) -> int:
+def worker_main(argv: list[str], run_all, worker) -> int:
+    """The command line of a benchmark with worker processes: ``--worker ARGS`` prints ``worker(ARGS)`` as one JSON
+    line, with the allocator tuned as the console script does (for every model alike); no arguments print
+    ``run_all()`` as indented JSON."""
     if argv[:1] == ["--worker"]:
         from ramvsnet.runtime import tune_allocator
 
-        tune_allocator()  # as the console script does
-        result = _worker_time() if argv[1] == "time" else _worker_memory(argv[2])
-        print(json.dumps(result))
+        tune_allocator()
+        print(json.dumps(worker(argv[1:])))
         return 0
-    print(json.dumps(run(), indent=2, sort_keys=True))
+    print(json.dumps(run_all(), indent=2, sort_keys=True))
     return 0
+
+
+def main(argv: list[str]) -> int:
+    return worker_main(argv, run, lambda args: _worker_time() if args[0] == "time" else _worker_memory(args[1]))
 
 
 if __name__ == "__main__":

@@ -30,10 +30,8 @@ timed in this run), ``ratio_time_reference_over_casmvsnet`` (the speed-up: the i
 
 from __future__ import annotations
 
-import json
 import os
 import statistics
-import subprocess
 import sys
 import time
 import types
@@ -41,7 +39,17 @@ from pathlib import Path
 
 import torch
 
-from bench.forward import HEIGHT, PLANES, VIEWS, WIDTH, _status_kib, build, make_inputs
+from bench.forward import (
+    HEIGHT,
+    PLANES,
+    VIEWS,
+    WIDTH,
+    build,
+    forward_peak_mib,
+    make_inputs,
+    spawn_worker,
+    worker_main,
+)
 
 REFERENCE_ENV = "CASCADE_STEREO_DIR"
 REPEATS = 5
@@ -127,24 +135,11 @@ def _worker_time(root: Path) -> dict[str, float]:
 def _worker_memory(root: Path) -> dict[str, float]:
     reference = build_reference(root)
     inputs = reference_inputs()
-    before = _status_kib("VmRSS")
-    Path("/proc/self/clear_refs").write_text("5")
-    with torch.inference_mode():
-        out = reference(*inputs)
-    peak = _status_kib("VmHWM")
-    del out
-    return {f"peak_mb_reference_casmvsnet_{_SUFFIX}": (peak - before) / 1024.0}
+    return {f"peak_mb_reference_casmvsnet_{_SUFFIX}": forward_peak_mib(lambda: reference(*inputs))}
 
 
 def _spawn(*args: str) -> dict[str, float]:
-    root = Path(__file__).resolve().parents[1]
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(root) + os.pathsep + env.get("PYTHONPATH", "")
-    proc = subprocess.run([sys.executable, "-m", "bench.reference_forward", "--worker", *args], cwd=root, env=env,
-                          capture_output=True, text=True, check=False)
-    if proc.returncode != 0:
-        raise RuntimeError(f"bench.reference_forward worker {args} failed:\n{proc.stderr}")
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    return spawn_worker("bench.reference_forward", *args)
 
 
 def run() -> dict[str, float | None]:
@@ -168,16 +163,10 @@ def run() -> dict[str, float | None]:
 
 
 def main(argv: list[str]) -> int:
-    if argv[:1] == ["--worker"]:
-        from ramvsnet.runtime import tune_allocator
+    def worker(args: list[str]) -> dict[str, float]:
+        return _worker_time(Path(args[1])) if args[0] == "time" else _worker_memory(Path(args[1]))
 
-        tune_allocator()  # as the console script does, for both models alike
-        root = Path(argv[2])
-        result = _worker_time(root) if argv[1] == "time" else _worker_memory(root)
-        print(json.dumps(result))
-        return 0
-    print(json.dumps(run(), indent=2, sort_keys=True))
-    return 0
+    return worker_main(argv, run, worker)
 
 
 if __name__ == "__main__":
