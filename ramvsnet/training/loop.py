@@ -169,13 +169,17 @@ def freeze_untrainable(core: torch.nn.Module, trainable: tuple[str, ...]) -> Non
     if not trainable:
         return
     prefixes = [p.strip(".") for p in trainable]
-    names = [name for name, _ in core.named_parameters()]
+    params = dict(core.named_parameters())
+
+    def named(name: str, prefix: str) -> bool:
+        return name == prefix or name.startswith(prefix + ".")
+
     for prefix in prefixes:
-        if not any(name == prefix or name.startswith(prefix + ".") for name in names):
+        if not any(named(name, prefix) for name in params):
             raise InputError("TrainConfig", "trainable", f"{prefix!r} names no parameter of the model "
-                                                         f"(top level: {sorted({n.split('.')[0] for n in names})})")
-    for name, param in core.named_parameters():
-        param.requires_grad_(any(name == p or name.startswith(p + ".") for p in prefixes))
+                                                         f"(top level: {sorted({n.split('.')[0] for n in params})})")
+    for name, param in params.items():
+        param.requires_grad_(any(named(name, prefix) for prefix in prefixes))
 
 
 def set_training_mode(core: torch.nn.Module) -> None:
