@@ -24,12 +24,9 @@ import numpy as np
 
 from ramvsnet.data.scene_folder import SceneFolder
 from ramvsnet.evaluation.run_depth import RegionDepthMetrics, pooled_depths, region_depth_metrics
-from ramvsnet.inference.run_folder import RunFolder
+from ramvsnet.inference.run_folder import MAX_SDF_MAGNITUDE, RunFolder
 
 __all__ = ["DistanceSurfaceMetrics", "distance_surface_metrics", "distance_zero_depth"]
-
-_MAX_TANH = 1.0 - 1e-6
-
 
 def distance_zero_depth(sdf: np.ndarray, hypotheses: np.ndarray) -> np.ndarray:
     """(H, W) float32 depth of the first + → − zero crossing of S along each pixel's hypotheses; 0 where none.
@@ -38,7 +35,7 @@ def distance_zero_depth(sdf: np.ndarray, hypotheses: np.ndarray) -> np.ndarray:
         sdf: (D, H, W) predicted S in (−1, 1), positive in front of the surface.
         hypotheses: (D, H, W) hypothesis depths, increasing along D, scene units.
     """
-    s = np.clip(np.asarray(sdf, dtype=np.float64), -_MAX_TANH, _MAX_TANH)
+    s = np.clip(np.asarray(sdf, dtype=np.float64), -MAX_SDF_MAGNITUDE, MAX_SDF_MAGNITUDE)
     hypo = np.asarray(hypotheses, dtype=np.float64)
     if s.shape != hypo.shape or s.ndim != 3:
         raise ValueError(f"sdf {s.shape} and hypotheses {hypo.shape} must both be (D, H, W)")

@@ -41,13 +41,16 @@ from ramvsnet.io.atomic import atomic_path
 from ramvsnet.io.cam_file import CamFile, read_cam_file
 from ramvsnet.io.pfm import read_pfm
 
-__all__ = ["MAX_HYPOTHESES", "RunFolder", "RunInfo", "StageVolumes", "VolumesLayout", "read_volumes",
-           "stage_sizes", "volumes_layout", "write_volumes"]
+__all__ = ["MAX_HYPOTHESES", "MAX_SDF_MAGNITUDE", "RunFolder", "RunInfo", "StageVolumes", "VolumesLayout",
+           "read_volumes", "stage_sizes", "volumes_layout", "write_volumes"]
 
 RUN_JSON = "run.json"
 #: Most hypotheses a stage of a volumes file may declare when run.json does not say how many the run used (a bound
 #: against hostile files; MVS networks use at most a few hundred).
 MAX_HYPOTHESES = 1024
+#: Largest |S| that readers turn back into a distance with atanh: cached S is float16, which rounds values near ±1
+#: to exactly ±1 (an infinite distance), so S is clipped to ±(1 − 1e-6) first (atanh of that ≈ 7.25 τ).
+MAX_SDF_MAGNITUDE = 1.0 - 1e-6
 _VOLUME_MEMBER = re.compile(r"^(prob|sdf|hypo)_stage([1-9][0-9]{0,2})\.npy$")
 _VOLUME_ITEMSIZES = (2, 4, 8)  # float16, float32, float64
 

@@ -27,13 +27,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ramvsnet.inference.run_folder import StageVolumes
+from ramvsnet.inference.run_folder import MAX_SDF_MAGNITUDE, StageVolumes
 from ramvsnet.meshing.voxel_grid import VoxelGrid
 
 __all__ = ["DistanceGrid", "integrate_distance_volumes"]
-
-_MAX_TANH = 1.0 - 1e-6
-
 
 @dataclass(frozen=True)
 class DistanceGrid:
@@ -102,7 +99,7 @@ def integrate_distance_volumes(volumes: list[StageVolumes], intrinsics: np.ndarr
         column = sdf.reshape(d, -1)
         s_lo = column[lo, index]
         s_hi = column[lo + 1, index]
-        s = (s_lo + frac * (s_hi - s_lo)).clamp(-_MAX_TANH, _MAX_TANH)
+        s = (s_lo + frac * (s_hi - s_lo)).clamp(-MAX_SDF_MAGNITUDE, MAX_SDF_MAGNITUDE)
         dist = torch.atanh(s) * sdf_scale_planes * spacing  # at z, or at the window's nearer end outside it
         offset = (t - t.clamp(0, d - 1)) * spacing  # how far z lies beyond the window (< 0 in front of it)
         extended = dist - offset  # one unit of distance per unit of depth outside the window
