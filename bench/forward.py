@@ -7,13 +7,17 @@ Method:
 - Both models are in eval mode under ``torch.inference_mode`` with the default ``inference_precision = "auto"``
   (bf16 autocast on CPUs with native bf16) and the allocator tuned (``ramvsnet.runtime.tune_allocator``), as
   ``ramvsnet infer`` runs them.
-- Also timed in the same process, alternating: RA-MVSNet and CasMVSNet on the path before the native kernels
-  (``forward_s_<model>_unfused_…``: chunked torch/OpenCV cost volumes, torch's own conv dispatch), so that
-  ``ratio_time_<model>_unfused_over_fused`` is the speed-up of ``fused_cost.py`` and ``native_conv.py`` on this
-  machine, measured in one run.
-- Time: one subprocess builds both models, runs one warm-up forward each, then alternates the two models for
-  ``REPEATS`` (5) timed forwards each; the figure is the median per model. Alternating keeps slow phases of a shared
-  machine from favouring one model, so the ratio is more stable than either time.
+- Also timed: RA-MVSNet and CasMVSNet on the path before the native kernels (``forward_s_<model>_unfused_…``:
+  chunked torch/OpenCV cost volumes, torch's own conv dispatch), so that ``ratio_time_<model>_unfused_over_fused``
+  is the speed-up of ``fused_cost.py`` and ``native_conv.py`` on this machine, measured in one run.
+- Time: each group of forwards runs in its own subprocess, which builds the group's models, runs one warm-up
+  forward each, then alternates them for ``REPEATS`` (5) timed forwards each; the figure is the median per model.
+  Alternating keeps slow phases of a shared machine from favouring one model, so a ratio within a group is more
+  stable than either time. The groups (``TIME_GROUPS``): the three models (the headline ``forward_s_<model>``
+  figures and ``ratio_time_ra_over_cas``), each model with its unfused path, each with its row tiles. They are
+  kept apart because interleaving a model with the memory-hungry unfused path slowed the model's own next forward
+  by about 14 % on the EPYC VM (2026-12-22: CasMVSNet 1.26 s alone, 1.44 s alternating with every variant), which
+  is not what a user's ``infer``, running one model view after view, waits for.
 - Peak memory: a fresh subprocess per model (nothing cached from another model). It builds the model and inputs,
   reads VmRSS, resets the kernel's peak-RSS counter (``echo 5 > /proc/self/clear_refs``), runs one forward and
   reads VmHWM; the figure is VmHWM − VmRSS before the forward, in MiB (2²⁰ bytes), the median over 3 such
@@ -152,11 +156,22 @@ def _unfused(model):
     return forward
 
 
-def _worker_time() -> dict[str, float]:
-    models = {name: build(name) for name in MODELS}
-    runs = {name: models[name] for name in MODELS}
-    runs.update({f"{name}_unfused": _unfused(models[name]) for name in UNFUSED})
-    runs.update({f"{name}_tiled": build(f"{name}_tiled") for name in TILED})
+#: The forwards timed together in one process (see the module docstring): name → the runs it alternates.
+TIME_GROUPS = {"models": MODELS,
+               "unfused": tuple(f"{m}{suffix}" for m in UNFUSED for suffix in ("", "_unfused")),
+               "tiled": tuple(f"{m}{suffix}" for m in TILED for suffix in ("", "_tiled"))}
+
+
+def _run_of(name: str):
+    """The forward callable timed as ``name`` (a model, ``<model>_unfused`` or ``<model>_tiled``)."""
+    if name.endswith("_unfused"):
+        return _unfused(build(name.removesuffix("_unfused")))
+    return build(name)
+
+
+def _worker_time(group: str) -> dict[str, float]:
+    """Median forward seconds of each run of ``TIME_GROUPS[group]``, alternating, keyed by run name."""
+    runs = {name: _run_of(name) for name in TIME_GROUPS[group]}
     inputs = make_inputs()
     times: dict[str, list[float]] = {name: [] for name in runs}
     with torch.inference_mode():
@@ -167,7 +182,7 @@ def _worker_time() -> dict[str, float]:
                 start = time.perf_counter()
                 runs[name](*inputs)
                 times[name].append(time.perf_counter() - start)
-    return {f"forward_s_{name}_{_SUFFIX}": statistics.median(times[name]) for name in runs}
+    return {name: statistics.median(times[name]) for name in runs}
 
 
 def spawn_worker(module: str, *args: str) -> dict[str, float]:
@@ -189,7 +204,15 @@ def _spawn(*args: str) -> dict[str, float]:
 def run() -> dict[str, float]:
     """The models' forward time (s) and peak memory (MiB) at 512×640, N = 5, and the ratios to the baseline."""
     results: dict[str, float] = {}
-    results.update(_spawn("time"))
+    headline = _spawn("time", "models")
+    results.update({f"forward_s_{name}_{_SUFFIX}": headline[name] for name in MODELS})
+    unfused, tiled = _spawn("time", "unfused"), _spawn("time", "tiled")
+    for name in UNFUSED:
+        results[f"forward_s_{name}_unfused_{_SUFFIX}"] = unfused[f"{name}_unfused"]
+        results[f"ratio_time_{name}_unfused_over_fused"] = unfused[f"{name}_unfused"] / unfused[name]
+    for name in TILED:
+        results[f"forward_s_{name}_tiled_{_SUFFIX}"] = tiled[f"{name}_tiled"]
+        results[f"ratio_time_{name}_tiled_over_whole"] = tiled[f"{name}_tiled"] / tiled[name]
     for name in (*MODELS, *(f"{m}_tiled" for m in TILED)):  # RSS peaks vary by tens of MB between processes
         key = f"peak_mb_{name}_{_SUFFIX}"
         results[key] = statistics.median(_spawn("memory", name)[key] for _ in range(MEMORY_REPEATS))
@@ -197,12 +220,7 @@ def run() -> dict[str, float]:
                                          / results[f"forward_s_casmvsnet_{_SUFFIX}"])
     results["ratio_mem_ra_over_cas"] = (results[f"peak_mb_ramvsnet_{_SUFFIX}"]
                                         / results[f"peak_mb_casmvsnet_{_SUFFIX}"])
-    for name in UNFUSED:
-        results[f"ratio_time_{name}_unfused_over_fused"] = (results[f"forward_s_{name}_unfused_{_SUFFIX}"]
-                                                            / results[f"forward_s_{name}_{_SUFFIX}"])
     for name in TILED:
-        results[f"ratio_time_{name}_tiled_over_whole"] = (results[f"forward_s_{name}_tiled_{_SUFFIX}"]
-                                                          / results[f"forward_s_{name}_{_SUFFIX}"])
         results[f"ratio_mem_{name}_tiled_over_whole"] = (results[f"peak_mb_{name}_tiled_{_SUFFIX}"]
                                                          / results[f"peak_mb_{name}_{_SUFFIX}"])
     results["ratio_time_distance_branch_over_cas"] = (results[f"forward_s_casdist_{_SUFFIX}"]
@@ -227,7 +245,7 @@ def worker_main(argv: list[str], run_all, worker) -> int:
 
 
 def main(argv: list[str]) -> int:
-    return worker_main(argv, run, lambda args: _worker_time() if args[0] == "time" else _worker_memory(args[1]))
+    return worker_main(argv, run, lambda args: _worker_time(args[1]) if args[0] == "time" else _worker_memory(args[1]))
 
 
 if __name__ == "__main__":
