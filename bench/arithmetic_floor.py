@@ -28,13 +28,12 @@ from __future__ import annotations
 
 import json
 import statistics
-import sys
 import time
 from collections.abc import Callable
 
 import torch
 
-from bench.forward import HEIGHT, VIEWS, WIDTH, _unfused, build, make_inputs
+from bench.forward import HEIGHT, VIEWS, WIDTH, _unfused, build, make_inputs, median_forward_seconds
 
 MODELS = ("casmvsnet", "ramvsnet")
 REPEATS = 5
@@ -84,15 +83,8 @@ def run() -> dict[str, float]:
     for name in MODELS:
         model = build(name)
         gflop = count_gflop(_unfused(model), *inputs)
-        times = []
-        with torch.inference_mode():
-            model(*inputs)  # warm-up
-            for _ in range(REPEATS):
-                start = time.perf_counter()
-                model(*inputs)
-                times.append(time.perf_counter() - start)
+        forward = median_forward_seconds({name: model}, inputs, REPEATS)[name]
         floor = gflop / results["sgemm_gflops_all_threads"]
-        forward = statistics.median(times)
         results[f"forward_gflop_{name}_{_SUFFIX}"] = gflop
         results[f"forward_floor_s_{name}_{_SUFFIX}"] = floor
         results[f"forward_s_{name}_vs_floor_{_SUFFIX}"] = forward
@@ -102,4 +94,3 @@ def run() -> dict[str, float]:
 
 if __name__ == "__main__":
     print(json.dumps(run(), indent=2, sort_keys=True))
-    sys.exit(0)

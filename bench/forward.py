@@ -50,6 +50,7 @@ import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -169,20 +170,25 @@ def _run_of(name: str):
     return build(name)
 
 
-def _worker_time(group: str) -> dict[str, float]:
-    """Median forward seconds of each run of ``TIME_GROUPS[group]``, alternating, keyed by run name."""
-    runs = {name: _run_of(name) for name in TIME_GROUPS[group]}
-    inputs = make_inputs()
+def median_forward_seconds(runs: dict[str, Callable[..., object]], inputs: tuple[torch.Tensor, ...],
+                           repeats: int = REPEATS) -> dict[str, float]:
+    """Median wall seconds of each of ``runs`` on ``inputs`` under inference mode: one warm-up forward each, then
+    ``repeats`` rounds that alternate the runs; keyed as ``runs``."""
     times: dict[str, list[float]] = {name: [] for name in runs}
     with torch.inference_mode():
         for name in runs:  # warm-up: oneDNN primitive creation, allocator
             runs[name](*inputs)
-        for _ in range(REPEATS):
+        for _ in range(repeats):
             for name in runs:
                 start = time.perf_counter()
                 runs[name](*inputs)
                 times[name].append(time.perf_counter() - start)
     return {name: statistics.median(times[name]) for name in runs}
+
+
+def _worker_time(group: str) -> dict[str, float]:
+    """Median forward seconds of each run of ``TIME_GROUPS[group]``, alternating, keyed by run name."""
+    return median_forward_seconds({name: _run_of(name) for name in TIME_GROUPS[group]}, make_inputs())
 
 
 def spawn_worker(module: str, *args: str) -> dict[str, float]:

@@ -28,6 +28,7 @@ from ramvsnet.inference.run_folder import MAX_SDF_MAGNITUDE, RunFolder
 
 __all__ = ["DistanceSurfaceMetrics", "distance_surface_metrics", "distance_zero_depth"]
 
+
 def distance_zero_depth(sdf: np.ndarray, hypotheses: np.ndarray) -> np.ndarray:
     """(H, W) float32 depth of the first + → − zero crossing of S along each pixel's hypotheses; 0 where none.
 

@@ -32,6 +32,7 @@ from ramvsnet.meshing.voxel_grid import VoxelGrid
 
 __all__ = ["DistanceGrid", "integrate_distance_volumes"]
 
+
 @dataclass(frozen=True)
 class DistanceGrid:
     """grid: placement; distance: (X, Y, Z) float32 mean signed distance, scene units; weight: (X, Y, Z)
