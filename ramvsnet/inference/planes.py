@@ -22,6 +22,11 @@ rendered resolution and z = √max_zoom the median zoom of the scale augmentatio
 and N₂, N₃ as trained: their spacing follows N₁ through the base interval, so stages 2 and 3 keep their trained
 pixel steps too. Weights whose card lacks ρ_px (older cards) keep their trained counts. The card also keeps the
 depth-relative spacing (median of (d_max − d_min) / ((N₁ − 1) · d_mid)) for reference.
+
+Where the rule asks for more than :data:`MAX_PLANES` (DTU's geometry at 1152×864 and above with the shipped
+weights), N₁ is cut to the cap and ``infer`` warns once, naming the ``--max-size`` at which the trained step fits
+(:func:`longest_side_for_planes`). ``python -m bench.plane_counts`` measures the rule against the trained count on
+DTU's geometry (bench/RESULTS.md).
 """
 
 from __future__ import annotations
@@ -35,8 +40,9 @@ import numpy as np
 
 from ramvsnet.errors import InputError
 
-__all__ = ["MAX_PLANES", "MIN_PLANES", "default_planes", "epipolar_length_px", "parse_planes", "relative_range",
-           "scene_epipolar_lengths", "training_relative_spacing"]
+__all__ = ["MAX_PLANES", "MIN_PLANES", "default_planes", "epipolar_length_px", "longest_side_for_planes",
+           "parse_planes", "relative_range", "scene_epipolar_lengths", "stage1_planes_needed",
+           "training_relative_spacing"]
 
 #: Bounds on the planes of any stage at inference.
 MIN_PLANES = 2
@@ -128,6 +134,22 @@ def training_relative_spacing(data: Iterable[Path], stage1_planes: int, max_zoom
     return out
 
 
+def stage1_planes_needed(card: dict[str, Any], epipolar_lengths: Sequence[float]) -> int | None:
+    """N₁ = ceil(L̃ / ρ_px) + 1 before the bounds (module docstring); None where the card has no ρ_px or no view
+    has a length.
+
+    Args:
+        card: the weights' card (``trained_relative_spacing.epipolar_px_median``).
+        epipolar_lengths: L of the scene's views at the run's resolution, pixels (:func:`scene_epipolar_lengths`).
+    """
+    record = card.get("trained_relative_spacing") if isinstance(card, dict) else None
+    rho = record.get("epipolar_px_median") if isinstance(record, dict) else None
+    lengths = [float(x) for x in epipolar_lengths if x > 0 and math.isfinite(x)]
+    if not isinstance(rho, (int, float)) or not rho > 0 or not lengths:
+        return None
+    return math.ceil(float(np.median(lengths)) / float(rho) - 1e-9) + 1
+
+
 def default_planes(trained: Sequence[int], card: dict[str, Any], epipolar_lengths: Sequence[float]
                    ) -> tuple[int, int, int]:
     """Plane counts for a scene: trained N₂, N₃; N₁ keeping the trained stage-1 epipolar step (module docstring).
@@ -138,10 +160,16 @@ def default_planes(trained: Sequence[int], card: dict[str, Any], epipolar_length
         epipolar_lengths: L of the scene's views at the run's resolution, pixels (:func:`scene_epipolar_lengths`).
     """
     n1, n2, n3 = (int(n) for n in trained)
-    record = card.get("trained_relative_spacing") if isinstance(card, dict) else None
-    rho = record.get("epipolar_px_median") if isinstance(record, dict) else None
-    lengths = [float(x) for x in epipolar_lengths if x > 0 and math.isfinite(x)]
-    if not isinstance(rho, (int, float)) or not rho > 0 or not lengths:
+    needed = stage1_planes_needed(card, epipolar_lengths)
+    if needed is None:
         return n1, n2, n3
-    needed = math.ceil(float(np.median(lengths)) / float(rho) - 1e-9) + 1
     return min(MAX_PLANES, max(n1, needed)), n2, n3
+
+
+def longest_side_for_planes(longest_side: int, needed: int, planes: int = MAX_PLANES) -> int:
+    """The longest image side (pixels) at which a run that needs ``needed`` stage-1 planes at ``longest_side``
+    needs at most ``planes``: L grows with the image size, so N₁ − 1 does too. ``longest_side`` itself when it
+    already fits."""
+    if needed <= planes:
+        return int(longest_side)
+    return max(1, math.floor(longest_side * (planes - 1) / (needed - 1)))

@@ -9,6 +9,7 @@ the half-pixel convention), and the depth maps are at that resolution.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import asdict, replace
@@ -24,7 +25,13 @@ from ramvsnet.data.scene_folder import SceneFolder
 from ramvsnet.data.transforms import ViewArrays, resize_view
 from ramvsnet.errors import InputError
 from ramvsnet.inference.config import InferenceConfig
-from ramvsnet.inference.planes import default_planes, scene_epipolar_lengths
+from ramvsnet.inference.planes import (
+    MAX_PLANES,
+    default_planes,
+    longest_side_for_planes,
+    scene_epipolar_lengths,
+    stage1_planes_needed,
+)
 from ramvsnet.inference.run_folder import RunFolder, RunInfo, StageVolumes, write_volumes
 from ramvsnet.io.atomic import atomic_path
 from ramvsnet.io.cam_file import CamFile, write_cam_file
@@ -36,6 +43,8 @@ from ramvsnet.models.cascade import SIZE_MULTIPLE, STAGE_STRIDES, CascadeMVSNet
 from ramvsnet.models.outputs import MVSOutput
 
 __all__ = ["InferenceConfig", "infer_scene", "sha256_of"]
+
+_log = logging.getLogger(__name__)
 
 
 def _target_size(size: tuple[int, int], max_size: int | None) -> tuple[int, int]:
@@ -59,6 +68,17 @@ class _ViewCache:
             arrays = ViewArrays(image=view.load_image(), intrinsic=np.asarray(view.cam.intrinsic))
             self._views[view_id] = resize_view(arrays, *self.size)
         return self._views[view_id]
+
+
+def _warn_capped_planes(scene: SceneFolder, size: tuple[int, int], needed: int | None) -> None:
+    """One warning where the default N₁ is cut to :data:`MAX_PLANES`: stage 1 then samples the depth range more
+    coarsely than the weights were trained at (``planes.py``), and a smaller ``--max-size`` would keep the step."""
+    if needed is None or needed <= MAX_PLANES:
+        return
+    longest = longest_side_for_planes(max(size), needed)
+    _log.warning(f"{scene.root}: at {size[0]}×{size[1]} stage 1 needs {needed} planes to keep the trained "
+                 f"spacing and gets {MAX_PLANES} ({needed / MAX_PLANES:.1f}× coarser); --max-size {longest} keeps "
+                 f"the trained spacing, --planes sets the counts")
 
 
 def padded_size(size: tuple[int, int]) -> tuple[int, int]:
@@ -134,7 +154,9 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
     planes = config.planes
     if planes is None:
         scale = size[1] / scene.image_size[1]
-        planes = default_planes(model.config.num_hypotheses, config.card, scene_epipolar_lengths(scene, scale))
+        lengths = scene_epipolar_lengths(scene, scale)
+        planes = default_planes(model.config.num_hypotheses, config.card, lengths)
+        _warn_capped_planes(scene, size, stage1_planes_needed(config.card, lengths))
     model.config = replace(model.config, num_hypotheses=tuple(planes))
     theta = model.config.theta if config.theta is None else config.theta
     references = list(config.views) if config.views is not None else scene.view_ids

@@ -9,7 +9,14 @@ import pytest
 
 from ramvsnet.cli import main
 from ramvsnet.errors import InputError
-from ramvsnet.inference.planes import default_planes, epipolar_length_px, parse_planes
+from ramvsnet.inference.planes import (
+    MAX_PLANES,
+    default_planes,
+    epipolar_length_px,
+    longest_side_for_planes,
+    parse_planes,
+    stage1_planes_needed,
+)
 
 
 @pytest.mark.parametrize("text", ["64,32", "64,32,8,4", "64,32,1", "64,300,8", "a,b,c", "-4,2,2", "64, 32, 8.5", ""])
@@ -63,3 +70,31 @@ def test_infer_fusion_fallback_drop_and_guard_are_recorded(plane_scene, tmp_path
     assert info["model_config"]["fusion_min_kept_mass"] == 0.01
     assert (out / "kept_mass" / "00000000.pfm").is_file()
     assert main(["infer", str(plane_scene), "--out", str(tmp_path / "b"), "--min-kept-mass", "1.5", "--quiet"]) == 2
+
+
+def test_needed_planes_and_the_size_that_fits_them():
+    card = {"trained_relative_spacing": {"epipolar_px_median": 0.75}}
+    assert stage1_planes_needed(card, [300.0, 290.0, 310.0]) == 401  # 300 px / 0.75 + 1, before the cap
+    assert stage1_planes_needed({}, [300.0]) is None and stage1_planes_needed(card, [0.0]) is None
+    longest = longest_side_for_planes(1600, 401)
+    assert longest == 1020
+    # L scales with the image size: at the suggested side the rule fits the cap, one pixel more it would not
+    assert stage1_planes_needed(card, [300.0 * longest / 1600]) <= MAX_PLANES
+    assert stage1_planes_needed(card, [300.0 * (longest + 2) / 1600]) > MAX_PLANES
+    assert longest_side_for_planes(640, 150) == 640
+
+
+def test_a_capped_default_warns_once_with_the_size_that_fits(caplog):
+    from types import SimpleNamespace
+
+    from ramvsnet.inference.runner import _warn_capped_planes
+
+    scene = SimpleNamespace(root="SCENE")
+    with caplog.at_level("WARNING", logger="ramvsnet.inference.runner"):
+        _warn_capped_planes(scene, (1200, 1600), 150)
+        _warn_capped_planes(scene, (1200, 1600), None)
+        assert not caplog.records
+        _warn_capped_planes(scene, (1200, 1600), 401)
+    assert len(caplog.records) == 1
+    message = caplog.records[0].getMessage()
+    assert "SCENE" in message and "401 planes" in message and "--max-size 1020" in message
