@@ -25,6 +25,7 @@ from ramvsnet.data.scene_folder import SceneFolder
 from ramvsnet.data.transforms import ViewArrays, resize_view
 from ramvsnet.errors import InputError
 from ramvsnet.inference.config import InferenceConfig
+from ramvsnet.inference.feature_reuse import FeatureReuse, cache_capacity, reference_order
 from ramvsnet.inference.planes import (
     MAX_PLANES,
     default_planes,
@@ -39,7 +40,8 @@ from ramvsnet.io.digest import sha256_of
 from ramvsnet.io.images import write_image
 from ramvsnet.io.pair_file import write_pair_file
 from ramvsnet.io.pfm import write_pfm
-from ramvsnet.models.cascade import SIZE_MULTIPLE, STAGE_STRIDES, CascadeMVSNet
+from ramvsnet.models.cascade import SIZE_MULTIPLE, STAGE_STRIDES, CascadeMVSNet, ViewFeatures
+from ramvsnet.models.execution import ExecutionPlan
 from ramvsnet.models.outputs import MVSOutput
 
 __all__ = ["InferenceConfig", "infer_scene", "sha256_of"]
@@ -70,6 +72,28 @@ class _ViewCache:
         return self._views[view_id]
 
 
+class _FeatureCache:
+    """Each view's :meth:`~ramvsnet.models.cascade.CascadeMVSNet.view_features`, kept for the later forwards
+    that use it (``feature_reuse.py``: what to keep); exactly the features a forward would compute itself."""
+
+    def __init__(self, model: CascadeMVSNet, views: _ViewCache, reuse: FeatureReuse) -> None:
+        self.model = model
+        self.views = views
+        self.reuse = reuse
+        self._features: dict[int, ViewFeatures] = {}
+
+    def get(self, view_ids: list[int], step: int, plan: ExecutionPlan, device: torch.device) -> list[ViewFeatures]:
+        """The features of ``view_ids`` for forward ``step``; afterwards keeps only what later forwards need."""
+        for view_id in view_ids:
+            if view_id not in self._features:
+                image = _padded_images([self.views.get(view_id)]).to(device)
+                self._features[view_id] = self.model.view_features(image, plan)
+        out = [self._features[v] for v in view_ids]
+        for view_id in self.reuse.evictions(list(self._features), step):
+            del self._features[view_id]
+        return out
+
+
 def _warn_capped_planes(scene: SceneFolder, size: tuple[int, int], needed: int | None) -> None:
     """One warning where the default N₁ is cut to :data:`MAX_PLANES`: stage 1 then samples the depth range more
     coarsely than the weights were trained at (``planes.py``), and a smaller ``--max-size`` would keep the step."""
@@ -95,9 +119,14 @@ def pad_images(images: torch.Tensor) -> torch.Tensor:
     return F.pad(images, (0, target[1] - width, 0, target[0] - height), mode="replicate")
 
 
+def _padded_images(views: list[ViewArrays]) -> torch.Tensor:
+    """(V, 3, Hp, Wp) RGB in [0, 1], padded to the network's multiple."""
+    return pad_images(torch.from_numpy(np.stack([v.image for v in views])).permute(0, 3, 1, 2).float() / 255.0)
+
+
 def _padded_batch(views: list[ViewArrays], cams: list[CamFile]) -> tuple[torch.Tensor, ...]:
     """Stacks views into (1, V, 3, Hp, Wp) images, (1, V, 3, 3) intrinsics and (1, V, 4, 4) extrinsics."""
-    images = pad_images(torch.from_numpy(np.stack([v.image for v in views])).permute(0, 3, 1, 2).float() / 255.0)
+    images = _padded_images(views)
     intrinsics = torch.from_numpy(np.stack([v.intrinsic for v in views])).float()
     extrinsics = torch.from_numpy(np.stack([c.extrinsic for c in cams])).float()
     return images[None], intrinsics[None], extrinsics[None]
@@ -164,24 +193,32 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
         if view_id not in scene.views:
             raise InputError(scene.root / "pair.txt", f"view {view_id}", "is not a view of this scene")
 
-    run = RunFolder(out)
-    cache = _ViewCache(scene, size)
-    timings = {"forward_s": 0.0, "write_s": 0.0}
-    start = time.perf_counter()
-    for view_id in tqdm(references, desc="infer", unit="view", disable=not config.progress):
+    view_sets = {}
+    for view_id in references:
         sources = [src for src, _ in scene.pairs[view_id]][: config.num_views - 1]
         if not sources:
             raise InputError(scene.root / "pair.txt", f"view {view_id}", "has no source views")
-        ids = [view_id, *sources]
+        view_sets[view_id] = [view_id, *sources]
+    order = reference_order(view_sets, references)
+
+    run = RunFolder(out)
+    cache = _ViewCache(scene, size)
+    features = _FeatureCache(model, cache, FeatureReuse([view_sets[r] for r in order],
+                                                        cache_capacity(config.num_views, config.stage_memory_mb)))
+    timings = {"forward_s": 0.0, "write_s": 0.0}
+    start = time.perf_counter()
+    for step, view_id in enumerate(tqdm(order, desc="infer", unit="view", disable=not config.progress)):
+        ids = view_sets[view_id]
         arrays = [cache.get(i) for i in ids]
         cams = [scene.views[i].cam for i in ids]
         images, intrinsics, extrinsics = _padded_batch(arrays, cams)
         depth_min, depth_max = cams[0].depth_range
         tick = time.perf_counter()
         with torch.inference_mode():
+            plan = model.execution_plan(device)
             output = model(images.to(device), intrinsics.to(device), extrinsics.to(device),
                            torch.tensor([depth_min], device=device), torch.tensor([depth_max], device=device),
-                           theta=theta)
+                           theta=theta, plan=plan, features=features.get(ids, step, plan, device))
         timings["forward_s"] += time.perf_counter() - tick
         tick = time.perf_counter()
         final = output.final

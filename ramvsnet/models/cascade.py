@@ -31,6 +31,8 @@ memory to one view's intermediates; the fast path also loops over plane chunks; 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 from torch import Tensor, nn
 
@@ -54,7 +56,11 @@ from ramvsnet.models.tiling import RowTile, row_tiles, rows_within_budget, stage
 
 # COST_CHUNK_ELEMENTS and Precision are execution.py's, re-exported; execution_plan reads this module's
 # COST_CHUNK_ELEMENTS at every forward, so setting ``cascade.COST_CHUNK_ELEMENTS`` changes the fast path's chunks.
-__all__ = ["COST_CHUNK_ELEMENTS", "SIZE_MULTIPLE", "STAGE_STRIDES", "CascadeMVSNet", "Precision"]
+__all__ = ["COST_CHUNK_ELEMENTS", "SIZE_MULTIPLE", "STAGE_STRIDES", "CascadeMVSNet", "Precision", "ViewFeatures"]
+
+#: One view's features at the three stage scales as the warp samples them (``ExecutionPlan.prepare_features``):
+#: (B, C_s, H / stride_s, W / stride_s) for the strides 4, 2, 1 (:meth:`CascadeMVSNet.view_features`).
+ViewFeatures = tuple[Tensor, Tensor, Tensor]
 
 #: Total stride of each stage's feature map relative to the input image.
 STAGE_STRIDES = (4, 2, 1)
@@ -133,6 +139,17 @@ class CascadeMVSNet(nn.Module):
         if not bool((depth_max > depth_min).all()):
             raise InputError(src, "depth_max", "must be greater than depth_min")
 
+    def _validate_features(self, images: Tensor, features: Sequence[ViewFeatures]) -> None:
+        b, v, _, h, w = images.shape
+        if len(features) != v:
+            raise InputError("CascadeMVSNet.forward", "features", f"must hold {v} views, got {len(features)}")
+        for view in features:
+            shapes = [tuple(f.shape) for f in view]
+            expected = [(b, c, h // stride, w // stride)
+                        for c, stride in zip(self.config.feature_channels, STAGE_STRIDES)]
+            if shapes != expected:
+                raise InputError("CascadeMVSNet.forward", "features", f"must be {expected} per view, got {shapes}")
+
     def execution_plan(self, device: torch.device | str) -> ExecutionPlan:
         """The plan a forward on ``device`` would use now (autograd state, mode, ``inference_precision``,
         ``warp_sampler``, ``config.warp_convention``); see ``execution.py``."""
@@ -151,8 +168,27 @@ class CascadeMVSNet(nn.Module):
         return self.config.fusion_stages == "all" or stage_index == len(self.config.num_hypotheses) - 1
 
     # ------------------------------------------------------------------ forward
+    def view_features(self, image: Tensor, plan: ExecutionPlan | None = None) -> ViewFeatures:
+        """One view's features at the three stage scales, exactly as :meth:`forward` computes them.
+
+        A caller that predicts many references of one scene computes each view's features once and passes them
+        to :meth:`forward` (``features=``) for every reference it takes part in (``infer`` does).
+
+        Args:
+            image: (B, 3, H, W) RGB in [0, 1]; H and W multiples of 32.
+            plan: the plan of the forwards that will use them (default :meth:`execution_plan`).
+        """
+        plan = self.execution_plan(image.device) if plan is None else plan
+        with plan.autocast():
+            image = image.to(torch.float32)
+            if self.config.image_normalization == "imagenet":
+                image = (image - self.image_mean) / self.image_std
+            coarse, middle, fine = (plan.prepare_features(feat) for feat in self.features(plan.prepare_image(image)))
+        return coarse, middle, fine
+
     def forward(self, images: Tensor, intrinsics: Tensor, extrinsics: Tensor, depth_min: Tensor,
-                depth_max: Tensor, *, theta: float | None = None, plan: ExecutionPlan | None = None) -> MVSOutput:
+                depth_max: Tensor, *, theta: float | None = None, plan: ExecutionPlan | None = None,
+                features: Sequence[ViewFeatures] | None = None) -> MVSOutput:
         """Depth of the reference view (view 0) at three scales.
 
         Args:
@@ -164,6 +200,8 @@ class CascadeMVSNet(nn.Module):
             plan: how to run this forward (default :meth:`execution_plan`); e.g.
                 ``ExecutionPlan.reference(device)`` runs the reference path at inference. The fast path is for
                 passes without autograd.
+            features: the V views' :meth:`view_features`, computed with the same plan, instead of computing
+                them from ``images`` (which then only give the shapes).
 
         Returns:
             :class:`MVSOutput` with three :class:`StageOutput` (1/4, 1/2, full resolution).
@@ -180,16 +218,13 @@ class CascadeMVSNet(nn.Module):
         plan = self.execution_plan(device) if plan is None else plan
 
         num_views = images.shape[1]
-        # Features per stage and view; a loop over views keeps the FPN's full-resolution intermediates to one view.
-        stage_features: list[list[Tensor]] = [[], [], []]
-        with plan.autocast():
-            for v in range(num_views):
-                image = images[:, v].to(torch.float32)
-                if self.config.image_normalization == "imagenet":
-                    image = (image - self.image_mean) / self.image_std
-                for s, feat in enumerate(self.features(plan.prepare_image(image))):
-                    stage_features[s].append(plan.prepare_features(feat))
+        if features is not None:
+            self._validate_features(images, features)
+        else:  # a loop over views keeps the FPN's full-resolution intermediates to one view
+            features = [self.view_features(images[:, v], plan) for v in range(num_views)]
         del images
+        stage_features: list[list[Tensor]] = [[view[s] for view in features] for s in range(len(STAGE_STRIDES))]
+        del features
 
         cfg = self.config
         base = base_interval(depth_min, depth_max, cfg.num_hypotheses[0], cfg.interval_ratios[0])

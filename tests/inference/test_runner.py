@@ -175,3 +175,21 @@ def test_infer_stage_memory_gives_the_same_depths_in_row_tiles(tmp_path, capsys,
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--stage-memory-mb" in err[0]
     assert not (tmp_path / "bad").exists()
+
+
+def test_infer_computes_each_views_features_once_and_the_same_depths(tiny_weights, tmp_path, monkeypatch):
+    from ramvsnet.inference import runner
+
+    scene = write_plane_scene(tmp_path / "scene", num_views=5, height=64, width=64)
+    common = ["--weights", str(tiny_weights["ramvsnet"]), "--views", "3", "--quiet"]
+    extractions = count_calls(monkeypatch, CascadeMVSNet, "view_features")
+    assert main(["infer", str(scene), "--out", str(tmp_path / "cached"), *common]) == 0
+    assert len(extractions) == 5  # each of the 5 views once, not 3 per reference
+    assert main(["infer", str(scene), "--out", str(tmp_path / "budget"), "--stage-memory-mb", "1000", *common]) == 0
+    assert len(extractions) == 5 + 5 * 3  # a run under a memory budget keeps no features between forwards
+    monkeypatch.setattr(runner._FeatureCache, "get", lambda self, ids, step, plan, device: None)
+    assert main(["infer", str(scene), "--out", str(tmp_path / "plain"), *common]) == 0
+    assert len(extractions) == 5 + 2 * 5 * 3  # without the cache every forward computes its own
+    for path in sorted((tmp_path / "plain" / "depth").iterdir()):
+        for other in ("cached", "budget"):
+            np.testing.assert_array_equal(read_pfm(tmp_path / other / "depth" / path.name), read_pfm(path))

@@ -306,3 +306,25 @@ def test_new_config_fields_are_validated():
             tiny_config(**{field: value})
     config = tiny_config(fusion_fallback="drop", distance_network="separate", sdf_scale_planes=4.0)
     assert ModelConfig.from_json(config.to_json()) == config
+
+
+@pytest.mark.parametrize("preset", ["ramvsnet", "casmvsnet"])
+def test_precomputed_view_features_give_the_same_forward(preset: str) -> None:
+    """``infer`` computes each view's features once and passes them to every forward it takes part in: the
+    forward must be the one that computes them itself, on the fast path and the reference path."""
+    torch.manual_seed(0)
+    model = CascadeMVSNet(tiny_config(getattr(ModelConfig, preset)())).eval()
+    batch = plane_batch(views=3, height=64, width=96)
+    args = (batch.images, batch.intrinsics, batch.extrinsics, batch.depth_min, batch.depth_max)
+    for grad in (False, True):  # fast path (inference), reference path (autograd on)
+        with torch.set_grad_enabled(grad):
+            plan = model.execution_plan("cpu")
+            features = [model.view_features(batch.images[:, v], plan) for v in range(3)]
+            given = model(*args, plan=plan, features=features)
+            computed = model(*args, plan=plan)
+        for a, b in zip(given.stages, computed.stages):
+            assert torch.equal(a.depth, b.depth) and torch.equal(a.prob_volume, b.prob_volume)
+    with pytest.raises(InputError, match="features"):
+        model(*args, features=features[:2])
+    with torch.no_grad(), pytest.raises(InputError, match="features"):
+        model(*args, features=[(f[0][:, :4], f[1], f[2]) for f in features])
