@@ -57,7 +57,8 @@ def _target_size(size: tuple[int, int], max_size: int | None) -> tuple[int, int]
 
 
 class _ViewCache:
-    """Loads each view once (image resized, intrinsics adjusted); views recur as sources of many references."""
+    """Loads each view once (image resized, intrinsics adjusted) and keeps it until no later forward uses it; views
+    recur as sources of many references."""
 
     def __init__(self, scene: SceneFolder, size: tuple[int, int]) -> None:
         self.scene = scene
@@ -70,6 +71,13 @@ class _ViewCache:
             arrays = ViewArrays(image=view.load_image(), intrinsic=np.asarray(view.cam.intrinsic))
             self._views[view_id] = resize_view(arrays, *self.size)
         return self._views[view_id]
+
+    def drop(self, view_id: int) -> None:
+        """Forgets a view that no later forward uses (a large capture's images need not all stay in memory)."""
+        self._views.pop(view_id, None)
+
+    def __len__(self) -> int:
+        return len(self._views)
 
 
 class _FeatureCache:
@@ -203,8 +211,8 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
 
     run = RunFolder(out)
     cache = _ViewCache(scene, size)
-    features = _FeatureCache(model, cache, FeatureReuse([view_sets[r] for r in order],
-                                                        cache_capacity(config.num_views, config.stage_memory_mb)))
+    reuse = FeatureReuse([view_sets[r] for r in order], cache_capacity(config.num_views, config.stage_memory_mb))
+    features = _FeatureCache(model, cache, reuse)
     timings = {"forward_s": 0.0, "write_s": 0.0}
     start = time.perf_counter()
     for step, view_id in enumerate(tqdm(order, desc="infer", unit="view", disable=not config.progress)):
@@ -234,6 +242,9 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
             write_volumes(run.volumes_path(view_id), stage_volumes(output, size))
         timings["write_s"] += time.perf_counter() - tick
         del output
+        for done in ids:
+            if reuse.next_use(done, step) == float("inf"):
+                cache.drop(done)
     write_pair_file(run.pair_path, {v: scene.pairs[v] for v in scene.view_ids})
     timings["total_s"] = time.perf_counter() - start
     timings["forward_s_per_view"] = timings["forward_s"] / max(1, len(references))

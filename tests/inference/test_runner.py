@@ -185,11 +185,17 @@ def test_infer_computes_each_views_features_once_and_the_same_depths(tiny_weight
     extractions = count_calls(monkeypatch, CascadeMVSNet, "view_features")
     assert main(["infer", str(scene), "--out", str(tmp_path / "cached"), *common]) == 0
     assert len(extractions) == 5  # each of the 5 views once, not 3 per reference
+    dropped: list[int] = []
+    real_drop = runner._ViewCache.drop
+    monkeypatch.setattr(runner._ViewCache, "drop", lambda self, v: (dropped.append(v), real_drop(self, v))[1])
+    loads = count_calls(monkeypatch, runner, "resize_view")
+    assert main(["infer", str(scene), "--out", str(tmp_path / "again"), *common]) == 0
+    assert sorted(dropped) == [0, 1, 2, 3, 4] and len(loads) == 5  # each image loaded once, dropped after its last use
     assert main(["infer", str(scene), "--out", str(tmp_path / "budget"), "--stage-memory-mb", "1000", *common]) == 0
-    assert len(extractions) == 5 + 5 * 3  # a run under a memory budget keeps no features between forwards
+    assert len(extractions) == 2 * 5 + 5 * 3  # a run under a memory budget keeps no features between forwards
     monkeypatch.setattr(runner._FeatureCache, "get", lambda self, ids, step, plan, device: None)
     assert main(["infer", str(scene), "--out", str(tmp_path / "plain"), *common]) == 0
-    assert len(extractions) == 5 + 2 * 5 * 3  # without the cache every forward computes its own
+    assert len(extractions) == 2 * 5 + 2 * 5 * 3  # without the cache every forward computes its own
     for path in sorted((tmp_path / "plain" / "depth").iterdir()):
         for other in ("cached", "budget"):
             np.testing.assert_array_equal(read_pfm(tmp_path / other / "depth" / path.name), read_pfm(path))
