@@ -95,13 +95,78 @@ static inline __attribute__((always_inline)) int taps(const CostJob *job, int i,
     return 1;
 }
 
+/* The bilinear sum of `blocks` (at most 4) blocks of 8 channels into acc, in registers once inlined with a constant
+ * `blocks`: the same products and sums in the same order as sample's general loop, which goes through memory after
+ * every tap. */
+static inline __attribute__((always_inline)) void sample_blocks(const float *const *p, const float *w, int blocks,
+                                                                v8f *acc) {
+    for (int b = 0; b < blocks; ++b) {
+        v8f value;
+        memcpy(&value, p[0] + 8 * b, sizeof value);
+        acc[b] = w[0] * value;
+    }
+    for (int t = 1; t < 4; ++t) {
+        if (!p[t]) continue;
+        const float wt = w[t];
+        for (int b = 0; b < blocks; ++b) {
+            v8f value;
+            memcpy(&value, p[t] + 8 * b, sizeof value);
+            acc[b] += wt * value;
+        }
+    }
+}
+
+static inline __attribute__((always_inline)) void sample_into(const float *const *p, const float *w, int blocks,
+                                                              float *dst) {
+    v8f acc[4];
+    sample_blocks(p, w, blocks, acc);
+    for (int b = 0; b < blocks; ++b) memcpy(dst + 8 * b, &acc[b], sizeof acc[b]);
+}
+
 static inline __attribute__((always_inline)) void sample(const float *const *p, const float *w, int c, float *dst) {
+    switch (c) {  /* the shipped stages' channels, each unrolled with its own constant */
+        case 8: sample_into(p, w, 1, dst); return;
+        case 16: sample_into(p, w, 2, dst); return;
+        case 32: sample_into(p, w, 4, dst); return;
+        default: break;
+    }
     for (int k = 0; k < c; ++k) dst[k] = w[0] * p[0][k];
     for (int t = 1; t < 4; ++t) {
         if (!p[t]) continue;
         const float *src = p[t];
         const float wt = w[t];
         for (int k = 0; k < c; ++k) dst[k] += wt * src[k];
+    }
+}
+
+/* The variance of one voxel over `blocks` blocks of 8 channels, the sums in registers (the same operations in the
+ * same order as the general loop in variance_planes) into out (C). */
+static inline __attribute__((always_inline)) void variance_voxel(const CostJob *job, int x, int y, float depth,
+                                                                 const float *ref, int blocks, float *out) {
+    v8f sum[4], sq[4];
+    for (int b = 0; b < blocks; ++b) {
+        memcpy(&sum[b], ref + 8 * b, sizeof sum[b]);
+        sq[b] = sum[b] * sum[b];
+    }
+    float n = 1.f;
+    for (int i = 0; i < job->n_src; ++i) {
+        const float *p[4];
+        float w[4];
+        if (!taps(job, i, (float)x, (float)(y + job->row0), depth, p, w)) continue;
+        v8f acc[4];
+        sample_blocks(p, w, blocks, acc);
+        for (int b = 0; b < blocks; ++b) {
+            sum[b] += acc[b];
+            sq[b] += acc[b] * acc[b];
+        }
+        n += 1.f;
+    }
+    const v8f zero = {0.f};
+    for (int b = 0; b < blocks; ++b) {
+        const v8f mean = sum[b] / n;
+        const v8f var = sq[b] / n - mean * mean;
+        const v8f kept = (v8f)((v8i)var & (var > zero));  /* var > 0 ? var : 0 */
+        memcpy(out + 8 * b, &kept, sizeof kept);
     }
 }
 
@@ -114,6 +179,11 @@ WIDE_VECTORS static void variance_planes(const CostJob *job) {
                 const size_t pixel = (size_t)y * W + x;
                 const float depth = job->planes[(size_t)d * H * W + pixel];
                 const float *ref = job->ref + pixel * C;
+                if (C == 8 || C == 16 || C == 32) {  /* the shipped stages' channels */
+                    variance_voxel(job, x, y, depth, ref, C / 8, sum);
+                    store(job, ((size_t)d * H * W + pixel) * C, sum, C);
+                    continue;
+                }
                 for (int k = 0; k < C; ++k) { sum[k] = ref[k]; sq[k] = ref[k] * ref[k]; }
                 float n = 1.f;
                 for (int i = 0; i < job->n_src; ++i) {
@@ -155,6 +225,43 @@ static inline __attribute__((always_inline)) void sum4(const v8f *dot, v8f *out)
     *out = c + SHUFFLE2(c, c, halves);  /* lanes k and k + 4: the sum of dot[k] */
 }
 
+/* relu(the four dot products + bias) into hid[k * stride], k < 4. */
+static inline __attribute__((always_inline)) void store_hidden4(const v8f *dot, const WeightNet *net, float *hid,
+                                                                size_t stride) {
+    const v8f bias = {net->project_b[0], net->project_b[1], net->project_b[2], net->project_b[3],
+                      net->project_b[0], net->project_b[1], net->project_b[2], net->project_b[3]};
+    const v8f zero = {0.f};
+    v8f hidden;
+    sum4(dot, &hidden);
+    hidden += bias;
+    hidden = (v8f)((v8i)hidden & (hidden > zero));  /* ReLU: the lanes above 0 keep their bits */
+    for (int k = 0; k < 4; ++k) hid[k * stride] = hidden[k];
+}
+
+/* The hidden layer of one valid voxel from its bilinear taps, for K = 4 and `blocks` blocks of 8 channels:
+ * (V_i - V_0)^2 into sqd (C), relu(P (V_i - V_0)^2 + p) into hid[k * stride]. */
+static inline __attribute__((always_inline)) void hidden_from_taps(const float *const *p, const float *w,
+                                                                   const float *ref, const WeightNet *net,
+                                                                   int blocks, float *sqd, float *hid,
+                                                                   size_t stride) {
+    v8f acc[4];
+    sample_blocks(p, w, blocks, acc);
+    v8f dot[4] = {{0.f}, {0.f}, {0.f}, {0.f}};
+    for (int b = 0; b < blocks; ++b) {
+        v8f r;
+        memcpy(&r, ref + 8 * b, sizeof r);
+        const v8f diff = acc[b] - r;
+        const v8f sq = diff * diff;
+        memcpy(sqd + 8 * b, &sq, sizeof sq);
+        for (int k = 0; k < 4; ++k) {
+            v8f row;
+            memcpy(&row, net->project + (size_t)k * 8 * blocks + 8 * b, sizeof row);
+            dot[k] += row * sq;
+        }
+    }
+    store_hidden4(dot, net, hid, stride);
+}
+
 /* Pass 1 of source i on row y of plane depths `depths`: (V_i - V_0)^2 into sq_row (W, C), the masked hidden
  * layer into hid_row (K, W + 2: channel-major, one zero column each side, pixel x at column x + 1) and the validity
  * into valid_row (W). */
@@ -174,9 +281,17 @@ static inline __attribute__((always_inline)) void adaptive_row_pass1(const CostJ
             continue;
         }
         valid_row[x] = 1;
-        sample(p, w, C, feat);
         const float *ref = job->ref + pixel * C;
         float *sqd = sq_row + (size_t)x * C;
+        if (K == 4 && (C == 8 || C == 16 || C == 32)) {
+            /* the shipped sizes: sample, difference, square and the four hidden dot products with the channels in
+             * registers (the same operations in the same order as the general path below) */
+            if (C == 8) hidden_from_taps(p, w, ref, net, 1, sqd, hid, stride);
+            else if (C == 16) hidden_from_taps(p, w, ref, net, 2, sqd, hid, stride);
+            else hidden_from_taps(p, w, ref, net, 4, sqd, hid, stride);
+            continue;
+        }
+        sample(p, w, C, feat);
         for (int c = 0; c < C; ++c) { const float diff = feat[c] - ref[c]; sqd[c] = diff * diff; }
         if (K == 4 && C % 8 == 0) {
             /* the shipped sizes: per hidden channel k an 8-wide dot product over blocks of 8 channels, then the
@@ -191,14 +306,7 @@ static inline __attribute__((always_inline)) void adaptive_row_pass1(const CostJ
                     dot[k] += row * value;
                 }
             }
-            const v8f bias = {net->project_b[0], net->project_b[1], net->project_b[2], net->project_b[3],
-                              net->project_b[0], net->project_b[1], net->project_b[2], net->project_b[3]};
-            const v8f zero = {0.f};
-            v8f hidden;
-            sum4(dot, &hidden);
-            hidden += bias;
-            hidden = (v8f)((v8i)hidden & (hidden > zero));  /* ReLU: the lanes above 0 keep their bits */
-            for (int k = 0; k < 4; ++k) hid[k * stride] = hidden[k];
+            store_hidden4(dot, net, hid, stride);
             continue;
         }
         float acc[MAX_HIDDEN];
