@@ -95,6 +95,103 @@ static inline __attribute__((always_inline)) int taps(const CostJob *job, int i,
     return 1;
 }
 
+/* The taps of one source along one reference row, for all W pixels at once (8 pixels per vector op): what taps()
+ * computes per pixel, lane by lane in the same operations and order, so the taps are bit-identical. The pixel's
+ * pointers are formed when it is read (row_tap). */
+typedef struct {
+    float *w;          /* (4, W): the bilinear weights of each pixel */
+    int *x0, *y0;      /* (W,): the top-left tap */
+    unsigned char *ok; /* (W,): 1 where valid */
+} TapRow;
+
+/* Storage for `rows` TapRows of W pixels (one malloc); NULL when it cannot be allocated. */
+static void *tap_rows_alloc(TapRow *rows, int count, int W) {
+    const size_t per_row = (size_t)W * (4 * sizeof(float) + 2 * sizeof(int) + 1);
+    char *block = malloc(per_row * (size_t)count + 64);
+    if (!block) return NULL;
+    char *at = block;
+    for (int r = 0; r < count; ++r) {
+        rows[r].w = (float *)at; at += sizeof(float) * 4 * (size_t)W;
+        rows[r].x0 = (int *)at; at += sizeof(int) * (size_t)W;
+        rows[r].y0 = (int *)at; at += sizeof(int) * (size_t)W;
+        rows[r].ok = (unsigned char *)at; at += (size_t)W;
+    }
+    return block;
+}
+
+static inline __attribute__((always_inline)) v8f select8(v8i mask, v8f yes, v8f no) {
+    return (v8f)(((v8i)yes & mask) | ((v8i)no & ~mask));
+}
+
+/* The taps of source i for reference row y (its plane depths `depths`, W of them) into t. */
+static inline __attribute__((always_inline)) void row_taps(const CostJob *job, int i, int y, const float *depths,
+                                                           TapRow *t) {
+    const int W = job->W;
+    const float *g = job->geometry + 12 * i;
+    const float yf = (float)(y + job->row0);
+    const float by = g[1] * yf, cy = g[4] * yf, zy = g[7] * yf;
+    const float umax = (float)(job->Ws - 1), vmax = (float)(job->Hs - 1);
+    const float lo = -job->tol, uhi = umax + job->tol, vhi = vmax + job->tol;
+    const v8f lane = {0.f, 1.f, 2.f, 3.f, 4.f, 5.f, 6.f, 7.f};
+    const v8f zero = {0.f}, one = zero + 1.f;
+    int x = 0;
+    for (; x + 8 <= W; x += 8) {
+        const v8f xf = lane + (float)x;  /* exact: x < 2^24 */
+        v8f depth;
+        memcpy(&depth, depths + x, sizeof depth);
+        const v8f ax = g[0] * xf + by + g[2];
+        const v8f ay = g[3] * xf + cy + g[5];
+        const v8f az = g[6] * xf + zy + g[8];
+        const v8f pz = az * depth + g[11];
+        v8f u = (ax * depth + g[9]) / pz;
+        v8f v = (ay * depth + g[10]) / pz;
+        const v8i ok = (pz > job->eps) & (u >= lo) & (u <= uhi) & (v >= lo) & (v <= vhi);
+        u = select8(u < zero, zero, select8(u > umax, zero + umax, u));
+        v = select8(v < zero, zero, select8(v > vmax, zero + vmax, v));
+        const v8i x0 = __builtin_convertvector(u, v8i), y0 = __builtin_convertvector(v, v8i);  /* floor: u, v >= 0 */
+        const v8f fx = u - __builtin_convertvector(x0, v8f), fy = v - __builtin_convertvector(y0, v8f);
+        const v8f w0 = (one - fx) * (one - fy), w1 = fx * (one - fy), w2 = (one - fx) * fy, w3 = fx * fy;
+        memcpy(t->w + x, &w0, sizeof w0);
+        memcpy(t->w + W + x, &w1, sizeof w1);
+        memcpy(t->w + 2 * (size_t)W + x, &w2, sizeof w2);
+        memcpy(t->w + 3 * (size_t)W + x, &w3, sizeof w3);
+        memcpy(t->x0 + x, &x0, sizeof x0);
+        memcpy(t->y0 + x, &y0, sizeof y0);
+        for (int k = 0; k < 8; ++k) t->ok[x + k] = (unsigned char)(ok[k] & 1);  /* masks are 0 or -1 */
+    }
+    for (; x < W; ++x) {  /* the row's tail, as taps() computes it */
+        const float *p[4];
+        float w[4];
+        t->ok[x] = (unsigned char)taps(job, i, (float)x, yf, depths[x], p, w);
+        if (!t->ok[x]) continue;
+        const size_t offset = (size_t)(p[0] - job->src[i]);
+        const size_t row = (size_t)job->Ws * job->C;
+        t->y0[x] = (int)(offset / row);
+        t->x0[x] = (int)((offset % row) / (size_t)job->C);
+        for (int k = 0; k < 4; ++k) t->w[k * (size_t)W + x] = w[k];
+    }
+}
+
+/* The taps of pixel x of a TapRow of source i, as taps() returns them. */
+static inline __attribute__((always_inline)) int row_tap(const CostJob *job, int i, const TapRow *t, int x,
+                                                         const float **p, float *w) {
+    if (!t->ok[x]) return 0;
+    const int x0 = t->x0[x], y0 = t->y0[x];
+    const int x1ok = x0 + 1 < job->Ws, y1ok = y0 + 1 < job->Hs;
+    const size_t row = (size_t)job->Ws * job->C;
+    const float *p00 = job->src[i] + (size_t)y0 * row + (size_t)x0 * job->C;
+    p[0] = p00;
+    p[1] = x1ok ? p00 + job->C : NULL;
+    p[2] = y1ok ? p00 + row : NULL;
+    p[3] = (x1ok && y1ok) ? p00 + row + job->C : NULL;
+    const size_t W = (size_t)job->W;
+    w[0] = t->w[x];
+    w[1] = t->w[W + x];
+    w[2] = t->w[2 * W + x];
+    w[3] = t->w[3 * W + x];
+    return 1;
+}
+
 /* The bilinear sum of `blocks` (at most 4) blocks of 8 channels into acc, in registers once inlined with a constant
  * `blocks`: the same products and sums in the same order as sample's general loop, which goes through memory after
  * every tap. */
@@ -141,7 +238,7 @@ static inline __attribute__((always_inline)) void sample(const float *const *p, 
 
 /* The variance of one voxel over `blocks` blocks of 8 channels, the sums in registers (the same operations in the
  * same order as the general loop in variance_planes) into out (C). */
-static inline __attribute__((always_inline)) void variance_voxel(const CostJob *job, int x, int y, float depth,
+static inline __attribute__((always_inline)) void variance_voxel(const CostJob *job, const TapRow *rows, int x,
                                                                  const float *ref, int blocks, float *out) {
     v8f sum[4], sq[4];
     for (int b = 0; b < blocks; ++b) {
@@ -152,7 +249,7 @@ static inline __attribute__((always_inline)) void variance_voxel(const CostJob *
     for (int i = 0; i < job->n_src; ++i) {
         const float *p[4];
         float w[4];
-        if (!taps(job, i, (float)x, (float)(y + job->row0), depth, p, w)) continue;
+        if (!row_tap(job, i, &rows[i], x, p, w)) continue;
         v8f acc[4];
         sample_blocks(p, w, blocks, acc);
         for (int b = 0; b < blocks; ++b) {
@@ -170,17 +267,27 @@ static inline __attribute__((always_inline)) void variance_voxel(const CostJob *
     }
 }
 
-WIDE_VECTORS static void variance_planes(const CostJob *job) {
+/* Returns 0 on success, -1 when a buffer cannot be allocated. */
+WIDE_VECTORS static int variance_planes(const CostJob *job) {
     const int H = job->H, W = job->W, C = job->C;
     float sum[MAX_CHANNELS], sq[MAX_CHANNELS], feat[MAX_CHANNELS];
+    TapRow rows[MAX_SOURCES] = {{0}};
+    const int vector_channels = C == 8 || C == 16 || C == 32;  /* the shipped stages' channels */
+    void *tap_storage = vector_channels ? tap_rows_alloc(rows, job->n_src, W) : NULL;
+    if (vector_channels && !tap_storage) return -1;
     for (int d = job->d0; d < job->d1; ++d) {
         for (int y = 0; y < H; ++y) {
+            if (vector_channels)
+                for (int i = 0; i < job->n_src; ++i)
+                    row_taps(job, i, y, job->planes + (size_t)d * H * W + (size_t)y * W, &rows[i]);
             for (int x = 0; x < W; ++x) {
                 const size_t pixel = (size_t)y * W + x;
                 const float depth = job->planes[(size_t)d * H * W + pixel];
                 const float *ref = job->ref + pixel * C;
-                if (C == 8 || C == 16 || C == 32) {  /* the shipped stages' channels */
-                    variance_voxel(job, x, y, depth, ref, C / 8, sum);
+                if (vector_channels) {  /* each channel count with its constant */
+                    if (C == 8) variance_voxel(job, rows, x, ref, 1, sum);
+                    else if (C == 16) variance_voxel(job, rows, x, ref, 2, sum);
+                    else variance_voxel(job, rows, x, ref, 4, sum);
                     store(job, ((size_t)d * H * W + pixel) * C, sum, C);
                     continue;
                 }
@@ -203,6 +310,8 @@ WIDE_VECTORS static void variance_planes(const CostJob *job) {
             }
         }
     }
+    free(tap_storage);
+    return 0;
 }
 
 typedef struct {
@@ -266,16 +375,17 @@ static inline __attribute__((always_inline)) void hidden_from_taps(const float *
  * layer into hid_row (K, W + 2: channel-major, one zero column each side, pixel x at column x + 1) and the validity
  * into valid_row (W). */
 static inline __attribute__((always_inline)) void adaptive_row_pass1(const CostJob *job, const WeightNet *net, int i, int y, const float *depths,
-                                      float *sq_row, float *hid_row, unsigned char *valid_row) {
+                                      float *sq_row, float *hid_row, unsigned char *valid_row, TapRow *taps_row) {
     const int W = job->W, C = job->C, K = net->K;
     float feat[MAX_CHANNELS];
+    row_taps(job, i, y, depths + (size_t)y * W, taps_row);
     for (int x = 0; x < W; ++x) {
         const size_t pixel = (size_t)y * W + x;
         const float *p[4];
         float w[4];
         const size_t stride = (size_t)W + 2;
         float *hid = hid_row + (size_t)x + 1;
-        if (!taps(job, i, (float)x, (float)(y + job->row0), depths[pixel], p, w)) {
+        if (!row_tap(job, i, taps_row, x, p, w)) {
             valid_row[x] = 0;
             for (int k = 0; k < K; ++k) hid[k * stride] = 0.f;
             continue;
@@ -356,8 +466,10 @@ WIDE_VECTORS static int adaptive_planes(const CostJob *job, const WeightNet *net
     unsigned char *valid = malloc((size_t)S * 3 * W);
     float *total = malloc(sizeof(float) * (size_t)W * C);
     float *count = malloc(sizeof(float) * (size_t)W);
-    if (!sq || !hidden || !logits || !valid || !total || !count) {
-        free(sq); free(hidden); free(logits); free(valid); free(total); free(count);
+    TapRow taps_row = {0};
+    void *tap_storage = tap_rows_alloc(&taps_row, 1, W);
+    if (!sq || !hidden || !logits || !valid || !total || !count || !tap_storage) {
+        free(sq); free(hidden); free(logits); free(valid); free(total); free(count); free(tap_storage);
         return -1;
     }
 #define SQ(i, r) (sq + (((size_t)(i) * 3 + (size_t)((r) % 3)) * W) * C)
@@ -365,11 +477,12 @@ WIDE_VECTORS static int adaptive_planes(const CostJob *job, const WeightNet *net
 #define VALID(i, r) (valid + ((size_t)(i) * 3 + (size_t)((r) % 3)) * W)
     for (int d = job->d0; d < job->d1; ++d) {
         const float *depths = job->planes + (size_t)d * hw;
-        for (int i = 0; i < S; ++i) adaptive_row_pass1(job, net, i, 0, depths, SQ(i, 0), HID(i, 0), VALID(i, 0));
+        for (int i = 0; i < S; ++i) adaptive_row_pass1(job, net, i, 0, depths, SQ(i, 0), HID(i, 0), VALID(i, 0), &taps_row);
         for (int y = 0; y < H; ++y) {
             if (y + 1 < H)
                 for (int i = 0; i < S; ++i)
-                    adaptive_row_pass1(job, net, i, y + 1, depths, SQ(i, y + 1), HID(i, y + 1), VALID(i, y + 1));
+                    adaptive_row_pass1(job, net, i, y + 1, depths, SQ(i, y + 1), HID(i, y + 1), VALID(i, y + 1),
+                                       &taps_row);
             memset(total, 0, sizeof(float) * (size_t)W * C);
             memset(count, 0, sizeof(float) * (size_t)W);
             for (int i = 0; i < S; ++i) {
@@ -404,7 +517,7 @@ WIDE_VECTORS static int adaptive_planes(const CostJob *job, const WeightNet *net
 #undef SQ
 #undef HID
 #undef VALID
-    free(sq); free(hidden); free(logits); free(valid); free(total); free(count);
+    free(sq); free(hidden); free(logits); free(valid); free(total); free(count); free(tap_storage);
     return 0;
 }
 
@@ -442,9 +555,11 @@ static PyObject *variance(PyObject *self, PyObject *args) {
     CostJob job;
     if (PyTuple_GET_SIZE(args) != 17) { PyErr_SetString(PyExc_TypeError, "variance takes 17 arguments"); return NULL; }
     if (parse_job(args, &job, 17, NULL) < 0) return NULL;
+    int status;
     Py_BEGIN_ALLOW_THREADS
-    variance_planes(&job);
+    status = variance_planes(&job);
     Py_END_ALLOW_THREADS
+    if (status < 0) return PyErr_NoMemory();
     Py_RETURN_NONE;
 }
 
