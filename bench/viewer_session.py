@@ -53,12 +53,15 @@ def tree_peak_rss_mb(pid: int) -> float | None:
 
 
 def markdown_text(message) -> str:
-    """The markdown text a message sets (a new markdown element, or an update of one), else ''."""
+    """The markdown text a message sets (a new markdown element, or an update of one), else ''. viser 1.1.1 names
+    the property ``_markdown``; earlier 1.x releases ``markdown_text``."""
     if message.type == "GuiMarkdownMessage":
-        return str(message.fields["props"].get("markdown_text", ""))
-    if message.type == "GuiUpdateMessage":
-        return str(message.fields.get("updates", {}).get("markdown_text", ""))
-    return ""
+        fields = message.fields["props"]
+    elif message.type == "GuiUpdateMessage":
+        fields = message.fields.get("updates", {})
+    else:
+        return ""
+    return str(fields.get("_markdown", fields.get("markdown_text", "")))
 
 
 def is_cloud(name: str):
