@@ -20,6 +20,11 @@
  * [d0, d1) of one batch item; calls on disjoint plane ranges may run in parallel threads (the GIL is released).
  * A row tile passes its reference rows, planes and output only, with row0 its first row in the whole view: the
  * geometry reads the view's own row numbers, so a tile's cost is bit-identical to those rows of the whole cost.
+ *
+ * Speed without changing a bit: for the shipped channel counts (8, 16, 32) the taps of each source along a
+ * reference row are computed 8 pixels per vector op (row_taps; the same float operations lane by lane, no FMA
+ * contraction), and a voxel's channels stay in vector registers from the taps to the variance or to the weight
+ * net's hidden layer. Other channel counts take the per-pixel loops.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
