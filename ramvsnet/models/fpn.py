@@ -74,14 +74,21 @@ def add_upsampled(coarse: Tensor, fine: Tensor) -> Tensor:
     Args:
         coarse: (B, C, h, w); fine: (B, C, H, W), typically H = 2h and W = 2w.
 
-    Where (H, W) = (2h, 2w) and ``fine`` is contiguous, the coarse map is broadcast over the 2×2 blocks of
-    ``fine`` instead of being upsampled first, so no upsampled (B, C, H, W) intermediate is written and read back.
-    Not in place: forward hooks may hold ``fine``. Any other size takes ``F.interpolate``.
+    Where (H, W) = (2h, 2w) and ``fine`` is contiguous or channels-last, the coarse map is broadcast over the 2×2
+    blocks of ``fine`` instead of being upsampled first, so no upsampled (B, C, H, W) intermediate is written and
+    read back; the sum keeps ``fine``'s layout. Not in place: forward hooks may hold ``fine``. Any other size or
+    layout takes ``F.interpolate``.
     """
     b, c, h, w = coarse.shape
-    if fine.shape != (b, c, 2 * h, 2 * w) or not fine.is_contiguous() or fine.dtype != coarse.dtype:
+    if fine.shape != (b, c, 2 * h, 2 * w) or fine.dtype != coarse.dtype:
         return F.interpolate(coarse, size=fine.shape[-2:], mode="nearest") + fine
-    return (fine.view(b, c, h, 2, w, 2) + coarse[:, :, :, None, :, None]).view(b, c, 2 * h, 2 * w)
+    if fine.is_contiguous():
+        return (fine.view(b, c, h, 2, w, 2) + coarse[:, :, :, None, :, None]).view(b, c, 2 * h, 2 * w)
+    if fine.is_contiguous(memory_format=torch.channels_last):  # (B, H, W, C) in memory: the same with C last
+        rows = fine.permute(0, 2, 3, 1).view(b, h, 2, w, 2, c)
+        total = rows + coarse.permute(0, 2, 3, 1)[:, :, None, :, None, :]
+        return total.view(b, 2 * h, 2 * w, c).permute(0, 3, 1, 2)
+    return F.interpolate(coarse, size=fine.shape[-2:], mode="nearest") + fine
 
 
 class TopDown(nn.Module):
@@ -111,6 +118,65 @@ class TopDown(nn.Module):
         outputs = (self.out_quarter(inner_quarter), self.out_half(inner_half), self.out_full(inner_full))
         return outputs, (inner_full, inner_half, inner_quarter)
 
+    def outputs(self, full: Tensor, half: Tensor, quarter: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """The outputs of :meth:`forward` alone (coarse→fine), the same numbers up to float round-off.
+
+        In inference (eval, no autograd) with the full map exactly twice the half map's size, the finest output
+        is computed without its 32-channel full-resolution map (:func:`finest_output`); elsewhere this is
+        :meth:`forward`."""
+        b, _, h, w = half.shape
+        if self.training or torch.is_grad_enabled() or full.shape[-2:] != (2 * h, 2 * w):
+            return self.forward(full, half, quarter)[0]
+        inner_half = add_upsampled(quarter, self.lateral_half(half))
+        fine = finest_output(inner_half, full, self.lateral_full, self.out_full)
+        return self.out_quarter(quarter), self.out_half(inner_half), fine
+
+
+def _phase_rows(phase: int) -> Tensor:
+    """(2, 3): which of a 3-tap kernel's taps fall on each of the 2 coarse rows read by output row 2j + phase of
+    a nearest-×2 upsampled map (coarse rows j − 1, j for phase 0; j, j + 1 for phase 1)."""
+    return torch.tensor([[1.0, 0.0, 0.0], [0.0, 1.0, 1.0]] if phase == 0 else [[1.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+
+
+def finest_output(coarse: Tensor, fine: Tensor, lateral: nn.Conv2d, out: nn.Conv2d) -> Tensor:
+    """``out(upsample×2(coarse) + lateral(fine))`` without the (B, 32, H, W) map in between, for inference.
+
+    Args:
+        coarse: (B, C, h, w), the internal map one level up; fine: (B, C_f, 2h, 2w), the bottom-up map;
+        lateral: 1×1 conv C_f → C with bias; out: 3×3 conv C → C_o, padding 1, no bias.
+
+    Returns (B, C_o, 2h, 2w) in ``fine``'s memory layout. Both parts are linear, so the sum splits:
+    - ``out ∘ lateral`` without its bias is one 3×3 conv C_f → C_o with the composed weight;
+    - ``out`` of the upsampled map plus the lateral bias (a constant, so it can be added before the upsampling:
+      zero padding then treats both parts as before) is, for each of the four output phases (row and column
+      parity), a 2×2 conv of the coarse map with the 3×3 taps summed onto the coarse pixels they read: one
+      2×2 conv (padding 1) with 4·C_o outputs, each phase read at its offset.
+    2.25× fewer multiplies for the upsampled part, and the lateral's C channels at full resolution are never
+    written; the numbers differ from the direct path by float round-off only (summation order).
+    """
+    w3 = out.weight  # (C_o, C, 3, 3)
+    w1 = lateral.weight[:, :, 0, 0]  # (C, C_f)
+    composed = torch.einsum("omyx,mi->oiyx", w3, w1).contiguous()  # (C_o, C_f, 3, 3)
+    phases = [torch.einsum("ry,cx,omyx->omrc", _phase_rows(a).to(w3), _phase_rows(b).to(w3), w3)
+              for a in (0, 1) for b in (0, 1)]  # each (C_o, C, 2, 2)
+    shifted = coarse + lateral.bias.view(1, -1, 1, 1)
+    phase_maps = F.conv2d(shifted, torch.cat(phases).contiguous(), None, 1, 1)  # (B, 4·C_o, h + 1, w + 1)
+    result = F.conv2d(fine, composed, None, 1, 1)  # (B, C_o, 2h, 2w)
+    b, c_o, height, width = result.shape
+    h, w = height // 2, width // 2
+    channels_last = result.is_contiguous(memory_format=torch.channels_last) and not result.is_contiguous()
+    if channels_last:
+        grid = result.permute(0, 2, 3, 1).view(b, h, 2, w, 2, c_o)  # (B, h, row phase, w, column phase, C_o)
+        parts = phase_maps.permute(0, 2, 3, 1)  # (B, h + 1, w + 1, 4·C_o), a view
+        for k, (a, bb) in enumerate(((0, 0), (0, 1), (1, 0), (1, 1))):
+            grid[:, :, a, :, bb, :] += parts[:, a:a + h, bb:bb + w, k * c_o:(k + 1) * c_o]
+        return result
+    result = result.contiguous()
+    grid = result.view(b, c_o, h, 2, w, 2)
+    for k, (a, bb) in enumerate(((0, 0), (0, 1), (1, 0), (1, 1))):
+        grid[:, :, :, a, :, bb] += phase_maps[:, k * c_o:(k + 1) * c_o, a:a + h, bb:bb + w]
+    return result
+
 
 class FeaturePyramid(nn.Module):
     """CasMVSNet's FPN: one image → features at 1/4, 1/2 and 1 of its resolution.
@@ -126,5 +192,4 @@ class FeaturePyramid(nn.Module):
 
     def forward(self, image: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """Args: image (B, 3, H, W) normalised. Returns ((B, C1, H/4, W/4), (B, C2, H/2, W/2), (B, C3, H, W))."""
-        outputs, _ = self.top_down(*self.encoder(image))
-        return outputs
+        return self.top_down.outputs(*self.encoder(image))

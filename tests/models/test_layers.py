@@ -6,6 +6,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from ramvsnet.models import fpn
 from ramvsnet.models.fpn import FeaturePyramid, add_upsampled
 from ramvsnet.models.heads import DistanceHead, ProbabilityHead
 from ramvsnet.models.regularization import CostRegularization
@@ -34,6 +35,64 @@ def test_add_upsampled_is_interpolate_plus_add(coarse_size, fine_size):
     (F.interpolate(coarse, size=fine_size, mode="nearest") + fine).pow(2).sum().backward()
     torch.testing.assert_close(got[0], coarse.grad)
     torch.testing.assert_close(got[1], fine.grad)
+
+
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_add_upsampled_keeps_a_channels_last_layout(channels_last):
+    gen = torch.Generator().manual_seed(1)
+    layout = torch.channels_last if channels_last else torch.contiguous_format
+    coarse = torch.randn(2, 5, 3, 4, generator=gen).contiguous(memory_format=layout)
+    fine = torch.randn(2, 5, 6, 8, generator=gen).contiguous(memory_format=layout)
+    out = add_upsampled(coarse, fine)
+    assert torch.equal(out, F.interpolate(coarse, size=(6, 8), mode="nearest") + fine)
+    assert out.is_contiguous(memory_format=layout)
+
+
+def _pyramid_with_random_statistics(seed: int) -> FeaturePyramid:
+    torch.manual_seed(seed)
+    net = FeaturePyramid().eval()
+    for module in net.modules():
+        if isinstance(module, torch.nn.BatchNorm2d):
+            module.running_mean.normal_()
+            module.running_var.uniform_(0.5, 2.0)
+            module.weight.data.normal_()
+            module.bias.data.normal_()
+    for param in net.top_down.parameters():
+        param.data.normal_(0.0, 0.3)
+    return net
+
+
+@pytest.mark.parametrize("shape,channels_last", [((2, 3, 32, 48), False), ((1, 3, 64, 80), True),
+                                                 ((1, 3, 36, 44), True), ((1, 3, 20, 28), False)])
+def test_the_inference_pyramid_equals_the_reference_top_down(shape, channels_last, monkeypatch):
+    """The finest output without its 32-channel map (phase convs) gives the direct path's numbers and layout."""
+    net = _pyramid_with_random_statistics(0)
+    image = torch.randn(*shape, generator=torch.Generator().manual_seed(2))
+    if channels_last:
+        image = image.contiguous(memory_format=torch.channels_last)
+    calls = []
+    original = fpn.finest_output
+    monkeypatch.setattr(fpn, "finest_output", lambda *args: calls.append(1) or original(*args))
+    with torch.no_grad():
+        reference = net.top_down(*net.encoder(image))[0]
+        fast = net(image)
+    assert calls, "the inference path was not taken"
+    for want, got in zip(reference, fast):
+        assert got.shape == want.shape
+        assert got.is_contiguous(memory_format=torch.channels_last) == want.is_contiguous(
+            memory_format=torch.channels_last)
+        torch.testing.assert_close(got, want, atol=1e-5 * float(want.abs().max()), rtol=1e-5)
+
+
+def test_the_pyramid_trains_through_the_direct_path(monkeypatch):
+    net = _pyramid_with_random_statistics(0).train()
+    monkeypatch.setattr(fpn, "finest_output", lambda *args: pytest.fail("the inference path ran in training"))
+    outputs = net(torch.randn(2, 3, 32, 32))
+    sum(o.sum() for o in outputs).backward()
+    assert net.top_down.lateral_full.weight.grad is not None
+    net.eval()
+    outputs = net(torch.randn(1, 3, 32, 32))  # eval with autograd on: still the direct path
+    assert outputs[2].requires_grad
 
 
 def test_rfp_feedback_changes_the_features():
