@@ -24,7 +24,10 @@
  * Speed without changing a bit: for the shipped channel counts (8, 16, 32) the taps of each source along a
  * reference row are computed 8 pixels per vector op (row_taps; the same float operations lane by lane, no FMA
  * contraction), and a voxel's channels stay in vector registers from the taps to the variance or to the weight
- * net's hidden layer. Other channel counts take the per-pixel loops.
+ * net's hidden layer, and from the weighted sum over sources to the mean. Other channel counts take the per-pixel
+ * loops. One step does change bits: the weight net's sigmoid runs 8 pixels at a time on a vector exp (exp8,
+ * within 1 ulp of expf on [-80, 80]), which tests/models/test_fused_cost.py holds to the reference over the whole
+ * logit range.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -456,6 +459,68 @@ static inline __attribute__((always_inline)) void conv_row(float *restrict logit
     for (; x < W; ++x) logits[x] += k0 * h[x] + k1 * h[x + 1] + k2 * h[x + 2];
 }
 
+/* exp(x) of 8 lanes: Cephes' single-precision exp (range reduction by ln 2 in two parts, a degree-5 polynomial on
+ * [-ln2/2, ln2/2], the power of two put into the exponent bits), within 1 ulp of expf on a dense sweep of
+ * [-80, 80], with x clamped there so that the result is a normal float. The sigmoid below reads only
+ * 1 / (1 + exp(x)), which the clamp moves by less than 2e-35. */
+static inline __attribute__((always_inline)) v8f exp8(v8f x) {
+    const v8f hi = {80.f, 80.f, 80.f, 80.f, 80.f, 80.f, 80.f, 80.f};
+    x = select8(x < -hi, -hi, x);
+    x = select8(x > hi, hi, x);
+    const v8f magic = {12582912.f, 12582912.f, 12582912.f, 12582912.f, 12582912.f, 12582912.f, 12582912.f,
+                       12582912.f};  /* 1.5 * 2^23: adding and subtracting it rounds to the nearest integer */
+    const v8f n = (x * 1.44269504088896341f + magic) - magic;
+    const v8f r = x - n * 0.693359375f + n * 2.12194440e-4f;
+    v8f p = r * 1.9875691500e-4f + 1.3981999507e-3f;
+    p = p * r + 8.3334519073e-3f;
+    p = p * r + 4.1665795894e-2f;
+    p = p * r + 1.6666665459e-1f;
+    p = p * r + 5.0000001201e-1f;
+    p = p * (r * r) + r + 1.0f;
+    const v8i pow2 = (__builtin_convertvector(n, v8i) + 127) << 23;
+    return p * (v8f)pow2;
+}
+
+/* weights[x] = 1 / (1 + exp(-logits[x])) for x < W, 8 lanes at a time; both buffers hold a multiple of 8 floats. */
+static inline __attribute__((always_inline)) void sigmoid_row(float *restrict weights, const float *restrict logits,
+                                                              int W) {
+    const v8f one = {1.f, 1.f, 1.f, 1.f, 1.f, 1.f, 1.f, 1.f};
+    for (int x = 0; x < W; x += 8) {
+        v8f logit;
+        memcpy(&logit, logits + x, sizeof logit);
+        const v8f weight = one / (one + exp8(-logit));
+        memcpy(weights + x, &weight, sizeof weight);
+    }
+}
+
+/* The weighted mean of one row for 8 * blocks channels: total[x] = sum_i valid_i w_i (V_i - V_0)^2 / max(n, 1), the
+ * sources summed in order per voxel with the sums in registers. */
+static inline __attribute__((always_inline)) void weighted_row(const float *const *sq_rows,
+                                                               const unsigned char *const *ok_rows,
+                                                               const float *weights, size_t row8, int S, int W,
+                                                               int blocks, float *total) {
+    for (int x = 0; x < W; ++x) {
+        v8f acc[4] = {{0.f}, {0.f}, {0.f}, {0.f}};
+        float n = 0.f;
+        for (int i = 0; i < S; ++i) {
+            if (!ok_rows[i][x]) continue;
+            const float weight = weights[(size_t)i * row8 + x];
+            const float *sqd = sq_rows[i] + (size_t)x * 8 * blocks;
+            for (int b = 0; b < blocks; ++b) {
+                v8f value;
+                memcpy(&value, sqd + 8 * b, sizeof value);
+                acc[b] += weight * value;
+            }
+            n += 1.f;
+        }
+        const float inv = 1.f / (n > 1.f ? n : 1.f);
+        for (int b = 0; b < blocks; ++b) {
+            const v8f mean = acc[b] * inv;
+            memcpy(total + (size_t)x * 8 * blocks + 8 * b, &mean, sizeof mean);
+        }
+    }
+}
+
 /* Returns 0 on success, -1 when a buffer cannot be allocated.
  *
  * Rows are streamed: for plane d and row y, each source's pass 1 has already produced rows y and y + 1 (3-row
@@ -467,14 +532,14 @@ WIDE_VECTORS static int adaptive_planes(const CostJob *job, const WeightNet *net
     float *sq = malloc(sizeof(float) * (size_t)S * 3 * W * C);    /* rings of (V_i - V_0)^2 rows */
     const size_t hid_stride = (size_t)W + 2;  /* padded hidden rows, see adaptive_row_pass1 */
     float *hidden = calloc((size_t)S * 3 * K * hid_stride, sizeof(float));  /* pad columns stay 0 */
-    float *logits = malloc(sizeof(float) * (size_t)W);
+    const size_t row8 = ((size_t)W + 7) / 8 * 8;  /* sigmoid_row works in whole vectors; the pad stays 0 */
+    float *logits = calloc((1 + (size_t)S) * row8, sizeof(float));  /* a row of logits, then each source's weights */
     unsigned char *valid = malloc((size_t)S * 3 * W);
     float *total = malloc(sizeof(float) * (size_t)W * C);
-    float *count = malloc(sizeof(float) * (size_t)W);
     TapRow taps_row = {0};
     void *tap_storage = tap_rows_alloc(&taps_row, 1, W);
-    if (!sq || !hidden || !logits || !valid || !total || !count || !tap_storage) {
-        free(sq); free(hidden); free(logits); free(valid); free(total); free(count); free(tap_storage);
+    if (!sq || !hidden || !logits || !valid || !total || !tap_storage) {
+        free(sq); free(hidden); free(logits); free(valid); free(total); free(tap_storage);
         return -1;
     }
 #define SQ(i, r) (sq + (((size_t)(i) * 3 + (size_t)((r) % 3)) * W) * C)
@@ -488,11 +553,12 @@ WIDE_VECTORS static int adaptive_planes(const CostJob *job, const WeightNet *net
                 for (int i = 0; i < S; ++i)
                     adaptive_row_pass1(job, net, i, y + 1, depths, SQ(i, y + 1), HID(i, y + 1), VALID(i, y + 1),
                                        &taps_row);
-            memset(total, 0, sizeof(float) * (size_t)W * C);
-            memset(count, 0, sizeof(float) * (size_t)W);
+            const float *sq_rows[MAX_SOURCES];
+            const unsigned char *ok_rows[MAX_SOURCES];
+            float *weights = logits + row8;  /* (S, row8) */
             for (int i = 0; i < S; ++i) {
-                const unsigned char *ok = VALID(i, y);
-                const float *sq_row = SQ(i, y);
+                sq_rows[i] = SQ(i, y);
+                ok_rows[i] = VALID(i, y);
                 const float *rows[3] = {y > 0 ? HID(i, y - 1) : NULL, HID(i, y), y + 1 < H ? HID(i, y + 1) : NULL};
                 /* the 1x3x3 weight conv for the whole row: x innermost, no branches (padded rows) */
                 for (int x = 0; x < W; ++x) logits[x] = net->conv_b;
@@ -501,28 +567,33 @@ WIDE_VECTORS static int adaptive_planes(const CostJob *job, const WeightNet *net
                     for (int k = 0; k < K; ++k)
                         conv_row(logits, rows[dy] + (size_t)k * hid_stride, net->conv_w + 9 * k + 3 * dy, W);
                 }
+                sigmoid_row(weights + (size_t)i * row8, logits, W);
+            }
+            if (C == 8) weighted_row(sq_rows, ok_rows, weights, row8, S, W, 1, total);
+            else if (C == 16) weighted_row(sq_rows, ok_rows, weights, row8, S, W, 2, total);
+            else if (C == 32) weighted_row(sq_rows, ok_rows, weights, row8, S, W, 4, total);
+            else
                 for (int x = 0; x < W; ++x) {
-                    if (!ok[x]) continue;
-                    const float logit = logits[x];
-                    const float weight = 1.f / (1.f + expf(-logit));
-                    const float *sqd = sq_row + (size_t)x * C;
                     float *acc = total + (size_t)x * C;
-                    for (int c = 0; c < C; ++c) acc[c] += weight * sqd[c];
-                    count[x] += 1.f;
+                    float n = 0.f;
+                    for (int c = 0; c < C; ++c) acc[c] = 0.f;
+                    for (int i = 0; i < S; ++i) {
+                        if (!ok_rows[i][x]) continue;
+                        const float weight = weights[(size_t)i * row8 + x];
+                        const float *sqd = sq_rows[i] + (size_t)x * C;
+                        for (int c = 0; c < C; ++c) acc[c] += weight * sqd[c];
+                        n += 1.f;
+                    }
+                    const float inv = 1.f / (n > 1.f ? n : 1.f);
+                    for (int c = 0; c < C; ++c) acc[c] *= inv;
                 }
-            }
-            for (int x = 0; x < W; ++x) {
-                float *acc = total + (size_t)x * C;
-                const float inv = 1.f / (count[x] > 1.f ? count[x] : 1.f);
-                for (int c = 0; c < C; ++c) acc[c] *= inv;
-            }
             store(job, ((size_t)d * hw + (size_t)y * W) * C, total, W * C);
         }
     }
 #undef SQ
 #undef HID
 #undef VALID
-    free(sq); free(hidden); free(logits); free(valid); free(total); free(count); free(tap_storage);
+    free(sq); free(hidden); free(logits); free(valid); free(total); free(tap_storage);
     return 0;
 }
 

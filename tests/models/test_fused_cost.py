@@ -108,6 +108,25 @@ def test_every_adaptive_kernel_path_equals_the_reference(channels: int, hidden: 
 
 
 @needs_kernels
+@pytest.mark.parametrize("logit_shift", [-120.0, -30.0, -4.0, 0.0, 4.0, 30.0, 120.0])
+def test_the_kernels_sigmoid_holds_over_the_whole_logit_range(logit_shift: float) -> None:
+    """The kernel's vector exp is clamped to [-80, 80]: saturated weights (±120, where expf over- or underflows)
+    and moderate ones give the reference's costs to float round-off."""
+    sources, hypotheses = _stage(channels=16, width=37, batch=1, planes=6)
+    agg = _adaptive(16)
+    with torch.no_grad():
+        agg.weight_conv.bias.add_(logit_shift)
+    with torch.inference_mode():
+        reference = agg(sources.features[0], sources(hypotheses, "torch"))
+        fused = fused_cost.fused_cost(agg, sources.features[0], sources, hypotheses)
+    scale = float(reference.abs().max())
+    if scale == 0.0:  # sigmoid(-120) is 0 in float32; the clamped kernel gives at most 2e-35 of the squares
+        assert float(fused.abs().max()) < 1e-30
+        return
+    torch.testing.assert_close(fused, reference, atol=1e-5 * scale, rtol=1e-5)
+
+
+@needs_kernels
 @pytest.mark.parametrize("kind", ["variance", "adaptive"])
 def test_a_row_tile_with_its_row_offset_is_those_rows_of_the_whole_cost(kind: str) -> None:
     """``SourceViews.row_offset``: the kernel projects a tile's rows as the whole view's, bit for bit; the torch
