@@ -197,14 +197,16 @@ def write_volumes(path: Path, stages: list[StageVolumes], dtype: np.dtype = np.f
     """Writes one view's per-stage volumes as ``prob_stage{s}``, ``sdf_stage{s}``, ``hypo_stage{s}`` (s from 1).
 
     Probabilities and distances are stored as ``dtype`` (float16 by default); hypotheses always as float32 since
-    float16 cannot hold millimetre depths around 900 to better than 0.5 mm.
+    float16 cannot hold millimetre depths around 900 to better than 0.5 mm. Arrays already in those dtypes are
+    written as they are (numpy's float32 → float16 cast runs at about 50 M values/s, so ``infer`` casts with
+    torch before it calls this; both round to nearest even).
     """
     arrays: dict[str, np.ndarray] = {}
     for index, stage in enumerate(stages, start=1):
-        arrays[f"prob_stage{index}"] = stage.prob.astype(dtype)
-        arrays[f"hypo_stage{index}"] = stage.hypotheses.astype(np.float32)
+        arrays[f"prob_stage{index}"] = stage.prob.astype(dtype, copy=False)
+        arrays[f"hypo_stage{index}"] = stage.hypotheses.astype(np.float32, copy=False)
         if stage.sdf is not None:
-            arrays[f"sdf_stage{index}"] = stage.sdf.astype(dtype)
+            arrays[f"sdf_stage{index}"] = stage.sdf.astype(dtype, copy=False)
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as handle:
             np.savez(handle, **arrays)

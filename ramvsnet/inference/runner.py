@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -24,6 +25,7 @@ from ramvsnet import __version__
 from ramvsnet.data.scene_folder import SceneFolder
 from ramvsnet.data.transforms import ViewArrays, resize_view
 from ramvsnet.errors import InputError
+from ramvsnet.inference.background_writer import BackgroundWriter
 from ramvsnet.inference.config import InferenceConfig
 from ramvsnet.inference.feature_reuse import FeatureReuse, cache_capacity, reference_order
 from ramvsnet.inference.planes import (
@@ -140,19 +142,48 @@ def _padded_batch(views: list[ViewArrays], cams: list[CamFile]) -> tuple[torch.T
     return images[None], intrinsics[None], extrinsics[None]
 
 
-def stage_volumes(output: MVSOutput, size: tuple[int, int]) -> list[StageVolumes]:
-    """The first batch item's per-stage volumes as float32 numpy, cropped to the image grid of ``size`` (stage s
-    to ceil(H / stride) × ceil(W / stride))."""
+def stage_volumes(output: MVSOutput, size: tuple[int, int], dtype: torch.dtype = torch.float32
+                  ) -> list[StageVolumes]:
+    """The first batch item's per-stage volumes as numpy, cropped to the image grid of ``size`` (stage s to
+    ceil(H / stride) × ceil(W / stride)): probabilities and distances in ``dtype`` (float32, or float16 as
+    :func:`write_volumes` stores them: torch's cast, vectorised and threaded), hypotheses in float32."""
     volumes = []
     for stage, stride in zip(output.stages, STAGE_STRIDES):
         h, w = math.ceil(size[0] / stride), math.ceil(size[1] / stride)
         sdf = stage.distance_volume
         volumes.append(StageVolumes(
-            prob=stage.prob_volume[0, :, :h, :w].float().cpu().numpy(),
-            sdf=None if sdf is None else sdf[0, :, :h, :w].float().cpu().numpy(),
+            prob=stage.prob_volume[0, :, :h, :w].to(dtype).cpu().numpy(),
+            sdf=None if sdf is None else sdf[0, :, :h, :w].to(dtype).cpu().numpy(),
             hypotheses=stage.hypotheses[0, :, :h, :w].float().cpu().numpy(),
         ))
     return volumes
+
+
+def _view_writes(run: RunFolder, view_id: int, output: MVSOutput, size: tuple[int, int], cam: CamFile,
+                 view: ViewArrays, save_volumes: bool) -> Callable[[], None]:
+    """The writes of one reference view's outputs, as a job for :class:`BackgroundWriter`.
+
+    The arrays are taken from ``output`` here (CPU copies of the final maps; views of the volumes), so the job
+    holds what it writes and nothing else of the forward."""
+    final = output.final
+    depth = final.depth[0, : size[0], : size[1]].float().cpu().numpy()
+    confidence = final.confidence[0, : size[0], : size[1]].float().cpu().numpy()
+    kept_mass = None if final.kept_mass is None else final.kept_mass[0, : size[0], : size[1]].float().cpu().numpy()
+    volumes = stage_volumes(output, size, torch.float16) if save_volumes else None  # as write_volumes stores
+    cam_file = CamFile(cam.extrinsic, view.intrinsic, cam.depth_min, cam.depth_interval, cam.depth_num,
+                       cam.depth_max)
+
+    def job() -> None:
+        write_pfm(run.depth_path(view_id), depth)
+        write_pfm(run.confidence_path(view_id), confidence)
+        if kept_mass is not None:
+            write_pfm(run.kept_mass_path(view_id), kept_mass)
+        write_cam_file(run.cam_path(view_id), cam_file)
+        write_image(run.image_path(view_id), view.image)
+        if volumes is not None:
+            write_volumes(run.volumes_path(view_id), volumes)
+
+    return job
 
 
 def _effective_precision(model: CascadeMVSNet, device: torch.device) -> str:
@@ -215,36 +246,27 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
     features = _FeatureCache(model, cache, reuse)
     timings = {"forward_s": 0.0, "write_s": 0.0}
     start = time.perf_counter()
-    for step, view_id in enumerate(tqdm(order, desc="infer", unit="view", disable=not config.progress)):
-        ids = view_sets[view_id]
-        arrays = [cache.get(i) for i in ids]
-        cams = [scene.views[i].cam for i in ids]
-        images, intrinsics, extrinsics = _padded_batch(arrays, cams)
-        depth_min, depth_max = cams[0].depth_range
-        tick = time.perf_counter()
-        with torch.inference_mode():
-            plan = model.execution_plan(device)
-            output = model(images.to(device), intrinsics.to(device), extrinsics.to(device),
-                           torch.tensor([depth_min], device=device), torch.tensor([depth_max], device=device),
-                           theta=theta, plan=plan, features=features.get(ids, step, plan, device))
-        timings["forward_s"] += time.perf_counter() - tick
-        tick = time.perf_counter()
-        final = output.final
-        write_pfm(run.depth_path(view_id), final.depth[0, : size[0], : size[1]].float().cpu().numpy())
-        write_pfm(run.confidence_path(view_id), final.confidence[0, : size[0], : size[1]].float().cpu().numpy())
-        if final.kept_mass is not None:
-            write_pfm(run.kept_mass_path(view_id), final.kept_mass[0, : size[0], : size[1]].float().cpu().numpy())
-        cam = cams[0]
-        write_cam_file(run.cam_path(view_id), CamFile(cam.extrinsic, arrays[0].intrinsic, cam.depth_min,
-                                                      cam.depth_interval, cam.depth_num, cam.depth_max))
-        write_image(run.image_path(view_id), arrays[0].image)
-        if config.save_volumes:
-            write_volumes(run.volumes_path(view_id), stage_volumes(output, size))
-        timings["write_s"] += time.perf_counter() - tick
-        del output
-        for done in ids:
-            if reuse.next_use(done, step) == float("inf"):
-                cache.drop(done)
+    with BackgroundWriter() as writer:
+        for step, view_id in enumerate(tqdm(order, desc="infer", unit="view", disable=not config.progress)):
+            ids = view_sets[view_id]
+            arrays = [cache.get(i) for i in ids]
+            cams = [scene.views[i].cam for i in ids]
+            images, intrinsics, extrinsics = _padded_batch(arrays, cams)
+            depth_min, depth_max = cams[0].depth_range
+            tick = time.perf_counter()
+            with torch.inference_mode():
+                plan = model.execution_plan(device)
+                output = model(images.to(device), intrinsics.to(device), extrinsics.to(device),
+                               torch.tensor([depth_min], device=device), torch.tensor([depth_max], device=device),
+                               theta=theta, plan=plan, features=features.get(ids, step, plan, device))
+            timings["forward_s"] += time.perf_counter() - tick
+            writer.submit(_view_writes(run, view_id, output, size, cams[0], arrays[0], config.save_volumes))
+            del output
+            for done in ids:
+                if reuse.next_use(done, step) == float("inf"):
+                    cache.drop(done)
+    timings["write_s"] = writer.write_s
+    timings["write_wait_s"] = writer.wait_s
     write_pair_file(run.pair_path, {v: scene.pairs[v] for v in scene.view_ids})
     timings["total_s"] = time.perf_counter() - start
     timings["forward_s_per_view"] = timings["forward_s"] / max(1, len(references))

@@ -199,3 +199,48 @@ def test_infer_computes_each_views_features_once_and_the_same_depths(tiny_weight
     for path in sorted((tmp_path / "plain" / "depth").iterdir()):
         for other in ("cached", "budget"):
             np.testing.assert_array_equal(read_pfm(tmp_path / other / "depth" / path.name), read_pfm(path))
+
+
+def test_a_failed_write_stops_infer_and_leaves_no_run(odd_scene: Path, tiny_weights: dict[str, Path],
+                                                       tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Writes run beside the next forward; a write that fails (here the second view's image) still stops the
+    command with its error, and nothing is left under the output name or beside it."""
+    from ramvsnet.inference import runner
+
+    calls = []
+    real = runner.write_image
+
+    def failing(path, image):
+        calls.append(path)
+        if len(calls) == 2:
+            raise OSError(28, "No space left on device")
+        return real(path, image)
+
+    monkeypatch.setattr(runner, "write_image", failing)
+    with pytest.raises(OSError, match="No space left"):
+        _infer(odd_scene, tmp_path / "run", tiny_weights["ramvsnet"])
+    assert len(calls) == 2
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_saved_volumes_are_the_forwards_float16_values(odd_scene: Path, tiny_weights: dict[str, Path],
+                                                        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The volumes are cast with torch before writing: the same float16 bits as numpy's cast of the float32."""
+    from ramvsnet.inference import runner
+
+    seen = {}
+    real = runner.stage_volumes
+
+    def keep(output, size, dtype=torch.float32):
+        seen["float32"] = real(output, size)
+        return real(output, size, dtype)
+
+    monkeypatch.setattr(runner, "stage_volumes", keep)
+    assert _infer(odd_scene, tmp_path / "run", tiny_weights["ramvsnet"], "--save-volumes", "--only", "0") == 0
+    stored = RunFolder.open(tmp_path / "run").read_volumes(0)
+    with np.load(RunFolder.open(tmp_path / "run").volumes_path(0)) as members:
+        assert members["prob_stage1"].dtype == np.float16 and members["hypo_stage1"].dtype == np.float32
+    for want, got in zip(seen["float32"], stored):  # read back as float32, exactly the stored float16 values
+        np.testing.assert_array_equal(got.prob, want.prob.astype(np.float16).astype(np.float32))
+        np.testing.assert_array_equal(got.sdf, want.sdf.astype(np.float16).astype(np.float32))
+        np.testing.assert_array_equal(got.hypotheses, want.hypotheses)
