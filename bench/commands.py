@@ -7,8 +7,10 @@ Method:
 - ``infer_command_s_per_view_512x640``: the whole ``ramvsnet infer SCENE --out RUN --save-volumes --quiet`` as a
   subprocess (the bundled RA-MVSNet weights, N = 5, the default plane count and precision), wall time from start
   to exit divided by the views. Inner figures from the run's own ``run.json`` timings, named as inner:
-  ``infer_inner_forward_s_per_view_512x640`` (the network) and ``infer_inner_write_s_per_view_512x640`` (depth,
-  confidence and volume files); the rest of the wall time is start-up (imports, weights) and reading the scene.
+  ``infer_inner_forward_s_per_view_512x640`` (the network), ``infer_inner_write_s_per_view_512x640`` (depth,
+  confidence and volume files, written in a thread beside the next forward since 2026-12-22: time in that thread)
+  and ``infer_inner_write_wait_s_per_view_512x640`` (what the loop waited for those writes); the rest of the wall
+  time is start-up (imports, weights) and reading the scene.
 - ``record_command_s_per_view_512x640``: the whole ``ramvsnet record RUN --out FILE.rrd --quiet`` on that run
   (volumes included), wall time / views.
 - ``view_first_page_s_512x640``: from starting ``ramvsnet view RUN --host 127.0.0.1 --port P`` to the first HTTP
@@ -97,16 +99,18 @@ def run() -> dict[str, float | None]:
                                     "--height", str(HEIGHT), "--width", str(WIDTH), "--seed", "7",
                                     "--lightings", "1", "--quiet"], check=True, stdout=subprocess.DEVNULL)
         scene = root / "scenes" / "scene_0000"
-        walls, forward, write = [], [], []
+        walls, forward, write, wait = [], [], [], []
         for i in range(REPEATS):
             run_dir = root / f"run{i}"
             walls.append(_timed(["infer", str(scene), "--out", str(run_dir), "--save-volumes", "--quiet"]))
             timings = json.loads((run_dir / "run.json").read_text())["timings_s"]
             forward.append(timings["forward_s"] / VIEWS)
             write.append(timings["write_s"] / VIEWS)
+            wait.append(timings.get("write_wait_s", timings["write_s"]) / VIEWS)  # older runs wrote inline
         out[f"infer_command_s_per_view_{SIZE}"] = statistics.median(walls) / VIEWS
         out[f"infer_inner_forward_s_per_view_{SIZE}"] = statistics.median(forward)
         out[f"infer_inner_write_s_per_view_{SIZE}"] = statistics.median(write)
+        out[f"infer_inner_write_wait_s_per_view_{SIZE}"] = statistics.median(wait)
         run_dir = root / "run0"
         records = [_timed(["record", str(run_dir), "--out", str(root / f"rec{i}.rrd"), "--quiet"])
                    for i in range(REPEATS)]
