@@ -9,7 +9,8 @@ every forward computes its own features ("per_forward"), :data:`REPEATS` times e
   whole command from start to exit over the views;
 - ``infer_reuse_inner_forward_s_per_view_512x640`` / ``infer_per_forward_inner_forward_s_per_view_512x640``: the
   network's time per view from run.json (features included), an inner figure;
-- ``infer_reuse_peak_rss_mb_512x640`` / ``infer_per_forward_peak_rss_mb_512x640``: the command's peak RSS;
+- ``infer_reuse_peak_rss_mb_512x640`` / ``infer_per_forward_peak_rss_mb_512x640``: the command's peak RSS (its
+  own VmHWM: ``ru_maxrss`` would also hold the peak of the process it was started from);
 - ``ratio_infer_reuse_over_per_forward_command`` and ``ratio_infer_reuse_over_per_forward_peak_rss``;
 - ``infer_reuse_feature_maps_per_reference``: feature maps computed per reference by the order and eviction
   ``infer`` uses on this scene's pair.txt (``ramvsnet/inference/feature_reuse.py``; 5 without reuse).
@@ -42,7 +43,13 @@ if sys.argv[1] == "per_forward":
 rc = main(["infer", sys.argv[2], "--out", sys.argv[3], "--model", "casmvsnet", "--planes", "48,32,8",
            "--views", sys.argv[4], "--quiet"])
 wall = time.perf_counter() - start
-peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+# VmHWM is this process's own peak (its memory map is new at exec); ru_maxrss also keeps the peak of the process
+# it was started from, which is the whole bench.run when this runs after in-process benchmarks
+try:
+    status = open("/proc/self/status").read().splitlines()
+    peak_mb = next(int(line.split()[1]) for line in status if line.startswith("VmHWM:")) / 1024
+except (OSError, StopIteration):
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 print(json.dumps({"rc": rc, "wall_s": wall, "peak_rss_mb": peak_mb}))
 """
 
