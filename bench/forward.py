@@ -37,7 +37,9 @@ forward spent 1.6 s more building cost volumes and 1.5 s more in ``slow_conv3d``
 Since then (2026-12-20, night) the heads' convs run on their own kernel (``head_conv.py``): at one thread
 0.48 → 0.20 CPU-s for RA-MVSNet's three two-output heads, about 0.45 → 0.15 for CasMVSNet's one-output ones.
 On the Xeon with AMX-bf16 (2026-12-15, before the kernels) the U-Nets ran in bf16 in 0.31 s and the cost volumes
-took 2.46 s of a 3.4 s single-thread forward.
+took 2.46 s of a 3.4 s single-thread forward. Since 2026-12-22 (third session) the pyramid's finest output skips
+its 32-channel full-resolution map (``fpn.finest_output``; the level had taken 0.27 s of a 1.6 s forward with
+the allocator untuned) and the adaptive kernel's sigmoid is vectorised (0.84–0.87× that kernel).
 """
 
 from __future__ import annotations
