@@ -28,6 +28,10 @@ class BackgroundWriter:
 
     def __init__(self) -> None:
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ramvsnet-writer")
+        # Start the thread now, with nothing to write: the pool starts it at the first submit otherwise, after
+        # queueing the job, and a signal that interrupted that start would leave a running thread that shutdown()
+        # does not join, writing into a run folder that the clean-up has already removed.
+        self._pool.submit(lambda: None).result()
         self._pending: Future[float] | None = None
         self.write_s = 0.0
         self.wait_s = 0.0

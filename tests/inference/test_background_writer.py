@@ -64,3 +64,16 @@ def test_a_failing_caller_waits_for_the_job_in_flight_and_keeps_its_own_error() 
                 writer.submit(job)
                 raise KeyError("the caller's error")
         assert done.is_set()  # the with block ended only after the job: its files were complete before clean-up
+
+
+def test_the_writer_thread_exists_before_the_first_job() -> None:
+    """The thread starts in the constructor, so no submit has to start it (a signal during that start would leave
+    a thread the shutdown does not wait for)."""
+    before = {t.ident for t in threading.enumerate()}
+    writer = BackgroundWriter()
+    started = [t for t in threading.enumerate() if t.ident not in before]
+    assert [t.name.startswith("ramvsnet-writer") for t in started] == [True]
+    ran_in = []
+    writer.submit(lambda: ran_in.append(threading.get_ident()))
+    writer.close()
+    assert ran_in == [started[0].ident]
