@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from types import TracebackType
+
+from ramvsnet.io.writer_threads import started_thread_pool
 
 __all__ = ["BackgroundWriter"]
 
@@ -27,11 +29,9 @@ class BackgroundWriter:
     """
 
     def __init__(self) -> None:
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ramvsnet-writer")
-        # Start the thread now, with nothing to write: the pool starts it at the first submit otherwise, after
-        # queueing the job, and a signal that interrupted that start would leave a running thread that shutdown()
-        # does not join, writing into a run folder that the clean-up has already removed.
-        self._pool.submit(lambda: None).result()
+        # the thread runs before any job is queued (see ramvsnet.io.writer_threads: a signal during a lazy start
+        # would leave a thread that shutdown() does not join, writing into a run folder being removed)
+        self._pool = started_thread_pool(1, "ramvsnet-writer")
         self._pending: Future[float] | None = None
         self.write_s = 0.0
         self.wait_s = 0.0

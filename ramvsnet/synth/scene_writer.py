@@ -38,7 +38,7 @@ import os
 import shutil
 import tempfile
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from pathlib import Path
 
 import numpy as np
@@ -51,6 +51,7 @@ from ramvsnet.io.images import write_image, write_mask
 from ramvsnet.io.pair_file import write_pair_file
 from ramvsnet.io.pfm import write_pfm
 from ramvsnet.io.temp_names import owned_prefix, sweep_stale
+from ramvsnet.io.writer_threads import started_thread_pool
 from ramvsnet.synth.config import SynthConfig
 from ramvsnet.synth.destination import STAGING_PREFIX, build_scene_folder, is_scene_folder
 from ramvsnet.synth.layout import (
@@ -218,7 +219,7 @@ def render_scene(folder: str | Path, config: SynthConfig, index: int = 0, *,
     depths = np.zeros((config.views, h, w), dtype=np.float32)
     textureless_ids = geometry.materials.textureless
     pending: list[Future] = []
-    with ThreadPoolExecutor(max_workers=2) as pool:
+    with started_thread_pool(2, "ramvsnet-synth-writer") as pool:  # see ramvsnet.io.writer_threads
         for view in range(config.views):  # a loop over views: each is one vectorised ray cast + shading
             noise = [np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(index, 1, view, k)))
                      for k in range(config.lightings)]
