@@ -68,7 +68,7 @@ class BottomUpEncoder(nn.Module):
         return outputs[0], outputs[1], outputs[2]
 
 
-def add_upsampled(coarse: Tensor, fine: Tensor) -> Tensor:
+def add_upsampled(coarse: Tensor, fine: Tensor, into_fine: bool = False) -> Tensor:
     """``fine + F.interpolate(coarse, size=fine's (H, W), mode="nearest")``, the same numbers.
 
     Args:
@@ -83,10 +83,14 @@ def add_upsampled(coarse: Tensor, fine: Tensor) -> Tensor:
     if fine.shape != (b, c, 2 * h, 2 * w) or fine.dtype != coarse.dtype:
         return F.interpolate(coarse, size=fine.shape[-2:], mode="nearest") + fine
     if fine.is_contiguous():
-        return (fine.view(b, c, h, 2, w, 2) + coarse[:, :, :, None, :, None]).view(b, c, 2 * h, 2 * w)
+        blocks = fine.view(b, c, h, 2, w, 2)
+        coarse_b = coarse[:, :, :, None, :, None]
+        total = blocks.add_(coarse_b) if into_fine else blocks + coarse_b
+        return total.view(b, c, 2 * h, 2 * w)
     if fine.is_contiguous(memory_format=torch.channels_last):  # (B, H, W, C) in memory: the same with C last
         rows = fine.permute(0, 2, 3, 1).view(b, h, 2, w, 2, c)
-        total = rows + coarse.permute(0, 2, 3, 1)[:, :, None, :, None, :]
+        coarse_b = coarse.permute(0, 2, 3, 1)[:, :, None, :, None, :]
+        total = rows.add_(coarse_b) if into_fine else rows + coarse_b
         return total.view(b, 2 * h, 2 * w, c).permute(0, 3, 1, 2)
     return F.interpolate(coarse, size=fine.shape[-2:], mode="nearest") + fine
 
@@ -127,9 +131,10 @@ class TopDown(nn.Module):
         b, _, h, w = half.shape
         if self.training or torch.is_grad_enabled() or full.shape[-2:] != (2 * h, 2 * w):
             return self.forward(full, half, quarter)[0]
-        inner_half = add_upsampled(quarter, self.lateral_half(half))
-        fine = finest_output(inner_half, full, self.lateral_full, self.out_full)
-        return self.out_quarter(quarter), self.out_half(inner_half), fine
+        inner_half = add_upsampled(quarter, self.lateral_half(half), into_fine=True)
+        out_quarter, out_half = self.out_quarter(quarter), self.out_half(inner_half)
+        fine = finest_output(inner_half, full, self.lateral_full, self.out_full, scratch=True)
+        return out_quarter, out_half, fine
 
 
 def _phase_rows(phase: int) -> Tensor:
@@ -138,7 +143,7 @@ def _phase_rows(phase: int) -> Tensor:
     return torch.tensor([[1.0, 0.0, 0.0], [0.0, 1.0, 1.0]] if phase == 0 else [[1.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
 
 
-def finest_output(coarse: Tensor, fine: Tensor, lateral: nn.Conv2d, out: nn.Conv2d) -> Tensor:
+def finest_output(coarse: Tensor, fine: Tensor, lateral: nn.Conv2d, out: nn.Conv2d, scratch: bool = False) -> Tensor:
     """``out(upsample×2(coarse) + lateral(fine))`` without the (B, 32, H, W) map in between, for inference.
 
     Args:
@@ -159,7 +164,8 @@ def finest_output(coarse: Tensor, fine: Tensor, lateral: nn.Conv2d, out: nn.Conv
     composed = torch.einsum("omyx,mi->oiyx", w3, w1).contiguous()  # (C_o, C_f, 3, 3)
     phases = [torch.einsum("ry,cx,omyx->omrc", _phase_rows(a).to(w3), _phase_rows(b).to(w3), w3)
               for a in (0, 1) for b in (0, 1)]  # each (C_o, C, 2, 2)
-    shifted = coarse + lateral.bias.view(1, -1, 1, 1)
+    bias = lateral.bias.view(1, -1, 1, 1)
+    shifted = coarse.add_(bias) if scratch else coarse + bias  # scratch: the caller is done with ``coarse``
     phase_maps = F.conv2d(shifted, torch.cat(phases).contiguous(), None, 1, 1)  # (B, 4·C_o, h + 1, w + 1)
     result = F.conv2d(fine, composed, None, 1, 1)  # (B, C_o, 2h, 2w)
     b, c_o, height, width = result.shape

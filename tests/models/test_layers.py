@@ -48,6 +48,35 @@ def test_add_upsampled_keeps_a_channels_last_layout(channels_last):
     assert out.is_contiguous(memory_format=layout)
 
 
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_add_upsampled_into_fine_writes_the_same_sum_into_fine(channels_last):
+    """The inference pyramid's in-place variant: the same numbers and layout, in ``fine``'s own memory."""
+    gen = torch.Generator().manual_seed(3)
+    layout = torch.channels_last if channels_last else torch.contiguous_format
+    coarse = torch.randn(1, 4, 3, 5, generator=gen).contiguous(memory_format=layout)
+    fine = torch.randn(1, 4, 6, 10, generator=gen).contiguous(memory_format=layout)
+    want = add_upsampled(coarse, fine)
+    got = add_upsampled(coarse, fine, into_fine=True)
+    assert torch.equal(got, want) and torch.equal(fine, want)
+    assert got.data_ptr() == fine.data_ptr() and got.is_contiguous(memory_format=layout)
+
+
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_finest_output_on_a_scratch_coarse_map_gives_the_same_numbers(channels_last):
+    """``scratch=True`` adds the lateral bias into the coarse map in place instead of into a copy."""
+    torch.manual_seed(4)
+    lateral, out = torch.nn.Conv2d(8, 32, 1), torch.nn.Conv2d(32, 8, 3, padding=1, bias=False)
+    layout = torch.channels_last if channels_last else torch.contiguous_format
+    coarse = torch.randn(1, 32, 6, 7).contiguous(memory_format=layout)
+    fine = torch.randn(1, 8, 12, 14).contiguous(memory_format=layout)
+    with torch.no_grad():
+        want = fpn.finest_output(coarse, fine, lateral, out)
+        scratch = coarse.clone()
+        got = fpn.finest_output(scratch, fine, lateral, out, scratch=True)
+        assert torch.equal(got, want)
+        assert torch.equal(scratch, coarse + lateral.bias.view(1, -1, 1, 1))  # used as the scratch it was
+
+
 def _pyramid_with_random_statistics(seed: int) -> FeaturePyramid:
     torch.manual_seed(seed)
     net = FeaturePyramid().eval()
@@ -72,7 +101,7 @@ def test_the_inference_pyramid_equals_the_reference_top_down(shape, channels_las
         image = image.contiguous(memory_format=torch.channels_last)
     calls = []
     original = fpn.finest_output
-    monkeypatch.setattr(fpn, "finest_output", lambda *args: calls.append(1) or original(*args))
+    monkeypatch.setattr(fpn, "finest_output", lambda *args, **kw: calls.append(1) or original(*args, **kw))
     with torch.no_grad():
         reference = net.top_down(*net.encoder(image))[0]
         fast = net(image)
@@ -86,7 +115,7 @@ def test_the_inference_pyramid_equals_the_reference_top_down(shape, channels_las
 
 def test_the_pyramid_trains_through_the_direct_path(monkeypatch):
     net = _pyramid_with_random_statistics(0).train()
-    monkeypatch.setattr(fpn, "finest_output", lambda *args: pytest.fail("the inference path ran in training"))
+    monkeypatch.setattr(fpn, "finest_output", lambda *args, **kw: pytest.fail("the inference path ran in training"))
     outputs = net(torch.randn(2, 3, 32, 32))
     sum(o.sum() for o in outputs).backward()
     assert net.top_down.lateral_full.weight.grad is not None
