@@ -46,19 +46,9 @@ def test_add_upsampled_keeps_a_channels_last_layout(channels_last):
     out = add_upsampled(coarse, fine)
     assert torch.equal(out, F.interpolate(coarse, size=(6, 8), mode="nearest") + fine)
     assert out.is_contiguous(memory_format=layout)
-
-
-@pytest.mark.parametrize("channels_last", [False, True])
-def test_add_upsampled_into_fine_writes_the_same_sum_into_fine(channels_last):
-    """The inference pyramid's in-place variant: the same numbers and layout, in ``fine``'s own memory."""
-    gen = torch.Generator().manual_seed(3)
-    layout = torch.channels_last if channels_last else torch.contiguous_format
-    coarse = torch.randn(1, 4, 3, 5, generator=gen).contiguous(memory_format=layout)
-    fine = torch.randn(1, 4, 6, 10, generator=gen).contiguous(memory_format=layout)
-    want = add_upsampled(coarse, fine)
-    got = add_upsampled(coarse, fine, into_fine=True)
-    assert torch.equal(got, want) and torch.equal(fine, want)
-    assert got.data_ptr() == fine.data_ptr() and got.is_contiguous(memory_format=layout)
+    into = add_upsampled(coarse, fine, into_fine=True)  # the inference pyramid's variant: the sum in fine's memory
+    assert torch.equal(into, out) and torch.equal(fine, out) and into.data_ptr() == fine.data_ptr()
+    assert into.is_contiguous(memory_format=layout)
 
 
 @pytest.mark.parametrize("channels_last", [False, True])
