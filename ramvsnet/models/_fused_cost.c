@@ -409,24 +409,9 @@ static inline __attribute__((always_inline)) void adaptive_row_pass1(const CostJ
             else hidden_from_taps(p, w, ref, net, 4, sqd, hid, stride);
             continue;
         }
+        /* any other size: scalar, the reference's order */
         sample(p, w, C, feat);
         for (int c = 0; c < C; ++c) { const float diff = feat[c] - ref[c]; sqd[c] = diff * diff; }
-        if (K == 4 && C % 8 == 0) {
-            /* the shipped sizes: per hidden channel k an 8-wide dot product over blocks of 8 channels, then the
-             * four vectors reduced to four sums by shuffles (no scalar horizontal adds) */
-            v8f dot[4] = {{0.f}, {0.f}, {0.f}, {0.f}};
-            for (int c = 0; c < C; c += 8) {
-                v8f value;
-                memcpy(&value, sqd + c, sizeof value);
-                for (int k = 0; k < 4; ++k) {
-                    v8f row;
-                    memcpy(&row, net->project + (size_t)k * C + c, sizeof row);
-                    dot[k] += row * value;
-                }
-            }
-            store_hidden4(dot, net, hid, stride);
-            continue;
-        }
         float acc[MAX_HIDDEN];
         for (int k = 0; k < K; ++k) acc[k] = net->project_b[k];
         for (int c = 0; c < C; ++c) {

@@ -73,26 +73,28 @@ def add_upsampled(coarse: Tensor, fine: Tensor, into_fine: bool = False) -> Tens
 
     Args:
         coarse: (B, C, h, w); fine: (B, C, H, W), typically H = 2h and W = 2w.
+        into_fine: write the sum into ``fine``'s memory where the 2×2 path below applies (for a caller that owns
+            ``fine`` and is done with it, e.g. the inference pyramid; by default not in place, since forward hooks
+            may hold ``fine``).
 
     Where (H, W) = (2h, 2w) and ``fine`` is contiguous or channels-last, the coarse map is broadcast over the 2×2
     blocks of ``fine`` instead of being upsampled first, so no upsampled (B, C, H, W) intermediate is written and
-    read back; the sum keeps ``fine``'s layout. Not in place: forward hooks may hold ``fine``. Any other size or
-    layout takes ``F.interpolate``.
+    read back; the sum keeps ``fine``'s layout. Any other size or layout takes ``F.interpolate``.
     """
     b, c, h, w = coarse.shape
-    if fine.shape != (b, c, 2 * h, 2 * w) or fine.dtype != coarse.dtype:
+    contiguous = fine.is_contiguous()
+    if (fine.shape != (b, c, 2 * h, 2 * w) or fine.dtype != coarse.dtype
+            or not (contiguous or fine.is_contiguous(memory_format=torch.channels_last))):
         return F.interpolate(coarse, size=fine.shape[-2:], mode="nearest") + fine
-    if fine.is_contiguous():
-        blocks = fine.view(b, c, h, 2, w, 2)
-        coarse_b = coarse[:, :, :, None, :, None]
-        total = blocks.add_(coarse_b) if into_fine else blocks + coarse_b
+    if contiguous:
+        blocks, spread = fine.view(b, c, h, 2, w, 2), coarse[:, :, :, None, :, None]
+    else:  # channels-last, (B, H, W, C) in memory: the same with C last
+        blocks = fine.permute(0, 2, 3, 1).view(b, h, 2, w, 2, c)
+        spread = coarse.permute(0, 2, 3, 1)[:, :, None, :, None, :]
+    total = blocks.add_(spread) if into_fine else blocks + spread
+    if contiguous:
         return total.view(b, c, 2 * h, 2 * w)
-    if fine.is_contiguous(memory_format=torch.channels_last):  # (B, H, W, C) in memory: the same with C last
-        rows = fine.permute(0, 2, 3, 1).view(b, h, 2, w, 2, c)
-        coarse_b = coarse.permute(0, 2, 3, 1)[:, :, None, :, None, :]
-        total = rows.add_(coarse_b) if into_fine else rows + coarse_b
-        return total.view(b, 2 * h, 2 * w, c).permute(0, 3, 1, 2)
-    return F.interpolate(coarse, size=fine.shape[-2:], mode="nearest") + fine
+    return total.view(b, 2 * h, 2 * w, c).permute(0, 3, 1, 2)
 
 
 class TopDown(nn.Module):
@@ -149,6 +151,7 @@ def finest_output(coarse: Tensor, fine: Tensor, lateral: nn.Conv2d, out: nn.Conv
     Args:
         coarse: (B, C, h, w), the internal map one level up; fine: (B, C_f, 2h, 2w), the bottom-up map;
         lateral: 1×1 conv C_f → C with bias; out: 3×3 conv C → C_o, padding 1, no bias.
+        scratch: the caller is done with ``coarse``: the lateral bias is added into it in place, not into a copy.
 
     Returns (B, C_o, 2h, 2w) in ``fine``'s memory layout. Both parts are linear, so the sum splits:
     - ``out ∘ lateral`` without its bias is one 3×3 conv C_f → C_o with the composed weight;
@@ -165,7 +168,7 @@ def finest_output(coarse: Tensor, fine: Tensor, lateral: nn.Conv2d, out: nn.Conv
     phases = [torch.einsum("ry,cx,omyx->omrc", _phase_rows(a).to(w3), _phase_rows(b).to(w3), w3)
               for a in (0, 1) for b in (0, 1)]  # each (C_o, C, 2, 2)
     bias = lateral.bias.view(1, -1, 1, 1)
-    shifted = coarse.add_(bias) if scratch else coarse + bias  # scratch: the caller is done with ``coarse``
+    shifted = coarse.add_(bias) if scratch else coarse + bias
     phase_maps = F.conv2d(shifted, torch.cat(phases).contiguous(), None, 1, 1)  # (B, 4·C_o, h + 1, w + 1)
     result = F.conv2d(fine, composed, None, 1, 1)  # (B, C_o, 2h, 2w)
     b, c_o, height, width = result.shape
