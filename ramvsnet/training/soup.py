@@ -1,4 +1,4 @@
-"""A uniform weight soup: the element-wise mean of fine-tunes of one model that started from the same weights.
+"""A weight soup: the element-wise mean of fine-tunes of one model that started from the same weights.
 
 Fine-tunes of one set of weights on different data stay in one basin of the loss, and averaging them (Wortsman et
 al., "Model soups", ICML 2022) tends to keep what each learnt while averaging out the noise of batch-1 training on a
@@ -17,15 +17,23 @@ Rules:
   follow, ``inference/planes.py``): list the weights the others were fine-tuned from first. Metrics measured on the
   soup belong to a later step (θ selection, ``bench.ablation``).
 
-``python -m ramvsnet.training.soup OUT.safetensors A.safetensors B.safetensors [...]`` writes the soup and its card
-as ``OUT.json`` next to it (both atomically); a bad ingredient gets one line naming the file and the field, exit 2.
+Shares (``--shares 4,1``): a weighted mean, each ingredient counted with its share (normalised to sum 1). The
+use is a soup grown by one ingredient: if ``A`` is the uniform soup of four fine-tunes, ``--shares 4,1`` of ``A``
+and a fifth fine-tune ``B`` is the uniform soup of all five, without the four files (the card records the shares).
+By default every share is 1 (the uniform soup).
+
+``python -m ramvsnet.training.soup OUT.safetensors A.safetensors B.safetensors [...] [--shares S_A,S_B,...]`` writes
+the soup and its card as ``OUT.json`` next to it (both atomically); a bad ingredient or share gets one line naming
+the file or option and the field, exit 2.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
+from collections.abc import Sequence
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
@@ -47,19 +55,35 @@ def _architecture(config: ModelConfig) -> dict[str, Any]:
     return {f.name: getattr(config, f.name) for f in fields(config) if f.name not in INFERENCE_FIELDS}
 
 
-def soup_tensors(ingredients: list[dict[str, torch.Tensor]], names: list[str]) -> dict[str, torch.Tensor]:
-    """The element-wise mean of floating-point tensors (float64 sums, stored in each tensor's dtype); integer
-    tensors from the first ingredient.
+def _normalised(shares: Sequence[float] | None, count: int) -> list[float]:
+    """Each ingredient's weight in the mean: ``shares`` over their sum (every share positive and finite), or 1/count."""
+    if shares is None:
+        return [1.0 / count] * count
+    shares = [float(x) for x in shares]
+    if len(shares) != count:
+        raise InputError("soup", "--shares", f"needs one share per ingredient ({count}), got {len(shares)}")
+    if not all(math.isfinite(x) and x > 0 for x in shares):
+        raise InputError("soup", "--shares", f"must be positive numbers, got {shares}")
+    total = sum(shares)
+    return [x / total for x in shares]
+
+
+def soup_tensors(ingredients: list[dict[str, torch.Tensor]], names: list[str],
+                 shares: Sequence[float] | None = None) -> dict[str, torch.Tensor]:
+    """The element-wise (weighted) mean of floating-point tensors (float64 sums, stored in each tensor's dtype);
+    integer tensors from the first ingredient.
 
     Args:
         ingredients: state dicts, at least one, all with the same names, shapes and dtypes (checked).
         names: a label per ingredient for errors (its file).
+        shares: one positive share per ingredient (normalised to sum 1); None for equal shares.
 
     Raises:
-        InputError: naming the ingredient and the tensor that does not match the first.
+        InputError: naming the ingredient and the tensor that does not match the first, or a bad share.
     """
     if not ingredients:
         raise InputError("soup", "ingredients", "needs at least one weights file")
+    weights = _normalised(shares, len(ingredients))
     first = ingredients[0]
     for label, tensors in zip(names[1:], ingredients[1:]):
         missing, extra = sorted(set(first) - set(tensors)), sorted(set(tensors) - set(first))
@@ -73,21 +97,23 @@ def soup_tensors(ingredients: list[dict[str, torch.Tensor]], names: list[str]) -
     for key, t in first.items():
         if t.is_floating_point():
             total = torch.zeros(t.shape, dtype=torch.float64)
-            for tensors in ingredients:
-                total += tensors[key].to(torch.float64)
-            out[key] = (total / len(ingredients)).to(t.dtype)
+            for weight, tensors in zip(weights, ingredients):
+                total += weight * tensors[key].to(torch.float64)
+            out[key] = total.to(t.dtype)
         else:
             out[key] = t.clone()
     return out
 
 
-def write_soup(out: Path, paths: list[Path], command: list[str] | None = None) -> Path:
-    """Writes the uniform soup of the weights files ``paths`` to ``out`` and its card to ``out.json``.
+def write_soup(out: Path, paths: list[Path], command: list[str] | None = None,
+               shares: Sequence[float] | None = None) -> Path:
+    """Writes the soup of the weights files ``paths`` to ``out`` and its card to ``out.json``.
 
     Args:
         out: the soup's ``.safetensors`` path (its folder is created).
         paths: two or more weights files of one architecture (see the module docstring).
-        command: the command line to record (default: this module's, with these paths).
+        command: the command line to record (default: this module's, with these paths and shares).
+        shares: one positive share per file (normalised); None for the uniform soup.
 
     Returns:
         ``out``.
@@ -101,6 +127,7 @@ def write_soup(out: Path, paths: list[Path], command: list[str] | None = None) -
     paths = [Path(p) for p in paths]
     if len(paths) < 2:
         raise InputError("soup", "ingredients", f"needs at least two weights files, got {len(paths)}")
+    weights = _normalised(shares, len(paths))
     configs = [read_config(p) for p in paths]
     base = _architecture(configs[0])
     for path, config in zip(paths[1:], configs[1:]):
@@ -109,15 +136,19 @@ def write_soup(out: Path, paths: list[Path], command: list[str] | None = None) -
                 raise InputError(str(path), f"config.{key}", f"is {value!r}, {paths[0]} has {base[key]!r}: "
                                                              "not the same architecture")
     model = CascadeMVSNet(configs[0])
-    model.load_state_dict(soup_tensors([read_tensors(p) for p in paths], [str(p) for p in paths]), strict=True)
+    model.load_state_dict(soup_tensors([read_tensors(p) for p in paths], [str(p) for p in paths], shares),
+                          strict=True)
     cards = [read_card(p) for p in paths]
     card: dict[str, Any] = {
         "soup": {
-            "rule": "uniform: element-wise mean of the floating-point tensors (float64 sums), integer tensors from "
-                    "the first ingredient; the config (θ, fusion and plane settings included) from the first",
-            "ingredients": [{"path": str(p), "sha256": sha256_of(p), "card": c} for p, c in zip(paths, cards)],
+            "rule": ("uniform" if shares is None else "weighted by each ingredient's share")
+                    + ": element-wise mean of the floating-point tensors (float64 sums), integer tensors from the "
+                    "first ingredient; the config (θ, fusion and plane settings included) from the first",
+            "ingredients": [{"path": str(p), "sha256": sha256_of(p), "share": w, "card": c}
+                            for p, w, c in zip(paths, weights, cards)],
         },
-        "command": command or ["python", "-m", "ramvsnet.training.soup", str(out), *map(str, paths)],
+        "command": command or ["python", "-m", "ramvsnet.training.soup", str(out), *map(str, paths),
+                               *([] if shares is None else ["--shares", ",".join(f"{x:g}" for x in shares)])],
     }
     if "trained_relative_spacing" in cards[0]:
         card["trained_relative_spacing"] = cards[0]["trained_relative_spacing"]
@@ -134,9 +165,17 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("out", type=Path, help="the soup (.safetensors); its card goes to OUT.json")
     parser.add_argument("ingredients", type=Path, nargs="+", help="two or more weights files of one model")
+    parser.add_argument("--shares", default=None,
+                        help="comma-separated positive shares, one per ingredient (default: equal shares)")
     args = parser.parse_args(argv)
     try:
-        write_soup(args.out, args.ingredients)
+        shares = None
+        if args.shares is not None:
+            try:
+                shares = [float(x) for x in args.shares.split(",")]
+            except ValueError:
+                raise InputError("soup", "--shares", f"must be comma-separated numbers, got {args.shares!r}") from None
+        write_soup(args.out, args.ingredients, shares=shares)
     except InputError as error:
         print(f"soup: error: {error}", file=sys.stderr)
         return 2

@@ -1,4 +1,4 @@
-"""Uniform weight soups (ramvsnet/training/soup.py): the mean of the tensors, the checks, the card."""
+"""Weight soups (ramvsnet/training/soup.py): the (weighted) mean of the tensors, the checks, the card."""
 
 from __future__ import annotations
 
@@ -77,4 +77,30 @@ def test_what_cannot_be_souped_gets_one_line_and_nothing_is_written(tmp_path: Pa
     assert len(err) == 1 and err[0].startswith("soup: error:")
     if other == "casmvsnet":
         assert "b.safetensors" in err[0] and "config." in err[0]
+    assert not out.exists() and not out.with_suffix(".json").exists()
+
+
+def test_shares_weight_the_mean_and_four_to_one_of_a_soup_is_the_soup_of_all_five(tmp_path: Path) -> None:
+    parts = [_weights(tmp_path / f"{n}.safetensors", n + 1) for n in range(5)]
+    four = soup.write_soup(tmp_path / "four.safetensors", parts[:4])
+    assert soup.main([str(tmp_path / "grown.safetensors"), str(four), str(parts[4]), "--shares", "4,1"]) == 0
+    five = soup.write_soup(tmp_path / "five.safetensors", parts)
+    grown, uniform = read_tensors(tmp_path / "grown.safetensors"), read_tensors(five)
+    for key, t in grown.items():
+        torch.testing.assert_close(t, uniform[key], atol=1e-6, rtol=0)
+    assert any(not torch.equal(t, read_tensors(four)[key]) for key, t in grown.items() if t.is_floating_point())
+    card = read_card(tmp_path / "grown.safetensors")
+    assert [i["share"] for i in card["soup"]["ingredients"]] == [0.8, 0.2]
+    assert card["command"][-2:] == ["--shares", "4,1"] and card["soup"]["rule"].startswith("weighted")
+    assert read_card(five)["soup"]["rule"].startswith("uniform")
+
+
+@pytest.mark.parametrize("shares", ["1", "1,0", "1,-2", "1,x", "1,nan"])
+def test_bad_shares_get_one_line_and_nothing_is_written(tmp_path: Path, shares: str,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    a, b = (_weights(tmp_path / f"{n}.safetensors", s) for n, s in (("a", 1), ("b", 2)))
+    out = tmp_path / "s.safetensors"
+    assert soup.main([str(out), str(a), str(b), "--shares", shares]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--shares" in err[0]
     assert not out.exists() and not out.with_suffix(".json").exists()
