@@ -97,8 +97,13 @@ def soup_tensors(ingredients: list[dict[str, torch.Tensor]], names: list[str],
     for key, t in first.items():
         if t.is_floating_point():
             total = torch.zeros(t.shape, dtype=torch.float64)
-            for weight, tensors in zip(weights, ingredients):
-                total += weight * tensors[key].to(torch.float64)
+            if shares is None:  # the plain mean, summed then divided (the same bits as before shares existed)
+                for tensors in ingredients:
+                    total += tensors[key].to(torch.float64)
+                total /= len(ingredients)
+            else:
+                for weight, tensors in zip(weights, ingredients):
+                    total += weight * tensors[key].to(torch.float64)
             out[key] = total.to(t.dtype)
         else:
             out[key] = t.clone()
