@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import cv2
@@ -133,7 +134,9 @@ def test_boundary_mask_marks_depth_discontinuities(scene: Path) -> None:
         d = np.where(valid, depth, np.nan)
         pad = np.pad(d, 3, constant_values=np.nan)
         windows = np.lib.stride_tricks.sliding_window_view(pad, (7, 7))
-        hi, lo = np.nanmax(windows, axis=(2, 3)), np.nanmin(windows, axis=(2, 3))
+        with warnings.catch_warnings():  # windows without GT give NaN (All-NaN slice): not an edge
+            warnings.simplefilter("ignore", RuntimeWarning)
+            hi, lo = np.nanmax(windows, axis=(2, 3)), np.nanmin(windows, axis=(2, 3))
         has_gap = np.isnan(windows).any(axis=(2, 3)) & ~np.isnan(windows).all(axis=(2, 3))
         edge = has_gap | (hi > 1.02 * lo)
         # Image borders pad with "no GT": exclude the 3-pixel frame from this direction of the check.
