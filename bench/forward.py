@@ -20,8 +20,11 @@ Method:
   is not what a user's ``infer``, running one model view after view, waits for.
 - Peak memory: a fresh subprocess per model (nothing cached from another model). It builds the model and inputs,
   reads VmRSS, resets the kernel's peak-RSS counter (``echo 5 > /proc/self/clear_refs``), runs one forward and
-  reads VmHWM; the figure is VmHWM − VmRSS before the forward, in MiB (2²⁰ bytes), the median over 3 such
-  processes (single runs scatter by ±30 MiB): what the forward itself adds,
+  reads VmHWM; the figure is VmHWM − VmRSS before the forward, in MiB (2²⁰ bytes), the median over
+  ``MEMORY_REPEATS`` (5) such processes, and ``peak_mb_max_<model>_…`` the largest of them, the figure to plan a
+  machine by. At two threads single runs scatter by up to 60 MiB, because the order in which the threads'
+  allocations reach glibc sets the heap's layout (at one thread every process gives the same figure; bench/RESULTS.md,
+  round 12). The figure is what the forward itself adds,
   without the Python/torch runtime, the weights or the inputs. Where clear_refs is not writable it falls back to
   ``ru_maxrss`` minus the RSS before (an upper bound including the start-up).
 
@@ -62,7 +65,7 @@ HEIGHT, WIDTH, VIEWS = 512, 640, 5
 #: CasMVSNet's 4.75 s was taken at 48/32/8). ``ramvsnet infer`` derives stage 1 from the depth range instead.
 PLANES = (48, 32, 8)
 REPEATS = 5
-MEMORY_REPEATS = 3
+MEMORY_REPEATS = 5
 #: ``casdist`` is the baseline plus the distance branch and θ-fusion only (variance aggregation): the cost of the
 #: distance branch alone, next to the full RA-MVSNet (which also has the adaptive aggregation).
 MODELS = ("ramvsnet", "casmvsnet", "casdist")
@@ -223,7 +226,9 @@ def run() -> dict[str, float]:
         results[f"ratio_time_{name}_tiled_over_whole"] = tiled[f"{name}_tiled"] / tiled[name]
     for name in (*MODELS, *(f"{m}_tiled" for m in TILED)):  # RSS peaks vary by tens of MB between processes
         key = f"peak_mb_{name}_{_SUFFIX}"
-        results[key] = statistics.median(_spawn("memory", name)[key] for _ in range(MEMORY_REPEATS))
+        peaks = [_spawn("memory", name)[key] for _ in range(MEMORY_REPEATS)]
+        results[key] = statistics.median(peaks)
+        results[f"peak_mb_max_{name}_{_SUFFIX}"] = max(peaks)
     results["ratio_time_ra_over_cas"] = (results[f"forward_s_ramvsnet_{_SUFFIX}"]
                                          / results[f"forward_s_casmvsnet_{_SUFFIX}"])
     results["ratio_mem_ra_over_cas"] = (results[f"peak_mb_ramvsnet_{_SUFFIX}"]
