@@ -83,7 +83,7 @@ def soup_tensors(ingredients: list[dict[str, torch.Tensor]], names: list[str],
     """
     if not ingredients:
         raise InputError("soup", "ingredients", "needs at least one weights file")
-    weights = _normalised(shares, len(ingredients))
+    weights = None if shares is None else _normalised(shares, len(ingredients))  # checked before any tensor
     first = ingredients[0]
     for label, tensors in zip(names[1:], ingredients[1:]):
         missing, extra = sorted(set(first) - set(tensors)), sorted(set(tensors) - set(first))
@@ -97,7 +97,7 @@ def soup_tensors(ingredients: list[dict[str, torch.Tensor]], names: list[str],
     for key, t in first.items():
         if t.is_floating_point():
             total = torch.zeros(t.shape, dtype=torch.float64)
-            if shares is None:  # the plain mean, summed then divided (the same bits as before shares existed)
+            if weights is None:  # the plain mean, summed then divided (the same bits as before shares existed)
                 for tensors in ingredients:
                     total += tensors[key].to(torch.float64)
                 total /= len(ingredients)
