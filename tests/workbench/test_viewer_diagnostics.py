@@ -171,3 +171,27 @@ def test_outliers_by_theta_colour_the_current_points(app: WorkbenchApp) -> None:
         app.set_outliers_by_theta(False)
         app.set_outlier_threshold(app._default_outlier_threshold())
     assert "closer" not in app.stats_md.content
+
+
+def test_a_sweep_that_finishes_after_stop_draws_nothing(run_path: Path) -> None:
+    """stop() does not wait for a running θ sweep; when the sweep ends afterwards it files its result and leaves
+    the GUI alone (viser would queue an update on a stopped server and warn)."""
+    import threading
+
+    workbench = WorkbenchApp([RunViewer(with_region_masks(skewed(load_run_data(run_path))))], port=0)
+    release, started = threading.Event(), threading.Event()
+
+    def slow_job():
+        started.set()
+        release.wait(30.0)
+        return workbench.viewer.theta_sweep(0)
+
+    key = (workbench.settings.run, workbench.settings.view)
+    shown = workbench.diagnostics_md.content
+    job = workbench._worker.submit(workbench._sweep_worker, key, slow_job)
+    assert started.wait(30.0)
+    workbench.stop()
+    release.set()
+    job.result(60.0)
+    assert workbench.diagnostics_md.content == shown
+    assert workbench.viewer.cached_theta_sweep(0)[0]  # the result was still filed

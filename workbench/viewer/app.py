@@ -125,6 +125,7 @@ class WorkbenchApp:
         self._current_candidates = 0  # the current view's points that pass the filters, before the budget thins them
         # θ sweeps (several re-fusions of a view) run here, off the lock, so a view change is not held up by them.
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="theta-sweep")
+        self._stopped = False  # set by stop(): a sweep finishing afterwards files its result but draws nothing
         self._sweep_jobs: dict[tuple[int, int], Future] = {}
         self._sweep_figures: dict[tuple[int, int], object] = {}  # (run, view) → its plotly figure, built once
         try:
@@ -449,6 +450,8 @@ class WorkbenchApp:
         event.client.send_file_download(name, content)
 
     def stop(self) -> None:
+        with self.lock:  # a sweep's redraw holds the lock: after this no callback of ours touches the GUI
+            self._stopped = True
         self._worker.shutdown(wait=False, cancel_futures=True)
         self.server.stop()
 
@@ -680,14 +683,15 @@ class WorkbenchApp:
             sweep = job()
         except Exception as error:  # shown, not raised: nobody joins the worker
             with self.lock:
-                self.diagnostics_md.content = f"_θ sweep failed: {error}_"
                 self._sweep_jobs.pop(key, None)
+                if not self._stopped:
+                    self.diagnostics_md.content = f"_θ sweep failed: {error}_"
             return
         with self.lock:
             run, view = key
             self.runs[run].store_theta_sweep(view, sweep)
             self._sweep_jobs.pop(key, None)
-            if (self.settings.run, self.settings.view) == key:
+            if not self._stopped and (self.settings.run, self.settings.view) == key:
                 s = self.settings
                 self._refresh_diagnostics(self.viewer.depth(s.view, self.viewer.num_stages(s.view), s.theta))
 
