@@ -179,19 +179,21 @@ def test_a_sweep_that_finishes_after_stop_draws_nothing(run_path: Path) -> None:
     import threading
 
     workbench = WorkbenchApp([RunViewer(with_region_masks(skewed(load_run_data(run_path))))], port=0)
+    assert workbench.wait_for_diagnostics(60.0)  # the sweep the first view started is drawn
+    computed = dataclasses.replace(workbench.viewer.theta_sweep(0))  # a new object, to see it filed
     release, started = threading.Event(), threading.Event()
 
     def slow_job():
         started.set()
         release.wait(30.0)
-        return workbench.viewer.theta_sweep(0)
+        return computed
 
     key = (workbench.settings.run, workbench.settings.view)
-    shown = workbench.diagnostics_md.content
+    workbench.diagnostics_md.content = "before stop"
     job = workbench._worker.submit(workbench._sweep_worker, key, slow_job)
     assert started.wait(30.0)
     workbench.stop()
     release.set()
     job.result(60.0)
-    assert workbench.diagnostics_md.content == shown
-    assert workbench.viewer.cached_theta_sweep(0)[0]  # the result was still filed
+    assert workbench.diagnostics_md.content == "before stop"  # not redrawn
+    assert workbench.viewer.cached_theta_sweep(0)[1] is computed  # but filed
