@@ -4,6 +4,7 @@ coloured by whether θ-fusion moved them closer to or farther from GT than θ = 
 from __future__ import annotations
 
 import dataclasses
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -176,8 +177,6 @@ def test_outliers_by_theta_colour_the_current_points(app: WorkbenchApp) -> None:
 def test_a_sweep_that_finishes_after_stop_draws_nothing(run_path: Path) -> None:
     """stop() does not wait for a running θ sweep; when the sweep ends afterwards it files its result and leaves
     the GUI alone (viser would queue an update on a stopped server and warn)."""
-    import threading
-
     workbench = WorkbenchApp([RunViewer(with_region_masks(skewed(load_run_data(run_path))))], port=0)
     assert workbench.wait_for_diagnostics(60.0)  # the sweep the first view started is drawn
     computed = dataclasses.replace(workbench.viewer.theta_sweep(0))  # a new object, to see it filed
