@@ -22,9 +22,11 @@ Method:
   reads VmRSS, resets the kernel's peak-RSS counter (``echo 5 > /proc/self/clear_refs``), runs one forward and
   reads VmHWM; the figure is VmHWM − VmRSS before the forward, in MiB (2²⁰ bytes), the median over
   ``MEMORY_REPEATS`` (5) such processes, and ``peak_mb_max_<model>_…`` the largest of them, the figure to plan a
-  machine by. At two threads single runs scatter by up to 60 MiB, because the order in which the threads'
-  allocations reach glibc sets the heap's layout (at one thread every process gives the same figure; bench/RESULTS.md,
-  round 12). The figure is what the forward itself adds,
+  machine by. At two threads single runs scatter, because the order in which the threads' allocations reach glibc
+  sets the heap's layout (at one thread every process gives the same figure; bench/RESULTS.md, round 12): by up to
+  60 MiB before the feature pass ran under ``ramvsnet.runtime.large_blocks_mapped`` (2026-12-23), and since then
+  most processes within 25 MiB, with about one in six to eight some 75 MiB above. The figure is what the forward
+  itself adds,
   without the Python/torch runtime, the weights or the inputs. Where clear_refs is not writable it falls back to
   ``ru_maxrss`` minus the RSS before (an upper bound including the start-up).
 

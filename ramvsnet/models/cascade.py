@@ -31,6 +31,7 @@ memory to one view's intermediates; the fast path also loops over plane chunks; 
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Sequence
 
 import torch
@@ -53,6 +54,7 @@ from ramvsnet.models.outputs import MVSOutput, StageOutput
 from ramvsnet.models.regularization import CostRegularization
 from ramvsnet.models.rfp import RecursiveFeaturePyramid
 from ramvsnet.models.tiling import RowTile, row_tiles, rows_within_budget, stage_bytes_per_row
+from ramvsnet.runtime import large_blocks_mapped
 
 # COST_CHUNK_ELEMENTS and Precision are execution.py's, re-exported; execution_plan reads this module's
 # COST_CHUNK_ELEMENTS at every forward, so setting ``cascade.COST_CHUNK_ELEMENTS`` changes the fast path's chunks.
@@ -177,9 +179,14 @@ class CascadeMVSNet(nn.Module):
         Args:
             image: (B, 3, H, W) RGB in [0, 1]; H and W multiples of 32.
             plan: the plan of the forwards that will use them (default :meth:`execution_plan`).
+
+        On the CPU without autograd the pass runs under :func:`ramvsnet.runtime.large_blocks_mapped`: its kept maps
+        and freed temporaries would otherwise fragment the tuned heap that the stages' volumes then grow
+        (512×640, N = 5: the forward's peak RSS about 440 → 370 MB, the time unchanged).
         """
         plan = self.execution_plan(image.device) if plan is None else plan
-        with plan.autocast():
+        mapped = image.device.type == "cpu" and not torch.is_grad_enabled()
+        with large_blocks_mapped() if mapped else contextlib.nullcontext(), plan.autocast():
             image = image.to(torch.float32)
             if self.config.image_normalization == "imagenet":
                 image = (image - self.image_mean) / self.image_std

@@ -328,3 +328,27 @@ def test_precomputed_view_features_give_the_same_forward(preset: str) -> None:
         model(*args, features=features[:2])
     with torch.no_grad(), pytest.raises(InputError, match="features"):
         model(*args, features=[(f[0][:, :4], f[1], f[2]) for f in features])
+
+
+def test_the_feature_pass_maps_large_blocks_only_without_autograd(monkeypatch):
+    """``view_features`` runs under ``large_blocks_mapped`` on the CPU at inference (so its kept maps leave no holes
+    in the tuned heap), and not while training, where its activations are kept for the backward pass."""
+    import contextlib
+
+    import ramvsnet.models.cascade as cascade
+
+    scopes: list[bool] = []
+
+    @contextlib.contextmanager
+    def recording():
+        scopes.append(torch.is_grad_enabled())
+        yield
+
+    monkeypatch.setattr(cascade, "large_blocks_mapped", recording)
+    batch = plane_batch(views=2, height=32, width=32)
+    model = CascadeMVSNet(tiny_config())
+    model.forward_batch(batch)
+    assert scopes == []
+    with torch.inference_mode():
+        model.eval().forward_batch(batch)
+    assert scopes == [False, False]
