@@ -9,7 +9,7 @@ in every worker and every run, and changes with :meth:`MVSDataset.set_epoch`.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -33,6 +33,9 @@ from ramvsnet.errors import InputError
 
 __all__ = ["DatasetConfig", "MVSDataset", "MVSSample", "collate_samples", "select_sources"]
 
+#: Extra seed word of the generator that draws an item's view count (``DatasetConfig.min_views``).
+_VIEW_COUNT_STREAM = 0x5649_4557
+
 
 @dataclass(frozen=True)
 class DatasetConfig:
@@ -53,6 +56,10 @@ class DatasetConfig:
             before the random crop, so the network also sees objects larger in pixels and wider disparities,
             as at higher inference resolutions. 1 = off (the crop always covers as much of the view as fits).
         seed: base seed of the per-item generators.
+        min_views: in "train" mode each item's N is drawn uniformly from [min_views, num_views] (its own
+            generator, so the sources and crops drawn are those of the N = num_views item, cut short), e.g. a
+            two-view stereo pair and a five-view DTU set in one training run; None = always ``num_views``.
+            :func:`collate_samples` trims a batch to its smallest N. Ignored in "test" mode.
     """
 
     num_views: int = 5
@@ -63,10 +70,13 @@ class DatasetConfig:
     source_candidates: int | None = None
     max_zoom: float = 1.0
     seed: int = 0
+    min_views: int | None = None
 
     def __post_init__(self) -> None:
         if self.num_views < 2:
             raise InputError("--views", "", f"needs at least 2 views (reference + source), got {self.num_views}")
+        if self.min_views is not None and not 2 <= self.min_views <= self.num_views:
+            raise InputError("min_views", "", f"must lie in [2, num_views = {self.num_views}], got {self.min_views}")
         if (self.height is None) != (self.width is None):
             raise InputError("--height" if self.height is None else "--width", "",
                              "give both --height and --width, or neither")
@@ -186,7 +196,16 @@ class MVSDataset(Dataset):
     def _view_ids(self, index: int, rng: np.random.Generator | None) -> list[int]:
         scene_index, ref = self.items[index]
         sources = [s for s, _ in self.scenes[scene_index].pairs[ref]]
-        return [ref, *select_sources(sources, self.config.num_views - 1, self.config.source_candidates, rng)]
+        chosen = select_sources(sources, self.config.num_views - 1, self.config.source_candidates, rng)
+        return [ref, *chosen[:self._item_views(index) - 1]]
+
+    def _item_views(self, index: int) -> int:
+        """N of item ``index`` this epoch: ``num_views``, or drawn from [min_views, num_views] in "train" mode."""
+        config = self.config
+        if config.mode != "train" or config.min_views is None or config.min_views == config.num_views:
+            return config.num_views
+        stream = np.random.default_rng([config.seed, self.epoch, index, _VIEW_COUNT_STREAM])
+        return int(stream.integers(config.min_views, config.num_views + 1))
 
     def __getitem__(self, index: int) -> MVSSample:
         rng = self._rng(index)
@@ -257,10 +276,13 @@ def _stack_optional(values: list[Tensor | None], fill: float | bool) -> Tensor |
 
 
 def collate_samples(samples: list[MVSSample]) -> MVSBatch:
-    """Stack samples (same V, H, W) into an :class:`MVSBatch`.
+    """Stack samples (same H, W) into an :class:`MVSBatch`.
 
-    When only some samples have GT depth, the others get depth 0 and mask False.
+    Samples with more views than the batch's smallest V (``DatasetConfig.min_views``) keep their reference and
+    first sources. When only some samples have GT depth, the others get depth 0 and mask False.
     """
+    views = min(s.images.shape[0] for s in samples)
+    samples = [s if s.images.shape[0] == views else _first_views(s, views) for s in samples]
     return MVSBatch(
         images=torch.stack([s.images for s in samples]),
         intrinsics=torch.stack([s.intrinsics for s in samples]),
@@ -272,3 +294,9 @@ def collate_samples(samples: list[MVSSample]) -> MVSBatch:
         scene=[s.scene for s in samples],
         view_ids=torch.stack([s.view_ids for s in samples]),
     )
+
+
+def _first_views(sample: MVSSample, views: int) -> MVSSample:
+    """``sample`` with only its reference and first ``views − 1`` sources."""
+    return replace(sample, images=sample.images[:views], intrinsics=sample.intrinsics[:views],
+                   extrinsics=sample.extrinsics[:views], view_ids=sample.view_ids[:views])

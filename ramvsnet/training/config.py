@@ -46,6 +46,9 @@ class TrainConfig:
         weight_decay: Adam's L2 weight decay.
         distance_start_epoch: first epoch (0-based) with the distance term in the loss.
         num_views: N, views per sample (reference + N−1 sources).
+        min_views: when set, each sample's N is drawn uniformly from [min_views, num_views] (a batch takes its
+            smallest), so one run learns from two-view pairs and wider sets alike; None = always ``num_views``
+            (the paper's N = 5).
         crop_height, crop_width: training crop, pixels (multiples of 32).
         max_zoom: scale augmentation: each item's views are enlarged by a random zoom in [1, max_zoom]
             (log-uniform, never past the native size) before the random crop (1 = off; see
@@ -79,6 +82,7 @@ class TrainConfig:
     weight_decay: float = 0.0
     distance_start_epoch: int = 10
     num_views: int = 5
+    min_views: int | None = None
     crop_height: int = 512
     crop_width: int = 640
     max_zoom: float = 1.0
@@ -117,6 +121,10 @@ class TrainConfig:
                 raise InputError(src, name, f"must be a non-negative integer, got {value!r}")
         if self.num_views < 2:
             raise InputError(src, "num_views", f"needs a reference and at least one source (≥ 2), got {self.num_views}")
+        if self.min_views is not None and (not isinstance(self.min_views, int) or isinstance(self.min_views, bool)
+                                           or not 2 <= self.min_views <= self.num_views):
+            raise InputError(src, "min_views", f"must be an integer in [2, num_views = {self.num_views}] or null, "
+                                               f"got {self.min_views!r}")
         for name in ("crop_height", "crop_width"):
             if getattr(self, name) % 32:
                 raise InputError(src, name, f"must be a multiple of 32, got {getattr(self, name)}")

@@ -289,7 +289,7 @@ def _train(request: TrainRequest, ctx: DistributedContext) -> TrainResult:
     scenes = load_training_scenes([Path(p) for p in request.data])
     dataset = MVSDataset(scenes, DatasetConfig(num_views=config.num_views, height=config.crop_height,
                                                width=config.crop_width, mode="train", max_zoom=config.max_zoom,
-                                               seed=config.seed))
+                                               seed=config.seed, min_views=config.min_views))
     global_batch = config.batch_size * config.grad_accumulation * ctx.world_size
     per_epoch = steps_per_epoch(len(dataset), global_batch)
     total_steps = per_epoch * config.epochs

@@ -143,11 +143,41 @@ def test_collate_and_dataloader(scene6, plane_scene: Path) -> None:
     assert collate_samples([nodepth[0]]).depth_gt is None
 
 
+def test_view_counts_drawn_per_item_are_the_full_item_cut_short(scene6) -> None:
+    """``min_views``: each train item's N lies in [min_views, num_views], every N occurs, the sources and crop are
+    those the N = num_views item draws (so an item with N = num_views is unchanged), and the draw is repeatable."""
+    base = DatasetConfig(num_views=5, height=32, width=32, mode="train", source_candidates=5, max_zoom=2.0, seed=4)
+    full = MVSDataset([scene6], base)
+    mixed = MVSDataset([scene6], DatasetConfig(**{**base.__dict__, "min_views": 2}))
+    counts = set()
+    for epoch in range(4):
+        full.set_epoch(epoch)
+        mixed.set_epoch(epoch)
+        for index in range(6):
+            whole, cut = full[index], mixed[index]
+            n = cut.images.shape[0]
+            counts.add(n)
+            assert 2 <= n <= 5 and cut.view_ids.tolist() == whole.view_ids.tolist()[:n]
+            assert torch.equal(cut.images, whole.images[:n]) and torch.equal(cut.depth_gt, whole.depth_gt)
+            assert mixed.view_ids(index) == cut.view_ids.tolist()
+    assert counts == {2, 3, 4, 5}
+    again = MVSDataset([scene6], DatasetConfig(**{**base.__dict__, "min_views": 2}))
+    again.set_epoch(3)
+    assert [again[i].view_ids.tolist() for i in range(6)] == [mixed[i].view_ids.tolist() for i in range(6)]
+    test_mode = MVSDataset([scene6], DatasetConfig(num_views=5, min_views=2))
+    assert all(test_mode[i].images.shape[0] == 5 for i in range(6))
+    batch = collate_samples([mixed[i] for i in range(6)])  # trimmed to the smallest N
+    smallest = min(mixed[i].images.shape[0] for i in range(6))
+    assert batch.images.shape[:2] == (6, smallest) and batch.view_ids.shape == (6, smallest)
+    assert batch.intrinsics.shape[1] == batch.extrinsics.shape[1] == smallest
+
+
 def test_user_mistakes(plane_scene: Path) -> None:
     for kwargs, source in [({"num_views": 1}, "--views"), ({"height": 32}, "--width"),
                            ({"height": 48, "width": 64}, "--height"), ({"height": 64, "width": 100}, "--width"),
                            ({"max_size": 16}, "--max-size"), ({"mode": "val"}, "mode"),
-                           ({"num_views": 4, "source_candidates": 2}, "source_candidates")]:
+                           ({"num_views": 4, "source_candidates": 2}, "source_candidates"),
+                           ({"num_views": 4, "min_views": 5}, "min_views"), ({"min_views": 1}, "min_views")]:
         with pytest.raises(InputError) as info:
             DatasetConfig(**kwargs)
         assert info.value.source == source

@@ -17,7 +17,8 @@ def test_overrides_reach_every_section_with_types_checked():
 
 
 @pytest.mark.parametrize("item", ["nope=1", "loss.nope=1", "model.nope=1", "epochs=two", "amp=fp8",
-                                  "crop_height=100", "lr"])
+                                  "crop_height=100", "lr", "min_views=1", "min_views=6",
+                                  "min_views=true"])
 def test_bad_overrides_raise_input_error_naming_set(item):
     with pytest.raises(InputError) as info:
         apply_overrides(TrainConfig(), ModelConfig.ramvsnet(), [item])
@@ -26,5 +27,5 @@ def test_bad_overrides_raise_input_error_naming_set(item):
 
 
 def test_json_round_trip():
-    config = TrainConfig(lr_milestones=(1, 2), seed=7)
+    config = TrainConfig(lr_milestones=(1, 2), seed=7, min_views=2)
     assert config_from_json(config_to_json(config)) == config
