@@ -70,3 +70,26 @@ def test_trainable_trains_only_what_it_names(tiny_scene, tmp_path):
         train(dataclasses.replace(request, config=wrong, out=tmp_path / "wrong"))
     with pytest.raises(InputError, match="trainable"):
         dataclasses.replace(config, trainable=("",))
+
+
+def test_min_views_trains_on_drawn_view_counts(tiny_scene, tmp_path, monkeypatch):
+    """``min_views``: the loop hands the model batches of the drawn N (here 2 or 3 of a 3-view scene), and the card
+    records the setting."""
+    import dataclasses
+
+    from ramvsnet.models.cascade import CascadeMVSNet
+
+    seen: list[int] = []
+    forward = CascadeMVSNet.forward
+
+    def recording(self, images, *args, **kwargs):
+        seen.append(images.shape[1])
+        return forward(self, images, *args, **kwargs)
+
+    monkeypatch.setattr(CascadeMVSNet, "forward", recording)
+    preset = get_preset("tiny")
+    config = dataclasses.replace(preset.train, num_views=3, min_views=2, epochs=3)
+    result = train(TrainRequest(config=config, model_config=build_model_config("ramvsnet", preset),
+                                data=[tiny_scene], out=tmp_path / "mixed", progress=False, preset="tiny"))
+    assert result.finished and set(seen) == {2, 3}
+    assert read_card(result.weights)["train_config"]["min_views"] == 2
