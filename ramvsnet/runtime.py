@@ -94,8 +94,8 @@ def tune_allocator() -> bool:
 def large_blocks_mapped() -> Iterator[None]:
     """Inside, a block of 1 MiB or more that the tuned heap's free space cannot hold is mapped on its own and unmapped
     when freed, instead of growing the heap (see the module docstring): for a pass whose long-lived outputs would
-    otherwise fragment it. A no-op where
-    :func:`tune_allocator` has not taken effect. Thread-safe: mmap stays on while any thread is inside."""
+    otherwise fragment it. A no-op where :func:`tune_allocator` has not taken effect. Thread-safe: mmap stays on
+    while any thread is inside."""
     with _TUNED.lock:
         mallopt = _TUNED.mallopt
         if mallopt is not None:
