@@ -50,7 +50,6 @@ def test_freed_tensors_are_reused_without_new_page_faults() -> None:
     assert faults("tuned", 30) - faults("tuned", 10) < 3 * 16384
 
 
-
 _SCOPED = ("import sys, torch\n"
            "from ramvsnet.runtime import large_blocks_mapped, tune_allocator\n"
            "tune_allocator()\n"

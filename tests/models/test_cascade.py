@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import replace
 
 import pytest
 import torch
 
+import ramvsnet.models.cascade as cascade
 from ramvsnet.errors import InputError
 from ramvsnet.models.cascade import CascadeMVSNet
 from ramvsnet.models.config import ModelConfig
@@ -333,10 +335,6 @@ def test_precomputed_view_features_give_the_same_forward(preset: str) -> None:
 def test_the_feature_pass_maps_large_blocks_only_without_autograd(monkeypatch):
     """``view_features`` runs under ``large_blocks_mapped`` on the CPU at inference (so its kept maps leave no holes
     in the tuned heap), and not while training, where its activations are kept for the backward pass."""
-    import contextlib
-
-    import ramvsnet.models.cascade as cascade
-
     scopes: list[bool] = []
 
     @contextlib.contextmanager
