@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ramvsnet.pipeline.mesh_step import BYTES_PER_VOXEL
+from ramvsnet.pipeline.mesh_step import BYTES_PER_VOXEL, TSDF_BYTES_PER_CUBE_VOXEL
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -20,8 +20,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--voxel", type=float, help="voxel edge, scene units (default: the median hypothesis "
                         "spacing of the last stage)")
     parser.add_argument("--max-voxels", type=int, default=8_000_000, help="coarsen the grid beyond this many voxels "
-                        f"(default 8000000; about {BYTES_PER_VOXEL} bytes of memory each, so at most what this "
-                        "machine's memory holds)")
+                        f"(default 8000000; about {BYTES_PER_VOXEL} bytes of memory each, plus "
+                        f"{TSDF_BYTES_PER_CUBE_VOXEL} per voxel of the TSDF baseline's cube of side max(X, Y, Z); "
+                        "refused when that exceeds this machine's memory)")
     parser.add_argument("--all-pixels", action="store_true", help="integrate the distances of every pixel, also "
                         "those the fusion rejects")
     parser.add_argument("--no-tsdf", action="store_true", help="skip the TSDF baseline mesh")

@@ -16,8 +16,9 @@ front of the surface. For a voxel centre seen by the view at pixel (u, v) (neare
   as the TSDF baseline's depth maps are): not observed by this view either, so unreliable pixels (silhouettes,
   occlusions, failed matches) neither add surface nor carve free space.
 
-The grid keeps the running mean distance and the observation count (weight). A loop over views remains (each step
-is vectorised over all voxels), so memory stays at a few grid-sized arrays.
+The grid keeps the mean distance and the observation count (weight), both float32. Voxels are integrated a chunk at
+a time (every view per chunk, each step vectorised over the chunk), so the working memory is set by the chunk, and
+the grid itself costs 8 bytes a voxel.
 """
 
 from __future__ import annotations
@@ -44,9 +45,15 @@ class DistanceGrid:
     truncation: float
 
 
+#: Voxels integrated at a time: each chunk's per-view projections take a few hundred bytes per voxel, so the
+#: integration's working memory stays near 0.5 GB whatever the grid's size.
+CHUNK_VOXELS = 1 << 20
+
+
 def integrate_distance_volumes(volumes: list[StageVolumes], intrinsics: np.ndarray, extrinsics: np.ndarray,
                                grid: VoxelGrid, truncation: float, sdf_scale_planes: float = 10.0,
-                               progress: bool = False, masks: np.ndarray | None = None) -> DistanceGrid:
+                               progress: bool = False, masks: np.ndarray | None = None,
+                               chunk_voxels: int = CHUNK_VOXELS) -> DistanceGrid:
     """Integrate the views' distance volumes into ``grid``.
 
     Args:
@@ -55,30 +62,75 @@ def integrate_distance_volumes(volumes: list[StageVolumes], intrinsics: np.ndarr
         grid: the world voxel grid.
         truncation: distances are clipped to ±truncation (scene units); free space gets +truncation.
         sdf_scale_planes: τ in hypothesis spacings.
-        progress: show a progress bar over views.
+        progress: show a progress bar over voxel chunks.
         masks: optional (V, H, W) bool, the pixels each view may contribute; None = every pixel.
+        chunk_voxels: voxels integrated at a time (every view per chunk); sets the working memory, not the result.
 
     Returns:
         The :class:`DistanceGrid`.
     """
-    centres = torch.from_numpy(grid.centres()).double()  # (N, 3)
-    n = centres.shape[0]
-    total = torch.zeros(n, dtype=torch.float64)
-    count = torch.zeros(n, dtype=torch.float64)
-    order = range(len(volumes))
+    for stage in volumes:
+        if stage.sdf is None:
+            raise ValueError("distance integration needs sdf volumes")
+    views = [_ViewColumns.of(stage, intrinsics[i], extrinsics[i], None if masks is None else masks[i])
+             for i, stage in enumerate(volumes)]
+    distance = np.empty(grid.count, np.float32)
+    weight = np.empty(grid.count, np.float32)
+    starts = range(0, grid.count, max(int(chunk_voxels), 1))
     if progress:
         from tqdm import tqdm
 
-        order = tqdm(order, desc="integrate", unit="view")
-    for view in order:  # loop over views; each step is vectorised over all voxels
-        stage = volumes[view]
-        if stage.sdf is None:
-            raise ValueError("distance integration needs sdf volumes")
-        sdf = torch.from_numpy(stage.sdf).double()
-        hypo = torch.from_numpy(stage.hypotheses).double()
+        starts = tqdm(starts, desc="integrate", unit="chunk")
+    for start in starts:  # voxel chunks; within one, a loop over views, each step vectorised over the chunk
+        stop = min(start + chunk_voxels, grid.count)
+        centres = torch.from_numpy(grid.centres(start, stop))  # (n, 3) float64
+        total = torch.zeros(len(centres), dtype=torch.float64)
+        count = torch.zeros(len(centres), dtype=torch.float64)
+        for view in views:
+            value, used = view.distances(centres, truncation, sdf_scale_planes)
+            total += torch.where(used, value, 0.0)
+            count += used.double()
+        distance[start:stop] = torch.where(count > 0, total / count.clamp_min(1), truncation).numpy()
+        weight[start:stop] = count.numpy()
+    return DistanceGrid(grid=grid, distance=distance.reshape(grid.shape), weight=weight.reshape(grid.shape),
+                        truncation=float(truncation))
+
+
+@dataclass(frozen=True)
+class _ViewColumns:
+    """One view's last-stage volumes as flat per-pixel columns, and its camera (torch tensors).
+
+    sdf: (D, H·W) float32; first: (H·W,) float64 depth of plane 0; spacing: (H·W,) float64 plane spacing;
+    allowed: (H·W,) bool or None; k: (3, 3); e: (4, 4) world→camera; height, width: the volumes' image size.
+    """
+
+    sdf: torch.Tensor
+    first: torch.Tensor
+    spacing: torch.Tensor
+    allowed: torch.Tensor | None
+    k: torch.Tensor
+    e: torch.Tensor
+    height: int
+    width: int
+
+    @staticmethod
+    def of(stage: StageVolumes, intrinsics: np.ndarray, extrinsics: np.ndarray,
+           mask: np.ndarray | None) -> _ViewColumns:
+        sdf = torch.from_numpy(np.ascontiguousarray(stage.sdf, dtype=np.float32))
+        hypo = torch.from_numpy(np.ascontiguousarray(stage.hypotheses[:2], dtype=np.float64))
         d, h, w = sdf.shape
-        e = torch.from_numpy(extrinsics[view]).double()
-        k = torch.from_numpy(intrinsics[view]).double()
+        allowed = None if mask is None else torch.from_numpy(np.ascontiguousarray(mask, dtype=bool)).reshape(-1)
+        return _ViewColumns(sdf=sdf.reshape(d, -1), first=hypo[0].reshape(-1),
+                            spacing=(hypo[1] - hypo[0]).reshape(-1), allowed=allowed,
+                            k=torch.from_numpy(np.asarray(intrinsics, np.float64)),
+                            e=torch.from_numpy(np.asarray(extrinsics, np.float64)), height=h, width=w)
+
+    def distances(self, centres: torch.Tensor, truncation: float,
+                  sdf_scale_planes: float) -> tuple[torch.Tensor, torch.Tensor]:
+        """This view's signed distance at ``centres`` (n, 3) world points (float64, scene units, clipped to
+        ±truncation) and whether the view observes each (n,) bool; the rules are the module's."""
+        d = self.sdf.shape[0]
+        e, k, w, h = self.e, self.k, self.width, self.height
         cam = centres @ e[:3, :3].T + e[:3, 3]
         z = cam[:, 2]
         front = z > 1e-6
@@ -88,28 +140,21 @@ def integrate_distance_volumes(volumes: list[StageVolumes], intrinsics: np.ndarr
         v = torch.round(pix[:, 1] / safe)
         seen = front & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
         index = torch.where(seen, v * w + u, 0).long()
-        if masks is not None:
-            seen &= torch.from_numpy(np.ascontiguousarray(masks[view])).reshape(-1)[index]
-        first = hypo[0].reshape(-1)[index]
-        spacing = (hypo[1] - hypo[0]).reshape(-1)[index].clamp_min(1e-12)
+        if self.allowed is not None:
+            seen &= self.allowed[index]
+        first = self.first[index]
+        spacing = self.spacing[index].clamp_min(1e-12)
         t = (z - first) / spacing
         inside = seen & (t >= 0) & (t <= d - 1)
         free = seen & (t < 0)
         lo = t.clamp(0, d - 1).floor().clamp(max=d - 2).long()
         frac = (t.clamp(0, d - 1) - lo).clamp(0, 1)
-        column = sdf.reshape(d, -1)
-        s_lo = column[lo, index]
-        s_hi = column[lo + 1, index]
+        s_lo = self.sdf[lo, index].double()
+        s_hi = self.sdf[lo + 1, index].double()
         s = (s_lo + frac * (s_hi - s_lo)).clamp(-MAX_SDF_MAGNITUDE, MAX_SDF_MAGNITUDE)
         dist = torch.atanh(s) * sdf_scale_planes * spacing  # at z, or at the window's nearer end outside it
         offset = (t - t.clamp(0, d - 1)) * spacing  # how far z lies beyond the window (< 0 in front of it)
         extended = dist - offset  # one unit of distance per unit of depth outside the window
         band = seen & (t > d - 1) & (dist < 0) & (extended > -truncation)  # behind the surface, within truncation
         value = torch.where(inside, dist, extended).clamp(-truncation, truncation)
-        used = inside | free | band
-        total += torch.where(used, value, 0.0)
-        count += used.double()
-    mean = torch.where(count > 0, total / count.clamp_min(1), truncation)
-    shape = grid.shape
-    return DistanceGrid(grid=grid, distance=mean.reshape(shape).float().numpy(),
-                        weight=count.reshape(shape).float().numpy(), truncation=float(truncation))
+        return value, inside | free | band

@@ -27,11 +27,18 @@ class VoxelGrid:
     voxel: float
     shape: tuple[int, int, int]
 
-    def centres(self) -> np.ndarray:
-        """(X·Y·Z, 3) float32 voxel centres, C order (k fastest)."""
-        axes = [self.origin[a] + self.voxel * np.arange(self.shape[a]) for a in range(3)]
-        grid = np.meshgrid(*axes, indexing="ij")
-        return np.stack([g.reshape(-1) for g in grid], axis=1).astype(np.float32)
+    @property
+    def count(self) -> int:
+        """X·Y·Z, the number of voxels."""
+        return int(np.prod(self.shape))
+
+    def centres(self, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """(stop − start, 3) float64 centres of the voxels with flat indices start … stop − 1, C order (k fastest);
+        all X·Y·Z of them by default."""
+        stop = self.count if stop is None else min(stop, self.count)
+        flat = np.arange(start, max(stop, start), dtype=np.int64)
+        index = np.stack(np.unravel_index(flat, self.shape), axis=1)  # (n, 3) voxel indices
+        return np.asarray(self.origin, np.float64)[None] + self.voxel * index
 
 
 def grid_around(points: np.ndarray, voxel: float, margin: float, max_voxels: int) -> VoxelGrid:

@@ -19,10 +19,16 @@ if TYPE_CHECKING:
     from ramvsnet.meshing.voxel_grid import VoxelGrid
     from ramvsnet.pointcloud.run_views import RunViews
 
-__all__ = ["BYTES_PER_VOXEL", "MeshConfig", "MeshResult", "distance_scales", "mesh"]
+__all__ = ["BYTES_PER_VOXEL", "TSDF_BYTES_PER_CUBE_VOXEL", "MeshConfig", "MeshResult", "distance_scales", "mesh",
+           "mesh_memory"]
 
-#: Rough peak bytes per voxel while integrating (float64 centres, sums, counts and per-view projections).
-BYTES_PER_VOXEL = 128
+#: Peak bytes per grid voxel of the distance mesh: the float32 mean distance and weight, and marching cubes'
+#: copies (measured: 1.04 GB at 8.0M voxels, 1.36 GB at 33.5M, so about 13 bytes a voxel over a fixed ~0.9 GB).
+BYTES_PER_VOXEL = 16
+#: Peak bytes per voxel of the TSDF baseline's open3d cube, max(X, Y, Z)³ voxels (measured: 5.6 GB for 496³).
+TSDF_BYTES_PER_CUBE_VOXEL = 48
+#: The fixed part: the process, the views' volumes and one chunk of the integration's per-view projections.
+BASE_BYTES = 1 << 30
 
 
 def _physical_memory() -> int | None:
@@ -124,7 +130,8 @@ def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshR
 
     Raises:
         InputError: not a run folder, no distance volumes (a casmvsnet run, or infer without ``save_volumes``),
-            volumes that do not match the depth maps, or no zero crossing inside the grid.
+            volumes that do not match the depth maps, a grid whose :func:`mesh_memory` exceeds this machine's
+            memory (naming ``--max-voxels``), or no zero crossing inside the grid.
     """
     from ramvsnet.inference.run_folder import RunFolder
     from ramvsnet.meshing.distance_integration import integrate_distance_volumes
@@ -153,6 +160,13 @@ def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshR
     points = cloud.points if len(cloud.points) else _depth_points(views)
     grid = grid_around(points, config.voxel if config.voxel is not None else spacing, 2 * truncation,
                        config.max_voxels)
+    need = mesh_memory(grid, config.tsdf)
+    memory = _physical_memory()
+    if memory is not None and need > memory:
+        raise InputError("--max-voxels", "", f"the {grid.shape[0]}×{grid.shape[1]}×{grid.shape[2]} grid "
+                                             f"({grid.voxel:.4g}-unit voxels) needs about {need / 2**30:.4g} GiB, "
+                                             f"more than this machine's {memory / 2**30:.4g} GiB; pass a smaller "
+                                             "--max-voxels, a larger --voxel, or --no-tsdf")
     masks = None if config.all_pixels or not len(cloud.points) else cloud.depths > 0
     distance = integrate_distance_volumes(stages, views.intrinsics, views.extrinsics, grid, truncation, scale,
                                           progress=config.progress, masks=masks)
@@ -168,6 +182,15 @@ def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshR
         write_mesh(tsdf_path, tsdf, colors)
     return MeshResult(path=run_folder.mesh_path, mesh=surface, grid=grid, spacing=spacing, truncation=truncation,
                       sdf_scale_planes=scale, tsdf_path=tsdf_path, tsdf=tsdf)
+
+
+def mesh_memory(grid: VoxelGrid, tsdf: bool) -> int:
+    """Estimated peak bytes of :func:`mesh` on ``grid``: the distance mesh, plus the TSDF baseline's open3d cube
+    (side max(X, Y, Z)) when ``tsdf``."""
+    need = BASE_BYTES + BYTES_PER_VOXEL * grid.count
+    if tsdf:
+        need += TSDF_BYTES_PER_CUBE_VOXEL * max(grid.shape) ** 3
+    return int(need)
 
 
 def _depth_points(views: RunViews) -> np.ndarray:

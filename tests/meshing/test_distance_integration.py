@@ -100,3 +100,42 @@ def test_distance_outside_the_window_continues_the_window(near_end: float) -> No
     np.testing.assert_array_equal(observed, (z < 100.0 + truncation) | (z <= depths[-1]))  # the window: always
     expected = np.clip(100.0 - z, -truncation, truncation)
     np.testing.assert_allclose(distance[observed], expected[observed], atol=0.02)  # S linear between planes
+
+
+def test_chunks_do_not_change_the_distances() -> None:
+    """The integration runs a chunk of voxels at a time; the chunk size sets the working memory only, so chunks
+    of 1000 voxels (many, the last one short) give the grid one chunk gives."""
+    rig = make_rig(4, 32, 40, arc=np.pi)
+    volumes = [sphere_volumes(rig, i) for i in range(4)]
+    grid = grid_around(np.array([[-110.0] * 3, [110.0] * 3]), 9.0, 0.0, 10**6)
+    assert grid.count % 1000 != 0
+    whole = integrate_distance_volumes(volumes, rig.intrinsics, rig.extrinsics, grid, 12.0, chunk_voxels=10**7)
+    chunked = integrate_distance_volumes(volumes, rig.intrinsics, rig.extrinsics, grid, 12.0, chunk_voxels=1000)
+    assert whole.distance.dtype == np.float32 and whole.distance.shape == grid.shape
+    assert (whole.weight > 0).mean() > 0.5 and (whole.weight == 0).any()
+    np.testing.assert_array_equal(chunked.distance, whole.distance)
+    np.testing.assert_array_equal(chunked.weight, whole.weight)
+
+
+def test_voxel_centres_of_a_chunk_are_those_of_the_whole_grid() -> None:
+    from ramvsnet.meshing.voxel_grid import VoxelGrid
+
+    grid = VoxelGrid(origin=np.array([-3.0, 10.0, 500.0]), voxel=0.5, shape=(3, 4, 5))
+    every = grid.centres()
+    assert every.shape == (60, 3) and every.dtype == np.float64
+    np.testing.assert_array_equal(every[7], [-3.0, 10.0 + 0.5 * 1, 500.0 + 0.5 * 2])  # (0, 1, 2): k fastest
+    np.testing.assert_array_equal(grid.centres(17, 41), every[17:41])
+    assert grid.centres(55, 999).shape == (5, 3)
+
+
+def test_mesh_refuses_a_grid_this_machine_cannot_hold(tmp_path, monkeypatch, capsys) -> None:
+    """The memory estimate is checked once the grid is known (the TSDF's open3d cube is max(X, Y, Z)³ voxels):
+    too little memory gives one line naming --max-voxels, exit 2, and no mesh file."""
+    import ramvsnet.pipeline.mesh_step as mesh_step
+
+    run = write_run(tmp_path / "run", make_rig(4, 32, 40), volumes=True)
+    monkeypatch.setattr(mesh_step, "_physical_memory", lambda: mesh_step.BASE_BYTES + 1000)
+    assert main(["mesh", str(run), "--voxel", "4", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "--max-voxels" in err and "GiB" in err and len(err.strip().splitlines()) == 1
+    assert not (run / "mesh.ply").exists() and not (run / "mesh_tsdf.ply").exists()

@@ -1,0 +1,82 @@
+"""``ramvsnet mesh`` as a user waits for it: wall time and peak memory of the whole command (issue 11's mesh row).
+
+The run is the one the SDF-mesh row of ``bench/RESULTS.md`` meshes: ``synth --scenes 1 --views 20 --height 256
+--width 320 --seed 1234``, ``infer --save-volumes --views 5`` with the bundled ramvsnet weights, ``fuse``. Then
+``ramvsnet mesh RUN --quiet`` runs as a fresh subprocess for each setting below, and each key is that process's own
+wall time (start to exit) and peak resident set (``os.wait4``'s ``ru_maxrss``):
+
+* ``mesh_command_s_20x256x320`` / ``mesh_command_rss_mb_20x256x320``: the defaults (the 8M-voxel cap coarsens this
+  scene's grid from the 1.72 mm hypothesis spacing to about 2.8 mm voxels), with the TSDF baseline;
+* ``…_no_tsdf``: the same without the TSDF baseline (``--no-tsdf``), i.e. the distance mesh alone;
+* ``…_fine`` and ``…_fine_no_tsdf``: ``--max-voxels 40000000``, the grid at the full hypothesis spacing (about
+  33M voxels).
+
+``mesh_estimate_mb_…`` is :func:`ramvsnet.pipeline.mesh_step.mesh_memory` for the same grid, the figure the command
+checks against the machine's memory, and ``ratio_mesh_rss_over_estimate_…`` the measured peak over it (≤ 1 means
+the check is not optimistic). ``mesh_grid_voxels_…`` is the grid's voxel count. The machine's load matters: the
+times are wall times of a process that shares the CPU with whatever else runs.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+SIZE = "20x256x320"
+SETTINGS = {"": [], "_no_tsdf": ["--no-tsdf"], "_fine": ["--max-voxels", "40000000"],
+            "_fine_no_tsdf": ["--max-voxels", "40000000", "--no-tsdf"]}
+
+
+def _timed(command: list[str]) -> tuple[float, float]:
+    """(wall s, peak RSS MiB) of ``command`` run to its end in a fresh process."""
+    start = time.perf_counter()
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _, status, usage = os.wait4(process.pid, 0)
+    wall = time.perf_counter() - start
+    process.returncode = os.waitstatus_to_exitcode(status)
+    if process.returncode != 0:
+        raise RuntimeError(f"{' '.join(command)} exited with {process.returncode}")
+    return wall, usage.ru_maxrss / 1024
+
+
+def run() -> dict[str, float]:
+
+    from ramvsnet.inference.run_folder import RunFolder
+    from ramvsnet.meshing.voxel_grid import grid_around
+    from ramvsnet.pipeline.mesh_step import distance_scales, mesh_memory
+    from ramvsnet.pointcloud.ply import read_points
+
+    cli = str(Path(sys.executable).parent / "ramvsnet")
+    results: dict[str, float] = {}
+    with tempfile.TemporaryDirectory(prefix="ramvsnet-mesh-bench-") as tmp:
+        scenes, run_dir = Path(tmp) / "scenes", Path(tmp) / "run"
+        for command in (["synth", str(scenes), "--scenes", "1", "--views", "20", "--height", "256", "--width", "320",
+                         "--seed", "1234", "--quiet"],
+                        ["infer", str(scenes / "scene_0000"), "--out", str(run_dir), "--save-volumes", "--views", "5",
+                         "--quiet"],
+                        ["fuse", str(run_dir), "--quiet"]):
+            subprocess.run([cli, *command], check=True, stdout=subprocess.DEVNULL)
+        folder = RunFolder.open(run_dir)
+        stages = [folder.read_volumes(view, last_only=True)[0] for view in folder.info().view_ids]
+        spacing, truncation, _ = distance_scales(stages, folder.info().model_config)
+        points = read_points(folder.points_path)
+        for suffix, options in SETTINGS.items():
+            wall, rss = _timed([cli, "mesh", str(run_dir), "--quiet", *options])
+            max_voxels = int(options[1]) if options[:1] == ["--max-voxels"] else 8_000_000
+            grid = grid_around(points, spacing, 2 * truncation, max_voxels)
+            estimate = mesh_memory(grid, tsdf="--no-tsdf" not in options) / 2**20
+            results[f"mesh_command_s_{SIZE}{suffix}"] = wall
+            results[f"mesh_command_rss_mb_{SIZE}{suffix}"] = rss
+            results[f"mesh_estimate_mb_{SIZE}{suffix}"] = estimate
+            results[f"ratio_mesh_rss_over_estimate_{SIZE}{suffix}"] = rss / estimate
+            results[f"mesh_grid_voxels_{SIZE}{suffix}"] = float(grid.count)
+    return results
+
+
+if __name__ == "__main__":
+    print(json.dumps(run(), indent=2))
