@@ -3,7 +3,8 @@
 The run is the one the SDF-mesh row of ``bench/RESULTS.md`` meshes: ``synth --scenes 1 --views 20 --height 256
 --width 320 --seed 1234``, ``infer --save-volumes --views 5`` with the bundled ramvsnet weights, ``fuse``. Then
 ``ramvsnet mesh RUN --quiet`` runs as a fresh subprocess for each setting below, and each key is that process's own
-wall time (start to exit) and peak resident set (``os.wait4``'s ``ru_maxrss``):
+wall time (start to exit) and peak resident set (``os.wait4``'s ``ru_maxrss``, taken by a small
+interpreter that starts the command, see :data:`_MEASURE`):
 
 * ``mesh_command_s_20x256x320`` / ``mesh_command_rss_mb_20x256x320``: the defaults (the 8M-voxel cap coarsens this
   scene's grid from the 1.72 mm hypothesis spacing to about 2.8 mm voxels), with the TSDF baseline;
@@ -20,7 +21,6 @@ times are wall times of a process that shares the CPU with whatever else runs.
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import tempfile
@@ -32,16 +32,25 @@ SETTINGS = {"": [], "_no_tsdf": ["--no-tsdf"], "_fine": ["--max-voxels", "400000
             "_fine_no_tsdf": ["--max-voxels", "40000000", "--no-tsdf"]}
 
 
+#: Runs argv[1:] and prints its peak RSS in KiB. Linux starts a child's ``ru_maxrss`` at the RSS of the process it
+#: was forked from (exec keeps the larger of the two), so the command is started from this small interpreter, not
+#: from the benchmark's own (large) process.
+_MEASURE = ("import os, subprocess, sys; p = subprocess.Popen(sys.argv[1:], stdout=subprocess.DEVNULL, "
+            "stderr=subprocess.DEVNULL); _, status, usage = os.wait4(p.pid, 0); "
+            "print(os.waitstatus_to_exitcode(status), usage.ru_maxrss)")
+
+
 def _timed(command: list[str]) -> tuple[float, float]:
-    """(wall s, peak RSS MiB) of ``command`` run to its end in a fresh process."""
+    """(wall s, peak RSS MiB) of ``command`` run to its end in a fresh process (the wall time includes starting
+    the small measuring interpreter, about 20 ms)."""
     start = time.perf_counter()
-    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    _, status, usage = os.wait4(process.pid, 0)
+    out = subprocess.run([sys.executable, "-S", "-c", _MEASURE, *command], check=True, capture_output=True,
+                         text=True).stdout.split()
     wall = time.perf_counter() - start
-    process.returncode = os.waitstatus_to_exitcode(status)
-    if process.returncode != 0:
-        raise RuntimeError(f"{' '.join(command)} exited with {process.returncode}")
-    return wall, usage.ru_maxrss / 1024
+    code, max_rss_kib = int(out[0]), int(out[1])
+    if code != 0:
+        raise RuntimeError(f"{' '.join(command)} exited with {code}")
+    return wall, max_rss_kib / 1024
 
 
 def run() -> dict[str, float]:
