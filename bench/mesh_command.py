@@ -54,10 +54,9 @@ def _timed(command: list[str]) -> tuple[float, float]:
 
 
 def run() -> dict[str, float]:
-
     from ramvsnet.inference.run_folder import RunFolder
     from ramvsnet.meshing.voxel_grid import grid_around
-    from ramvsnet.pipeline.mesh_step import distance_scales, mesh_memory
+    from ramvsnet.pipeline.mesh_step import MeshConfig, distance_scales, mesh_memory
     from ramvsnet.pointcloud.ply import read_points
 
     cli = str(Path(sys.executable).parent / "ramvsnet")
@@ -76,7 +75,7 @@ def run() -> dict[str, float]:
         points = read_points(folder.points_path)
         for suffix, options in SETTINGS.items():
             wall, rss = _timed([cli, "mesh", str(run_dir), "--quiet", *options])
-            max_voxels = int(options[1]) if options[:1] == ["--max-voxels"] else 8_000_000
+            max_voxels = int(options[1]) if options[:1] == ["--max-voxels"] else MeshConfig().max_voxels
             grid = grid_around(points, spacing, 2 * truncation, max_voxels)
             estimate = mesh_memory(grid, tsdf="--no-tsdf" not in options) / 2**20
             results[f"mesh_command_s_{SIZE}{suffix}"] = wall

@@ -76,13 +76,14 @@ def integrate_distance_volumes(volumes: list[StageVolumes], intrinsics: np.ndarr
              for i, stage in enumerate(volumes)]
     distance = np.empty(grid.count, np.float32)
     weight = np.empty(grid.count, np.float32)
-    starts = range(0, grid.count, max(int(chunk_voxels), 1))
+    chunk = max(int(chunk_voxels), 1)
+    starts = range(0, grid.count, chunk)
     if progress:
         from tqdm import tqdm
 
         starts = tqdm(starts, desc="integrate", unit="chunk")
     for start in starts:  # voxel chunks; within one, a loop over views, each step vectorised over the chunk
-        stop = min(start + chunk_voxels, grid.count)
+        stop = min(start + chunk, grid.count)
         centres = torch.from_numpy(grid.centres(start, stop))  # (n, 3) float64
         total = torch.zeros(len(centres), dtype=torch.float64)
         count = torch.zeros(len(centres), dtype=torch.float64)
