@@ -12,8 +12,9 @@ interpreter that starts the command, see :data:`_MEASURE`):
 * ``…_fine`` and ``…_fine_no_tsdf``: ``--max-voxels 40000000``, the grid at the full hypothesis spacing (about
   33M voxels).
 
-``mesh_estimate_mb_…`` is :func:`ramvsnet.pipeline.mesh_step.mesh_memory` for the same grid, the figure the command
-checks against the machine's memory, and ``ratio_mesh_rss_over_estimate_…`` the measured peak over it (≤ 1 means
+``mesh_estimate_mb_…`` is :func:`ramvsnet.pipeline.mesh_step.mesh_memory` for the same grid (taken from
+:func:`~ramvsnet.pipeline.mesh_step.plan_mesh`, which the command itself runs), the figure the command checks
+against the machine's memory, and ``ratio_mesh_rss_over_estimate_…`` the measured peak over it (≤ 1 means
 the check is not optimistic). ``mesh_grid_voxels_…`` is the grid's voxel count. The machine's load matters: the
 times are wall times of a process that shares the CPU with whatever else runs.
 """
@@ -54,10 +55,7 @@ def _timed(command: list[str]) -> tuple[float, float]:
 
 
 def run() -> dict[str, float]:
-    from ramvsnet.inference.run_folder import RunFolder
-    from ramvsnet.meshing.voxel_grid import grid_around
-    from ramvsnet.pipeline.mesh_step import MeshConfig, distance_scales, mesh_memory
-    from ramvsnet.pointcloud.ply import read_points
+    from ramvsnet.pipeline.mesh_step import MeshConfig, plan_mesh
 
     cli = str(Path(sys.executable).parent / "ramvsnet")
     results: dict[str, float] = {}
@@ -69,15 +67,12 @@ def run() -> dict[str, float]:
                          "--quiet"],
                         ["fuse", str(run_dir), "--quiet"]):
             subprocess.run([cli, *command], check=True, stdout=subprocess.DEVNULL)
-        folder = RunFolder.open(run_dir)
-        stages = [folder.read_volumes(view, last_only=True)[0] for view in folder.info().view_ids]
-        spacing, truncation, _ = distance_scales(stages, folder.info().model_config)
-        points = read_points(folder.points_path)
         for suffix, options in SETTINGS.items():
             wall, rss = _timed([cli, "mesh", str(run_dir), "--quiet", *options])
             max_voxels = int(options[1]) if options[:1] == ["--max-voxels"] else MeshConfig().max_voxels
-            grid = grid_around(points, spacing, 2 * truncation, max_voxels)
-            estimate = mesh_memory(grid, tsdf="--no-tsdf" not in options) / 2**20
+            plan = plan_mesh(run_dir, MeshConfig(max_voxels=max_voxels, tsdf="--no-tsdf" not in options,
+                                                 progress=False))
+            grid, estimate = plan.grid, plan.memory_bytes / 2**20
             results[f"mesh_command_s_{SIZE}{suffix}"] = wall
             results[f"mesh_command_rss_mb_{SIZE}{suffix}"] = rss
             results[f"mesh_estimate_mb_{SIZE}{suffix}"] = estimate

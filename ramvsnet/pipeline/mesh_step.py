@@ -14,13 +14,14 @@ import numpy as np
 from ramvsnet.errors import InputError
 
 if TYPE_CHECKING:
-    from ramvsnet.inference.run_folder import StageVolumes
+    from ramvsnet.inference.run_folder import RunFolder, StageVolumes
     from ramvsnet.meshing.surface import TriangleMesh
     from ramvsnet.meshing.voxel_grid import VoxelGrid
+    from ramvsnet.pointcloud.fusion import FusedCloud
     from ramvsnet.pointcloud.run_views import RunViews
 
-__all__ = ["BYTES_PER_VOXEL", "TSDF_BYTES_PER_CUBE_VOXEL", "MeshConfig", "MeshResult", "distance_scales", "mesh",
-           "mesh_memory"]
+__all__ = ["BYTES_PER_VOXEL", "TSDF_BYTES_PER_CUBE_VOXEL", "MeshConfig", "MeshPlan", "MeshResult", "distance_scales",
+           "mesh", "mesh_memory", "plan_mesh"]
 
 #: Peak bytes per grid voxel of the distance mesh: the float32 mean distance and weight, and marching cubes'
 #: copies (measured: 1.04 GB at 8.0M voxels, 1.36 GB at 33.5M, so about 13 bytes a voxel over a fixed ~0.9 GB).
@@ -122,21 +123,39 @@ def distance_scales(stages: Sequence[StageVolumes], model_config: object) -> tup
     return spacing, truncation, scale
 
 
-def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshResult:
-    """Integrates every view's last-stage distance volume of ``run`` into a world voxel grid and writes the zero
-    level set (marching cubes) as RUN/mesh.ply; with ``config.tsdf`` also the TSDF mesh as RUN/mesh_tsdf.ply.
+@dataclass(frozen=True)
+class MeshPlan:
+    """What :func:`mesh` integrates, known before any voxel is written.
 
-    Only pixels that pass the point-cloud fusion's consistency checks contribute (unless ``all_pixels``).
+    Attributes:
+        run_folder: the run.
+        views: its depth maps, images and cameras.
+        stages: each view's last-stage volumes (probabilities and distances), in ``views``' order.
+        cloud: the point-cloud fusion of ``views`` (the consistency masks and the grid's extent).
+        grid: the voxel grid (origin, voxel edge, shape), at most ``MeshConfig.max_voxels`` voxels.
+        spacing, truncation, sdf_scale_planes: as in :class:`MeshResult`.
+        memory_bytes: :func:`mesh_memory` of ``grid``, with the TSDF cube when ``MeshConfig.tsdf``.
+    """
+
+    run_folder: RunFolder
+    views: RunViews
+    stages: tuple[StageVolumes, ...]
+    cloud: FusedCloud
+    grid: VoxelGrid
+    spacing: float
+    truncation: float
+    sdf_scale_planes: float
+    memory_bytes: int
+
+
+def plan_mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshPlan:
+    """Reads ``run``'s volumes, fuses its depth maps and sizes the voxel grid of :func:`mesh` (no integration).
 
     Raises:
-        InputError: not a run folder, no distance volumes (a casmvsnet run, or infer without ``save_volumes``),
-            volumes that do not match the depth maps, a grid whose :func:`mesh_memory` exceeds this machine's
-            memory (naming ``--max-voxels``), or no zero crossing inside the grid.
+        InputError: not a run folder, no distance volumes (a casmvsnet run, or infer without ``save_volumes``), or
+            volumes that do not match the depth maps.
     """
     from ramvsnet.inference.run_folder import RunFolder
-    from ramvsnet.meshing.distance_integration import integrate_distance_volumes
-    from ramvsnet.meshing.surface import extract_surface, write_mesh
-    from ramvsnet.meshing.tsdf import tsdf_mesh
     from ramvsnet.meshing.voxel_grid import grid_around
     from ramvsnet.pointcloud.fusion import fuse_views
     from ramvsnet.pointcloud.run_views import load_run_views
@@ -160,28 +179,53 @@ def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshR
     points = cloud.points if len(cloud.points) else _depth_points(views)
     grid = grid_around(points, config.voxel if config.voxel is not None else spacing, 2 * truncation,
                        config.max_voxels)
-    need = mesh_memory(grid, config.tsdf)
+    return MeshPlan(run_folder=run_folder, views=views, stages=tuple(stages), cloud=cloud, grid=grid,
+                    spacing=spacing, truncation=truncation, sdf_scale_planes=scale,
+                    memory_bytes=mesh_memory(grid, config.tsdf))
+
+
+def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshResult:
+    """Integrates every view's last-stage distance volume of ``run`` into a world voxel grid and writes the zero
+    level set (marching cubes) as RUN/mesh.ply; with ``config.tsdf`` also the TSDF mesh as RUN/mesh_tsdf.ply.
+
+    Only pixels that pass the point-cloud fusion's consistency checks contribute (unless ``all_pixels``).
+
+    Raises:
+        InputError: what :func:`plan_mesh` raises, a grid whose :func:`mesh_memory` exceeds this machine's
+            memory (naming ``--max-voxels``), or no zero crossing inside the grid.
+    """
+    from ramvsnet.meshing.distance_integration import integrate_distance_volumes
+    from ramvsnet.meshing.surface import extract_surface, write_mesh
+    from ramvsnet.meshing.tsdf import tsdf_mesh
+
+    config = MeshConfig() if config is None else config
+    plan = plan_mesh(run, config)
+    run_folder, views, cloud, grid = plan.run_folder, plan.views, plan.cloud, plan.grid
     memory = _physical_memory()
-    if memory is not None and need > memory:
+    if memory is not None and plan.memory_bytes > memory:
         raise InputError("--max-voxels", "", f"the {grid.shape[0]}×{grid.shape[1]}×{grid.shape[2]} grid "
-                                             f"({grid.voxel:.4g}-unit voxels) needs about {need / 2**30:.4g} GiB, "
-                                             f"more than this machine's {memory / 2**30:.4g} GiB; pass a smaller "
-                                             "--max-voxels, a larger --voxel, or --no-tsdf")
+                                             f"({grid.voxel:.4g}-unit voxels) needs about "
+                                             f"{plan.memory_bytes / 2**30:.4g} GiB, more than this machine's "
+                                             f"{memory / 2**30:.4g} GiB; pass a smaller --max-voxels, a larger "
+                                             "--voxel, or --no-tsdf")
     masks = None if config.all_pixels or not len(cloud.points) else cloud.depths > 0
-    distance = integrate_distance_volumes(stages, views.intrinsics, views.extrinsics, grid, truncation, scale,
-                                          progress=config.progress, masks=masks)
+    distance = integrate_distance_volumes(list(plan.stages), views.intrinsics, views.extrinsics, grid,
+                                          plan.truncation, plan.sdf_scale_planes, progress=config.progress,
+                                          masks=masks)
     surface = extract_surface(distance)
     if len(surface.faces) == 0:
-        raise InputError(run_folder.volumes_path(info.view_ids[0]), "sdf", "the distance volumes have no zero "
-                                                                           "crossing inside the grid; no surface")
+        first = run_folder.volumes_path(run_folder.info().view_ids[0])
+        raise InputError(first, "sdf", "the distance volumes have no zero crossing inside the grid; no surface")
     write_mesh(run_folder.mesh_path, surface)
     tsdf_path, tsdf = None, None
     if config.tsdf:
-        tsdf, colors = tsdf_mesh(cloud.depths, views.images, views.intrinsics, views.extrinsics, grid, truncation)
+        tsdf, colors = tsdf_mesh(cloud.depths, views.images, views.intrinsics, views.extrinsics, grid,
+                                 plan.truncation)
         tsdf_path = run_folder.root / "mesh_tsdf.ply"
         write_mesh(tsdf_path, tsdf, colors)
-    return MeshResult(path=run_folder.mesh_path, mesh=surface, grid=grid, spacing=spacing, truncation=truncation,
-                      sdf_scale_planes=scale, tsdf_path=tsdf_path, tsdf=tsdf)
+    return MeshResult(path=run_folder.mesh_path, mesh=surface, grid=grid, spacing=plan.spacing,
+                      truncation=plan.truncation, sdf_scale_planes=plan.sdf_scale_planes, tsdf_path=tsdf_path,
+                      tsdf=tsdf)
 
 
 def mesh_memory(grid: VoxelGrid, tsdf: bool) -> int:

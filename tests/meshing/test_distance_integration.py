@@ -139,3 +139,20 @@ def test_mesh_refuses_a_grid_this_machine_cannot_hold(tmp_path, monkeypatch, cap
     err = capsys.readouterr().err
     assert "--max-voxels" in err and "GiB" in err and len(err.strip().splitlines()) == 1
     assert not (run / "mesh.ply").exists() and not (run / "mesh_tsdf.ply").exists()
+
+
+def test_plan_mesh_is_the_grid_and_estimate_mesh_uses(tmp_path) -> None:
+    """``plan_mesh`` (what the mesh benchmark reads its estimate from) sizes the same grid that ``mesh`` meshes,
+    and its memory figure is ``mesh_memory`` of that grid, with the TSDF cube only when asked for."""
+    from ramvsnet.pipeline.mesh_step import MeshConfig, mesh, mesh_memory, plan_mesh
+
+    run = write_run(tmp_path / "run", make_rig(4, 32, 40), volumes=True)
+    config = MeshConfig(voxel=4.0, progress=False)
+    plan = plan_mesh(run, config)
+    result = mesh(run, config)
+    assert plan.grid.shape == result.grid.shape and plan.grid.voxel == result.grid.voxel
+    np.testing.assert_array_equal(plan.grid.origin, result.grid.origin)
+    assert (plan.spacing, plan.truncation) == (result.spacing, result.truncation)
+    assert plan.memory_bytes == mesh_memory(plan.grid, tsdf=True)
+    no_tsdf = plan_mesh(run, MeshConfig(voxel=4.0, tsdf=False, progress=False))
+    assert no_tsdf.memory_bytes == mesh_memory(plan.grid, tsdf=False) < plan.memory_bytes
