@@ -1,19 +1,18 @@
-"""Calibrating RA-MVSNet's distance volumes on validation scenes: two numbers per stage, folded into the heads.
+"""Calibrating RA-MVSNet's distance volumes on validation scenes: an offset per stage, folded into the heads.
 
 A short CPU training leaves S slightly off its target, the same way everywhere. With the round-17 weights the
-last stage's distance at the GT surface has a median of −0.15 plane spacings (its zero crossing lies 0.21 spacings
-in front of GT; −0.20 to −0.52 mm on two 20-view mesh scenes), and S falls through the surface at 0.73 of the
-target's slope, so τ · atanh(S) understates distances by about a quarter. The SDF mesh, which sits where the
-views' distances average to zero, inherits the offset, and the flat slope weakens what each view says near the
-surface against the geometric free-space and band terms of the integration
-(:mod:`ramvsnet.meshing.distance_integration`).
+last stage's distance at the GT surface has a median of −0.15 plane spacings: its zero crossing lies 0.21 spacings
+in front of GT on the validation scenes, and 0.24 and 0.54 mm in front on two 20-view mesh scenes (seeds 1234 and
+777, 1.7 mm spacing). The SDF mesh, which sits where the views' distances average to zero
+(:mod:`ramvsnet.meshing.distance_integration`), inherits the offset. S also falls through the surface at 0.74 of
+its target's slope, so τ · atanh(S) understates distances by about a quarter.
 
 Each stage's distance output is ``S = tanh(x)``, with ``x`` the output conv's value and the target
-``tanh(dist / τ_s)``, τ_s = ``sdf_scale_planes`` (τ) spacings of the stage. Multiplying that conv's weights by α_s
-and its bias, plus β_s / τ, by α_s gives S' = tanh(α_s · (x + β_s / τ)): every distance of the stage shifts by
-β_s spacings and then scales by α_s. Nothing else of the network changes.
+``tanh(dist / τ_s)``, τ_s = ``sdf_scale_planes`` (τ) spacings of the stage. Adding β_s / τ to that conv's bias,
+and optionally multiplying its weights and that bias by α_s, gives S' = tanh(α_s · (x + β_s / τ)): every distance
+of the stage shifts by β_s spacings (and scales by α_s). Nothing else of the network changes.
 
-How α_s and β_s are chosen, per stage s:
+How β_s (and α_s) are chosen, per stage s:
 
 1. infer the validation scenes of :mod:`ramvsnet.training.theta_selection` (``synth`` seed 500, 3 scenes × 10
    views at 128×160 and 256×320, ``--realistic --rig dtu-varied``, neither training nor test scenes), N = 5;
@@ -24,17 +23,24 @@ How α_s and β_s are chosen, per stage s:
    - the distance S gives at the GT depth, τ · atanh(S) interpolated linearly along the ray, in spacings (the
      value the SDF mesh's integration reads there; 0 if S were right);
    - its slope, τ · (atanh S_{k+1} − atanh S_k), in spacings per plane (−1 if S were right);
-3. β_s = −(median distance) and α_s = −1 / (median slope), pooled over both scales. Afterwards both medians are the
-   target's exactly (a shift and a positive scale move the median with them).
+3. β_s = −(median distance), pooled over both scales; with ``--gain`` also α_s = −1 / (median slope), else 1.
+   Afterwards the medians are the target's exactly (a shift and a positive scale move the median with them).
+
+The gain is off by default. Measured with the round-17 weights (bench/RESULTS.md, 2026-12-23, ninth session):
+both rules narrow the SDF mesh's gap to the TSDF baseline on both mesh scenes by the same amount on average
+(offset alone: 0.035 → 0.006 and 0.071 → 0.025 mm; with the gain: → −0.002 and → 0.033 mm), but the gain makes
+|S| larger, so θ = 0.3 at the last stage starts to cut planes, and ``theta_selection`` then moves θ to 0.5, where
+the last stage keeps every plane. The offset alone leaves θ's choice and the depth maps as they were.
 
 The zero crossing's own error (crossing − GT) is reported before and after. Each rule is one statistic fitted
 once on the validation scenes; it does not look at any mesh or test scene. S also drives θ-fusion (planes with
 |S| ≤ θ), so θ should be chosen again after a calibration (``theta_selection``); the shipped cards' command chain
 does so.
 
-``python -m ramvsnet.training.distance_calibration WEIGHTS [--write OUT.safetensors]`` prints the calibration and
-the errors before (and, with ``--write``, after) as JSON; with ``--write`` it saves the calibrated weights and the
-record under ``distance_calibration`` in the card, plus the card as ``OUT.json`` (both atomically).
+``python -m ramvsnet.training.distance_calibration WEIGHTS [--gain] [--write OUT.safetensors]`` prints the
+calibration and the errors before (and, with ``--write``, after) as JSON; with ``--write`` it saves the calibrated
+weights and the record under ``distance_calibration`` in the card, plus the card as ``OUT.json`` (both
+atomically).
 """
 
 from __future__ import annotations
@@ -92,7 +98,8 @@ class StageCalibration:
     """What one stage's distance output becomes: S' = tanh(gain · (atanh S + offset_planes / τ)).
 
     Attributes:
-        gain: α_s = −1 / ``slope_median`` (> 0), so that the median slope at the surface is the target's.
+        gain: α_s = −1 / ``slope_median`` (> 0), so that the median slope at the surface is the target's, or 1
+            (the default rule).
         offset_planes: β_s = −``distance_median``, plane spacings, so that the median distance at GT is 0.
     """
 
@@ -198,19 +205,20 @@ def summarise(errors: _PixelErrors) -> StageCrossing:
                          pixels=int(errors.distance.size))
 
 
-def fit(stages: list[StageCrossing]) -> tuple[StageCalibration, ...]:
-    """Step 3 of the module docstring: per stage, the gain and offset that make the median slope −1 and the
-    median distance at GT 0.
+def fit(stages: list[StageCrossing], gain: bool = False) -> tuple[StageCalibration, ...]:
+    """Step 3 of the module docstring: per stage, the offset that makes the median distance at GT 0, and with
+    ``gain`` also the gain that makes the median slope −1 (else gain 1).
 
     Raises:
-        ValueError: a stage whose S does not fall through the surface (median slope ≥ 0).
+        ValueError: with ``gain``, a stage whose S does not fall through the surface (median slope ≥ 0).
     """
     out = []
     for s, stage in enumerate(stages, 1):
-        if not stage.slope_median < 0:
+        if gain and not stage.slope_median < 0:
             raise ValueError(f"stage {s}'s distance does not fall through the surface (median slope "
-                             f"{stage.slope_median:.3g} per plane); it cannot be calibrated")
-        out.append(StageCalibration(gain=-1.0 / stage.slope_median, offset_planes=-stage.distance_median))
+                             f"{stage.slope_median:.3g} per plane); its gain cannot be calibrated")
+        out.append(StageCalibration(gain=-1.0 / stage.slope_median if gain else 1.0,
+                                    offset_planes=-stage.distance_median))
     return tuple(out)
 
 
@@ -253,7 +261,8 @@ def write_calibration(weights: Path, out: Path, calibration: tuple[StageCalibrat
                 "folded into the stage's distance output conv; over validation pixels whose GT lies inside the "
                 f"stage's window and whose stage depth is within {INLIER_SPACINGS:g} spacing of GT, β_s = −median "
                 "of the distance S gives at the GT depth (τ · atanh S interpolated along the ray, plane spacings) "
-                "and α_s = −1 / median of its slope there (τ · Δ atanh S per plane); validation scenes: ramvsnet "
+                "and α_s = 1, or with --gain −1 / median of its slope there (τ · Δ atanh S per plane); validation "
+                "scenes: ramvsnet "
                 f"synth --scenes {SCENES} --views {VIEWS} --seed "
                 f"{VALIDATION_SEED} --lightings 1 {' '.join(SYNTH_SWITCHES)} at "
                 f"{', '.join(f'{h}x{w}' for h, w in SIZES)}, N = 5"),
@@ -276,6 +285,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("weights", type=Path, help="RA-MVSNet weights (.safetensors)")
     parser.add_argument("--write", type=Path, metavar="OUT.safetensors",
                         help="save the calibrated weights (may equal WEIGHTS); then measure them again")
+    parser.add_argument("--gain", action="store_true",
+                        help="also scale each stage's distances so that S's median slope at GT is the target's")
     args = parser.parse_args(argv)
     from ramvsnet.errors import InputError
     from ramvsnet.models.weights import read_config
@@ -288,7 +299,7 @@ def main(argv: list[str] | None = None) -> int:
             work = Path(tmp)
             scenes = [folder for folders in validation_scenes(work).values() for folder in folders]
             before = measure(args.weights, scenes, work)
-            calibration = fit(before)
+            calibration = fit(before, gain=args.gain)
             after = None
             if args.write is not None:
                 with tempfile.TemporaryDirectory(prefix="ramvsnet-calibrated-") as staged:

@@ -80,7 +80,7 @@ def test_calibration_puts_a_flat_offset_distance_back_on_target() -> None:
     assert before.distance_median == pytest.approx(-0.125, abs=1e-3)
     assert before.slope_median == pytest.approx(-0.5, abs=1e-3)
     assert before.crossing_median == pytest.approx(-0.25, abs=1e-3) and before.pixels == gt.size
-    (calibration,) = fit([before])
+    (calibration,) = fit([before], gain=True)
     assert calibration.gain == pytest.approx(2.0, abs=1e-2)
     assert calibration.offset_planes == pytest.approx(0.125, abs=1e-3)
     sdf = np.tanh(calibration.gain * (np.arctanh(flat.sdf) + calibration.offset_planes / TAU))
@@ -91,9 +91,15 @@ def test_calibration_puts_a_flat_offset_distance_back_on_target() -> None:
     assert after.crossing_median == pytest.approx(0.0, abs=1e-3)
 
 
+def test_the_default_fit_only_shifts() -> None:
+    """Without ``gain`` every gain is 1 (a flat or even rising S is not refused: only the offset is fitted)."""
+    stages = [StageCrossing(-0.15, -0.74, -0.2, 0.3, 9), StageCrossing(0.05, 0.2, 0.0, 0.1, 9)]
+    assert fit(stages) == (StageCalibration(1.0, 0.15), StageCalibration(1.0, -0.05))
+
+
 def test_fit_refuses_a_distance_that_does_not_fall_through_the_surface() -> None:
     with pytest.raises(ValueError, match="stage 2"):
-        fit([StageCrossing(0.0, -1.0, 0.0, 0.1, 9), StageCrossing(0.0, 0.2, 0.0, 0.1, 9)])
+        fit([StageCrossing(0.0, -1.0, 0.0, 0.1, 9), StageCrossing(0.0, 0.2, 0.0, 0.1, 9)], gain=True)
 
 
 def test_apply_calibration_changes_only_the_distance_outputs() -> None:
@@ -121,7 +127,7 @@ def test_write_calibration_keeps_the_card_and_records_the_offsets(tmp_path: Path
                            card={"note": "untrained"})
     before = [StageCrossing(-1.0, -0.5, -2.0, 2.0, 5), StageCrossing(0.1, -1.0, 0.2, 0.2, 5),
               StageCrossing(-0.2, -0.8, -0.3, 0.3, 5)]
-    out = write_calibration(weights, tmp_path / "out.safetensors", fit(before), before, None)
+    out = write_calibration(weights, tmp_path / "out.safetensors", fit(before, gain=True), before, None)
     card = read_card(out)
     assert card["note"] == "untrained"
     stages = card["distance_calibration"]["stages"]
