@@ -36,11 +36,10 @@ from torch import Tensor
 
 from ramvsnet import __version__
 from ramvsnet.errors import InputError
-from ramvsnet.io.atomic import atomic_path
 from ramvsnet.io.digest import sha256_of
 from ramvsnet.models.cascade import CascadeMVSNet
 from ramvsnet.models.config import ModelConfig
-from ramvsnet.models.weights import save_weights
+from ramvsnet.models.weights import save_weights_and_card
 
 __all__ = ["REFERENCE_COMMIT", "cascade_stereo_config", "import_cascade_stereo", "key_mapping",
            "read_cascade_stereo_state_dict", "reference_key"]
@@ -233,7 +232,4 @@ def import_cascade_stereo(checkpoint: Path, out: Path) -> Path:
                   "DEPTH_INTERVAL (interval_scale 1.06 in its scripts), this project DEPTH_MIN + (DEPTH_NUM - 1) x "
                   "DEPTH_INTERVAL or DEPTH_MAX; see docs/ARCHITECTURE.md, 'Importing cascade-stereo checkpoints'."),
     }
-    save_weights(model, out, card=card)
-    with atomic_path(out.with_suffix(".json")) as tmp:
-        tmp.write_text(json.dumps(card, indent=2) + "\n", encoding="utf-8")
-    return out
+    return save_weights_and_card(model, out, card)

@@ -51,6 +51,15 @@ def save_weights(model: CascadeMVSNet, path: str | Path, card: dict[str, Any] | 
     return path
 
 
+def save_weights_and_card(model: CascadeMVSNet, path: str | Path, card: dict[str, Any]) -> Path:
+    """:func:`save_weights`, plus the card as readable JSON beside the file (``path`` with suffix ``.json``, indented,
+    also atomic): the shipped weights' cards are read there."""
+    path = save_weights(model, path, card=card)
+    with atomic_path(path.with_suffix(".json")) as tmp:
+        tmp.write_text(json.dumps(card, indent=2) + "\n", encoding="utf-8")
+    return path
+
+
 def _read(path: Path, with_tensors: bool) -> tuple[dict[str, str], dict[str, torch.Tensor]]:
     if not path.is_file():
         raise InputError(str(path), "", "weights file does not exist")

@@ -55,8 +55,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ramvsnet.io.atomic import atomic_path
-
 if TYPE_CHECKING:
     from torch import nn
 
@@ -249,7 +247,7 @@ def apply_calibration(model: object, calibration: tuple[StageCalibration, ...]) 
 def write_calibration(weights: Path, out: Path, calibration: tuple[StageCalibration, ...],
                       before: list[StageCrossing], after: list[StageCrossing] | None) -> Path:
     """Saves ``weights`` with ``calibration`` folded in as ``out`` (and ``out.json``), the record in the card."""
-    from ramvsnet.models.weights import load_model, read_card, save_weights
+    from ramvsnet.models.weights import load_model, read_card, save_weights_and_card
     from ramvsnet.training.theta_selection import SCENES, SIZES, SYNTH_SWITCHES, VALIDATION_SEED, VIEWS
 
     model = load_model(weights)
@@ -274,10 +272,7 @@ def write_calibration(weights: Path, out: Path, calibration: tuple[StageCalibrat
     if previous is not None:
         record["previous"] = previous
     card["distance_calibration"] = record
-    save_weights(model, out, card=card)
-    with atomic_path(out.with_suffix(".json")) as tmp:
-        tmp.write_text(json.dumps(card, indent=2) + "\n")
-    return out
+    return save_weights_and_card(model, out, card)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -289,12 +284,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="also scale each stage's distances so that S's median slope at GT is the target's")
     args = parser.parse_args(argv)
     from ramvsnet.errors import InputError
-    from ramvsnet.models.weights import read_config
-    from ramvsnet.training.theta_selection import validation_scenes
+    from ramvsnet.training.theta_selection import require_distance_branch, validation_scenes
 
     try:
-        if not read_config(args.weights).distance_branch:
-            raise InputError(args.weights, "config", "has no distance branch; there is nothing to calibrate")
+        require_distance_branch(args.weights, "there is nothing to calibrate")
         with tempfile.TemporaryDirectory(prefix="ramvsnet-distance-calibration-") as tmp:
             work = Path(tmp)
             scenes = [folder for folders in validation_scenes(work).values() for folder in folders]

@@ -30,7 +30,6 @@ the file or option and the field, exit 2.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from collections.abc import Sequence
@@ -41,7 +40,6 @@ from typing import Any
 import torch
 
 from ramvsnet.errors import InputError
-from ramvsnet.io.atomic import atomic_path
 from ramvsnet.io.digest import sha256_of
 from ramvsnet.models.config import ModelConfig
 
@@ -127,7 +125,7 @@ def write_soup(out: Path, paths: list[Path], command: list[str] | None = None,
         InputError: naming the file and the field that keeps it out of the soup.
     """
     from ramvsnet.models.cascade import CascadeMVSNet
-    from ramvsnet.models.weights import read_card, read_config, read_tensors, save_weights
+    from ramvsnet.models.weights import read_card, read_config, read_tensors, save_weights_and_card
 
     paths = [Path(p) for p in paths]
     if len(paths) < 2:
@@ -159,10 +157,7 @@ def write_soup(out: Path, paths: list[Path], command: list[str] | None = None,
         card["trained_relative_spacing"] = cards[0]["trained_relative_spacing"]
         card["trained_relative_spacing_from"] = str(paths[0])
     out = Path(out)
-    save_weights(model, out, card=card)
-    with atomic_path(out.with_suffix(".json")) as tmp:
-        tmp.write_text(json.dumps(card, indent=2) + "\n")
-    return out
+    return save_weights_and_card(model, out, card)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -30,9 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ramvsnet.io.atomic import atomic_path
-
-__all__ = ["FusionChoice", "GRID", "choose", "pooled_abs_rel", "sweep", "write_choice"]
+__all__ = ["FusionChoice", "GRID", "choose", "pooled_abs_rel", "require_distance_branch", "sweep", "write_choice"]
 
 VALIDATION_SEED = 500
 SCENES, VIEWS = 3, 10
@@ -116,7 +114,7 @@ def choose(results: dict[str, dict[str, dict[str, float]]]) -> FusionChoice:
 def write_choice(weights: Path, out: Path, choice: FusionChoice,
                  results: dict[str, dict[str, dict[str, float]]]) -> Path:
     """Saves ``weights`` as ``out`` with ``choice`` in the config and the sweep in the card (and ``out.json``)."""
-    from ramvsnet.models.weights import load_model, read_card, save_weights
+    from ramvsnet.models.weights import load_model, read_card, save_weights_and_card
 
     model = load_model(weights)
     model.config = replace(model.config, theta=choice.theta, fusion_stages=choice.fusion_stages)
@@ -130,10 +128,17 @@ def write_choice(weights: Path, out: Path, choice: FusionChoice,
                 "mean AbsRel over the scales"),
         "validation": results,
     }
-    save_weights(model, out, card=card)
-    with atomic_path(out.with_suffix(".json")) as tmp:
-        tmp.write_text(json.dumps(card, indent=2) + "\n")
-    return out
+    return save_weights_and_card(model, out, card)
+
+
+def require_distance_branch(weights: Path, what: str) -> None:
+    """Raises :class:`~ramvsnet.errors.InputError` naming ``weights`` unless it has a distance branch; ``what`` ends
+    the message ("there is no θ to choose")."""
+    from ramvsnet.errors import InputError
+    from ramvsnet.models.weights import read_config
+
+    if not read_config(weights).distance_branch:
+        raise InputError(weights, "config", f"has no distance branch; {what}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -143,11 +148,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="save the weights with the chosen settings (may equal WEIGHTS)")
     args = parser.parse_args(argv)
     from ramvsnet.errors import InputError
-    from ramvsnet.models.weights import read_config
 
     try:
-        if not read_config(args.weights).distance_branch:
-            raise InputError(args.weights, "config", "has no distance branch; there is no θ to choose")
+        require_distance_branch(args.weights, "there is no θ to choose")
         with tempfile.TemporaryDirectory(prefix="ramvsnet-theta-") as tmp:
             work = Path(tmp)
             results = sweep(args.weights, validation_scenes(work), work)
