@@ -149,46 +149,41 @@ def _stage_errors(stage: StageVolumes, gt: np.ndarray, tau: float) -> _PixelErro
 
 def crossing_errors(run: RunFolder, scene: SceneFolder, tau: float) -> list[_PixelErrors]:
     """Per stage, the errors of every view of ``run`` that has GT (step 2 of the module docstring), with τ =
-    ``tau`` plane spacings; concatenated over the views."""
-    import cv2
+    ``tau`` plane spacings; concatenated over the views. GT is brought to each stage's size as ``eval`` brings it
+    to a run's (:func:`ramvsnet.data.transforms.resize_nearest`)."""
+    from ramvsnet.data.transforms import resize_nearest
 
-    per_stage: list[list[_PixelErrors]] = []
+    per_view: list[list[_PixelErrors]] = []
     for view in run.info().view_ids:
         gt_full = scene.views[view].load_depth() if view in scene.views else None
         if gt_full is None:
             continue
-        stages = run.read_volumes(view)
-        if len(per_stage) < len(stages):
-            per_stage.extend([] for _ in range(len(stages) - len(per_stage)))
-        for s, stage in enumerate(stages):
+        errors = []
+        for stage in run.read_volumes(view):
             if stage.sdf is None:
                 raise ValueError(f"{run.volumes_path(view)} has no distance volume")
-            height, width = stage.sdf.shape[1:]
-            gt = gt_full if gt_full.shape == (height, width) else cv2.resize(
-                gt_full, (width, height), interpolation=cv2.INTER_NEAREST)
-            per_stage[s].append(_stage_errors(stage, gt.astype(np.float64), tau))
-    return [_PixelErrors.concat(parts) for parts in per_stage]
+            gt = resize_nearest(gt_full, *stage.sdf.shape[1:])
+            errors.append(_stage_errors(stage, gt.astype(np.float64), tau))
+        per_view.append(errors)
+    return [_PixelErrors.concat(list(stage)) for stage in zip(*per_view)]
 
 
 def measure(weights: Path, scenes: list[Path], work: Path) -> list[StageCrossing]:
     """Infers ``scenes`` with ``weights`` (N = 5, volumes saved, under ``work``) and pools each stage's crossing
-    errors over them."""
+    errors over them, τ taken from the weights' config."""
     from ramvsnet.data.scene_folder import load_scene_folder
     from ramvsnet.inference.run_folder import RunFolder
+    from ramvsnet.models.weights import read_config
     from ramvsnet.pipeline import InferConfig, infer
 
-    pooled: list[list[_PixelErrors]] = []
+    tau = float(read_config(weights).sdf_scale_planes)
+    per_scene = []
     for folder in scenes:
         out = work / f"run_{folder.parent.name}_{folder.name}"
-        result = infer(folder, out, InferConfig(weights=weights, num_views=5, save_volumes=True, overwrite=True,
-                                                progress=False))
-        tau = float(result.info.model_config.get("sdf_scale_planes", 10.0))
-        errors = crossing_errors(RunFolder.open(out), load_scene_folder(folder), tau)
-        if len(pooled) < len(errors):
-            pooled.extend([] for _ in range(len(errors) - len(pooled)))
-        for s, e in enumerate(errors):
-            pooled[s].append(e)
-    return [summarise(_PixelErrors.concat(parts)) for parts in pooled]
+        infer(folder, out, InferConfig(weights=weights, num_views=5, save_volumes=True, overwrite=True,
+                                       progress=False))
+        per_scene.append(crossing_errors(RunFolder.open(out), load_scene_folder(folder), tau))
+    return [summarise(_PixelErrors.concat(list(stage))) for stage in zip(*per_scene)]
 
 
 def summarise(errors: _PixelErrors) -> StageCrossing:
