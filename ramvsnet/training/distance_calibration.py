@@ -4,8 +4,9 @@ A short CPU training leaves S slightly off its target, the same way everywhere. 
 last stage's distance at the GT surface has a median of −0.15 plane spacings: its zero crossing lies 0.21 spacings
 in front of GT on the validation scenes, and 0.24 and 0.54 mm in front on two 20-view mesh scenes (seeds 1234 and
 777, 1.7 mm spacing). The SDF mesh, which sits where the views' distances average to zero
-(:mod:`ramvsnet.meshing.distance_integration`), inherits the offset. S also falls through the surface at 0.74 of
-its target's slope, so τ · atanh(S) understates distances by about a quarter.
+(:mod:`ramvsnet.meshing.distance_integration`), inherits the offset. S also falls through the surface at 0.74
+spacings per plane, where its sided-distance target falls at 1.05 (median over the same pixels; a Euclidean
+distance grows faster along the ray than the depth does), so τ · atanh(S) understates distances by about 30 %.
 
 Each stage's distance output is ``S = tanh(x)``, with ``x`` the output conv's value and the target
 ``tanh(dist / τ_s)``, τ_s = ``sdf_scale_planes`` (τ) spacings of the stage. Adding β_s / τ to that conv's bias,
@@ -22,9 +23,10 @@ How β_s (and α_s) are chosen, per stage s:
    each such pixel read, between the two planes around GT:
    - the distance S gives at the GT depth, τ · atanh(S) interpolated linearly along the ray, in spacings (the
      value the SDF mesh's integration reads there; 0 if S were right);
-   - its slope, τ · (atanh S_{k+1} − atanh S_k), in spacings per plane (−1 if S were right);
+   - its slope, τ · (atanh S_{k+1} − atanh S_k), in spacings per plane (−1 for a distance measured in depth;
+     the sided-distance target's own median there is −1.05);
 3. β_s = −(median distance), pooled over both scales; with ``--gain`` also α_s = −1 / (median slope), else 1.
-   Afterwards the medians are the target's exactly (a shift and a positive scale move the median with them).
+   Afterwards the medians are 0 and −1 exactly (a shift and a positive scale move the median with them).
 
 The gain is off by default. Measured with the round-17 weights (bench/RESULTS.md, 2026-12-23, ninth session):
 both rules narrow the SDF mesh's gap to the TSDF baseline on both mesh scenes by the same amount on average
@@ -276,7 +278,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--write", type=Path, metavar="OUT.safetensors",
                         help="save the calibrated weights (may equal WEIGHTS); then measure them again")
     parser.add_argument("--gain", action="store_true",
-                        help="also scale each stage's distances so that S's median slope at GT is the target's")
+                        help="also scale each stage's distances so that S's median slope at GT is -1 spacing per plane")
     args = parser.parse_args(argv)
     from ramvsnet.errors import InputError
     from ramvsnet.training.theta_selection import require_distance_branch, validation_scenes
