@@ -1,6 +1,7 @@
 """``evaluate``: a run folder against its scene's ground truth → RUN/metrics.json.
 
-Depth metrics per view and region; depth at the SfM points for scenes with ``sfm/``; point-cloud metrics (DTU and
+Depth metrics per view and region; for runs with cached volumes, each stage's own depth and where S alone puts the
+surface; depth at the SfM points for scenes with ``sfm/``; point-cloud metrics (DTU and
 Tanks and Temples protocols) of RUN/points.ply; mesh metrics of RUN/mesh.ply and RUN/mesh_tsdf.ply; with
 ``thetas`` a θ ablation (re-fuse, fuse, DTU metrics per θ).
 """
@@ -24,6 +25,7 @@ if TYPE_CHECKING:
     from ramvsnet.evaluation.point_metrics import DtuMetrics, TanksMetrics
     from ramvsnet.evaluation.run_depth import RegionDepthMetrics
     from ramvsnet.evaluation.sfm_metrics import SfmDepthMetrics
+    from ramvsnet.evaluation.stage_depth import StageDepthMetrics
     from ramvsnet.pointcloud.run_views import RunViews
 
 __all__ = ["EvalConfig", "EvalResult", "ThetaRow", "evaluate"]
@@ -106,6 +108,8 @@ class EvalResult:
         run: the run folder.
         scene: the GT scene folder.
         depth: depth metrics pooled over the views with GT, per region; None without GT depth.
+        stages: per cascade stage, its own depth (the plain expectation over its planes) against GT and the share
+            of GT inside its window, for runs with cached volumes (:mod:`ramvsnet.evaluation.stage_depth`).
         distance_surface: where the last stage's S alone puts the surface (its zero crossing) against GT depth,
             for runs with distance volumes (:mod:`ramvsnet.evaluation.distance_surface`).
         sfm: depth at the scene's SfM points (``import colmap`` scenes).
@@ -118,6 +122,7 @@ class EvalResult:
     run: str
     scene: str
     depth: RegionDepthMetrics | None = None
+    stages: tuple[StageDepthMetrics, ...] | None = None
     distance_surface: DistanceSurfaceMetrics | None = None
     sfm: SfmDepthMetrics | None = None
     points_dtu: DtuMetrics | None = None
@@ -130,6 +135,8 @@ class EvalResult:
         """The metrics as nested dicts, blocks that are None left out, non-finite numbers kept as they are."""
         out: dict[str, Any] = {"run": self.run, "scene": self.scene,
                                "depth": {} if self.depth is None else self.depth.as_dict()}
+        if self.stages is not None:
+            out["stages"] = [stage.as_dict() for stage in self.stages]
         if self.distance_surface is not None:
             out["distance_surface"] = self.distance_surface.as_dict()
         for name in ("sfm", "points_dtu", "points_tanks", "mesh", "mesh_tsdf"):
@@ -216,6 +223,7 @@ def evaluate(run: str | os.PathLike[str], config: EvalConfig | None = None) -> E
     )
     from ramvsnet.evaluation.run_depth import run_depth_metrics
     from ramvsnet.evaluation.sfm_metrics import has_sfm_points, sfm_depth_metrics
+    from ramvsnet.evaluation.stage_depth import stage_depth_metrics
     from ramvsnet.inference.run_folder import RunFolder
     from ramvsnet.io.atomic import atomic_path
     from ramvsnet.pointcloud.fusion import fuse_views
@@ -239,7 +247,9 @@ def evaluate(run: str | os.PathLike[str], config: EvalConfig | None = None) -> E
     crop = read_crop_volume(config.crop) if config.crop is not None else None
 
     blocks: dict[str, Any] = {"depth": run_depth_metrics([(run_folder, scene)])}
-    if info.save_volumes:  # runs with distance volumes (a casmvsnet run has none: None)
+    if info.save_volumes:
+        blocks["stages"] = stage_depth_metrics([(run_folder, scene)])
+        # runs with distance volumes (a casmvsnet run has none: None)
         blocks["distance_surface"] = distance_surface_metrics([(run_folder, scene)])
     if has_sfm_points(scene.root):
         blocks["sfm"] = sfm_depth_metrics([(run_folder, scene)])

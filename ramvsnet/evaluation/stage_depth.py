@@ -1,0 +1,128 @@
+"""Each cascade stage's own depth scored against GT: which stage loses the surface.
+
+A run's depth map is the last stage's (θ-fused) depth. When it is wrong, the cause can lie at any stage: stage 1
+may pick the wrong surface, or a later stage's window (its D planes around the previous stage's depth) may miss
+GT, or the last stage may find the right surface but place it imprecisely. For runs with cached volumes
+(``infer --save-volumes``) this scores, per stage s, the plain expectation Σ_i P_i d_i over the stage's planes at
+the stage's own resolution (GT brought there by :func:`ramvsnet.data.transforms.resize_nearest`, as ``eval``
+brings it to a run's), per region, and the share of GT depths that lie inside the stage's hypothesis window
+[d_0, d_{D−1}]. A stage whose window misses GT cannot recover it; one whose window holds GT but whose expectation
+is far off has matched badly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ramvsnet.data.scene_folder import SceneFolder
+from ramvsnet.data.transforms import resize_nearest
+from ramvsnet.errors import InputError
+from ramvsnet.evaluation.run_depth import PooledDepths, RegionDepthMetrics, region_depth_metrics
+from ramvsnet.inference.run_folder import RunFolder, StageVolumes
+
+__all__ = ["StageDepthMetrics", "stage_depth", "stage_depth_metrics"]
+
+
+@dataclass(frozen=True)
+class StageDepthMetrics:
+    """One stage's expectation depth against GT, pooled over the scored views.
+
+    Attributes:
+        stage: 1 (coarsest) to the number of stages.
+        planes: the stage's hypothesis planes D.
+        height, width: the stage's resolution, pixels.
+        depth: depth metrics of the expectation, per region (``coverage`` is 1: every pixel has one).
+        gt_in_window: share of GT pixels whose depth lies inside the stage's window [d_0, d_{D−1}].
+        spacing_median: median plane spacing of the stage over its pixels, scene units.
+    """
+
+    stage: int
+    planes: int
+    height: int
+    width: int
+    depth: RegionDepthMetrics
+    gt_in_window: float
+    spacing_median: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"stage": self.stage, "planes": self.planes, "size": [self.height, self.width],
+                "spacing_median": self.spacing_median, "gt_in_window": self.gt_in_window,
+                "depth": self.depth.as_dict()}
+
+
+def stage_depth(stage: StageVolumes) -> np.ndarray:
+    """(H, W) float32 plain expectation Σ_i P_i d_i of one stage's volumes (prob and hypotheses (D, H, W))."""
+    prob = np.asarray(stage.prob, dtype=np.float64)
+    return (prob * np.asarray(stage.hypotheses, dtype=np.float64)).sum(axis=0).astype(np.float32)
+
+
+@dataclass
+class _StagePool:
+    """One stage's pixels over the views scored so far (lists of flat arrays)."""
+
+    planes: int
+    height: int
+    width: int
+    pred: list[np.ndarray]
+    gt: list[np.ndarray]
+    boundary: list[np.ndarray | None]
+    textureless: list[np.ndarray | None]
+    inside: list[np.ndarray]
+    spacing: list[np.ndarray]
+
+
+def stage_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]]) -> tuple[StageDepthMetrics, ...] | None:
+    """:class:`StageDepthMetrics` of every stage over every view of every (run, scene) pair that has GT depth and
+    cached volumes; None when no view has both.
+
+    Raises:
+        InputError: an unreadable depth map, mask or volume file (from the readers), or views whose volumes hold
+            different numbers of stages.
+    """
+    pools: list[_StagePool] | None = None
+    for run, scene in pairs:
+        for view_id in run.info().view_ids:
+            view = scene.views.get(view_id)
+            if view is None or not run.volumes_path(view_id).is_file():
+                continue
+            gt_full = view.load_depth()
+            if gt_full is None:
+                continue
+            stages = run.read_volumes(view_id)
+            if pools is None:
+                pools = [_StagePool(s.prob.shape[0], s.prob.shape[1], s.prob.shape[2], [], [], [], [], [], [])
+                         for s in stages]
+            if len(stages) != len(pools):
+                raise InputError(run.volumes_path(view_id), "stages",
+                                 f"holds {len(stages)} stages where the run's other views hold {len(pools)}")
+            boundary, textureless = view.load_boundary(), view.load_textureless()
+            for pool, stage in zip(pools, stages):
+                height, width = stage.prob.shape[1:]
+                gt = resize_nearest(gt_full, height, width)
+                hypotheses = np.asarray(stage.hypotheses, dtype=np.float64)
+                pool.pred.append(stage_depth(stage).ravel())
+                pool.gt.append(gt.ravel())
+                valid = np.isfinite(gt) & (gt > 0)
+                pool.inside.append(((gt >= hypotheses[0]) & (gt <= hypotheses[-1]))[valid])
+                pool.spacing.append((hypotheses[1] - hypotheses[0]).ravel() if len(hypotheses) > 1
+                                    else np.zeros(height * width))
+                for masks, mask in ((pool.boundary, boundary), (pool.textureless, textureless)):
+                    masks.append(None if mask is None else resize_nearest(mask, height, width).ravel())
+    if pools is None:
+        return None
+    out = []
+    for index, pool in enumerate(pools, start=1):
+        whole = not any(m is None for m in pool.boundary + pool.textureless)
+        pooled = PooledDepths(np.concatenate(pool.pred), np.concatenate(pool.gt),
+                              np.concatenate(pool.boundary) if whole else None,  # type: ignore[arg-type]
+                              np.concatenate(pool.textureless) if whole else None)  # type: ignore[arg-type]
+        inside = np.concatenate(pool.inside)
+        out.append(StageDepthMetrics(stage=index, planes=pool.planes, height=pool.height, width=pool.width,
+                                     depth=region_depth_metrics(pooled),
+                                     gt_in_window=float(inside.mean()) if inside.size else float("nan"),
+                                     spacing_median=float(np.median(np.concatenate(pool.spacing)))))
+    return tuple(out)

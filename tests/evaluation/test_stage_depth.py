@@ -1,0 +1,71 @@
+"""Each stage's own depth against GT: the expectation over its planes, and whether its window holds GT."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ramvsnet.data.scene_folder import load_scene_folder
+from ramvsnet.errors import InputError
+from ramvsnet.evaluation.stage_depth import stage_depth, stage_depth_metrics
+from ramvsnet.inference.run_folder import RunFolder, StageVolumes, write_volumes
+from tests.pointcloud.sphere_rig import make_rig, sphere_volumes, write_run, write_sphere_scene
+
+
+def _shifted(stage: StageVolumes, shift: float, step: int = 1) -> StageVolumes:
+    """The stage moved ``shift`` mm back along every ray, at 1/``step`` of the resolution (the pixels the
+    half-pixel nearest resize of GT picks)."""
+    cut = (slice(None), slice(step // 2, None, step), slice(step // 2, None, step))
+    return StageVolumes(np.ascontiguousarray(stage.prob[cut]), np.ascontiguousarray(stage.sdf[cut]),
+                        np.ascontiguousarray(stage.hypotheses[cut]) + np.float32(shift))
+
+
+def test_expectation_is_the_probability_weighted_depth() -> None:
+    hypotheses = np.broadcast_to(np.array([10.0, 12.0, 14.0])[:, None, None], (3, 1, 2)).astype(np.float32)
+    prob = np.array([[[1.0, 0.25]], [[0.0, 0.5]], [[0.0, 0.25]]], np.float32)
+    depth = stage_depth(StageVolumes(prob=prob, sdf=None, hypotheses=hypotheses))
+    np.testing.assert_allclose(depth, [[10.0, 12.0]])
+
+
+def test_each_stage_is_scored_at_its_own_size(tmp_path: Path) -> None:
+    """Three stages of the sphere: a quarter-size stage 3 mm off with GT inside its ±7 mm window, a half-size one
+    20 mm off whose window misses GT, and the exact last stage."""
+    rig = make_rig(3, 32, 40)
+    scene = load_scene_folder(write_sphere_scene(tmp_path / "scene", rig))
+    run = RunFolder.open(write_run(tmp_path / "run", rig, volumes=True, scene=str(scene.root)))
+    exact = stage_depth_metrics([(run, scene)])
+    assert exact is not None and len(exact) == 1
+    assert exact[0].depth.all.median_ae < 1e-3 and exact[0].gt_in_window == 1.0
+    assert (exact[0].stage, exact[0].planes, exact[0].height, exact[0].width) == (1, 8, 32, 40)
+    assert exact[0].spacing_median == pytest.approx(2.0)
+    for view in range(3):
+        last = sphere_volumes(rig, view)
+        write_volumes(run.volumes_path(view), [_shifted(last, 3.0, step=4), _shifted(last, 20.0, step=2), last],
+                      dtype=np.float32)
+    coarse, off, fine = stage_depth_metrics([(run, scene)])
+    assert (coarse.height, coarse.width, off.height, off.width) == (8, 10, 16, 20)
+    assert coarse.depth.all.pixels < off.depth.all.pixels < fine.depth.all.pixels
+    assert coarse.depth.all.median_ae == pytest.approx(3.0, abs=0.05) and coarse.gt_in_window == 1.0
+    assert off.depth.all.median_ae == pytest.approx(20.0, abs=0.05) and off.gt_in_window == 0.0
+    assert fine.depth.all.median_ae < 1e-3 and fine.gt_in_window == 1.0
+    assert [s.stage for s in (coarse, off, fine)] == [1, 2, 3]
+    assert fine.depth.all.pixels == int((rig.depths > 0).sum())
+
+
+def test_views_must_hold_the_same_stages(tmp_path: Path) -> None:
+    rig = make_rig(2, 16, 20)
+    scene = load_scene_folder(write_sphere_scene(tmp_path / "scene", rig))
+    run = RunFolder.open(write_run(tmp_path / "run", rig, volumes=True, scene=str(scene.root)))
+    last = sphere_volumes(rig, 1)
+    write_volumes(run.volumes_path(1), [_shifted(last, 0.0, step=2), last], dtype=np.float32)
+    with pytest.raises(InputError, match="stages"):
+        stage_depth_metrics([(run, scene)])
+
+
+def test_runs_without_volumes_have_no_block(tmp_path: Path) -> None:
+    rig = make_rig(2, 16, 20)
+    scene = load_scene_folder(write_sphere_scene(tmp_path / "scene", rig))
+    run = RunFolder.open(write_run(tmp_path / "run", rig, volumes=False, scene=str(scene.root)))
+    assert stage_depth_metrics([(run, scene)]) is None
