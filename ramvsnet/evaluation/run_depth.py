@@ -57,6 +57,15 @@ class PooledDepths:
     boundary: np.ndarray | None
     textureless: np.ndarray | None
 
+    @staticmethod
+    def join(preds: list[np.ndarray], gts: list[np.ndarray], boundaries: list[np.ndarray | None],
+             textureless: list[np.ndarray | None]) -> PooledDepths:
+        """The views' flat arrays concatenated; the region masks only where every view has both (else None)."""
+        whole = not any(m is None for m in boundaries + textureless)
+        return PooledDepths(np.concatenate(preds), np.concatenate(gts),
+                            np.concatenate(boundaries) if whole else None,  # type: ignore[arg-type]
+                            np.concatenate(textureless) if whole else None)  # type: ignore[arg-type]
+
 
 def pooled_depths(pairs: Sequence[tuple[RunFolder, SceneFolder]], views: Sequence[int] | None = None,
                   depth_of: Callable[[RunFolder, int], np.ndarray | None] | None = None) -> PooledDepths | None:
@@ -87,10 +96,7 @@ def pooled_depths(pairs: Sequence[tuple[RunFolder, SceneFolder]], views: Sequenc
                 masks.append(None if mask is None else resize_nearest(mask, height, width).ravel())
     if not preds:
         return None
-    whole = not any(m is None for m in boundaries + textureless)
-    return PooledDepths(np.concatenate(preds), np.concatenate(gts),
-                        np.concatenate(boundaries) if whole else None,  # type: ignore[arg-type]
-                        np.concatenate(textureless) if whole else None)  # type: ignore[arg-type]
+    return PooledDepths.join(preds, gts, boundaries, textureless)
 
 
 def region_depth_metrics(pooled: PooledDepths, predicted_only: bool = False) -> RegionDepthMetrics:

@@ -13,16 +13,18 @@ is far off has matched badly.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import torch
 
 from ramvsnet.data.scene_folder import SceneFolder
 from ramvsnet.data.transforms import resize_nearest
 from ramvsnet.errors import InputError
 from ramvsnet.evaluation.run_depth import PooledDepths, RegionDepthMetrics, region_depth_metrics
 from ramvsnet.inference.run_folder import RunFolder, StageVolumes
+from ramvsnet.models.fusion import expected_depth
 
 __all__ = ["StageDepthMetrics", "stage_depth", "stage_depth_metrics"]
 
@@ -55,9 +57,11 @@ class StageDepthMetrics:
 
 
 def stage_depth(stage: StageVolumes) -> np.ndarray:
-    """(H, W) float32 plain expectation Σ_i P_i d_i of one stage's volumes (prob and hypotheses (D, H, W))."""
-    prob = np.asarray(stage.prob, dtype=np.float64)
-    return (prob * np.asarray(stage.hypotheses, dtype=np.float64)).sum(axis=0).astype(np.float32)
+    """(H, W) float32 plain expectation Σ_i P_i d_i of one stage's volumes (prob and hypotheses (D, H, W)), P
+    renormalised over the planes as the network's own expectation is (:func:`ramvsnet.models.fusion.expected_depth`;
+    cached volumes may be float16)."""
+    prob, hypotheses = (torch.from_numpy(np.asarray(a, dtype=np.float64))[None] for a in (stage.prob, stage.hypotheses))
+    return expected_depth(prob, hypotheses)[0].numpy().astype(np.float32)
 
 
 @dataclass
@@ -67,12 +71,12 @@ class _StagePool:
     planes: int
     height: int
     width: int
-    pred: list[np.ndarray]
-    gt: list[np.ndarray]
-    boundary: list[np.ndarray | None]
-    textureless: list[np.ndarray | None]
-    inside: list[np.ndarray]
-    spacing: list[np.ndarray]
+    pred: list[np.ndarray] = field(default_factory=list)
+    gt: list[np.ndarray] = field(default_factory=list)
+    boundary: list[np.ndarray | None] = field(default_factory=list)
+    textureless: list[np.ndarray | None] = field(default_factory=list)
+    inside: list[np.ndarray] = field(default_factory=list)
+    spacing: list[np.ndarray] = field(default_factory=list)
 
 
 def stage_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]]) -> tuple[StageDepthMetrics, ...] | None:
@@ -94,8 +98,7 @@ def stage_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]]) -> tuple
                 continue
             stages = run.read_volumes(view_id)
             if pools is None:
-                pools = [_StagePool(s.prob.shape[0], s.prob.shape[1], s.prob.shape[2], [], [], [], [], [], [])
-                         for s in stages]
+                pools = [_StagePool(*s.prob.shape) for s in stages]
             if len(stages) != len(pools):
                 raise InputError(run.volumes_path(view_id), "stages",
                                  f"holds {len(stages)} stages where the run's other views hold {len(pools)}")
@@ -116,10 +119,7 @@ def stage_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]]) -> tuple
         return None
     out = []
     for index, pool in enumerate(pools, start=1):
-        whole = not any(m is None for m in pool.boundary + pool.textureless)
-        pooled = PooledDepths(np.concatenate(pool.pred), np.concatenate(pool.gt),
-                              np.concatenate(pool.boundary) if whole else None,  # type: ignore[arg-type]
-                              np.concatenate(pool.textureless) if whole else None)  # type: ignore[arg-type]
+        pooled = PooledDepths.join(pool.pred, pool.gt, pool.boundary, pool.textureless)
         inside = np.concatenate(pool.inside)
         out.append(StageDepthMetrics(stage=index, planes=pool.planes, height=pool.height, width=pool.width,
                                      depth=region_depth_metrics(pooled),

@@ -27,6 +27,10 @@ def test_expectation_is_the_probability_weighted_depth() -> None:
     prob = np.array([[[1.0, 0.25]], [[0.0, 0.5]], [[0.0, 0.25]]], np.float32)
     depth = stage_depth(StageVolumes(prob=prob, sdf=None, hypotheses=hypotheses))
     np.testing.assert_allclose(depth, [[10.0, 12.0]])
+    # float16 caches do not sum to exactly 1: the expectation renormalises (0.1 % off at 700 mm is 0.7 mm)
+    cached = StageVolumes(prob=np.array([[[0.5005]], [[0.5005]]], np.float32), sdf=None,
+                          hypotheses=np.array([[[699.0]], [[701.0]]], np.float32))
+    np.testing.assert_allclose(stage_depth(cached), [[700.0]], atol=1e-3)
 
 
 def test_each_stage_is_scored_at_its_own_size(tmp_path: Path) -> None:
