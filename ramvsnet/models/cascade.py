@@ -98,7 +98,8 @@ class CascadeMVSNet(nn.Module):
         cfg = self.config
         channels = cfg.feature_channels
         self.features = RecursiveFeaturePyramid(channels) if cfg.rfp else FeaturePyramid(channels)
-        self.aggregations = nn.ModuleList([build_aggregation(cfg.aggregation, c) for c in channels])
+        self.aggregations = nn.ModuleList([build_aggregation(kind, c, cfg.adaptive_normalization)
+                                           for kind, c in zip(cfg.stage_aggregations, channels)])
         self.regularizations = nn.ModuleList([CostRegularization(c, cfg.unet_base_channels) for c in channels])
         trunk = cfg.unet_base_channels
         self.prob_heads = nn.ModuleList([ProbabilityHead(trunk) for _ in channels])

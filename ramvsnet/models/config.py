@@ -9,7 +9,7 @@ Baseline (CasMVSNet)                   ``ModelConfig.casmvsnet()``: no distance 
 Two-branch, without fusion             ``replace(ModelConfig.ramvsnet(), fusion=False)``
 Two-branch, with fusion                ``ModelConfig.ramvsnet()``
 Two-branch, with fusion, + RFP         ``replace(ModelConfig.ramvsnet(), rfp=True)``
-variance vs adaptive aggregation       ``aggregation="variance"`` / ``"adaptive"``
+variance vs adaptive aggregation       ``aggregation="variance"`` / ``"adaptive"`` (or one per stage)
 θ sweep                                ``theta`` (or the ``theta`` argument at inference time)
 =====================================  ===============================================================
 
@@ -31,6 +31,8 @@ from ramvsnet.io.json_object import parse_json_object
 
 Aggregation = Literal["variance", "adaptive"]
 _AGGREGATIONS = ("variance", "adaptive")
+AdaptiveNormalization = Literal["views", "weights"]
+ADAPTIVE_NORMALIZATIONS = ("views", "weights")
 FusionStages = Literal["all", "last"]
 FUSION_STAGES = ("all", "last")
 FusionFallback = Literal["all", "drop"]
@@ -58,7 +60,12 @@ class ModelConfig:
             measured: training centres stages 2–3 on the plain expectation, and fusing earlier stages at test time
             then costs 2.2× the validation AbsRel at θ = 0.1 (0.0177 vs 0.0081, bench/RESULTS.md).
         rfp: use the Recursive Feature Pyramid (DetectoRS) feature extractor instead of the plain FPN.
-        aggregation: ``"variance"`` (CasMVSNet) or ``"adaptive"`` (the paper's eq. 3, learned pixel-wise weights).
+        aggregation: ``"variance"`` (CasMVSNet) or ``"adaptive"`` (the paper's eq. 3, learned pixel-wise weights)
+            for every stage, or a sequence of three, one per stage coarse to fine (an ablation, e.g.
+            ``("adaptive", "adaptive", "variance")``).
+        adaptive_normalization: what the adaptive cost's sum over views is divided by: ``"views"`` (eq. 3: the
+            number of valid source views, N − 1 where all are valid) or ``"weights"`` (their summed weights Σ Wᵢ,
+            a weighted mean; not in the paper, an ablation: see ``cost_volume.py``).
         unet_base_channels: channels of the first level of the 3D U-Net (CasMVSNet: 8, then 16, 32, 64).
         fusion_in_training: also fuse in training mode (default False, see the module docstring).
         fusion_fallback: what θ-fusion does at a pixel whose kept planes hold at most ``fusion_min_kept_mass`` of
@@ -100,7 +107,8 @@ class ModelConfig:
     theta: float = 0.1
     fusion_stages: FusionStages = "last"
     rfp: bool = False
-    aggregation: Aggregation = "adaptive"
+    aggregation: Aggregation | tuple[Aggregation, ...] = "adaptive"
+    adaptive_normalization: AdaptiveNormalization = "views"
     unet_base_channels: int = 8
     fusion_in_training: bool = False
     fusion_fallback: FusionFallback = "all"
@@ -136,8 +144,17 @@ class ModelConfig:
         if not (0.0 < float(self.theta) <= 1.0):
             raise InputError(src, "theta", f"must lie in (0, 1], got {self.theta}")
         object.__setattr__(self, "theta", float(self.theta))
-        if self.aggregation not in _AGGREGATIONS:
+        if isinstance(self.aggregation, (tuple, list)):
+            object.__setattr__(self, "aggregation", tuple(self.aggregation))
+            if len(self.aggregation) != 3 or any(a not in _AGGREGATIONS for a in self.aggregation):
+                raise InputError(src, "aggregation",
+                                 f"needs one of {_AGGREGATIONS} or three of them (one per stage), "
+                                 f"got {list(self.aggregation)}")
+        elif self.aggregation not in _AGGREGATIONS:
             raise InputError(src, "aggregation", f"must be one of {_AGGREGATIONS}, got {self.aggregation!r}")
+        if self.adaptive_normalization not in ADAPTIVE_NORMALIZATIONS:
+            raise InputError(src, "adaptive_normalization",
+                             f"must be one of {ADAPTIVE_NORMALIZATIONS}, got {self.adaptive_normalization!r}")
         if self.fusion_stages not in FUSION_STAGES:
             raise InputError(src, "fusion_stages", f"must be one of {FUSION_STAGES}, got {self.fusion_stages!r}")
         if self.fusion_fallback not in FUSION_FALLBACKS:
@@ -184,6 +201,13 @@ class ModelConfig:
         """The CasMVSNet baseline: probability branch only, plain expectation, variance aggregation."""
         base = dict(distance_branch=False, fusion=False, aggregation="variance", rfp=False)
         return cls(**{**base, **overrides})
+
+    @property
+    def stage_aggregations(self) -> tuple[Aggregation, Aggregation, Aggregation]:
+        """The aggregation of each stage, coarse to fine."""
+        if isinstance(self.aggregation, tuple):
+            return self.aggregation  # type: ignore[return-value]
+        return (self.aggregation,) * 3  # type: ignore[return-value]
 
     def to_json(self) -> str:
         """The config as a JSON object string (tuples become lists)."""

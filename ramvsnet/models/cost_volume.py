@@ -17,6 +17,10 @@ contributes nothing at that voxel, and averages divide by the number of views th
   with no valid source gets variance 0); this relies on the warp's features being exactly 0 where invalid;
 - adaptive: C = Σᵢ vᵢ Wᵢ ⊙ (Vᵢ − V₀)² / max(Σᵢ vᵢ, 1), with vᵢ the validity; where all N − 1 sources are valid this
   is exactly eq. (3), C = Σᵢ 1/(N − 1) Wᵢ ⊙ (Vᵢ − V₀)².
+- adaptive, normalised by the weights (``normalization="weights"``, not the paper's): C = Σᵢ vᵢ Wᵢ ⊙ (Vᵢ − V₀)² /
+  max(Σᵢ vᵢ Wᵢ, ε), a weighted mean of the squared differences. Eq. (3) scales the cost of a voxel by its mean
+  weight as well as weighting the views; this form keeps only the preference between views, so the cost's scale
+  is the variance's whatever the weights (an ablation switch, ``ModelConfig.adaptive_normalization``).
 
 Without the mask, the zero features of an invalid warp would look like a strong mismatch (variance driven by V₀²) at
 the image borders and behind the source camera.
@@ -35,6 +39,9 @@ import torch
 from torch import Tensor, nn
 
 from ramvsnet.geometry.warping import WarpResult
+
+ADAPTIVE_NORMALIZATIONS = ("views", "weights")
+_MIN_WEIGHT_SUM = 1e-6  # the weights-normalised cost's floor on Σ vᵢ Wᵢ (0 only where no source view is valid)
 
 
 def _difference(ref: Tensor, warp: WarpResult) -> tuple[Tensor, Tensor]:
@@ -122,10 +129,15 @@ class AdaptiveAggregation(nn.Module):
     Args:
         channels: feature channels C of the stage.
         hidden: channels of the weight network's hidden layer.
+        normalization: ``"views"`` (eq. 3: divide by the number of valid source views) or ``"weights"`` (divide by
+            the sum of their weights; see the module docstring).
     """
 
-    def __init__(self, channels: int, hidden: int = 4) -> None:
+    def __init__(self, channels: int, hidden: int = 4, normalization: str = "views") -> None:
         super().__init__()
+        if normalization not in ADAPTIVE_NORMALIZATIONS:
+            raise ValueError(f"unknown adaptive normalization {normalization!r}")
+        self.normalization = normalization
         self.project = nn.Conv3d(channels, hidden, 1)
         self.weight_conv = nn.Conv3d(hidden, 1, (1, 3, 3), padding=(0, 1, 1))
 
@@ -172,23 +184,25 @@ class AdaptiveAggregation(nn.Module):
             del diff
             weighted = self.view_weights(sq, valid)
             weighted = weighted * valid if grad else weighted.mul_(valid)
+            share = weighted if self.normalization == "weights" else valid  # what the sum is divided by
             if total is None:
+                count = share
                 total = sq * weighted if grad else sq.mul_(weighted)
-                count = valid
             else:
                 total = total + sq * weighted if grad else total.addcmul_(sq, weighted)
-                count = count + valid
-            del sq, weighted, valid
+                count = count + share
+            del sq, weighted, valid, share
         if total is None:
             raise ValueError("adaptive aggregation needs at least one source view")
-        count = count.clamp_min(1.0)
+        count = count.clamp_min(1.0 if self.normalization == "views" else _MIN_WEIGHT_SUM)
         return total / count if torch.is_grad_enabled() and total.requires_grad else total.div_(count)
 
 
-def build_aggregation(kind: str, channels: int) -> nn.Module:
-    """``"variance"`` → :class:`VarianceAggregation`, ``"adaptive"`` → :class:`AdaptiveAggregation` (C channels)."""
+def build_aggregation(kind: str, channels: int, normalization: str = "views") -> nn.Module:
+    """``"variance"`` → :class:`VarianceAggregation`, ``"adaptive"`` → :class:`AdaptiveAggregation` (C channels,
+    ``normalization`` as there)."""
     if kind == "variance":
         return VarianceAggregation()
     if kind == "adaptive":
-        return AdaptiveAggregation(channels)
+        return AdaptiveAggregation(channels, normalization=normalization)
     raise ValueError(f"unknown aggregation {kind!r}")

@@ -86,13 +86,15 @@ class SourceViews:
 
 
 def supports(aggregation: object, sources: object, ref: Tensor) -> bool:
-    """Whether :func:`fused_cost` computes this stage: kernels built, a variance or adaptive aggregation, aligned
-    warps of CPU float32 features without autograd, at most 64 source views and 256 channels."""
+    """Whether :func:`fused_cost` computes this stage: kernels built, a variance or adaptive (eq. 3, normalised by
+    the views) aggregation, aligned warps of CPU float32 features without autograd, at most 64 source views and 256
+    channels."""
     if _kernels is None or not isinstance(sources, SourceViews) or sources.convention != "aligned":
         return False
     if not isinstance(aggregation, (VarianceAggregation, AdaptiveAggregation)):
         return False
-    if isinstance(aggregation, AdaptiveAggregation) and aggregation.project.out_channels > 16:
+    if isinstance(aggregation, AdaptiveAggregation) and (aggregation.project.out_channels > 16
+                                                         or aggregation.normalization != "views"):
         return False
     feats = sources.features
     grad = torch.is_grad_enabled() and (ref.requires_grad or any(f.requires_grad for f in feats))

@@ -23,6 +23,9 @@ def test_presets_match_the_paper():
     (dict(theta=0.0), "theta"),
     (dict(theta=1.5), "theta"),
     (dict(aggregation="mean"), "aggregation"),
+    (dict(aggregation=("adaptive", "variance")), "aggregation"),
+    (dict(aggregation=("adaptive", "adaptive", "mean")), "aggregation"),
+    (dict(adaptive_normalization="mean"), "adaptive_normalization"),
     (dict(num_hypotheses=(64, 32)), "num_hypotheses"),
     (dict(num_hypotheses=(64, 32, 1)), "num_hypotheses"),
     (dict(interval_ratios=(4.0, 0.0, 1.0)), "interval_ratios"),
@@ -47,3 +50,30 @@ def test_json_round_trip_and_errors():
     with pytest.raises(InputError) as info:
         ModelConfig.from_json('{"theta": 7}', source="w.safetensors")
     assert info.value.field == "config.theta"
+
+
+def test_aggregation_per_stage_and_its_normalization():
+    from ramvsnet.models.cascade import CascadeMVSNet
+    from ramvsnet.models.cost_volume import AdaptiveAggregation, VarianceAggregation
+
+    assert ModelConfig.ramvsnet().stage_aggregations == ("adaptive",) * 3
+    assert ModelConfig.ramvsnet().adaptive_normalization == "views"  # eq. (3)
+    cfg = ModelConfig.ramvsnet(aggregation=["adaptive", "adaptive", "variance"], adaptive_normalization="weights")
+    assert cfg.aggregation == ("adaptive", "adaptive", "variance")
+    assert ModelConfig.from_json(cfg.to_json()) == cfg
+    aggs = CascadeMVSNet(cfg).aggregations
+    assert [type(a) for a in aggs] == [AdaptiveAggregation, AdaptiveAggregation, VarianceAggregation]
+    assert aggs[0].normalization == aggs[1].normalization == "weights"
+
+
+def test_per_stage_aggregation_through_set_overrides():
+    from ramvsnet.training.config import TrainConfig, apply_overrides
+
+    _, model = apply_overrides(TrainConfig(), ModelConfig.ramvsnet(),
+                               ['model.aggregation=["variance","adaptive","adaptive"]',
+                                "model.adaptive_normalization=weights"])
+    assert model.stage_aggregations == ("variance", "adaptive", "adaptive")
+    assert model.adaptive_normalization == "weights"
+    with pytest.raises(InputError) as info:
+        apply_overrides(TrainConfig(), ModelConfig.ramvsnet(), ['model.aggregation=["adaptive"]'])
+    assert info.value.source == "--set" and info.value.field == "model.aggregation"

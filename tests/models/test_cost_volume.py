@@ -51,8 +51,8 @@ def test_variance_ignores_invalid_views_per_voxel():
 class _FixedWeights(AdaptiveAggregation):
     """Adaptive aggregation with a known weight per view (to check the arithmetic of eq. 3)."""
 
-    def __init__(self, channels, weights):
-        super().__init__(channels)
+    def __init__(self, channels, weights, normalization="views"):
+        super().__init__(channels, normalization=normalization)
         self.fixed = list(weights)
 
     def view_weights(self, squared_difference, valid=None):
@@ -75,6 +75,36 @@ def test_adaptive_is_eq3_with_known_weights_and_masks():
         torch.testing.assert_close(got, expect, rtol=1e-5, atol=1e-5)
 
 
+def test_adaptive_normalised_by_weights_is_the_weighted_mean_of_valid_views():
+    ref, warps = _views(invalid=True)
+    weights = [0.2, 0.5, 0.9]
+    num = torch.zeros_like(warps[0].features)
+    den = torch.zeros_like(warps[0].features[:, :1])
+    for wt, wp in zip(weights, warps):
+        v = wp.valid.unsqueeze(1).float()
+        num += wt * v * (wp.features - ref.unsqueeze(2)) ** 2
+        den += wt * v
+    expect = torch.where(den > 0, num / den.clamp_min(1e-12), torch.zeros_like(num))
+    for grad in (False, True):
+        with torch.set_grad_enabled(grad):
+            got = _FixedWeights(4, weights, "weights")(ref, iter(_clone(warps)))
+        torch.testing.assert_close(got, expect, rtol=1e-5, atol=1e-5)
+    # scaling every weight by the same factor leaves the cost as it is (eq. 3 would scale it)
+    with torch.no_grad():
+        scaled = _FixedWeights(4, [w / 4 for w in weights], "weights")(ref, iter(_clone(warps)))
+        eq3 = _FixedWeights(4, [w / 4 for w in weights])(ref, iter(_clone(warps)))
+        eq3_full = _FixedWeights(4, weights)(ref, iter(_clone(warps)))
+    torch.testing.assert_close(scaled, expect, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(eq3 * 4, eq3_full, rtol=1e-5, atol=1e-5)
+
+
+def test_adaptive_rejects_an_unknown_normalization():
+    import pytest
+
+    with pytest.raises(ValueError, match="normalization"):
+        AdaptiveAggregation(4, normalization="mean")
+
+
 def test_adaptive_all_valid_is_mean_over_sources_and_learned_weights_in_unit_interval():
     ref, warps = _views()
     got = _FixedWeights(4, [1.0, 1.0, 1.0])(ref, iter(_clone(warps)))
@@ -91,7 +121,7 @@ def test_aggregation_gradients_reach_reference_and_sources():
     ref.requires_grad_(True)
     for w in warps:
         w.features.requires_grad_(True)
-    for agg in (VarianceAggregation(), AdaptiveAggregation(4)):
+    for agg in (VarianceAggregation(), AdaptiveAggregation(4), AdaptiveAggregation(4, normalization="weights")):
         ref.grad = None
         agg(ref, iter(warps)).sum().backward()
         assert ref.grad is not None and float(ref.grad.abs().sum()) > 0

@@ -148,8 +148,9 @@ def test_layouts_and_dtypes_of_each_path() -> None:
     assert prepared.dtype == torch.bfloat16 and prepared.is_contiguous(memory_format=torch.channels_last_3d)
 
 
-@pytest.mark.parametrize("kind", ["variance", "adaptive"])
-def test_build_cost_chunks_equal_the_whole_stage(kind: str) -> None:
+@pytest.mark.parametrize(("kind", "normalization"), [("variance", "views"), ("adaptive", "views"),
+                                                      ("adaptive", "weights")])
+def test_build_cost_chunks_equal_the_whole_stage(kind: str, normalization: str) -> None:
     """The plan's cost builder alone, on random warps: chunked (3 planes per chunk, a ragged last chunk) float32
     equals one whole-stage aggregation; the fast layout is channels-last-3d."""
     from ramvsnet.geometry.warping import WarpResult
@@ -167,7 +168,7 @@ def test_build_cost_chunks_equal_the_whole_stage(kind: str) -> None:
             feats = f[:, :, lo:lo + planes.shape[1]] * v[:, None, lo:lo + planes.shape[1]]
             yield WarpResult(features=feats.clone(), valid=v[:, lo:lo + planes.shape[1]].clone())
 
-    aggregate = build_aggregation(kind, c).eval()
+    aggregate = build_aggregation(kind, c, normalization).eval()
     with torch.inference_mode():
         whole = ExecutionPlan.reference().build_cost(aggregate, ref, warp_sources, hypotheses)
         chunked = ExecutionPlan.fast(precision="fp32", sampler="torch", chunk_elements=3 * b * c * h * w).build_cost(

@@ -88,6 +88,15 @@ def test_fused_cost_equals_the_reference_warp_and_aggregation(kind: str) -> None
 
 
 @needs_kernels
+def test_weights_normalised_adaptive_aggregation_is_left_to_the_reference_path() -> None:
+    sources, hypotheses = _stage(batch=1, planes=4)
+    agg = AdaptiveAggregation(8, normalization="weights")
+    with torch.inference_mode():
+        assert fused_cost.supports(_adaptive(8), sources, sources.features[0])
+        assert not fused_cost.supports(agg, sources, sources.features[0])
+
+
+@needs_kernels
 @pytest.mark.parametrize(("channels", "hidden", "width"), [
     (32, 4, 37),  # the 8-channel dot products over 4 blocks; a row that is no multiple of 8 (the conv's tail)
     (16, 4, 8),   # one vector block per row and no tail
