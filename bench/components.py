@@ -5,7 +5,8 @@ branch), and the shipped weights continue earlier training runs. This bench trai
 **from scratch** with the same data, seed, crops and number of steps, then scores them on held-out data, so each
 row differs from another in one ``ModelConfig`` / ``LossConfig`` field:
 
-* aggregation: variance vs adaptive (eq. 3), with and without the distance branch;
+* aggregation: variance vs adaptive (eq. 3), with and without the distance branch; eq. 3's sum divided by the
+  summed view weights instead of N − 1 (``adaptive_normalization="weights"``); variance at the last stage only;
 * the Recursive Feature Pyramid, on the baseline and on RA-MVSNet;
 * the distance network: one head on the shared U-Net trunk vs a separate light 3D CNN;
 * the distance term's units: scene units (S error × τ_s, shipped) vs tanh units;
@@ -59,6 +60,8 @@ VARIANTS: tuple[tuple[str, str, tuple[str, ...], int], ...] = (
     ("ra_adaptive_separate_s", "ramvsnet", ("model.distance_network=separate",), 0),
     ("cas_variance_rfp", "casmvsnet", ("model.rfp=true",), 0),
     ("ra_adaptive_tanh_units", "ramvsnet", ("loss.distance_units=tanh",), 0),
+    ("ra_adaptive_weights_norm", "ramvsnet", ("model.adaptive_normalization=weights",), 0),
+    ("ra_adaptive_last_variance", "ramvsnet", ('model.aggregation=["adaptive","adaptive","variance"]',), 0),
 )
 #: θ settings RA-MVSNet variants are scored at: (suffix, InferConfig fields).
 THETAS = (("", {"theta": 1.0}), ("_theta0.1", {"theta": 0.1, "fusion_stages": "last"}))
