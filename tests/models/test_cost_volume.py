@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from ramvsnet.geometry.warping import WarpResult
@@ -99,8 +100,6 @@ def test_adaptive_normalised_by_weights_is_the_weighted_mean_of_valid_views():
 
 
 def test_adaptive_rejects_an_unknown_normalization():
-    import pytest
-
     with pytest.raises(ValueError, match="normalization"):
         AdaptiveAggregation(4, normalization="mean")
 
