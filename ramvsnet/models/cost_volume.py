@@ -39,8 +39,8 @@ import torch
 from torch import Tensor, nn
 
 from ramvsnet.geometry.warping import WarpResult
+from ramvsnet.models.config import ADAPTIVE_NORMALIZATIONS
 
-ADAPTIVE_NORMALIZATIONS = ("views", "weights")
 _MIN_WEIGHT_SUM = 1e-6  # the weights-normalised cost's floor on Σ vᵢ Wᵢ (0 only where no source view is valid)
 
 
