@@ -60,36 +60,35 @@ class _FixedWeights(AdaptiveAggregation):
         return torch.full_like(squared_difference[:, :1], self.fixed.pop(0))
 
 
-def test_adaptive_is_eq3_with_known_weights_and_masks():
-    ref, warps = _views(invalid=True)
-    weights = [0.2, 0.5, 0.9]
-    num = torch.zeros_like(warps[0].features)
-    count = torch.zeros_like(warps[0].features[:, :1])
-    for wt, wp in zip(weights, warps):
-        v = wp.valid.unsqueeze(1).float()
-        num += wt * v * (wp.features - ref.unsqueeze(2)) ** 2
-        count += v
-    expect = num / count.clamp_min(1)
-    for grad in (False, True):
-        with torch.set_grad_enabled(grad):
-            got = _FixedWeights(4, weights)(ref, iter(_clone(warps)))
-        torch.testing.assert_close(got, expect, rtol=1e-5, atol=1e-5)
-
-
-def test_adaptive_normalised_by_weights_is_the_weighted_mean_of_valid_views():
-    ref, warps = _views(invalid=True)
-    weights = [0.2, 0.5, 0.9]
+def _weighted_sum(ref, warps, weights, by_weights: bool):
+    """Brute force: Σᵢ wᵢ vᵢ (Vᵢ − V₀)² over the views, divided by Σᵢ vᵢ (eq. 3, at least 1) or by Σᵢ wᵢ vᵢ."""
     num = torch.zeros_like(warps[0].features)
     den = torch.zeros_like(warps[0].features[:, :1])
     for wt, wp in zip(weights, warps):
         v = wp.valid.unsqueeze(1).float()
         num += wt * v * (wp.features - ref.unsqueeze(2)) ** 2
-        den += wt * v
-    expect = torch.where(den > 0, num / den.clamp_min(1e-12), torch.zeros_like(num))
+        den += wt * v if by_weights else v
+    if by_weights:
+        return torch.where(den > 0, num / den.clamp_min(1e-12), torch.zeros_like(num))
+    return num / den.clamp_min(1)
+
+
+@pytest.mark.parametrize("normalization", ["views", "weights"])
+def test_adaptive_with_known_weights_and_masks(normalization):
+    """normalization "views" is eq. 3; "weights" the weighted mean of the valid views."""
+    ref, warps = _views(invalid=True)
+    weights = [0.2, 0.5, 0.9]
+    expect = _weighted_sum(ref, warps, weights, by_weights=normalization == "weights")
     for grad in (False, True):
         with torch.set_grad_enabled(grad):
-            got = _FixedWeights(4, weights, "weights")(ref, iter(_clone(warps)))
+            got = _FixedWeights(4, weights, normalization)(ref, iter(_clone(warps)))
         torch.testing.assert_close(got, expect, rtol=1e-5, atol=1e-5)
+
+
+def test_weights_normalisation_ignores_a_common_scale_of_the_weights():
+    ref, warps = _views(invalid=True)
+    weights = [0.2, 0.5, 0.9]
+    expect = _weighted_sum(ref, warps, weights, by_weights=True)
     # scaling every weight by the same factor leaves the cost as it is (eq. 3 would scale it)
     with torch.no_grad():
         scaled = _FixedWeights(4, [w / 4 for w in weights], "weights")(ref, iter(_clone(warps)))
