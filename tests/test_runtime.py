@@ -44,10 +44,12 @@ def test_freed_tensors_are_reused_without_new_page_faults() -> None:
                              check=True, env={**os.environ, "OMP_NUM_THREADS": "1"}).stdout
         return int(out.strip().splitlines()[-1])
 
-    assert faults("plain", 30) - faults("plain", 10) > 20 * 10_000  # ≈ 16384 more per block
-    # none per block: 20 more blocks fault at most a block or two in once (seen once on a loaded 2-core EPYC: one
-    # extra 16384-page block), against 20 × 16384 untuned
-    assert faults("tuned", 30) - faults("tuned", 10) < 3 * 16384
+    plain = faults("plain", 30) - faults("plain", 10)
+    assert plain > 20 * 10_000  # ≈ 16384 more per block
+    # none per block: 20 more blocks fault at most a few blocks in once, against 20 × 16384 untuned (seen on a loaded
+    # 2-core EPYC: one extra block, and three while two training runs shared the cores), so the bound is a share of
+    # the untuned count measured in the same run
+    assert faults("tuned", 30) - faults("tuned", 10) < plain / 4
 
 
 _SCOPED = ("import sys, torch\n"
