@@ -31,8 +31,8 @@ from ramvsnet.io.json_object import parse_json_object
 
 Aggregation = Literal["variance", "adaptive"]
 _AGGREGATIONS = ("variance", "adaptive")
-AdaptiveNormalization = Literal["views", "weights"]
-ADAPTIVE_NORMALIZATIONS = ("views", "weights")
+AdaptiveNormalization = Literal["views", "weights", "weights_floor"]
+ADAPTIVE_NORMALIZATIONS = ("views", "weights", "weights_floor")
 FusionStages = Literal["all", "last"]
 FUSION_STAGES = ("all", "last")
 FusionFallback = Literal["all", "drop"]
@@ -64,8 +64,9 @@ class ModelConfig:
             for every stage, or a sequence of three, one per stage coarse to fine (an ablation, e.g.
             ``("adaptive", "adaptive", "variance")``).
         adaptive_normalization: what the adaptive cost's sum over views is divided by: ``"views"`` (eq. 3: the
-            number of valid source views, N − 1 where all are valid) or ``"weights"`` (their summed weights Σ Wᵢ,
-            a weighted mean; not in the paper, an ablation: see ``cost_volume.py``).
+            number of valid source views, N − 1 where all are valid), ``"weights"`` (their summed weights Σ Wᵢ,
+            a weighted mean) or ``"weights_floor"`` (Σ Wᵢ, but never less than half the valid views); the last two
+            are not in the paper, ablations: see ``cost_volume.py``.
         unet_base_channels: channels of the first level of the 3D U-Net (CasMVSNet: 8, then 16, 32, 64).
         fusion_in_training: also fuse in training mode (default False, see the module docstring).
         fusion_fallback: what θ-fusion does at a pixel whose kept planes hold at most ``fusion_min_kept_mass`` of

@@ -20,7 +20,11 @@ contributes nothing at that voxel, and averages divide by the number of views th
 - adaptive, normalised by the weights (``normalization="weights"``, not the paper's): C = Σᵢ vᵢ Wᵢ ⊙ (Vᵢ − V₀)² /
   max(Σᵢ vᵢ Wᵢ, ε), a weighted mean of the squared differences. Eq. (3) scales the cost of a voxel by its mean
   weight as well as weighting the views; this form keeps only the preference between views, so the cost's scale
-  is the variance's whatever the weights (an ablation switch, ``ModelConfig.adaptive_normalization``).
+  is the variance's whatever the weights (an ablation switch, ``ModelConfig.adaptive_normalization``). With one
+  source view (a stereo pair) it is (V₁ − V₀)² and the weights have no effect at all.
+- adaptive, floored (``normalization="weights_floor"``, not the paper's either): C = Σᵢ vᵢ Wᵢ ⊙ (Vᵢ − V₀)² /
+  max(Σᵢ vᵢ Wᵢ, Σᵢ vᵢ / 2, ε). Where the views' mean weight is at least ½ it is the weighted mean; below, it is
+  eq. (3) doubled, so a voxel where every view gets a low weight keeps a low cost, and a pair keeps its weight.
 
 Without the mask, the zero features of an invalid warp would look like a strong mismatch (variance driven by V₀²) at
 the image borders and behind the source camera.
@@ -129,8 +133,9 @@ class AdaptiveAggregation(nn.Module):
     Args:
         channels: feature channels C of the stage.
         hidden: channels of the weight network's hidden layer.
-        normalization: ``"views"`` (eq. 3: divide by the number of valid source views) or ``"weights"`` (divide by
-            the sum of their weights; see the module docstring).
+        normalization: ``"views"`` (eq. 3: divide by the number of valid source views), ``"weights"`` (divide by
+            the sum of their weights) or ``"weights_floor"`` (by that sum, floored at half the valid views); see
+            the module docstring.
     """
 
     def __init__(self, channels: int, hidden: int = 4, normalization: str = "views") -> None:
@@ -174,7 +179,9 @@ class AdaptiveAggregation(nn.Module):
         """
         _check_ref(ref)
         total: Tensor | None = None
-        count: Tensor | None = None
+        count: Tensor | None = None  # Σ vᵢ for "views", Σ vᵢ Wᵢ otherwise
+        valid_count: Tensor | None = None  # Σ vᵢ, kept besides for "weights_floor"
+        floored = self.normalization == "weights_floor"
         for warp in warps:
             # Invalid voxels are masked in the weight net's hidden layer and in the weight itself, so the
             # C-channel difference needs no mask of its own.
@@ -184,16 +191,21 @@ class AdaptiveAggregation(nn.Module):
             del diff
             weighted = self.view_weights(sq, valid)
             weighted = weighted * valid if grad else weighted.mul_(valid)
-            share = weighted if self.normalization == "weights" else valid  # what the sum is divided by
+            share = valid if self.normalization == "views" else weighted  # what the sum is divided by
             if total is None:
                 count = share
+                valid_count = valid if floored else None
                 total = sq * weighted if grad else sq.mul_(weighted)
             else:
                 total = total + sq * weighted if grad else total.addcmul_(sq, weighted)
                 count = count + share
+                if floored:
+                    valid_count = valid_count + valid
             del sq, weighted, valid, share
         if total is None:
             raise ValueError("adaptive aggregation needs at least one source view")
+        if floored:
+            count = torch.maximum(count, 0.5 * valid_count)
         count = count.clamp_min(1.0 if self.normalization == "views" else _MIN_WEIGHT_SUM)
         return total / count if torch.is_grad_enabled() and total.requires_grad else total.div_(count)
 

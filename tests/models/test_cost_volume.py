@@ -60,35 +60,51 @@ class _FixedWeights(AdaptiveAggregation):
         return torch.full_like(squared_difference[:, :1], self.fixed.pop(0))
 
 
-def _weighted_sum(ref, warps, weights, by_weights: bool):
-    """Brute force: Σᵢ wᵢ vᵢ (Vᵢ − V₀)² over the views, divided by Σᵢ vᵢ (eq. 3, at least 1) or by Σᵢ wᵢ vᵢ."""
+def _weighted_sum(ref, warps, weights, normalization: str):
+    """Brute force: Σᵢ wᵢ vᵢ (Vᵢ − V₀)² over the views, divided by Σᵢ vᵢ (eq. 3, at least 1), by Σᵢ wᵢ vᵢ, or by
+    max(Σᵢ wᵢ vᵢ, Σᵢ vᵢ / 2)."""
     num = torch.zeros_like(warps[0].features)
-    den = torch.zeros_like(warps[0].features[:, :1])
+    views = torch.zeros_like(warps[0].features[:, :1])
+    weight_sum = torch.zeros_like(views)
     for wt, wp in zip(weights, warps):
         v = wp.valid.unsqueeze(1).float()
         num += wt * v * (wp.features - ref.unsqueeze(2)) ** 2
-        den += wt * v if by_weights else v
-    if by_weights:
-        return torch.where(den > 0, num / den.clamp_min(1e-12), torch.zeros_like(num))
-    return num / den.clamp_min(1)
+        views += v
+        weight_sum += wt * v
+    if normalization == "views":
+        return num / views.clamp_min(1)
+    den = weight_sum if normalization == "weights" else torch.maximum(weight_sum, views / 2)
+    return torch.where(den > 0, num / den.clamp_min(1e-12), torch.zeros_like(num))
 
 
-@pytest.mark.parametrize("normalization", ["views", "weights"])
-def test_adaptive_with_known_weights_and_masks(normalization):
-    """normalization "views" is eq. 3; "weights" the weighted mean of the valid views."""
+@pytest.mark.parametrize("normalization", ["views", "weights", "weights_floor"])
+@pytest.mark.parametrize("weights", [[0.2, 0.5, 0.9], [0.1, 0.2, 0.3], [0.9]])
+def test_adaptive_with_known_weights_and_masks(normalization, weights):
+    """normalization "views" is eq. 3; "weights" the weighted mean of the valid views; "weights_floor" the weighted
+    mean where the mean weight is ≥ ½ and twice eq. 3 below (both sides of the floor, and one source view)."""
     ref, warps = _views(invalid=True)
-    weights = [0.2, 0.5, 0.9]
-    expect = _weighted_sum(ref, warps, weights, by_weights=normalization == "weights")
+    warps = warps[:len(weights)]
+    expect = _weighted_sum(ref, warps, weights, normalization)
     for grad in (False, True):
         with torch.set_grad_enabled(grad):
             got = _FixedWeights(4, weights, normalization)(ref, iter(_clone(warps)))
         torch.testing.assert_close(got, expect, rtol=1e-5, atol=1e-5)
 
 
+def test_floored_normalisation_is_twice_eq3_under_low_weights_and_the_weighted_mean_above():
+    ref, warps = _views(invalid=False)
+    with torch.no_grad():
+        low = [_FixedWeights(4, [0.1, 0.2, 0.3], kind)(ref, iter(_clone(warps))) for kind in ("views", "weights_floor")]
+        high = [_FixedWeights(4, [0.6, 0.7, 0.8], kind)(ref, iter(_clone(warps)))
+                for kind in ("weights", "weights_floor")]
+    torch.testing.assert_close(low[1], 2 * low[0], rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(high[1], high[0], rtol=1e-5, atol=1e-6)
+
+
 def test_weights_normalisation_ignores_a_common_scale_of_the_weights():
     ref, warps = _views(invalid=True)
     weights = [0.2, 0.5, 0.9]
-    expect = _weighted_sum(ref, warps, weights, by_weights=True)
+    expect = _weighted_sum(ref, warps, weights, "weights")
     # scaling every weight by the same factor leaves the cost as it is (eq. 3 would scale it)
     with torch.no_grad():
         scaled = _FixedWeights(4, [w / 4 for w in weights], "weights")(ref, iter(_clone(warps)))

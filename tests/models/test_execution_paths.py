@@ -149,7 +149,7 @@ def test_layouts_and_dtypes_of_each_path() -> None:
 
 
 @pytest.mark.parametrize(("kind", "normalization"), [("variance", "views"), ("adaptive", "views"),
-                                                      ("adaptive", "weights")])
+                                                      ("adaptive", "weights"), ("adaptive", "weights_floor")])
 def test_build_cost_chunks_equal_the_whole_stage(kind: str, normalization: str) -> None:
     """The plan's cost builder alone, on random warps: chunked (3 planes per chunk, a ragged last chunk) float32
     equals one whole-stage aggregation; the fast layout is channels-last-3d."""

@@ -89,11 +89,12 @@ def test_fused_cost_equals_the_reference_warp_and_aggregation(kind: str) -> None
 
 @needs_kernels
 def test_weights_normalised_adaptive_aggregation_is_left_to_the_reference_path() -> None:
-    sources, hypotheses = _stage(batch=1, planes=4)
-    agg = AdaptiveAggregation(8, normalization="weights")
+    sources, _ = _stage(batch=1, planes=4)
     with torch.inference_mode():
         assert fused_cost.supports(_adaptive(8), sources, sources.features[0])
-        assert not fused_cost.supports(agg, sources, sources.features[0])
+        for normalization in ("weights", "weights_floor"):
+            agg = AdaptiveAggregation(8, normalization=normalization)
+            assert not fused_cost.supports(agg, sources, sources.features[0])
 
 
 @needs_kernels
