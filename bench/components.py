@@ -6,7 +6,8 @@ branch), and the shipped weights continue earlier training runs. This bench trai
 row differs from another in one ``ModelConfig`` / ``LossConfig`` field:
 
 * aggregation: variance vs adaptive (eq. 3), with and without the distance branch; eq. 3's sum divided by the
-  summed view weights instead of N − 1 (``adaptive_normalization="weights"``); variance at the last stage only;
+  summed view weights instead of N − 1 (``adaptive_normalization="weights"``), or by that sum floored at half the
+  views (``"weights_floor"``); variance at the last stage only;
 * the Recursive Feature Pyramid, on the baseline and on RA-MVSNet;
 * the distance network: one head on the shared U-Net trunk vs a separate light 3D CNN;
 * the distance term's units: scene units (S error × τ_s, shipped) vs tanh units;
@@ -61,6 +62,7 @@ VARIANTS: tuple[tuple[str, str, tuple[str, ...], int], ...] = (
     ("cas_variance_rfp", "casmvsnet", ("model.rfp=true",), 0),
     ("ra_adaptive_tanh_units", "ramvsnet", ("loss.distance_units=tanh",), 0),
     ("ra_adaptive_weights_norm", "ramvsnet", ("model.adaptive_normalization=weights",), 0),
+    ("ra_adaptive_weights_floor", "ramvsnet", ("model.adaptive_normalization=weights_floor",), 0),
     ("ra_adaptive_last_variance", "ramvsnet", ('model.aggregation=["adaptive","adaptive","variance"]',), 0),
 )
 #: θ settings RA-MVSNet variants are scored at: (suffix, InferConfig fields).
