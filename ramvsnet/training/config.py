@@ -191,6 +191,15 @@ def _coerce(cls: type, name: str, value: Any, source: str) -> Any:
 
 
 def _type_name(hint: Any) -> str:
+    """What a field expects, for an error line: ``one of 'views', 'weights'`` for a Literal, ``A or B`` for a
+    union, the type's name otherwise."""
+    origin = typing.get_origin(hint)
+    if origin is Literal:
+        return "one of " + ", ".join(repr(arg) for arg in typing.get_args(hint))
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_type_name(arg) for arg in typing.get_args(hint))
+    if origin is tuple:
+        return "a list"
     return getattr(hint, "__name__", None) or str(hint).replace("typing.", "")
 
 
@@ -280,9 +289,9 @@ def apply_overrides(train: TrainConfig, model: ModelConfig, overrides: list[str]
             else:
                 raise InputError("--set", key, f"unknown key; valid keys: {', '.join(_settable_keys())}")
         except InputError as exc:
-            if exc.source == "--set":
+            if exc.source == "--set" and exc.field != name:
                 raise
-            raise InputError("--set", key, exc.message) from None
+            raise InputError("--set", key, exc.message) from None  # the key as typed, e.g. model.theta
     return train, model
 
 

@@ -26,6 +26,20 @@ def test_bad_overrides_raise_input_error_naming_set(item):
     assert "\n" not in str(info.value)
 
 
+@pytest.mark.parametrize(("item", "field", "expects"), [
+    ("model.adaptive_normalization=bogus", "model.adaptive_normalization",
+     "expects one of 'views', 'weights', 'weights_floor', got 'bogus'"),
+    ("model.aggregation=7", "model.aggregation", "expects one of 'variance', 'adaptive' or a list, got 7"),
+    ("loss.distance_weight=x", "loss.distance_weight", "expects float, got 'x'"),
+    ("amp=fp8", "amp", "expects one of 'auto', 'bf16', 'fp16', 'off', got 'fp8'"),
+])
+def test_a_bad_value_names_the_key_as_typed_and_what_it_expects(item, field, expects):
+    with pytest.raises(InputError) as info:
+        apply_overrides(TrainConfig(), ModelConfig.ramvsnet(), [item])
+    assert info.value.source == "--set" and info.value.field == field
+    assert expects in str(info.value)
+
+
 def test_json_round_trip():
     config = TrainConfig(lr_milestones=(1, 2), seed=7, min_views=2)
     assert config_from_json(config_to_json(config)) == config
