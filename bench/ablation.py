@@ -28,13 +28,15 @@ from __future__ import annotations
 import json
 import sys
 import tempfile
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from ramvsnet.evaluation.run_depth import REGIONS
 from ramvsnet.pipeline import InferConfig, infer
 from ramvsnet.samples.motorcycle import write_motorcycle_scene
 from ramvsnet.synth.config import SynthConfig
-from ramvsnet.synth.scene_writer import generate_scenes
+from ramvsnet.synth.scene_writer import generate_scenes, is_scene_folder, scene_name
 
 SCENES, VIEWS, SEED = 6, 10, 1000
 #: ``ramvsnet synth --realistic --rig dtu-varied`` (realistic = photometric + shadows).
@@ -153,6 +155,43 @@ def _colmap_capture(work: Path) -> tuple[str, dict[str, float]]:
     return "\n".join(rows), flat
 
 
+@dataclass(frozen=True)
+class HeldOutSet:
+    """One held-out data set with depth GT: its scene folders, the views per forward N, and InferConfig fields."""
+
+    scenes: tuple[Path, ...]
+    views: int
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+#: The held-out sets with depth GT, in the order they are run and printed.
+HELD_OUT_SETS = ("synthetic_128x160", "synthetic_256x320", "realistic_256x320", "motorcycle", "motorcycle_half")
+
+
+def held_out_sets(work: Path, names: tuple[str, ...] = HELD_OUT_SETS) -> dict[str, HeldOutSet]:
+    """The named held-out sets, their scenes written under ``work`` (kept where a previous call wrote them)."""
+    sets: dict[str, HeldOutSet] = {}
+    for kind, height, width, switches in (("synthetic", 128, 160, {}), ("synthetic", 256, 320, {}),
+                                           ("realistic", 256, 320, REALISTIC)):
+        name = f"{kind}_{height}x{width}"
+        if name not in names:
+            continue
+        root = work / name
+        scenes = tuple(root / scene_name(index) for index in range(SCENES))
+        if not all(is_scene_folder(scene) for scene in scenes):  # written all at once, or not at all
+            config = SynthConfig(views=VIEWS, height=height, width=width, seed=SEED, lightings=1, **switches)
+            generate_scenes(root, config, SCENES, overwrite=True)
+        sets[name] = HeldOutSet(scenes, 5)
+    if "motorcycle" in names or "motorcycle_half" in names:
+        moto = work / "motorcycle"
+        if not is_scene_folder(moto):
+            write_motorcycle_scene(moto, overwrite=True)
+        for name, extra in (("motorcycle", {}), ("motorcycle_half", {"max_size": 370})):
+            if name in names:
+                sets[name] = HeldOutSet((moto,), 2, extra)
+    return {name: sets[name] for name in names}
+
+
 def run() -> dict[str, float]:
     import torch
 
@@ -161,19 +200,8 @@ def run() -> dict[str, float]:
     tables = []
     with tempfile.TemporaryDirectory(prefix="ramvsnet-ablation-") as tmp:
         work = Path(tmp)
-        for kind, height, width, switches in (("synthetic", 128, 160, {}), ("synthetic", 256, 320, {}),
-                                               ("realistic", 256, 320, REALISTIC)):
-            name = f"{kind}_{height}x{width}"
-            root = work / name
-            config = SynthConfig(views=VIEWS, height=height, width=width, seed=SEED, lightings=1, **switches)
-            scenes = sorted(generate_scenes(root, config, SCENES))
-            results = _evaluate(name, scenes, work, 5, {})
-            tables.append(_table(name, results))
-            flat.update(_flat(name, results))
-        moto = work / "motorcycle"
-        write_motorcycle_scene(moto)
-        for name, extra in (("motorcycle", {}), ("motorcycle_half", {"max_size": 370})):
-            results = _evaluate(name, [moto], work, 2, extra)
+        for name, held_out in held_out_sets(work).items():
+            results = _evaluate(name, list(held_out.scenes), work, held_out.views, held_out.extra)
             tables.append(_table(name, results))
             flat.update(_flat(name, results))
         capture, capture_rows = _colmap_capture(work)

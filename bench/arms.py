@@ -1,0 +1,172 @@
+"""Paired comparison of training arms on ``bench.ablation``'s held-out sets with depth GT.
+
+An *arm* is one training recipe, given as the weights files of its runs, one per training seed, in the same seed
+order for every arm. Each file is scored exactly as ``bench.ablation`` scores the shipped weights (the same scenes,
+views, regions and pooled metrics; its θ, fused stages and plane rule from the file), and every arm after the first
+is reported as its change against the first arm's run **of the same position** (the same seed), per set and region.
+A run-to-run difference between two seeds can be larger than the effect of a change (bench/RESULTS.md, twelfth
+session: ±11 % on the motorcycle pair); pairing by seed, and a near-null arm beside the others, is how to tell them
+apart.
+
+    python -m bench.arms --arm eq3=runs/a_s10/model.safetensors,runs/a_s11/model.safetensors \\
+                         --arm weighted=runs/b_s10/model.safetensors,runs/b_s11/model.safetensors \\
+                         [--sets motorcycle motorcycle_half] [--work DIR]
+
+prints a markdown table to stderr and the scores as JSON to stdout: ``{"sets": [...], "arms": {name: [{"weights":
+path, "sha256": digest, "scores": {set: {"all": AbsRel, "boundary": ..., "textureless": ..., "other": ...,
+"median_ae": ...}}}, ...]}}``. With ``--work`` the held-out scenes and each file's scores are kept there (scores by
+the file's sha256), so a later call with another arm reruns only what is new; the key is the file, not the
+code, so empty ``DIR/scores`` after changing inference or evaluation. A file takes about 75 s on 2 cores
+for all five sets once the scenes exist (the first call renders them). The COLMAP-capture row (scored against
+SfM points) is ``bench.ablation``'s only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from bench.ablation import HELD_OUT_SETS, HeldOutSet, _scene_metrics, held_out_sets
+from ramvsnet.errors import InputError
+from ramvsnet.evaluation.run_depth import REGIONS
+
+#: The numbers kept per set: pooled AbsRel over all GT pixels and per region, and the median absolute error.
+METRICS = ("all", *REGIONS, "median_ae")
+
+
+@dataclass(frozen=True)
+class Arm:
+    """name: how the arm is printed; weights: its runs' weights files, one per seed, in seed order."""
+
+    name: str
+    weights: tuple[Path, ...]
+
+
+def parse_arm(text: str) -> Arm:
+    """``"NAME=W1,W2,..."`` → :class:`Arm`; InputError naming ``--arm`` when malformed or a file is missing."""
+    name, sep, files = text.partition("=")
+    name = name.strip()
+    paths = tuple(Path(f.strip()) for f in files.split(",") if f.strip())
+    if not sep or not name or not paths:
+        raise InputError("--arm", text, "expects NAME=WEIGHTS[,WEIGHTS...]")
+    for path in paths:
+        if not path.is_file():
+            raise InputError(path, "--arm", "no such weights file")
+    return Arm(name, paths)
+
+
+def score_weights(weights: Path, sets: dict[str, HeldOutSet], work: Path) -> dict[str, dict[str, float]]:
+    """One weights file on each set: {set: {metric: value}} (``METRICS``). Its run folders are made under ``work``
+    and removed once scored."""
+    from ramvsnet.pipeline import InferConfig, infer
+
+    scores: dict[str, dict[str, float]] = {}
+    runs_root = Path(tempfile.mkdtemp(prefix="runs-", dir=work))
+    try:
+        for name, held_out in sets.items():
+            runs = []
+            for scene in held_out.scenes:
+                out = runs_root / f"{name}_{scene.name}"
+                infer(scene, out, InferConfig(weights=weights, num_views=held_out.views, overwrite=True,
+                                              progress=False, **held_out.extra))
+                runs.append(out)
+            metrics = _scene_metrics(list(held_out.scenes), runs)
+            scores[name] = {region: float(metrics[region]["abs_rel"]) for region in ("all", *REGIONS)}
+            scores[name]["median_ae"] = float(metrics["all"]["median_ae"])
+    finally:
+        shutil.rmtree(runs_root, ignore_errors=True)
+    return scores
+
+
+def paired_changes(base: list[dict[str, dict[str, float]]], other: list[dict[str, dict[str, float]]],
+                   set_name: str, metric: str) -> list[float]:
+    """Relative change of ``other``'s runs against ``base``'s run of the same position, one per pair."""
+    return [o[set_name][metric] / b[set_name][metric] - 1.0 for b, o in zip(base, other, strict=True)]
+
+
+def markdown(arms: list[Arm], scores: dict[str, list[dict[str, dict[str, float]]]], sets: list[str]) -> str:
+    """The first arm's values per seed, and every other arm's paired change per seed and its mean."""
+    first = arms[0].name
+    head = (f"| set | metric | {first} (per seed) | "
+            + " | ".join(f"{arm.name}: change per seed | mean" for arm in arms[1:]) + " |")
+    rows = [head, "|" + "---|" * (3 + 2 * (len(arms) - 1))]
+    for set_name in sets:
+        for metric in METRICS:
+            base = " / ".join(f"{run[set_name][metric]:.4g}" for run in scores[first])
+            cells = []
+            for arm in arms[1:]:
+                changes = paired_changes(scores[first], scores[arm.name], set_name, metric)
+                cells.append(" / ".join(f"{100 * c:+.1f}" for c in changes) + " %")
+                cells.append(f"{100 * sum(changes) / len(changes):+.1f} %")
+            rows.append(f"| {set_name} | {metric} | {base} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
+def run(arms: list[Arm], set_names: tuple[str, ...] = HELD_OUT_SETS, work: Path | None = None,
+        sets: dict[str, HeldOutSet] | None = None) -> dict:
+    """Scores every arm's files (cached by digest under ``work``) and returns the JSON object described above.
+    ``sets`` replaces the held-out sets (tests pass tiny ones)."""
+    import torch
+
+    from ramvsnet.io.digest import sha256_of
+
+    if not arms:
+        raise InputError("--arm", "", "give at least one arm")
+    counts = {len(arm.weights) for arm in arms}
+    if len(counts) != 1:
+        raise InputError("--arm", "", "every arm needs as many weights files as the first (one per seed, "
+                                      f"paired by position); got {[len(arm.weights) for arm in arms]}")
+    if len({arm.name for arm in arms}) != len(arms):
+        raise InputError("--arm", "", "arm names must differ")
+    torch.manual_seed(0)
+    with tempfile.TemporaryDirectory(prefix="ramvsnet-arms-") as tmp:
+        root = Path(work) if work is not None else Path(tmp)
+        root.mkdir(parents=True, exist_ok=True)
+        if sets is None:
+            sets = held_out_sets(root / "data", set_names)
+        cache = root / "scores"
+        cache.mkdir(exist_ok=True)
+        out: dict[str, list[dict]] = {}
+        for arm in arms:
+            out[arm.name] = []
+            for weights in arm.weights:
+                digest = sha256_of(weights)
+                cached = cache / f"{digest}.json"
+                scores = json.loads(cached.read_text()) if cached.exists() else {}
+                missing = {name: held for name, held in sets.items() if name not in scores}
+                if missing:
+                    scores.update(score_weights(weights, missing, root))
+                    partial = cached.with_suffix(".json.partial")
+                    partial.write_text(json.dumps(scores, indent=1))
+                    partial.replace(cached)
+                out[arm.name].append({"weights": str(weights), "sha256": digest,
+                                      "scores": {name: scores[name] for name in sets}})
+    return {"sets": list(sets), "arms": out}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m bench.arms", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--arm", action="append", default=[], metavar="NAME=W1[,W2...]",
+                        help="an arm: its weights files, one per seed, in the same seed order for every arm")
+    parser.add_argument("--sets", nargs="+", default=list(HELD_OUT_SETS), choices=HELD_OUT_SETS)
+    parser.add_argument("--work", type=Path, default=None, help="keep held-out scenes and scores here")
+    args = parser.parse_args(argv)
+    try:
+        arms = [parse_arm(text) for text in args.arm]
+        result = run(arms, tuple(args.sets), args.work)
+    except InputError as exc:
+        print(f"python -m bench.arms: error: {exc}", file=sys.stderr)
+        return 2
+    scores = {name: [run_["scores"] for run_ in runs] for name, runs in result["arms"].items()}
+    print(markdown(arms, scores, result["sets"]), file=sys.stderr)
+    print(json.dumps(result, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

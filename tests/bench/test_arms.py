@@ -1,0 +1,58 @@
+"""bench.arms on a tiny scene: an arm paired with itself changes nothing, another model does, scores are cached by
+the file's digest, and malformed arms are one-line InputErrors."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from bench import arms as bench_arms
+from bench.ablation import HeldOutSet
+from ramvsnet.errors import InputError
+from ramvsnet.inference.bundled import bundled_weights
+from ramvsnet.synth.config import SynthConfig
+from ramvsnet.synth.scene_writer import generate_scenes
+
+
+@pytest.fixture(scope="module")
+def tiny_sets(tmp_path_factory) -> dict[str, HeldOutSet]:
+    root = tmp_path_factory.mktemp("arms") / "tiny"
+    scenes = generate_scenes(root, SynthConfig(views=3, height=64, width=96, seed=9300, lightings=1), 1)
+    return {"tiny": HeldOutSet(tuple(scenes), 3)}
+
+
+def test_paired_changes_against_the_same_seed(tmp_path, tiny_sets, monkeypatch, capsys):
+    ra, cas = bundled_weights("ramvsnet"), bundled_weights("casmvsnet")
+    arms = [bench_arms.Arm("ra", (ra,)), bench_arms.Arm("ra_again", (ra,)), bench_arms.Arm("cas", (cas,))]
+    result = bench_arms.run(arms, work=tmp_path, sets=tiny_sets)
+    assert result["sets"] == ["tiny"]
+    runs = {name: [r["scores"] for r in rs] for name, rs in result["arms"].items()}
+    assert set(runs["ra"][0]["tiny"]) == set(bench_arms.METRICS)
+    assert bench_arms.paired_changes(runs["ra"], runs["ra_again"], "tiny", "all") == [0.0]
+    assert bench_arms.paired_changes(runs["ra"], runs["cas"], "tiny", "all") != [0.0]
+    table = bench_arms.markdown(arms, runs, ["tiny"])
+    assert "| tiny | all |" in table and "+0.0 %" in table
+    assert not any(p.name.startswith("runs-") for p in tmp_path.iterdir())  # run folders removed once scored
+    cached = json.loads((tmp_path / "scores" / f"{result['arms']['ra'][0]['sha256']}.json").read_text())
+    assert cached["tiny"] == runs["ra"][0]["tiny"]
+
+    def no_inference(*args, **kwargs):
+        raise AssertionError("scored again although cached")
+
+    monkeypatch.setattr(bench_arms, "score_weights", no_inference)
+    again = bench_arms.run(arms[:1], work=tmp_path, sets=tiny_sets)
+    assert again["arms"]["ra"][0]["scores"] == runs["ra"][0]
+
+
+def test_bad_arms_are_one_line_errors(tmp_path, capsys):
+    with pytest.raises(InputError, match="expects NAME=WEIGHTS"):
+        bench_arms.parse_arm("no_files")
+    with pytest.raises(InputError, match="no such weights file"):
+        bench_arms.parse_arm(f"a={tmp_path / 'missing.safetensors'}")
+    ra = bundled_weights("ramvsnet")
+    with pytest.raises(InputError, match="as many weights files"):
+        bench_arms.run([bench_arms.Arm("a", (ra, ra)), bench_arms.Arm("b", (ra,))], sets={})
+    assert bench_arms.main(["--arm", "broken"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("python -m bench.arms: error: --arm") and "\n" not in err
