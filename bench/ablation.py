@@ -90,17 +90,23 @@ def _boundary_wins(scenes: list[Path], runs_a: list[Path], runs_b: list[Path]) -
     return wins, total
 
 
+def infer_scenes(scenes: list[Path] | tuple[Path, ...], work: Path, prefix: str, **options: Any) -> list[Path]:
+    """``infer`` on each scene into ``work/{prefix}_{scene name}`` (replaced if there), InferConfig ``options``
+    besides; returns the run folders in scene order."""
+    runs = []
+    for scene in scenes:
+        out = work / f"{prefix}_{scene.name}"
+        infer(scene, out, InferConfig(overwrite=True, progress=False, **options))
+        runs.append(out)
+    return runs
+
+
 def _evaluate(name: str, scenes: list[Path], work: Path, views: int, extra: dict) -> dict[str, dict]:
     results, runs = {}, {}
     for row, model, options in VARIANTS:
         if (row in SECONDARY and name in SKIP_SECONDARY) or (row in ONLY_ON and name not in ONLY_ON[row]):
             continue
-        runs[row] = []
-        for scene in scenes:
-            out = work / f"{name}_{row}_{scene.name}"
-            infer(scene, out, InferConfig(model=model, num_views=views, overwrite=True, progress=False,
-                                          **options, **extra))
-            runs[row].append(out)
+        runs[row] = infer_scenes(scenes, work, f"{name}_{row}", model=model, num_views=views, **options, **extra)
         results[row] = _scene_metrics(scenes, runs[row], predicted_only=row in FILTERED)
     wins, total = _boundary_wins(scenes, runs["ramvsnet"], runs["casmvsnet"])
     results["ramvsnet"]["boundary_views"] = {"ra_better": wins, "compared": total}

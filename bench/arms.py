@@ -31,9 +31,10 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from bench.ablation import HELD_OUT_SETS, HeldOutSet, _scene_metrics, held_out_sets
+from bench.ablation import HELD_OUT_SETS, HeldOutSet, _scene_metrics, held_out_sets, infer_scenes
 from ramvsnet.errors import InputError
 from ramvsnet.evaluation.run_depth import REGIONS
+from ramvsnet.io.atomic import atomic_path
 
 #: The numbers kept per set: pooled AbsRel over all GT pixels and per region, and the median absolute error.
 METRICS = ("all", *REGIONS, "median_ae")
@@ -63,18 +64,12 @@ def parse_arm(text: str) -> Arm:
 def score_weights(weights: Path, sets: dict[str, HeldOutSet], work: Path) -> dict[str, dict[str, float]]:
     """One weights file on each set: {set: {metric: value}} (``METRICS``). Its run folders are made under ``work``
     and removed once scored."""
-    from ramvsnet.pipeline import InferConfig, infer
-
     scores: dict[str, dict[str, float]] = {}
     runs_root = Path(tempfile.mkdtemp(prefix="runs-", dir=work))
     try:
         for name, held_out in sets.items():
-            runs = []
-            for scene in held_out.scenes:
-                out = runs_root / f"{name}_{scene.name}"
-                infer(scene, out, InferConfig(weights=weights, num_views=held_out.views, overwrite=True,
-                                              progress=False, **held_out.extra))
-                runs.append(out)
+            runs = infer_scenes(held_out.scenes, runs_root, name, weights=weights, num_views=held_out.views,
+                                **held_out.extra)
             metrics = _scene_metrics(list(held_out.scenes), runs)
             scores[name] = {region: float(metrics[region]["abs_rel"]) for region in ("all", *REGIONS)}
             scores[name]["median_ae"] = float(metrics["all"]["median_ae"])
@@ -141,9 +136,8 @@ def run(arms: list[Arm], set_names: tuple[str, ...] = HELD_OUT_SETS, work: Path 
                 missing = {name: held for name, held in sets.items() if name not in scores}
                 if missing:
                     scores.update(score_weights(weights, missing, root))
-                    partial = cached.with_suffix(".json.partial")
-                    partial.write_text(json.dumps(scores, indent=1))
-                    partial.replace(cached)
+                    with atomic_path(cached) as partial:
+                        partial.write_text(json.dumps(scores, indent=1))
                 out[arm.name].append({"weights": str(weights), "sha256": digest,
                                       "scores": {name: scores[name] for name in sets}})
     return {"sets": list(sets), "arms": out}
