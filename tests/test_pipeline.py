@@ -76,6 +76,22 @@ def test_infer_returns_its_result_and_writes_what_the_command_writes(plane_scene
     assert json.loads((tmp_path / "api" / "metrics.json").read_text()) == metrics.to_dict()
 
 
+def test_evaluate_scores_a_one_view_run(plane_scene: Path, tiny_weights: Path, tmp_path: Path) -> None:
+    # `infer --only ID` writes a run of one reference view: nothing is fused, and its depth is scored
+    config = InferConfig(weights=tiny_weights, num_views=3, views=[1], save_volumes=True, precision="fp32",
+                         device="cpu", progress=False)
+    run = infer(plane_scene, tmp_path / "one", config).path
+    metrics = evaluate(run)
+    assert metrics.depth is not None and metrics.depth.all.pixels > 0
+    assert metrics.stages is not None and len(metrics.stages) == 3
+    assert main(["eval", str(run), "--quiet"]) == 0
+    from workbench.recording.recorder import record_run
+
+    notes = record_run(run, tmp_path / "one.rrd").notes  # and the recording does not send the user to `fuse`
+    assert notes == ["no fused points (points.ply; a run of one view has none)",
+                     "no mesh (mesh.ply; a run of one view has none)"]
+
+
 def test_fuse_mesh_evaluate_write_what_the_commands_write(sphere: tuple[Path, Path], tmp_path: Path,
                                                           capsys: pytest.CaptureFixture[str]) -> None:
     run, scene = sphere

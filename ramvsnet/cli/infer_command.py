@@ -51,8 +51,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              "probability (default: the model's, 0)")
     parser.add_argument("--planes", metavar="N1,N2,N3",
                         help="hypothesis planes per stage (each 2-256; default: the trained N2, N3 and an N1 that "
-                             "keeps the stage-1 spacing relative to depth the weights were trained at, never "
-                             "fewer than trained; see ramvsnet/inference/planes.py)")
+                             "keeps the stage-1 epipolar step (pixels from plane to plane in the best source view) "
+                             "the weights were trained at, never fewer than trained, at most 256; see "
+                             "ramvsnet/inference/planes.py)")
     parser.add_argument("--max-size", type=int, help="resize so the longer image side is at most this many pixels")
     parser.add_argument("--save-volumes", action="store_true", help="write volumes/<id>.npz (float16) for the "
                         "workbench, re-fusion with another θ and SDF meshing")

@@ -26,7 +26,7 @@ if TYPE_CHECKING:
     from ramvsnet.evaluation.run_depth import RegionDepthMetrics
     from ramvsnet.evaluation.sfm_metrics import SfmDepthMetrics
     from ramvsnet.evaluation.stage_depth import StageDepthMetrics
-    from ramvsnet.pointcloud.run_views import RunViews
+    from ramvsnet.inference.run_folder import RunFolder
 
 __all__ = ["EvalConfig", "EvalResult", "ThetaRow", "evaluate"]
 
@@ -179,15 +179,29 @@ def _finite_or_none(value: Any) -> tuple[Any, list[str]]:
     return walk(value, ""), replaced
 
 
-def _check_frame(gt: np.ndarray, views: RunViews, source: Path) -> None:
-    """InputError when almost no GT point lies in front of any camera inside its image (another unit/frame).
+def _run_cameras(run: RunFolder, view_ids: list[int]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(intrinsic 3×3, extrinsic 4×4 world→camera) of each listed view of ``run``; InputError for a missing cam."""
+    cameras = []
+    for view in view_ids:
+        path = run.cam_path(view)
+        if not path.is_file():
+            raise InputError(path, "", "missing camera of the run")
+        cam = run.read_cam(view)
+        cameras.append((cam.intrinsic, cam.extrinsic))
+    return cameras
 
-    Loops over the views (a handful), each vectorised over a sample of at most about 20 000 points.
+
+def _check_frame(gt: np.ndarray, cameras: list[tuple[np.ndarray, np.ndarray]], size: tuple[int, int],
+                 source: Path) -> None:
+    """InputError when almost no GT point lies in front of any camera inside its (H, W) image (another
+    unit/frame).
+
+    Loops over the cameras, each vectorised over a sample of at most about 20 000 points.
     """
     sample = gt[:: max(1, len(gt) // 20000)]
     seen = np.zeros(len(sample), dtype=bool)
-    h, w = views.depths.shape[1:]
-    for k, e in zip(views.intrinsics, views.extrinsics):
+    h, w = size
+    for k, e in cameras:
         cam = sample @ e[:3, :3].T + e[:3, 3]
         z = cam[:, 2]
         pix = cam @ k.T
@@ -242,7 +256,6 @@ def evaluate(run: str | os.PathLike[str], config: EvalConfig | None = None) -> E
     scene = load_scene_folder(gt_root)
     check_scene_has_gt(scene, info)  # before any metric: a scene without GT, or another scene, is one line
     check_gt_matches_run(run_folder, info, scene)
-    views = load_run_views(run_folder)
     plane = None if config.ground_plane is None else np.asarray(config.ground_plane, dtype=np.float64)
     crop = read_crop_volume(config.crop) if config.crop is not None else None
 
@@ -255,7 +268,8 @@ def evaluate(run: str | os.PathLike[str], config: EvalConfig | None = None) -> E
         blocks["sfm"] = sfm_depth_metrics([(run_folder, scene)])
     gt_points = read_points(scene.gt_points_path) if scene.gt_points_path is not None else None
     if gt_points is not None:
-        _check_frame(gt_points, views, scene.gt_points_path)
+        _check_frame(gt_points, _run_cameras(run_folder, list(info.view_ids)), tuple(info.size),
+                     scene.gt_points_path)
     if gt_points is not None and run_folder.points_path.is_file():
         pred = read_points(run_folder.points_path)
         blocks["points_dtu"] = dtu_metrics(pred, gt_points, obs, plane, config.downsample, config.max_dist)

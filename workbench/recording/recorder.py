@@ -277,10 +277,13 @@ def record_run(run_dir: str | Path, out: str | Path, config: RecordConfig = Reco
             rec.flush()
         finally:
             rec.disconnect()
+    one_view = len(info.view_ids) < 2  # fuse and mesh need two views
     if not has_points:
-        notes.append(f"no fused points ({run.points_path.name}; run `ramvsnet fuse`)")
+        notes.append(f"no fused points ({run.points_path.name}; "
+                     + ("a run of one view has none)" if one_view else "run `ramvsnet fuse`)"))
     if not has_mesh:
-        notes.append(f"no mesh ({run.mesh_path.name}; run `ramvsnet mesh`)")
+        notes.append(f"no mesh ({run.mesh_path.name}; "
+                     + ("a run of one view has none)" if one_view else "run `ramvsnet mesh`)"))
     return RecordSummary(path=out, view_ids=view_ids, num_stages=num_stages, has_sdf=has_sdf, has_truth=has_truth,
                          has_points=has_points, has_mesh=has_mesh, size_bytes=out.stat().st_size,
                          seconds=time.perf_counter() - start, notes=notes)
