@@ -119,8 +119,8 @@ def test_fuse_mesh_evaluate_write_what_the_commands_write(sphere: tuple[Path, Pa
     assert main(["eval", str(cli), "--gt", str(scene), "--theta", "0.1,1.0"]) == 0
     printed = json.loads(capsys.readouterr().out)
     ours = result.to_dict()
-    assert list(ours) == list(printed) == ["run", "scene", "depth", "stages", "distance_surface", "points_dtu",
-                                           "points_tanks", "mesh", "mesh_tsdf", "theta_ablation"]
+    assert list(ours) == list(printed) == ["run", "scene", "depth", "stages", "distance_surface", "visibility",
+                                           "points_dtu", "points_tanks", "mesh", "mesh_tsdf", "theta_ablation"]
     assert ours["distance_surface"]["views"] == 4 and ours["distance_surface"]["median_ae"] < 0.05
     assert ours.pop("run") == str(api) and printed.pop("run") == str(cli)
     assert ours == printed

@@ -1,9 +1,9 @@
 """``evaluate``: a run folder against its scene's ground truth → RUN/metrics.json.
 
-Depth metrics per view and region; for runs with cached volumes, each stage's own depth and where S alone puts the
-surface; depth at the SfM points for scenes with ``sfm/``; point-cloud metrics (DTU and
-Tanks and Temples protocols) of RUN/points.ply; mesh metrics of RUN/mesh.ply and RUN/mesh_tsdf.ply; with
-``thetas`` a θ ablation (re-fuse, fuse, DTU metrics per θ).
+Depth metrics per view and region, and by how many source views see each pixel's GT point (occlusion); for runs
+with cached volumes, each stage's own depth and where S alone puts the surface; depth at the SfM points for scenes
+with ``sfm/``; point-cloud metrics (DTU and Tanks and Temples protocols) of RUN/points.ply; mesh metrics of
+RUN/mesh.ply and RUN/mesh_tsdf.ply; with ``thetas`` a θ ablation (re-fuse, fuse, DTU metrics per θ).
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ if TYPE_CHECKING:
     from ramvsnet.evaluation.run_depth import RegionDepthMetrics
     from ramvsnet.evaluation.sfm_metrics import SfmDepthMetrics
     from ramvsnet.evaluation.stage_depth import StageDepthMetrics
+    from ramvsnet.evaluation.visibility import VisibilityDepthMetrics
     from ramvsnet.inference.run_folder import RunFolder
 
 __all__ = ["EvalConfig", "EvalResult", "ThetaRow", "evaluate"]
@@ -112,6 +113,8 @@ class EvalResult:
             of GT inside its window, for runs with cached volumes (:mod:`ramvsnet.evaluation.stage_depth`).
         distance_surface: where the last stage's S alone puts the surface (its zero crossing) against GT depth,
             for runs with distance volumes (:mod:`ramvsnet.evaluation.distance_surface`).
+        visibility: depth error by how many of each reference's source views see its GT point, and over the
+            occluded pixels, for scenes with GT depth in the source views (:mod:`ramvsnet.evaluation.visibility`).
         sfm: depth at the scene's SfM points (``import colmap`` scenes).
         points_dtu, points_tanks: RUN/points.ply against GT points (DTU; Tanks and Temples at ``tau``).
         mesh, mesh_tsdf: RUN/mesh.ply and RUN/mesh_tsdf.ply against the GT mesh.
@@ -124,6 +127,7 @@ class EvalResult:
     depth: RegionDepthMetrics | None = None
     stages: tuple[StageDepthMetrics, ...] | None = None
     distance_surface: DistanceSurfaceMetrics | None = None
+    visibility: VisibilityDepthMetrics | None = None
     sfm: SfmDepthMetrics | None = None
     points_dtu: DtuMetrics | None = None
     points_tanks: TanksMetrics | None = None
@@ -139,6 +143,8 @@ class EvalResult:
             out["stages"] = [stage.as_dict() for stage in self.stages]
         if self.distance_surface is not None:
             out["distance_surface"] = self.distance_surface.as_dict()
+        if self.visibility is not None:
+            out["visibility"] = self.visibility.as_dict()
         for name in ("sfm", "points_dtu", "points_tanks", "mesh", "mesh_tsdf"):
             value = getattr(self, name)
             if value is not None:
@@ -238,6 +244,7 @@ def evaluate(run: str | os.PathLike[str], config: EvalConfig | None = None) -> E
     from ramvsnet.evaluation.run_depth import run_depth_metrics
     from ramvsnet.evaluation.sfm_metrics import has_sfm_points, sfm_depth_metrics
     from ramvsnet.evaluation.stage_depth import stage_depth_metrics
+    from ramvsnet.evaluation.visibility import visibility_depth_metrics
     from ramvsnet.inference.run_folder import RunFolder
     from ramvsnet.io.atomic import atomic_path
     from ramvsnet.pointcloud.fusion import fuse_views
@@ -264,6 +271,7 @@ def evaluate(run: str | os.PathLike[str], config: EvalConfig | None = None) -> E
         blocks["stages"] = stage_depth_metrics([(run_folder, scene)])
         # runs with distance volumes (a casmvsnet run has none: None)
         blocks["distance_surface"] = distance_surface_metrics([(run_folder, scene)])
+    blocks["visibility"] = visibility_depth_metrics([(run_folder, scene)])
     if has_sfm_points(scene.root):
         blocks["sfm"] = sfm_depth_metrics([(run_folder, scene)])
     gt_points = read_points(scene.gt_points_path) if scene.gt_points_path is not None else None

@@ -1,0 +1,185 @@
+"""Depth error by how many of its source views see each pixel's GT surface point: occlusion as a cause of error.
+
+A cost volume compares the reference pixel's features with the source views' features at each hypothesis. Where
+the GT point is hidden from a source view by something in front of it, that view's features at the true depth
+belong to the occluder, and the match cost there is wrong. CasMVSNet's variance averages such views in; RA-MVSNet's
+adaptive view weights (eq. 3) are meant to turn them down. This splits a run's depth error by k, the number of the
+reference view's source views (the first N − 1 of its pair list, as ``infer`` used them) that see the pixel's GT
+point, and pools the pixels hidden from at least one of them ("occluded") against the rest.
+
+A source view **sees** a reference pixel's GT point X (the pixel's ray at its GT depth) when X projects inside the
+source image, in front of the camera, and the source's own GT depth at the nearest pixel is valid and at least
+z · (1 − ``tolerance``), z the depth of X in the source: no GT surface lies in front of X along that source's ray.
+It is **hidden** (occluded) when X projects inside the image but the source's GT surface there is nearer than
+z · (1 − tolerance); outside the image (or behind the camera) it is neither: the warping masks such samples, so
+they are a missing view, not a wrong one. tolerance = 1 % by default: far below an occluder's depth step at an
+object's edge in the scenes this is for (DTU-scale objects 5–10 cm above a table at 0.5–0.9 m), far above the
+nearest-pixel error on a slanted surface.
+
+Reference views whose sources lack GT depth are left out (a real stereo pair with one GT map has no visibility).
+Computed at the scene's resolution, then brought to the prediction's grid by the same nearest resize as the GT
+depth (:mod:`ramvsnet.evaluation.run_depth`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from ramvsnet.data.scene_folder import SceneFolder
+from ramvsnet.data.transforms import resize_nearest
+from ramvsnet.evaluation.depth_metrics import DepthMetrics, depth_metrics
+from ramvsnet.inference.run_folder import RunFolder
+
+__all__ = ["DEFAULT_TOLERANCE", "SourceVisibility", "VisibilityDepthMetrics", "source_visibility",
+           "visibility_depth_metrics"]
+
+#: Relative depth margin of the visibility test (module docstring).
+DEFAULT_TOLERANCE = 0.01
+
+
+@dataclass(frozen=True)
+class SourceVisibility:
+    """Per reference pixel, what its source views see of its GT point.
+
+    Attributes:
+        seen: (H, W) int16, the number of source views that see the point; −1 where the reference has no GT.
+        hidden: (H, W) int16, the number of source views in whose image the point lies but behind their GT surface.
+    """
+
+    seen: np.ndarray
+    hidden: np.ndarray
+
+
+def source_visibility(ref_depth: np.ndarray, ref_intrinsic: np.ndarray, ref_extrinsic: np.ndarray,
+                      sources: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
+                      tolerance: float = DEFAULT_TOLERANCE) -> SourceVisibility:
+    """Which source views see each reference pixel's GT point (module docstring).
+
+    Args:
+        ref_depth: (H, W) reference GT depth, scene units; 0 or non-finite = none.
+        ref_intrinsic: 3×3 for that grid (pixel centres at integer coordinates); ref_extrinsic: 4×4 world→camera.
+        sources: per source view (GT depth (h, w), intrinsic 3×3 for it, extrinsic 4×4 world→camera).
+        tolerance: relative depth margin, ≥ 0.
+
+    Returns:
+        The counts of seeing and hiding sources per reference pixel.
+    """
+    height, width = ref_depth.shape
+    valid = np.isfinite(ref_depth) & (ref_depth > 0)
+    seen = np.zeros((height, width), dtype=np.int16)
+    hidden = np.zeros((height, width), dtype=np.int16)
+    ys, xs = np.nonzero(valid)
+    z_ref = ref_depth[ys, xs].astype(np.float64)
+    pixels = np.stack([xs, ys, np.ones_like(xs)], axis=0).astype(np.float64)  # (3, P)
+    cam = np.linalg.solve(np.asarray(ref_intrinsic, dtype=np.float64), pixels) * z_ref  # (3, P) reference camera
+    e_ref = np.asarray(ref_extrinsic, dtype=np.float64)
+    world = e_ref[:3, :3].T @ (cam - e_ref[:3, 3:4])
+    for src_depth, src_intrinsic, src_extrinsic in sources:
+        e_src = np.asarray(src_extrinsic, dtype=np.float64)
+        in_src = e_src[:3, :3] @ world + e_src[:3, 3:4]
+        z = in_src[2]
+        proj = np.asarray(src_intrinsic, dtype=np.float64) @ in_src
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u, v = proj[0] / z, proj[1] / z
+        h_src, w_src = src_depth.shape
+        inside = (z > 0) & (u > -0.5) & (u < w_src - 0.5) & (v > -0.5) & (v < h_src - 0.5)
+        col = np.clip(np.rint(np.where(inside, u, 0)), 0, w_src - 1).astype(np.intp)
+        row = np.clip(np.rint(np.where(inside, v, 0)), 0, h_src - 1).astype(np.intp)
+        surface = src_depth[row, col].astype(np.float64)
+        surface_valid = np.isfinite(surface) & (surface > 0)
+        visible = inside & surface_valid & (surface >= z * (1.0 - tolerance))
+        occluded = inside & surface_valid & (surface < z * (1.0 - tolerance))
+        seen[ys, xs] += visible.astype(np.int16)
+        hidden[ys, xs] += occluded.astype(np.int16)
+    seen[~valid] = -1
+    return SourceVisibility(seen=seen, hidden=hidden)
+
+
+@dataclass(frozen=True)
+class VisibilityDepthMetrics:
+    """A run's depth error split by source visibility, pooled over the scored views.
+
+    Attributes:
+        sources: N − 1, the most source views a reference used.
+        tolerance: the test's relative depth margin.
+        views: the reference views scored (those whose sources all have GT depth).
+        seen_by: index k: the pixels that k source views see.
+        seen_share: index k: their share of the scored pixels.
+        occluded: the pixels hidden from at least one source view; unoccluded: the others.
+        occluded_share: the share of the scored pixels that are occluded.
+    """
+
+    sources: int
+    tolerance: float
+    views: int
+    seen_by: tuple[DepthMetrics, ...]
+    seen_share: tuple[float, ...]
+    occluded: DepthMetrics
+    unoccluded: DepthMetrics
+    occluded_share: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"sources": self.sources, "tolerance": self.tolerance, "views": self.views,
+                "occluded_share": self.occluded_share, "occluded": asdict(self.occluded),
+                "unoccluded": asdict(self.unoccluded),
+                "seen_by": [{"sources_seeing": k, "share": share, **asdict(metrics)}
+                            for k, (metrics, share) in enumerate(zip(self.seen_by, self.seen_share))]}
+
+
+def visibility_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]],
+                             tolerance: float = DEFAULT_TOLERANCE) -> VisibilityDepthMetrics | None:
+    """:class:`VisibilityDepthMetrics` of every (run, scene) pair's views whose GT and sources' GT exist; None when
+    no view qualifies.
+
+    Raises:
+        InputError: an unreadable depth map (from the readers).
+    """
+    preds, gts, seen_maps, hidden_maps = [], [], [], []
+    most_sources = 0
+    gt_cache: dict[tuple[int, int], np.ndarray | None] = {}
+
+    def gt_of(index: int, scene: SceneFolder, view_id: int) -> np.ndarray | None:
+        key = (index, view_id)
+        if key not in gt_cache:
+            view = scene.views.get(view_id)
+            gt_cache[key] = None if view is None else view.load_depth()
+        return gt_cache[key]
+
+    for index, (run, scene) in enumerate(pairs):
+        info = run.info()
+        for view_id in info.view_ids:
+            ref_gt = gt_of(index, scene, view_id)
+            source_ids = [src for src, _ in scene.pairs.get(view_id, [])][: max(0, info.num_views - 1)]
+            if ref_gt is None or not source_ids:
+                continue
+            source_gts = [gt_of(index, scene, src) for src in source_ids]
+            if any(g is None for g in source_gts):
+                continue
+            ref_cam = scene.views[view_id].cam
+            sources = [(g, scene.views[src].cam.intrinsic, scene.views[src].cam.extrinsic)
+                       for g, src in zip(source_gts, source_ids)]
+            vis = source_visibility(ref_gt, ref_cam.intrinsic, ref_cam.extrinsic, sources, tolerance)  # type: ignore[arg-type]
+            pred = run.read_depth(view_id)
+            height, width = pred.shape
+            preds.append(pred.ravel())
+            gts.append(resize_nearest(ref_gt, height, width).ravel())
+            seen_maps.append(resize_nearest(vis.seen, height, width).ravel())
+            hidden_maps.append(resize_nearest(vis.hidden, height, width).ravel())
+            most_sources = max(most_sources, len(source_ids))
+    if not preds:
+        return None
+    pred, gt = np.concatenate(preds), np.concatenate(gts)
+    seen, hidden = np.concatenate(seen_maps), np.concatenate(hidden_maps)
+    scored = (seen >= 0) & np.isfinite(gt) & (gt > 0)
+    total = max(1, int(scored.sum()))
+    seen_by = tuple(depth_metrics(pred, gt, scored & (seen == k)) for k in range(most_sources + 1))
+    shares = tuple(float((scored & (seen == k)).sum()) / total for k in range(most_sources + 1))
+    occluded = scored & (hidden > 0)
+    return VisibilityDepthMetrics(sources=most_sources, tolerance=float(tolerance), views=len(preds), seen_by=seen_by,
+                                  seen_share=shares, occluded=depth_metrics(pred, gt, occluded),
+                                  unoccluded=depth_metrics(pred, gt, scored & ~occluded),
+                                  occluded_share=float(occluded.sum()) / total)
