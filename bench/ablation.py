@@ -13,8 +13,11 @@ views (2 on the motorcycle), θ and fused stages as in their config, plus RA-MVS
 ``ramvsnet_theta0.1``), with Algorithm 1's dropping (``_drop``: errors over predicted pixels, plus coverage) and with
 the guarded rule (``_guard``, ε = 1 %), and both models at their trained 64/32/8 planes instead of the default plane
 count (``_planes_trained``, where the two differ); depth metrics over all GT pixels and per region
-(boundary, textureless, other; the motorcycle's masks come from its GT disparity and image gradient).
-The validation scenes that chose the shipped θ (seed 500) are neither these nor the training scenes.
+(boundary, textureless, other; the motorcycle's masks come from its GT disparity and image gradient), and on the
+synthetic sets, whose every view has GT depth, over the pixels hidden from at least one of their source views
+(``abs_rel_occluded``, :mod:`ramvsnet.evaluation.visibility`) and the rest (``abs_rel_unoccluded``), with
+``ablation_<data>_occluded_share``. The validation scenes that chose the shipped θ (seed 500) are neither these nor
+the training scenes.
 
 ``python -m bench.ablation`` prints a markdown table and the JSON of the flat keys ``ablation_<data>_<model>_<metric>``
 (``abs_rel``, ``within_1pct``, ``within_2pct``, ``median_ae``, and ``abs_rel`` per region), plus
@@ -56,19 +59,30 @@ ONLY_ON = {"ramvsnet_planes_trained": ("motorcycle", "motorcycle_half", "colmap_
 #: Rows measured on the main data sets only (left out at 128×160, where they add minutes and little information).
 SECONDARY = ("ramvsnet_theta0.1_drop", "ramvsnet_theta0.1_guard")
 SKIP_SECONDARY = ("synthetic_128x160",)
+#: The visibility split reported besides the regions, where the scenes have GT depth in every view.
+VISIBILITY = ("occluded", "unoccluded")
 #: Rows whose depth maps are filtered (dropped pixels have no depth): errors over predicted pixels, plus coverage.
 FILTERED = ("ramvsnet_theta0.1_drop",)
 
 
 def _scene_metrics(scenes: list[Path], runs: list[Path], predicted_only: bool = False) -> dict[str, dict]:
-    """Depth metrics pooled over every view of every (scene, run) pair, overall and per region."""
+    """Depth metrics pooled over every view of every (scene, run) pair, overall and per region; where the scenes have
+    GT depth in the source views, also over the pixels some source view cannot see (``occluded``, with its
+    ``occluded_share``) and the rest (``unoccluded``; :mod:`ramvsnet.evaluation.visibility`)."""
+    from dataclasses import asdict
+
     from ramvsnet.data.scene_folder import load_scene_folder
     from ramvsnet.evaluation.run_depth import run_depth_metrics
+    from ramvsnet.evaluation.visibility import visibility_depth_metrics
     from ramvsnet.inference.run_folder import RunFolder
 
-    metrics = run_depth_metrics([(RunFolder.open(r), load_scene_folder(s)) for s, r in zip(scenes, runs)],
-                                predicted_only=predicted_only)
-    return metrics.as_dict()
+    pairs = [(RunFolder.open(r), load_scene_folder(s)) for s, r in zip(scenes, runs)]
+    out: dict[str, Any] = run_depth_metrics(pairs, predicted_only=predicted_only).as_dict()
+    visibility = visibility_depth_metrics(pairs)
+    if visibility is not None and not predicted_only:
+        out["occluded"], out["unoccluded"] = asdict(visibility.occluded), asdict(visibility.unoccluded)
+        out["occluded_share"] = visibility.occluded_share
+    return out
 
 
 def _boundary_wins(scenes: list[Path], runs_a: list[Path], runs_b: list[Path]) -> tuple[int, int]:
@@ -115,14 +129,19 @@ def _evaluate(name: str, scenes: list[Path], work: Path, views: int, extra: dict
 
 def _table(name: str, results: dict[str, dict]) -> str:
     rows = [f"| {name} | model | AbsRel | <1 % | <2 % | median AE | coverage | AbsRel boundary | AbsRel textureless | "
-            "AbsRel other | coverage boundary |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+            "AbsRel other | coverage boundary | AbsRel occluded | AbsRel unoccluded |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for model, m in results.items():
         a = m["all"]
         rows.append(f"| | {model} | {a['abs_rel']:.4f} | {a['within_1pct']:.3f} | {a['within_2pct']:.3f} | "
                     f"{a['median_ae']:.2f} | {a['coverage']:.3f} | "
-                    + " | ".join(f"{m[r]['abs_rel']:.4f}" for r in REGIONS) + f" | {m['boundary']['coverage']:.3f} |")
+                    + " | ".join(f"{m[r]['abs_rel']:.4f}" for r in REGIONS) + f" | {m['boundary']['coverage']:.3f} | "
+                    + " | ".join(f"{m[r]['abs_rel']:.4f}" if r in m else "–" for r in VISIBILITY) + " |")
     views = results["ramvsnet"]["boundary_views"]
     rows.append(f"ramvsnet's boundary AbsRel below casmvsnet's on {views['ra_better']} of {views['compared']} views")
+    if "occluded_share" in results["ramvsnet"]:
+        rows.append(f"occluded: {results['ramvsnet']['occluded_share']:.1%} of the GT pixels are hidden from at least "
+                    "one of their source views")
     return "\n".join(rows)
 
 
@@ -135,9 +154,14 @@ def _flat(name: str, results: dict[str, dict]) -> dict[str, float]:
             flat[f"ablation_{name}_{model}_abs_rel_{region}"] = m[region]["abs_rel"]
             if model in FILTERED:
                 flat[f"ablation_{name}_{model}_coverage_{region}"] = m[region]["coverage"]
+        for region in VISIBILITY:
+            if region in m:
+                flat[f"ablation_{name}_{model}_abs_rel_{region}"] = m[region]["abs_rel"]
     views = results["ramvsnet"]["boundary_views"]
     flat[f"ablation_{name}_boundary_views_ra_better"] = views["ra_better"]
     flat[f"ablation_{name}_boundary_views_compared"] = views["compared"]
+    if "occluded_share" in results["ramvsnet"]:
+        flat[f"ablation_{name}_occluded_share"] = results["ramvsnet"]["occluded_share"]
     return flat
 
 

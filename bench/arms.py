@@ -14,8 +14,9 @@ apart.
 
 prints a markdown table to stderr and the scores as JSON to stdout: ``{"sets": [...], "arms": {name: [{"weights":
 path, "sha256": digest, "scores": {set: {"all": AbsRel, "boundary": ..., "textureless": ..., "other": ...,
-"median_ae": ...}}}, ...]}}``. With ``--work`` the held-out scenes and each file's scores are kept there (scores by
-the file's sha256), so a later call with another arm reruns only what is new; the key is the file, not the
+"occluded": ..., "unoccluded": ..., "median_ae": ...}}}, ...]}}`` (the occluded pixels and the rest on the synthetic
+sets only). With ``--work`` the held-out scenes and each file's scores are kept there (scores by the file's sha256
+and :data:`SCORE_VERSION`), so a later call with another arm reruns only what is new; the key is the file, not the
 code, so empty ``DIR/scores`` after changing inference or evaluation. A file takes about 75 s on 2 cores
 for all five sets once the scenes exist (the first call renders them). The COLMAP-capture row (scored against
 SfM points) is ``bench.ablation``'s only.
@@ -31,13 +32,16 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from bench.ablation import HELD_OUT_SETS, HeldOutSet, _scene_metrics, held_out_sets, infer_scenes
+from bench.ablation import HELD_OUT_SETS, VISIBILITY, HeldOutSet, _scene_metrics, held_out_sets, infer_scenes
 from ramvsnet.errors import InputError
 from ramvsnet.evaluation.run_depth import REGIONS
 from ramvsnet.io.atomic import atomic_path
 
-#: The numbers kept per set: pooled AbsRel over all GT pixels and per region, and the median absolute error.
-METRICS = ("all", *REGIONS, "median_ae")
+#: The numbers kept per set: pooled AbsRel over all GT pixels, per region, over the occluded pixels and the rest
+#: (sets whose every view has GT depth), and the median absolute error.
+METRICS = ("all", *REGIONS, *VISIBILITY, "median_ae")
+#: Bumped when what a set's score holds changes, so that cached scores of an older version are computed again.
+SCORE_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -71,7 +75,8 @@ def score_weights(weights: Path, sets: dict[str, HeldOutSet], work: Path) -> dic
             runs = infer_scenes(held_out.scenes, runs_root, name, weights=weights, num_views=held_out.views,
                                 **held_out.extra)
             metrics = _scene_metrics(list(held_out.scenes), runs)
-            scores[name] = {region: float(metrics[region]["abs_rel"]) for region in ("all", *REGIONS)}
+            scores[name] = {region: float(metrics[region]["abs_rel"])
+                            for region in ("all", *REGIONS, *VISIBILITY) if region in metrics}
             scores[name]["median_ae"] = float(metrics["all"]["median_ae"])
     finally:
         shutil.rmtree(runs_root, ignore_errors=True)
@@ -92,6 +97,8 @@ def markdown(arms: list[Arm], scores: dict[str, list[dict[str, dict[str, float]]
     rows = [head, "|" + "---|" * (3 + 2 * (len(arms) - 1))]
     for set_name in sets:
         for metric in METRICS:
+            if any(metric not in run[set_name] for runs in scores.values() for run in runs):
+                continue  # e.g. the occluded pixels of a set without GT in its source views
             base = " / ".join(f"{run[set_name][metric]:.4g}" for run in scores[first])
             cells = []
             for arm in arms[1:]:
@@ -131,7 +138,7 @@ def run(arms: list[Arm], set_names: tuple[str, ...] = HELD_OUT_SETS, work: Path 
             out[arm.name] = []
             for weights in arm.weights:
                 digest = sha256_of(weights)
-                cached = cache / f"{digest}.json"
+                cached = cache / f"{digest}.v{SCORE_VERSION}.json"
                 scores = json.loads(cached.read_text()) if cached.exists() else {}
                 missing = {name: held for name, held in sets.items() if name not in scores}
                 if missing:

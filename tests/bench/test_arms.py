@@ -32,9 +32,10 @@ def test_paired_changes_against_the_same_seed(tmp_path, tiny_sets, monkeypatch, 
     assert bench_arms.paired_changes(runs["ra"], runs["ra_again"], "tiny", "all") == [0.0]
     assert bench_arms.paired_changes(runs["ra"], runs["cas"], "tiny", "all") != [0.0]
     table = bench_arms.markdown(arms, runs, ["tiny"])
-    assert "| tiny | all |" in table and "+0.0 %" in table
+    assert "| tiny | all |" in table and "+0.0 %" in table and "| tiny | occluded |" in table
     assert not any(p.name.startswith("runs-") for p in tmp_path.iterdir())  # run folders removed once scored
-    cached = json.loads((tmp_path / "scores" / f"{result['arms']['ra'][0]['sha256']}.json").read_text())
+    digest = result["arms"]["ra"][0]["sha256"]
+    cached = json.loads((tmp_path / "scores" / f"{digest}.v{bench_arms.SCORE_VERSION}.json").read_text())
     assert cached["tiny"] == runs["ra"][0]["tiny"]
 
     def no_inference(*args, **kwargs):

@@ -79,7 +79,7 @@ def test_record_holds_every_view_and_stage(recording_run: Path, tmp_path: Path) 
         for name in ("depth", "gt_depth", "error"):
             assert "DepthImage:buffer" in entities[layout.camera_child(view, name)].components
         assert "Image:buffer" in entities[layout.camera_child(view, "confidence")].components
-        for region in ("boundary", "textureless"):
+        for region in ("boundary", "textureless", "occluded"):  # every view of the scene has GT: occlusion too
             assert "SegmentationImage:buffer" in entities[layout.camera_child(view, f"regions/{region}")].components
         for name, component in (("prob", "Tensor:data"), ("sdf", "Tensor:data"), ("depth", "DepthImage:buffer"),
                                 ("confidence", "Image:buffer"), ("error", "DepthImage:buffer")):
@@ -227,3 +227,25 @@ def test_blueprint_opens_through_the_first_camera_with_translucent_images() -> N
     assert world.name == "world" and world.properties["EyeControls3D"] is not None
     assert set(world.visualizer_overrides) == {layout.camera_child(0, "image"), layout.camera_child(1, "image")}
     assert 0.0 < IMAGE_OPACITY_3D < 1.0
+
+
+def test_ground_truth_counts_the_sources_that_hide_each_pixel(tmp_path: Path) -> None:
+    from ramvsnet.data.scene_folder import load_scene_folder
+    from ramvsnet.evaluation.visibility import source_visibility
+    from tests.pointcloud.sphere_rig import make_rig, write_run, write_sphere_scene
+
+    rig = make_rig(5, 32, 40)
+    scene_dir = write_sphere_scene(tmp_path / "scene", rig)
+    info = RunFolder.open(write_run(tmp_path / "run", rig, scene=str(scene_dir))).info()
+    scene = load_scene_folder(scene_dir)
+    truth = SceneTruth(info).view(2)
+    sources = [src for src, _ in scene.pairs[2]][: info.num_views - 1]
+    expected = source_visibility(rig.depths[2], rig.intrinsics[2], rig.extrinsics[2],
+                                 [(rig.depths[s], rig.intrinsics[s], rig.extrinsics[s]) for s in sources])
+    assert truth.sources == len(sources) == 4
+    np.testing.assert_array_equal(truth.hidden, np.where(expected.seen < 0, -1, expected.hidden))
+    assert (truth.hidden > 0).any() and (truth.hidden == -1).any()  # the sphere hides its own far side
+    # without GT in one of the sources, there is no occlusion map (the view's own GT stays)
+    (scene_dir / "depths" / f"{sources[0]:08d}.pfm").unlink()
+    partial = SceneTruth(info).view(2)
+    assert partial.depth is not None and partial.hidden is None and partial.sources == 0

@@ -101,7 +101,9 @@ def run_blueprint(view_ids: Sequence[int], has_sdf: bool, eye: Eye | None = None
 
 
 def annotation_context() -> rr.AnnotationContext:
-    """Labels and colours of the region-mask classes (:mod:`ramvsnet.regions`; class 0 is transparent)."""
+    """Labels and colours of the region-mask classes (:mod:`ramvsnet.regions`; class 0 is transparent) and of the
+    occlusion overlay (:data:`layout.OCCLUDED_CLASS`)."""
     colours = {region.name: (*region.colour, OVERLAY_ALPHA) for region in MASKED_REGIONS}
     return rr.AnnotationContext([(0, "other", (0, 0, 0, 0))]
-                                + [(cid, name, colours[name]) for name, cid in layout.REGION_CLASSES.items()])
+                                + [(cid, name, colours[name]) for name, cid in layout.REGION_CLASSES.items()]
+                                + [(layout.OCCLUDED_CLASS, "occluded", (*layout.OCCLUDED_COLOUR, OVERLAY_ALPHA))])

@@ -1,9 +1,11 @@
-"""Ground truth for a recording: GT depth and region masks of a run's views, on the run's pixel grid.
+"""Ground truth for a recording: GT depth, region masks and occlusion of a run's views, on the run's pixel grid.
 
 The run's ``run.json`` names its scene folder. When the folder is still there and its images are the size the run
 read (``input_size``), each view's GT depth and region masks are loaded and, if the run resized its input
 (``--max-size``), resized with nearest-neighbour sampling to the run's size (no blending of depths across edges).
-Otherwise the recording has no error maps, and :attr:`SceneTruth.note` says why.
+Otherwise the recording has no error maps, and :attr:`SceneTruth.note` says why. Where the view's source views (the
+first N − 1 of its pair list, as ``infer`` used them) have GT depth too, the number of them that cannot see each
+pixel's GT point is there as well (:mod:`ramvsnet.evaluation.visibility`).
 """
 
 from __future__ import annotations
@@ -29,11 +31,16 @@ class ViewTruth:
         depth: (H, W) float32 GT depth, scene units, 0 where unknown.
         boundary: (H, W) bool boundary-region mask.
         textureless: (H, W) bool textureless-region mask.
+        hidden: (H, W) int16, how many of the view's source views hide the pixel's GT point behind another surface
+            (:func:`ramvsnet.evaluation.visibility.source_visibility`); −1 where the view has no GT depth.
+        sources: how many source views ``hidden`` counts over (0 without it).
     """
 
     depth: np.ndarray | None = None
     boundary: np.ndarray | None = None
     textureless: np.ndarray | None = None
+    hidden: np.ndarray | None = None
+    sources: int = 0
 
 
 def _to_size(array: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -62,6 +69,7 @@ class SceneTruth:
 
     def __init__(self, info: RunInfo) -> None:
         self.size: tuple[int, int] = tuple(info.size)
+        self.num_views = int(info.num_views)
         self.scene: SceneFolder | None = None
         self.note: str | None = None
         if not str(info.scene).strip():  # e.g. a run written from another network's arrays without a scene
@@ -88,8 +96,30 @@ class SceneTruth:
             return ViewTruth()
         view = self.scene.views[view_id]
         depth, boundary, textureless = view.load_depth(), view.load_boundary(), view.load_textureless()
+        hidden, sources = self._hidden(view_id, depth)
         return ViewTruth(
             depth=None if depth is None else _to_size(depth, self.size),
             boundary=None if boundary is None else _to_size(boundary, self.size),
             textureless=None if textureless is None else _to_size(textureless, self.size),
+            hidden=None if hidden is None else _to_size(hidden, self.size), sources=sources,
         )
+
+    def _hidden(self, view_id: int, depth: np.ndarray | None) -> tuple[np.ndarray | None, int]:
+        """The source views' hiding counts at the scene's resolution and how many sources; (None, 0) unless the
+        view and each of its sources have GT depth."""
+        from ramvsnet.evaluation.visibility import source_visibility
+
+        assert self.scene is not None
+        source_ids = [src for src, _ in self.scene.pairs.get(view_id, [])][: max(0, self.num_views - 1)]
+        if depth is None or not source_ids:
+            return None, 0
+        sources = []
+        for src in source_ids:
+            src_view = self.scene.views.get(src)
+            src_depth = None if src_view is None else src_view.load_depth()
+            if src_view is None or src_depth is None:
+                return None, 0
+            sources.append((src_depth, src_view.cam.intrinsic, src_view.cam.extrinsic))
+        cam = self.scene.views[view_id].cam
+        visibility = source_visibility(depth, cam.intrinsic, cam.extrinsic, sources)
+        return np.where(visibility.seen < 0, -1, visibility.hidden).astype(np.int16), len(sources)

@@ -12,6 +12,7 @@ World space (scene units, DTU: millimetres)::
     world/cameras/{view:08d}/gt_depth      DepthImage: GT depth on the run's grid (when the scene has it)
     world/cameras/{view:08d}/error         DepthImage (turbo colour map): |depth − GT|, 0 where GT is unknown
     world/cameras/{view:08d}/regions/{boundary,textureless}   SegmentationImage (class 1, 2)
+    world/cameras/{view:08d}/regions/occluded   SegmentationImage (class 3): GT point hidden from a source view
 
 Per stage s (on the stage's own grid, H_s × W_s)::
 
@@ -29,7 +30,8 @@ from __future__ import annotations
 from ramvsnet.regions import MASKED_REGIONS
 
 __all__ = [
-    "APPLICATION_ID", "CAMERAS", "MESH", "POINTS", "REGION_CLASSES", "STAGE", "STEP", "TRAIN", "VIEW", "VOLUMES",
+    "APPLICATION_ID", "CAMERAS", "MESH", "OCCLUDED_CLASS", "OCCLUDED_COLOUR", "POINTS", "REGION_CLASSES", "STAGE",
+    "STEP", "TRAIN", "VIEW", "VOLUMES",
     "WORLD", "camera", "camera_child", "train_scalar", "volume",
 ]
 
@@ -73,3 +75,8 @@ def volume(view: int, name: str) -> str:
 def train_scalar(name: str) -> str:
     """``train/{name}``: one scalar series of a training recording."""
     return f"{TRAIN}/{name}"
+
+#: Class id and colour of the occlusion overlay: pixels whose GT point some of the view's source views cannot see
+#: (:mod:`ramvsnet.evaluation.visibility`), in the same AnnotationContext as the regions.
+OCCLUDED_CLASS = 3
+OCCLUDED_COLOUR = (190, 60, 220)

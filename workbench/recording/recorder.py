@@ -190,6 +190,9 @@ def _log_final(rec: rr.RecordingStream, run: RunFolder, view: int, truth: ViewTr
         if mask is not None:
             classes = np.where(mask, layout.REGION_CLASSES[name], 0).astype(np.uint8)
             rec.log(layout.camera_child(view, f"regions/{name}"), rr.SegmentationImage(classes))
+    if truth.hidden is not None:
+        classes = np.where(truth.hidden > 0, layout.OCCLUDED_CLASS, 0).astype(np.uint8)
+        rec.log(layout.camera_child(view, "regions/occluded"), rr.SegmentationImage(classes))
 
 
 def _log_world(rec: rr.RecordingStream, run: RunFolder) -> tuple[bool, bool]:
