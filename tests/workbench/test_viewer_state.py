@@ -24,10 +24,14 @@ from tests.scene_factory import write_plane_scene
 from workbench.viewer.picking import FrustumPlane, frustum_fov_aspect, frustum_plane_depth, pixel_from_click
 from workbench.viewer.run_data import RunData, load_run_data
 from workbench.viewer.state import (
+    HIDDEN_COLORS,
+    NO_GT_COLOR,
     REGION_NAMES,
+    SEEN_COLOR,
     ColorMode,
     RunViewer,
     colorize,
+    occlusion_colours,
     plane_index_of_depth,
     region_labels,
     region_statistics,
@@ -234,6 +238,39 @@ def test_colorize_marks_outliers_and_regions() -> None:
     assert (colors[2] != colors[0]).any()  # boundary vs other
     rgb = colorize(ColorMode.RGB, pixels, image, np.ones((2, 3), np.float32), None, labels, 2.0)
     assert (rgb == 0).all()  # no GT: no outliers
+
+
+def test_occlusion_colours_and_statistics() -> None:
+    hidden = np.array([-1, 0, 1, 2, 4, 7], np.int16)
+    colors = occlusion_colours(hidden, sources=4)
+    assert (colors[0] == NO_GT_COLOR).all() and (colors[1] == SEEN_COLOR).all()
+    assert (colors[2] == HIDDEN_COLORS[0]).all() and (colors[4] == HIDDEN_COLORS[1]).all()
+    assert (colors[5] == colors[4]).all()  # clipped at the source count
+    between = colors[3].astype(float)  # 2 of 4: a third of the way from yellow to purple
+    np.testing.assert_allclose(between, HIDDEN_COLORS[0] + (HIDDEN_COLORS[1] - HIDDEN_COLORS[0]) / 3, atol=0.5)
+    image = np.zeros((2, 3, 3), np.uint8)
+    grid = hidden.reshape(2, 3)
+    shown = colorize(ColorMode.OCCLUSION, np.arange(6), image, np.ones((2, 3), np.float32), None,
+                     np.zeros((2, 3), np.uint8), hidden=grid, sources=4)
+    np.testing.assert_array_equal(shown, colors)
+    no_map = colorize(ColorMode.OCCLUSION, np.arange(6), image, np.ones((2, 3), np.float32), None,
+                      np.zeros((2, 3), np.uint8))
+    assert (no_map == 128).all()
+    error = np.arange(6, dtype=np.float32).reshape(2, 3)
+    stats = {st.region: st for st in region_statistics(error, np.zeros((2, 3), np.uint8), 3.0, grid)}
+    assert list(stats)[-2:] == ["occluded", "unoccluded"]
+    assert stats["occluded"].pixels == 4 and stats["occluded"].mean_error == pytest.approx((2 + 3 + 4 + 5) / 4)
+    assert stats["unoccluded"].pixels == 1 and stats["unoccluded"].mean_error == 1.0
+
+
+def test_view_knows_what_its_sources_hide(viewer: RunViewer) -> None:
+    view = viewer.view(0)  # every view of the plane scene has GT: the counts are there, over N − 1 = 2 sources
+    assert view.sources == 2 and view.hidden is not None and view.hidden.shape == view.size
+    assert (view.hidden == 0).all()  # a plane hides nothing from anyone
+    names = [st.region for st in viewer.region_stats(0, viewer.depth(0, 3, 0.1), 5.0)]
+    assert names[-2:] == ["occluded", "unoccluded"]
+    cloud = viewer.stored_cloud(0, 0.0, ColorMode.OCCLUSION, None)
+    assert len(cloud.colors) and (cloud.colors == SEEN_COLOR).all()
 
 
 def _random_rotation(seed: int) -> np.ndarray:

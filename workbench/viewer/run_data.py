@@ -45,6 +45,9 @@ class ViewData:
         extrinsic: (4, 4) float64 world→camera.
         gt_depth: (H, W) float32 GT depth (0 = unknown), or None.
         textureless, boundary: (H, W) bool region masks, or None.
+        hidden: (H, W) int16, how many of the view's source views hide its GT point (−1: no GT), or None where a
+            source lacks GT depth (:class:`workbench.recording.ground_truth.ViewTruth`).
+        sources: how many source views ``hidden`` counts over.
     """
 
     view_id: int
@@ -56,6 +59,8 @@ class ViewData:
     gt_depth: np.ndarray | None = None
     textureless: np.ndarray | None = None
     boundary: np.ndarray | None = None
+    hidden: np.ndarray | None = None
+    sources: int = 0
 
     @property
     def size(self) -> tuple[int, int]:
@@ -152,7 +157,8 @@ def load_run_data(root: str | Path) -> RunData:
         return ViewData(view_id=view_id, image=read_image(image_path), depth=depth.astype(np.float32),
                         confidence=np.nan_to_num(run.read_confidence(view_id)).astype(np.float32),
                         intrinsic=np.array(cam.intrinsic), extrinsic=np.array(cam.extrinsic),
-                        gt_depth=gt.depth, textureless=gt.textureless, boundary=gt.boundary)
+                        gt_depth=gt.depth, textureless=gt.textureless, boundary=gt.boundary, hidden=gt.hidden,
+                        sources=gt.sources)
 
     views = read_in_threads(load_view, info.view_ids, LOAD_THREADS)  # in run.json order, first error first
     if not note and not any(v.gt_depth is not None for v in views):

@@ -58,6 +58,7 @@ __all__ = [
     "keep_fraction",
     "plane_index_of_depth",
     "region_labels",
+    "occlusion_colours",
     "region_statistics",
     "stage_depth",
     "subsample_pixels",
@@ -89,6 +90,7 @@ class ColorMode(str, enum.Enum):
     CONFIDENCE = "confidence"
     ERROR = "error"
     REGION = "region"
+    OCCLUSION = "occlusion"
 
 
 @dataclass(frozen=True)
@@ -247,17 +249,23 @@ def depth_error(depth: np.ndarray, gt: np.ndarray | None) -> np.ndarray | None:
     return np.where(valid, np.abs(depth - gt), np.nan).astype(np.float32)
 
 
-def region_statistics(error: np.ndarray, labels: np.ndarray, threshold: float) -> list[RegionStats]:
-    """Per-region error statistics ("all" first, then each of :data:`REGION_NAMES`).
+def region_statistics(error: np.ndarray, labels: np.ndarray, threshold: float,
+                      hidden: np.ndarray | None = None) -> list[RegionStats]:
+    """Per-region error statistics ("all" first, then each of :data:`REGION_NAMES`, then with ``hidden``
+    "occluded": the pixels hidden from at least one source view, and "unoccluded").
 
     Args:
         error: (H, W) |depth − GT|, NaN where unknown.
         labels: (H, W) region labels.
         threshold: outlier threshold, scene units.
+        hidden: (H, W) how many source views hide each pixel's GT point (:attr:`ViewData.hidden`), or None.
     """
     valid = np.isfinite(error)
+    masks = [("all", valid)] + [(n, valid & (labels == i)) for i, n in enumerate(REGION_NAMES)]
+    if hidden is not None:
+        masks += [("occluded", valid & (hidden > 0)), ("unoccluded", valid & (hidden == 0))]
     out = []
-    for name, mask in [("all", valid)] + [(n, valid & (labels == i)) for i, n in enumerate(REGION_NAMES)]:
+    for name, mask in masks:
         values = error[mask]
         if values.size == 0:
             out.append(RegionStats(name, 0, float("nan"), float("nan"), float("nan")))
@@ -335,13 +343,34 @@ def _colormap(values: np.ndarray, vmin: float, vmax: float) -> np.ndarray:
     return out
 
 
+#: Colours of the occlusion mode: GT point seen by every source in whose image it lies; no GT.
+SEEN_COLOR = np.array([205, 205, 205], dtype=np.uint8)
+NO_GT_COLOR = np.array([70, 70, 70], dtype=np.uint8)
+#: Hidden from one source view … from all of them (interpolated for the counts between).
+HIDDEN_COLORS = (np.array([250, 200, 40], dtype=np.float64), np.array([150, 30, 200], dtype=np.float64))
+
+
+def occlusion_colours(hidden: np.ndarray, sources: int) -> np.ndarray:
+    """(N, 3) uint8 colours of points by how many of ``sources`` source views hide their GT point (``hidden``
+    (N,), −1 where unknown): light grey for none, yellow for one to purple for all, dark grey without GT."""
+    hidden = np.asarray(hidden)
+    out = np.tile(SEEN_COLOR, (hidden.size, 1))
+    out[hidden < 0] = NO_GT_COLOR
+    some = hidden > 0
+    if some.any():
+        t = (np.clip(hidden[some], 1, max(1, sources)) - 1) / max(1, sources - 1)
+        out[some] = np.rint(HIDDEN_COLORS[0] + (HIDDEN_COLORS[1] - HIDDEN_COLORS[0]) * t[:, None]).astype(np.uint8)
+    return out
+
+
 def colorize(mode: ColorMode, pixels: np.ndarray, image: np.ndarray, confidence: np.ndarray,
              error: np.ndarray | None, labels: np.ndarray, outlier_threshold: float | None = None,
-             effect: np.ndarray | None = None) -> np.ndarray:
+             effect: np.ndarray | None = None, hidden: np.ndarray | None = None, sources: int = 0) -> np.ndarray:
     """(N, 3) uint8 colours of the points at flat ``pixels`` of a view's maps (all (H_s, W_s[, 3])).
 
     RGB: the image; CONFIDENCE: turbo over [0, 1]; ERROR: turbo over [0, 2·threshold] (grey without GT);
-    REGION: the colours of :data:`ramvsnet.regions.REGIONS`. Points whose error exceeds ``outlier_threshold`` are
+    REGION: the colours of :data:`ramvsnet.regions.REGIONS`; OCCLUSION: :func:`occlusion_colours` of ``hidden`` (grey
+    without it). Points whose error exceeds ``outlier_threshold`` are
     red in every mode; with ``effect`` (:func:`theta_effect`) those θ-fusion moved closer to GT than θ = 1 are
     :data:`CLOSER_COLOR` and those it moved farther :data:`FARTHER_COLOR` (unchanged ones stay red).
     """
@@ -355,6 +384,9 @@ def colorize(mode: ColorMode, pixels: np.ndarray, image: np.ndarray, confidence:
         colors[~np.isfinite(error.reshape(-1)[pixels])] = 128
     elif mode is ColorMode.ERROR:
         colors = np.full((pixels.size, 3), 128, dtype=np.uint8)
+    elif mode is ColorMode.OCCLUSION:
+        colors = (np.full((pixels.size, 3), 128, dtype=np.uint8) if hidden is None
+                  else occlusion_colours(hidden.reshape(-1)[pixels], sources))
     else:
         colors = REGION_COLOURS[labels.reshape(-1)[pixels]]
     if outlier_threshold is not None and error is not None:
@@ -622,8 +654,10 @@ class RunViewer:
         error = None if gt is None else depth_error(depth[pixels], gt.reshape(-1)[full])
         labels = self.labels(view_id).reshape(-1)[full] if mode is ColorMode.REGION else \
             np.zeros(pixels.shape, dtype=np.uint8)
+        hidden = view.hidden.reshape(-1)[full] if mode is ColorMode.OCCLUSION and view.hidden is not None else None
         return colorize(mode, np.arange(pixels.shape[0]), view.image.reshape(-1, 3)[full], confidence[pixels], error,
-                        labels, outlier_threshold, None if effect is None else effect.reshape(-1)[pixels])
+                        labels, outlier_threshold, None if effect is None else effect.reshape(-1)[pixels],
+                        hidden=hidden, sources=view.sources)
 
     def stored_cloud(self, view_id: int, min_confidence: float, mode: ColorMode,
                      outlier_threshold: float | None, fraction: float = 1.0) -> ViewCloud:
@@ -693,7 +727,9 @@ class RunViewer:
         error = self.error(view_id, stage, depth)
         if error is None:
             return None
-        return region_statistics(error, self.stage_map(view_id, stage, self.labels(view_id)), threshold)
+        hidden = self.view(view_id).hidden
+        return region_statistics(error, self.stage_map(view_id, stage, self.labels(view_id)), threshold,
+                                 None if hidden is None else self.stage_map(view_id, stage, hidden))
 
     def theta_sweep_job(self, view_id: int,
                         thetas: tuple[float, ...] = THETA_GRID) -> Callable[[], ThetaSweep | None]:
