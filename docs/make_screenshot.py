@@ -1,7 +1,7 @@
 """Regenerates docs/workbench.png: the live workbench on the demo's two runs, in headless Chromium.
 
     ramvsnet demo --out DEMO --no-serve
-    python docs/make_screenshot.py DEMO [--out docs/workbench.png]
+    python docs/make_screenshot.py DEMO [--out docs/workbench.png] [--colour occlusion]
 
 Starts ``ramvsnet view DEMO/ramvsnet --compare DEMO/casmvsnet`` on a free local port, opens it in the system
 Chromium through Playwright (software WebGL, as the browser tests run it) at 1400×900, waits for the fusion count
@@ -13,6 +13,7 @@ writes the page as a PNG (atomically). Needs ``chromium`` and the
 from __future__ import annotations
 
 import argparse
+import re
 import shutil
 import signal
 import socket
@@ -37,6 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("demo", type=Path, help="a folder written by `ramvsnet demo --no-serve`")
     parser.add_argument("--out", type=Path, default=Path(__file__).with_name("workbench.png"))
     parser.add_argument("--settle", type=float, default=8.0, help="seconds for the 3D scene to render")
+    parser.add_argument("--colour", default=None, help="a point colour mode to pick before the picture (rgb, "
+                        "confidence, error, region, occlusion; default: the workbench's own, rgb)")
     parser.add_argument("--zoom-out", type=int, default=3, help="mouse-wheel steps back from the first reference "
                         "camera, where the workbench opens, so that the rig is in the picture")
     args = parser.parse_args(argv)
@@ -67,6 +70,14 @@ def main(argv: list[str] | None = None) -> int:
                         raise
                     time.sleep(0.5)
             page.get_by_text("pass fusion").first.wait_for()
+            if args.colour is not None:  # the GUI's "colour" dropdown: its label names the control's id
+                label = page.locator("label").filter(has_text=re.compile(r"^colour$")).first
+                control = page.locator(f"[id='{label.get_attribute('for')}']").first
+                if control.evaluate("e => e.tagName") == "SELECT":
+                    control.select_option(args.colour)
+                else:  # a Mantine select: open it, pick the option
+                    control.click()
+                    page.get_by_role("option", name=args.colour, exact=True).first.click()
             time.sleep(args.settle)
             page.mouse.move(VIEWPORT["width"] * 0.4, VIEWPORT["height"] * 0.5)
             for _ in range(args.zoom_out):
