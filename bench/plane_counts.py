@@ -15,7 +15,9 @@ Seeds 9100 and 9200 are neither training (0–4200) nor validation (500) nor abl
 
 Keys, per size ``<H>x<W>``: ``planes_dtu_<size>_rule_n1`` (the rule's N₁, median over the scenes), and per model
 and plane choice (``trained``, ``rule``) ``planes_dtu_<size>_<model>_<choice>_<metric>`` with the metrics
-``abs_rel``, ``median_ae`` (mm), ``within_1pct`` (pooled over all GT pixels of the references) and
+``abs_rel``, ``median_ae`` (mm), ``within_1pct`` (pooled over all GT pixels of the references), the AbsRel and
+median error over the pixels hidden from at least one of their source views and over the rest (``_occluded``,
+``_unoccluded``; :mod:`ramvsnet.evaluation.visibility`) with their share ``occluded_share``, and
 ``forward_s_per_view`` (the network alone, from run.json, an inner figure). ``python -m bench.plane_counts``
 prints the JSON; about 15 minutes on 2 cores.
 """
@@ -90,6 +92,7 @@ def score(scenes: Sequence[Path], model: str, planes: tuple[int, int, int] | Non
     """Runs ``model`` on ``scenes`` with ``planes`` (None: the default rule) and pools the depth metrics."""
     from ramvsnet.data.scene_folder import load_scene_folder
     from ramvsnet.evaluation.run_depth import run_depth_metrics
+    from ramvsnet.evaluation.visibility import visibility_depth_metrics
     from ramvsnet.inference.run_folder import RunFolder
     from ramvsnet.pipeline import InferConfig, infer
 
@@ -104,10 +107,14 @@ def score(scenes: Sequence[Path], model: str, planes: tuple[int, int, int] | Non
         views += len(result.info.view_ids)
         pairs.append((RunFolder.open(out), scene))
     metrics = run_depth_metrics(pairs)
-    if metrics is None:
+    visibility = visibility_depth_metrics(pairs)
+    if metrics is None or visibility is None:
         raise RuntimeError("the rendered scenes have no GT depth")
     pooled = metrics.as_dict()["all"]
     return {"abs_rel": pooled["abs_rel"], "median_ae": pooled["median_ae"], "within_1pct": pooled["within_1pct"],
+            "abs_rel_occluded": visibility.occluded.abs_rel, "abs_rel_unoccluded": visibility.unoccluded.abs_rel,
+            "median_ae_occluded": visibility.occluded.median_ae,
+            "median_ae_unoccluded": visibility.unoccluded.median_ae, "occluded_share": visibility.occluded_share,
             "forward_s_per_view": forward_s / max(1, views)}
 
 

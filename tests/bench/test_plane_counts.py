@@ -20,7 +20,10 @@ def test_a_tiny_run_gives_every_key():
     prefix = "planes_dtu_64x96"
     assert out[f"{prefix}_rule_n1"] >= pc.trained_planes("casmvsnet")[0]
     for choice in ("trained", "rule"):
-        for metric in ("abs_rel", "median_ae", "within_1pct", "forward_s_per_view"):
+        for metric in ("abs_rel", "median_ae", "within_1pct", "forward_s_per_view", "abs_rel_unoccluded",
+                       "median_ae_unoccluded", "occluded_share"):
             value = out[f"{prefix}_casmvsnet_{choice}_{metric}"]
             assert math.isfinite(value) and value >= 0
-    assert len(out) == 1 + 2 * 4
+        occluded = out[f"{prefix}_casmvsnet_{choice}_abs_rel_occluded"]  # undefined where nothing is occluded
+        assert (math.isfinite(occluded) and occluded >= 0) or out[f"{prefix}_casmvsnet_{choice}_occluded_share"] == 0
+    assert len(out) == 1 + 2 * 9
