@@ -75,6 +75,22 @@ def test_sweep_is_abs_rel_of_the_viewers_own_refusion_per_region(viewer: RunView
     assert at["all"] == pytest.approx(sweep.abs_rel["all"][1])
 
 
+def test_sweep_has_an_occluded_line_where_a_source_hides_pixels(viewer: RunViewer) -> None:
+    data = viewer.data
+    view = data.views[0]
+    hidden = np.zeros(view.size, np.int16)
+    hidden[:, : view.size[1] // 3] = 1  # as if a source view could not see the left third
+    occluded = RunViewer(dataclasses.replace(data, views=[dataclasses.replace(view, hidden=hidden, sources=2),
+                                                          *data.views[1:]]))
+    sweep = occluded.theta_sweep(0)
+    assert list(sweep.abs_rel) == ["all"] + [r.name for r in PRECEDENCE] + ["occluded"]
+    depth = occluded.depth(0, 3, THETA_GRID[2])
+    assert sweep.abs_rel["occluded"][2] == pytest.approx(depth_metrics(depth, view.gt_depth, hidden > 0).abs_rel)
+    assert sweep.pixels["occluded"] == int((hidden > 0).sum())
+    lines = {trace.name: trace for trace in theta_sweep_figure(sweep, 0.3, None).data}
+    assert lines[f"occluded ({sweep.pixels['occluded']} px)"].line.color == "rgb(190, 60, 220)"
+
+
 def test_sweep_needs_gt_and_distance(run_path: Path) -> None:
     data = load_run_data(run_path)
     no_gt = dataclasses.replace(data, views=[dataclasses.replace(v, gt_depth=None) for v in data.views])

@@ -8,6 +8,7 @@ import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
 from ramvsnet.regions import REGIONS
+from workbench.recording.layout import OCCLUDED_COLOUR
 from workbench.viewer.state import PixelCurve, ThetaSweep, VolumeSlice
 
 __all__ = ["curves_figure", "slice_figure", "theta_sweep_figure"]
@@ -70,10 +71,13 @@ def slice_figure(volume_slice: VolumeSlice, title: str = "") -> go.Figure:
 
 
 def _region_color(name: str) -> str:
-    """Plotly colour of a region of :data:`ramvsnet.regions.REGIONS` ("all": black)."""
+    """Plotly colour of a region of :data:`ramvsnet.regions.REGIONS` ("all": black; "occluded": the recordings'
+    occlusion colour)."""
     for region in REGIONS:
         if region.name == name:
             return "rgb({}, {}, {})".format(*region.colour)
+    if name == "occluded":
+        return "rgb({}, {}, {})".format(*OCCLUDED_COLOUR)
     return "black"
 
 

@@ -181,7 +181,8 @@ class ThetaSweep:
         thetas: (T,) θ values.
         abs_rel: region → (T,) AbsRel (mean |depth − GT| / GT over the region's GT pixels; a pixel θ-fusion leaves
             without depth counts as an error of GT, as in ``ramvsnet eval``): "all", then the regions of
-            :data:`ramvsnet.regions.PRECEDENCE` when the scene has region masks (NaN where a region has no GT pixel).
+            :data:`ramvsnet.regions.PRECEDENCE` when the scene has region masks, and "occluded" where the view's
+            sources have GT too (NaN where a region has no GT pixel).
         pixels: region → GT pixels counted.
     """
 
@@ -790,7 +791,8 @@ class RunViewer:
 
     def _sweep_masks(self, view_id: int) -> dict[str, np.ndarray | None]:
         """"all" (None: every pixel), then the last stage's masks of the regions of :data:`PRECEDENCE` when the
-        view has region masks (:func:`ramvsnet.regions.exclusive_masks`: boundary wins)."""
+        view has region masks (:func:`ramvsnet.regions.exclusive_masks`: boundary wins), then "occluded" (pixels
+        hidden from a source view, :attr:`ViewData.hidden`) when the view has masks and such pixels."""
         view = self.view(view_id)
         masks: dict[str, np.ndarray | None] = {"all": None}
         if view.textureless is None and view.boundary is None:
@@ -800,6 +802,8 @@ class RunViewer:
                                   empty if view.boundary is None else view.boundary)
         stage = self.num_stages(view_id)
         masks.update({r.name: self.stage_map(view_id, stage, regions[r.name]) for r in PRECEDENCE})
+        if view.hidden is not None and (view.hidden > 0).any():  # the pixels some source view cannot see
+            masks["occluded"] = self.stage_map(view_id, stage, view.hidden > 0)
         return masks
 
     def frustum(self, view_id: int) -> FrustumPlane:
