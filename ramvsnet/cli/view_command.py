@@ -13,7 +13,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "view", help="live Viser workbench on a run folder (θ slider, pixel curves, volume slices, A/B)",
         description="Serves an interactive 3D workbench for a run written by `ramvsnet infer --save-volumes`: "
-                    "camera frustums with their images, the points coloured by RGB, confidence, error, region or occlusion, "
+                    "camera frustums with their images, the points coloured by RGB, confidence, error, region or "
+                    "occlusion, "
                     "a θ slider that re-fuses the current view live, a click on the highlighted image plots P and S "
                     "of every stage at that pixel, hypothesis planes and signed-distance slices, per-region error "
                     "statistics, a θ-diagnostics plot (AbsRel per region against θ), downloads of the cloud, the "
