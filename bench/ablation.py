@@ -13,11 +13,11 @@ views (2 on the motorcycle), θ and fused stages as in their config, plus RA-MVS
 ``ramvsnet_theta0.1``), with Algorithm 1's dropping (``_drop``: errors over predicted pixels, plus coverage) and with
 the guarded rule (``_guard``, ε = 1 %), and both models at their trained 64/32/8 planes instead of the default plane
 count (``_planes_trained``, where the two differ); depth metrics over all GT pixels and per region
-(boundary, textureless, other; the motorcycle's masks come from its GT disparity and image gradient), and on the
-synthetic sets, whose every view has GT depth, over the pixels hidden from at least one of their source views
-(``abs_rel_occluded``, :mod:`ramvsnet.evaluation.visibility`) and the rest (``abs_rel_unoccluded``), with
-``ablation_<data>_occluded_share``. The validation scenes that chose the shipped θ (seed 500) are neither these nor
-the training scenes.
+(boundary, textureless, other; the motorcycle's masks come from its GT disparity and image gradient), and where the
+source views have GT depth too (every set but the COLMAP capture; the motorcycle's right view has the left disparity
+forward-warped) over the pixels hidden from at least one of their source views (``abs_rel_occluded``,
+:mod:`ramvsnet.evaluation.visibility`) and the rest (``abs_rel_unoccluded``), with ``ablation_<data>_occluded_share``.
+The validation scenes that chose the shipped θ (seed 500) are neither these nor the training scenes.
 
 ``python -m bench.ablation`` prints a markdown table and the JSON of the flat keys ``ablation_<data>_<model>_<metric>``
 (``abs_rel``, ``within_1pct``, ``within_2pct``, ``median_ae``, and ``abs_rel`` per region), plus

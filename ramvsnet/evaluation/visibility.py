@@ -107,7 +107,8 @@ class VisibilityDepthMetrics:
         sources: N − 1, the most source views a reference used.
         tolerance: the test's relative depth margin.
         views: the reference views scored (those whose sources all have GT depth).
-        seen_by: index k: the pixels that k source views see.
+        seen_by: index k: the pixels that k source views see (NaN metrics where none; :meth:`as_dict` leaves those
+            out).
         seen_share: index k: their share of the scored pixels.
         occluded: the pixels hidden from at least one source view; unoccluded: the others.
         occluded_share: the share of the scored pixels that are occluded.
@@ -127,7 +128,8 @@ class VisibilityDepthMetrics:
                 "occluded_share": self.occluded_share, "occluded": asdict(self.occluded),
                 "unoccluded": asdict(self.unoccluded),
                 "seen_by": [{"sources_seeing": k, "share": share, **asdict(metrics)}
-                            for k, (metrics, share) in enumerate(zip(self.seen_by, self.seen_share))]}
+                            for k, (metrics, share) in enumerate(zip(self.seen_by, self.seen_share))
+                            if metrics.pixels]}  # counts no pixel has are left out (their means are undefined)
 
 
 def visibility_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]],
