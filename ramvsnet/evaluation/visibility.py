@@ -74,27 +74,30 @@ def source_visibility(ref_depth: np.ndarray, ref_intrinsic: np.ndarray, ref_extr
     hidden = np.zeros((height, width), dtype=np.int16)
     ys, xs = np.nonzero(valid)
     z_ref = ref_depth[ys, xs].astype(np.float64)
-    pixels = np.stack([xs, ys, np.ones_like(xs)], axis=0).astype(np.float64)  # (3, P)
-    cam = np.linalg.solve(np.asarray(ref_intrinsic, dtype=np.float64), pixels) * z_ref  # (3, P) reference camera
+    k_ref_inv = np.linalg.inv(np.asarray(ref_intrinsic, dtype=np.float64))
+    cam = (np.stack([xs, ys, np.ones_like(xs)], axis=1).astype(np.float64) @ k_ref_inv.T) * z_ref[:, None]
+    cam = cam.astype(np.float32)  # (P, 3) reference camera coordinates; float32 keeps 1e-7 relative
     e_ref = np.asarray(ref_extrinsic, dtype=np.float64)
-    world = e_ref[:3, :3].T @ (cam - e_ref[:3, 3:4])
     for src_depth, src_intrinsic, src_extrinsic in sources:
+        # reference camera → source pixels in one affine map: K_s (R_s R_0ᵀ (x − t_0) + t_s)
         e_src = np.asarray(src_extrinsic, dtype=np.float64)
-        in_src = e_src[:3, :3] @ world + e_src[:3, 3:4]
-        z = in_src[2]
-        proj = np.asarray(src_intrinsic, dtype=np.float64) @ in_src
+        k_src = np.asarray(src_intrinsic, dtype=np.float64)
+        rotation = e_src[:3, :3] @ e_ref[:3, :3].T
+        matrix = (k_src @ rotation).astype(np.float32)
+        offset = (k_src @ (e_src[:3, 3] - rotation @ e_ref[:3, 3])).astype(np.float32)
+        proj = cam @ matrix.T + offset  # (P, 3): (z u, z v, z) in the source, K's last row being (0, 0, 1)
+        z = proj[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
-            u, v = proj[0] / z, proj[1] / z
+            u, v = proj[:, 0] / z, proj[:, 1] / z
         h_src, w_src = src_depth.shape
         inside = (z > 0) & (u > -0.5) & (u < w_src - 0.5) & (v > -0.5) & (v < h_src - 0.5)
-        col = np.clip(np.rint(np.where(inside, u, 0)), 0, w_src - 1).astype(np.intp)
-        row = np.clip(np.rint(np.where(inside, v, 0)), 0, h_src - 1).astype(np.intp)
-        surface = src_depth[row, col].astype(np.float64)
-        surface_valid = np.isfinite(surface) & (surface > 0)
-        visible = inside & surface_valid & (surface >= z * (1.0 - tolerance))
-        occluded = inside & surface_valid & (surface < z * (1.0 - tolerance))
-        seen[ys, xs] += visible.astype(np.int16)
-        hidden[ys, xs] += occluded.astype(np.int16)
+        col = np.rint(np.where(inside, u, 0)).astype(np.intp).clip(0, w_src - 1)
+        row = np.rint(np.where(inside, v, 0)).astype(np.intp).clip(0, h_src - 1)
+        surface = np.asarray(src_depth, dtype=np.float32)[row, col]
+        known = inside & np.isfinite(surface) & (surface > 0)
+        in_front = surface < z * np.float32(1.0 - tolerance)
+        seen[ys, xs] += (known & ~in_front).astype(np.int16)
+        hidden[ys, xs] += (known & in_front).astype(np.int16)
     seen[~valid] = -1
     return SourceVisibility(seen=seen, hidden=hidden)
 

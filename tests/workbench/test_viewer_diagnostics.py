@@ -80,8 +80,8 @@ def test_sweep_has_an_occluded_line_where_a_source_hides_pixels(viewer: RunViewe
     view = data.views[0]
     hidden = np.zeros(view.size, np.int16)
     hidden[:, : view.size[1] // 3] = 1  # as if a source view could not see the left third
-    occluded = RunViewer(dataclasses.replace(data, views=[dataclasses.replace(view, hidden=hidden, sources=2),
-                                                          *data.views[1:]]))
+    occluded = RunViewer(dataclasses.replace(data, occlusion_of=lambda view_id: (hidden, 2) if view_id == 0 else
+                                             (None, 0)))
     sweep = occluded.theta_sweep(0)
     assert list(sweep.abs_rel) == ["all"] + [r.name for r in PRECEDENCE] + ["occluded"]
     depth = occluded.depth(0, 3, THETA_GRID[2])

@@ -265,8 +265,10 @@ def test_occlusion_colours_and_statistics() -> None:
 
 def test_view_knows_what_its_sources_hide(viewer: RunViewer) -> None:
     view = viewer.view(0)  # every view of the plane scene has GT: the counts are there, over N − 1 = 2 sources
-    assert view.sources == 2 and view.hidden is not None and view.hidden.shape == view.size
-    assert (view.hidden == 0).all()  # a plane hides nothing from anyone
+    hidden, sources = viewer.occlusion(0)
+    assert sources == 2 and hidden is not None and hidden.shape == view.size
+    assert (hidden == 0).all()  # a plane hides nothing from anyone
+    assert viewer.occlusion(0)[0] is hidden  # computed once
     names = [st.region for st in viewer.region_stats(0, viewer.depth(0, 3, 0.1), 5.0)]
     assert names[-2:] == ["occluded", "unoccluded"]
     cloud = viewer.stored_cloud(0, 0.0, ColorMode.OCCLUSION, None)

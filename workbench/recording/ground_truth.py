@@ -90,19 +90,27 @@ class SceneTruth:
             return
         self.scene = scene
 
-    def view(self, view_id: int) -> ViewTruth:
-        """The GT of one view on the run's grid (empty when the scene lacks the view or any GT)."""
+    def view(self, view_id: int, occlusion: bool = True) -> ViewTruth:
+        """The GT of one view on the run's grid (empty when the scene lacks the view or any GT); ``occlusion``
+        False leaves ``hidden`` out (it reads the source views' GT: about 0.2 s a 1200×1600 view with 4 sources)."""
         if self.scene is None or view_id not in self.scene.views:
             return ViewTruth()
         view = self.scene.views[view_id]
         depth, boundary, textureless = view.load_depth(), view.load_boundary(), view.load_textureless()
-        hidden, sources = self._hidden(view_id, depth)
+        hidden, sources = self._hidden(view_id, depth) if occlusion else (None, 0)
         return ViewTruth(
             depth=None if depth is None else _to_size(depth, self.size),
             boundary=None if boundary is None else _to_size(boundary, self.size),
             textureless=None if textureless is None else _to_size(textureless, self.size),
             hidden=None if hidden is None else _to_size(hidden, self.size), sources=sources,
         )
+
+    def occlusion(self, view_id: int) -> tuple[np.ndarray | None, int]:
+        """(:attr:`ViewTruth.hidden`, :attr:`ViewTruth.sources`) of one view alone, on the run's grid."""
+        if self.scene is None or view_id not in self.scene.views:
+            return None, 0
+        hidden, sources = self._hidden(view_id, self.scene.views[view_id].load_depth())
+        return (None if hidden is None else _to_size(hidden, self.size)), sources
 
     def _hidden(self, view_id: int, depth: np.ndarray | None) -> tuple[np.ndarray | None, int]:
         """The source views' hiding counts at the scene's resolution and how many sources; (None, 0) unless the

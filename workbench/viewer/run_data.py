@@ -45,9 +45,6 @@ class ViewData:
         extrinsic: (4, 4) float64 world→camera.
         gt_depth: (H, W) float32 GT depth (0 = unknown), or None.
         textureless, boundary: (H, W) bool region masks, or None.
-        hidden: (H, W) int16, how many of the view's source views hide its GT point (−1: no GT), or None where a
-            source lacks GT depth (:class:`workbench.recording.ground_truth.ViewTruth`).
-        sources: how many source views ``hidden`` counts over.
     """
 
     view_id: int
@@ -59,8 +56,6 @@ class ViewData:
     gt_depth: np.ndarray | None = None
     textureless: np.ndarray | None = None
     boundary: np.ndarray | None = None
-    hidden: np.ndarray | None = None
-    sources: int = 0
 
     @property
     def size(self) -> tuple[int, int]:
@@ -90,6 +85,9 @@ class RunData:
         has_volumes: whether the run has cached volumes (False: ``infer`` ran without ``--save-volumes``; the
             viewer has the stored depth maps only, and ``volumes_of`` is never called).
         volumes_note: without volumes, the sentence naming the command that adds them (empty otherwise).
+        occlusion_of: view id → (how many of its source views hide each pixel's GT point, (H, W) int16 with −1
+            where the view has no GT, or None where a source lacks GT depth; the number of sources), computed when
+            first asked for (:meth:`workbench.recording.ground_truth.SceneTruth.occlusion`).
     """
 
     name: str
@@ -104,6 +102,7 @@ class RunData:
     fusion: FusionRule = field(default_factory=lambda: FusionRule(theta=1.0))
     has_volumes: bool = True
     volumes_note: str = ""
+    occlusion_of: Callable[[int], tuple[np.ndarray | None, int]] = field(default=lambda view_id: (None, 0))
 
     @property
     def has_distance(self) -> bool:
@@ -153,12 +152,11 @@ def load_run_data(root: str | Path) -> RunData:
             raise InputError(image_path, "", "missing image of the run; re-run `ramvsnet infer`")
         cam = run.read_cam(view_id)
         depth = run.read_depth(view_id)
-        gt = truth.view(view_id)
+        gt = truth.view(view_id, occlusion=False)  # the occlusion counts on demand (occlusion_of)
         return ViewData(view_id=view_id, image=read_image(image_path), depth=depth.astype(np.float32),
                         confidence=np.nan_to_num(run.read_confidence(view_id)).astype(np.float32),
                         intrinsic=np.array(cam.intrinsic), extrinsic=np.array(cam.extrinsic),
-                        gt_depth=gt.depth, textureless=gt.textureless, boundary=gt.boundary, hidden=gt.hidden,
-                        sources=gt.sources)
+                        gt_depth=gt.depth, textureless=gt.textureless, boundary=gt.boundary)
 
     views = read_in_threads(load_view, info.view_ids, LOAD_THREADS)  # in run.json order, first error first
     if not note and not any(v.gt_depth is not None for v in views):
@@ -170,4 +168,4 @@ def load_run_data(root: str | Path) -> RunData:
                    points_path=run.points_path if run.points_path.is_file() else None,
                    mesh_path=run.mesh_path if run.mesh_path.is_file() else None, gt_note=note, layouts=layouts,
                    fusion=FusionRule.from_config(info.model_config, info.theta), has_volumes=has_volumes,
-                   volumes_note=volumes_note)
+                   volumes_note=volumes_note, occlusion_of=truth.occlusion)

@@ -259,7 +259,7 @@ def region_statistics(error: np.ndarray, labels: np.ndarray, threshold: float,
         error: (H, W) |depth − GT|, NaN where unknown.
         labels: (H, W) region labels.
         threshold: outlier threshold, scene units.
-        hidden: (H, W) how many source views hide each pixel's GT point (:attr:`ViewData.hidden`), or None.
+        hidden: (H, W) how many source views hide each pixel's GT point (:meth:`RunViewer.occlusion`), or None.
     """
     valid = np.isfinite(error)
     masks = [("all", valid)] + [(n, valid & (labels == i)) for i, n in enumerate(REGION_NAMES)]
@@ -428,6 +428,7 @@ class RunViewer:
         self._volumes: OrderedDict[int, list[StageTensors]] = OrderedDict()
         self._rays: OrderedDict[tuple[int, int], torch.Tensor] = OrderedDict()
         self._labels: dict[int, np.ndarray] = {}
+        self._occlusion: dict[int, tuple[np.ndarray | None, int]] = {}
         self._stage_shapes: dict[int, list[tuple[int, int, int]]] = {}
         self._sources: OrderedDict[tuple[int, int], tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = OrderedDict()
         self._sweeps: dict[tuple[int, tuple[float, ...]], ThetaSweep | None] = {}
@@ -507,6 +508,13 @@ class RunViewer:
     def stride(self, view_id: int, stage: int) -> int:
         """Pixel stride of 1-based ``stage`` relative to the run's resolution."""
         return 2 ** (self.num_stages(view_id) - stage)
+
+    def occlusion(self, view_id: int) -> tuple[np.ndarray | None, int]:
+        """(how many source views hide each pixel's GT point, (H, W) int16, −1 without GT, or None; the number of
+        source views): :attr:`RunData.occlusion_of`, computed once per view."""
+        if view_id not in self._occlusion:
+            self._occlusion[view_id] = self.data.occlusion_of(view_id)
+        return self._occlusion[view_id]
 
     def labels(self, view_id: int) -> np.ndarray:
         if view_id not in self._labels:
@@ -655,10 +663,11 @@ class RunViewer:
         error = None if gt is None else depth_error(depth[pixels], gt.reshape(-1)[full])
         labels = self.labels(view_id).reshape(-1)[full] if mode is ColorMode.REGION else \
             np.zeros(pixels.shape, dtype=np.uint8)
-        hidden = view.hidden.reshape(-1)[full] if mode is ColorMode.OCCLUSION and view.hidden is not None else None
+        counts, sources = self.occlusion(view_id) if mode is ColorMode.OCCLUSION else (None, 0)
+        hidden = None if counts is None else counts.reshape(-1)[full]
         return colorize(mode, np.arange(pixels.shape[0]), view.image.reshape(-1, 3)[full], confidence[pixels], error,
                         labels, outlier_threshold, None if effect is None else effect.reshape(-1)[pixels],
-                        hidden=hidden, sources=view.sources)
+                        hidden=hidden, sources=sources)
 
     def stored_cloud(self, view_id: int, min_confidence: float, mode: ColorMode,
                      outlier_threshold: float | None, fraction: float = 1.0) -> ViewCloud:
@@ -728,7 +737,7 @@ class RunViewer:
         error = self.error(view_id, stage, depth)
         if error is None:
             return None
-        hidden = self.view(view_id).hidden
+        hidden = self.occlusion(view_id)[0]
         return region_statistics(error, self.stage_map(view_id, stage, self.labels(view_id)), threshold,
                                  None if hidden is None else self.stage_map(view_id, stage, hidden))
 
@@ -792,7 +801,7 @@ class RunViewer:
     def _sweep_masks(self, view_id: int) -> dict[str, np.ndarray | None]:
         """"all" (None: every pixel), then the last stage's masks of the regions of :data:`PRECEDENCE` when the
         view has region masks (:func:`ramvsnet.regions.exclusive_masks`: boundary wins), then "occluded" (pixels
-        hidden from a source view, :attr:`ViewData.hidden`) when the view has masks and such pixels."""
+        hidden from a source view, :meth:`occlusion`) when the view has masks and such pixels."""
         view = self.view(view_id)
         masks: dict[str, np.ndarray | None] = {"all": None}
         if view.textureless is None and view.boundary is None:
@@ -802,8 +811,9 @@ class RunViewer:
                                   empty if view.boundary is None else view.boundary)
         stage = self.num_stages(view_id)
         masks.update({r.name: self.stage_map(view_id, stage, regions[r.name]) for r in PRECEDENCE})
-        if view.hidden is not None and (view.hidden > 0).any():  # the pixels some source view cannot see
-            masks["occluded"] = self.stage_map(view_id, stage, view.hidden > 0)
+        hidden = self.occlusion(view_id)[0]
+        if hidden is not None and (hidden > 0).any():  # the pixels some source view cannot see
+            masks["occluded"] = self.stage_map(view_id, stage, hidden > 0)
         return masks
 
     def frustum(self, view_id: int) -> FrustumPlane:
