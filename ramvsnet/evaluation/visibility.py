@@ -72,11 +72,11 @@ def source_visibility(ref_depth: np.ndarray, ref_intrinsic: np.ndarray, ref_extr
     valid = np.isfinite(ref_depth) & (ref_depth > 0)
     seen = np.zeros((height, width), dtype=np.int16)
     hidden = np.zeros((height, width), dtype=np.int16)
-    ys, xs = np.nonzero(valid)
-    z_ref = ref_depth[ys, xs].astype(np.float64)
-    k_ref_inv = np.linalg.inv(np.asarray(ref_intrinsic, dtype=np.float64))
-    cam = (np.stack([xs, ys, np.ones_like(xs)], axis=1).astype(np.float64) @ k_ref_inv.T) * z_ref[:, None]
-    cam = cam.astype(np.float32)  # (P, 3) reference camera coordinates; float32 keeps 1e-7 relative
+    # reference camera coordinates of every pixel at its GT depth, one float32 plane per axis (1e-7 relative)
+    z = np.where(valid, ref_depth, 0).astype(np.float32)
+    v_grid, u_grid = np.mgrid[0:height, 0:width].astype(np.float32)
+    k_inv = np.linalg.inv(np.asarray(ref_intrinsic, dtype=np.float64)).astype(np.float32)
+    cam = [(k_inv[i, 0] * u_grid + k_inv[i, 1] * v_grid + k_inv[i, 2]) * z for i in range(3)]
     e_ref = np.asarray(ref_extrinsic, dtype=np.float64)
     for src_depth, src_intrinsic, src_extrinsic in sources:
         # reference camera → source pixels in one affine map: K_s (R_s R_0ᵀ (x − t_0) + t_s)
@@ -85,19 +85,19 @@ def source_visibility(ref_depth: np.ndarray, ref_intrinsic: np.ndarray, ref_extr
         rotation = e_src[:3, :3] @ e_ref[:3, :3].T
         matrix = (k_src @ rotation).astype(np.float32)
         offset = (k_src @ (e_src[:3, 3] - rotation @ e_ref[:3, 3])).astype(np.float32)
-        proj = cam @ matrix.T + offset  # (P, 3): (z u, z v, z) in the source, K's last row being (0, 0, 1)
-        z = proj[:, 2]
+        zu, zv, zs = (matrix[i, 0] * cam[0] + matrix[i, 1] * cam[1] + matrix[i, 2] * cam[2] + offset[i]
+                      for i in range(3))  # K's last row is (0, 0, 1): zs is the depth in the source
         with np.errstate(divide="ignore", invalid="ignore"):
-            u, v = proj[:, 0] / z, proj[:, 1] / z
+            u, v = zu / zs, zv / zs
         h_src, w_src = src_depth.shape
-        inside = (z > 0) & (u > -0.5) & (u < w_src - 0.5) & (v > -0.5) & (v < h_src - 0.5)
+        inside = valid & (zs > 0) & (u > -0.5) & (u < w_src - 0.5) & (v > -0.5) & (v < h_src - 0.5)
         col = np.rint(np.where(inside, u, 0)).astype(np.intp).clip(0, w_src - 1)
         row = np.rint(np.where(inside, v, 0)).astype(np.intp).clip(0, h_src - 1)
         surface = np.asarray(src_depth, dtype=np.float32)[row, col]
         known = inside & np.isfinite(surface) & (surface > 0)
-        in_front = surface < z * np.float32(1.0 - tolerance)
-        seen[ys, xs] += (known & ~in_front).astype(np.int16)
-        hidden[ys, xs] += (known & in_front).astype(np.int16)
+        in_front = surface < zs * np.float32(1.0 - tolerance)
+        seen += known & ~in_front
+        hidden += known & in_front
     seen[~valid] = -1
     return SourceVisibility(seen=seen, hidden=hidden)
 

@@ -92,7 +92,7 @@ class SceneTruth:
 
     def view(self, view_id: int, occlusion: bool = True) -> ViewTruth:
         """The GT of one view on the run's grid (empty when the scene lacks the view or any GT); ``occlusion``
-        False leaves ``hidden`` out (it reads the source views' GT: about 0.2 s a 1200×1600 view with 4 sources)."""
+        False leaves ``hidden`` out (it reads the source views' GT: about 0.35 s a 1200×1600 view with 4 sources)."""
         if self.scene is None or view_id not in self.scene.views:
             return ViewTruth()
         view = self.scene.views[view_id]
