@@ -23,7 +23,8 @@ depth (:mod:`ramvsnet.evaluation.run_depth`).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import functools
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -34,8 +35,8 @@ from ramvsnet.data.transforms import resize_nearest
 from ramvsnet.evaluation.depth_metrics import DepthMetrics, depth_metrics
 from ramvsnet.inference.run_folder import RunFolder
 
-__all__ = ["DEFAULT_TOLERANCE", "SourceVisibility", "VisibilityDepthMetrics", "source_visibility",
-           "visibility_depth_metrics"]
+__all__ = ["DEFAULT_TOLERANCE", "SourceVisibility", "VisibilityDepthMetrics", "scene_depth",
+           "scene_view_visibility", "source_visibility", "visibility_depth_metrics"]
 
 #: Relative depth margin of the visibility test (module docstring).
 DEFAULT_TOLERANCE = 0.01
@@ -102,6 +103,36 @@ def source_visibility(ref_depth: np.ndarray, ref_intrinsic: np.ndarray, ref_extr
     return SourceVisibility(seen=seen, hidden=hidden)
 
 
+def scene_depth(scene: SceneFolder, view_id: int) -> np.ndarray | None:
+    """The GT depth of one view of ``scene`` (None where the view or its GT is missing)."""
+    return scene.views[view_id].load_depth() if view_id in scene.views else None
+
+
+def scene_view_visibility(scene: SceneFolder, view_id: int, num_views: int,
+                          depth_of: Callable[[int], np.ndarray | None] | None = None,
+                          tolerance: float = DEFAULT_TOLERANCE) -> tuple[SourceVisibility | None, int]:
+    """:func:`source_visibility` of one reference view of ``scene`` against the source views a run of
+    ``num_views`` views used (the first N − 1 of its pair list), at the scene's resolution, and how many sources;
+    (None, 0) unless the view and each of those sources have GT depth.
+
+    ``depth_of(view_id)`` gives a view's GT depth (None: none); default: the scene's own, read from disk.
+    """
+    if depth_of is None:
+        depth_of = functools.partial(scene_depth, scene)
+    source_ids = [src for src, _ in scene.pairs.get(view_id, [])][: max(0, num_views - 1)]
+    ref_depth = depth_of(view_id) if source_ids else None
+    if ref_depth is None:
+        return None, 0
+    sources = []
+    for src in source_ids:
+        src_depth = depth_of(src)
+        if src_depth is None:
+            return None, 0
+        sources.append((src_depth, scene.views[src].cam.intrinsic, scene.views[src].cam.extrinsic))
+    cam = scene.views[view_id].cam
+    return source_visibility(ref_depth, cam.intrinsic, cam.extrinsic, sources, tolerance), len(sources)
+
+
 @dataclass(frozen=True)
 class VisibilityDepthMetrics:
     """A run's depth error split by source visibility, pooled over the scored views.
@@ -145,36 +176,21 @@ def visibility_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]],
     """
     preds, gts, seen_maps, hidden_maps = [], [], [], []
     most_sources = 0
-    gt_cache: dict[tuple[int, int], np.ndarray | None] = {}
-
-    def gt_of(index: int, scene: SceneFolder, view_id: int) -> np.ndarray | None:
-        key = (index, view_id)
-        if key not in gt_cache:
-            view = scene.views.get(view_id)
-            gt_cache[key] = None if view is None else view.load_depth()
-        return gt_cache[key]
-
-    for index, (run, scene) in enumerate(pairs):
+    for run, scene in pairs:
         info = run.info()
+        gt_of = functools.cache(functools.partial(scene_depth, scene))  # a view is a source of several references
         for view_id in info.view_ids:
-            ref_gt = gt_of(index, scene, view_id)
-            source_ids = [src for src, _ in scene.pairs.get(view_id, [])][: max(0, info.num_views - 1)]
-            if ref_gt is None or not source_ids:
+            vis, num_sources = scene_view_visibility(scene, view_id, info.num_views, gt_of, tolerance)
+            if vis is None:
                 continue
-            source_gts = [gt_of(index, scene, src) for src in source_ids]
-            if any(g is None for g in source_gts):
-                continue
-            ref_cam = scene.views[view_id].cam
-            sources = [(g, scene.views[src].cam.intrinsic, scene.views[src].cam.extrinsic)
-                       for g, src in zip(source_gts, source_ids)]
-            vis = source_visibility(ref_gt, ref_cam.intrinsic, ref_cam.extrinsic, sources, tolerance)  # type: ignore[arg-type]
+            ref_gt = gt_of(view_id)
             pred = run.read_depth(view_id)
             height, width = pred.shape
             preds.append(pred.ravel())
             gts.append(resize_nearest(ref_gt, height, width).ravel())
             seen_maps.append(resize_nearest(vis.seen, height, width).ravel())
             hidden_maps.append(resize_nearest(vis.hidden, height, width).ravel())
-            most_sources = max(most_sources, len(source_ids))
+            most_sources = max(most_sources, num_sources)
     if not preds:
         return None
     pred, gt = np.concatenate(preds), np.concatenate(gts)

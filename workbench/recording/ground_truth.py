@@ -114,20 +114,13 @@ class SceneTruth:
 
     def _hidden(self, view_id: int, depth: np.ndarray | None) -> tuple[np.ndarray | None, int]:
         """The source views' hiding counts at the scene's resolution and how many sources; (None, 0) unless the
-        view and each of its sources have GT depth."""
-        from ramvsnet.evaluation.visibility import source_visibility
+        view (``depth``, already read) and each of its sources have GT depth."""
+        from ramvsnet.evaluation.visibility import scene_depth, scene_view_visibility
 
         assert self.scene is not None
-        source_ids = [src for src, _ in self.scene.pairs.get(view_id, [])][: max(0, self.num_views - 1)]
-        if depth is None or not source_ids:
+        scene = self.scene
+        visibility, sources = scene_view_visibility(
+            scene, view_id, self.num_views, lambda view: depth if view == view_id else scene_depth(scene, view))
+        if visibility is None:
             return None, 0
-        sources = []
-        for src in source_ids:
-            src_view = self.scene.views.get(src)
-            src_depth = None if src_view is None else src_view.load_depth()
-            if src_view is None or src_depth is None:
-                return None, 0
-            sources.append((src_depth, src_view.cam.intrinsic, src_view.cam.extrinsic))
-        cam = self.scene.views[view_id].cam
-        visibility = source_visibility(depth, cam.intrinsic, cam.extrinsic, sources)
-        return np.where(visibility.seen < 0, -1, visibility.hidden).astype(np.int16), len(sources)
+        return np.where(visibility.seen < 0, -1, visibility.hidden).astype(np.int16), sources
