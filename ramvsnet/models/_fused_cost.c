@@ -12,8 +12,10 @@
  *                    align_corners=True, zero padding), exactly 0 where not valid
  *
  *   variance : n = 1 + sum_i valid_i,  var = sum(V^2)/n - (sum(V)/n)^2  (the reference counts), clamped at 0
- *   adaptive : C = sum_i valid_i W_i (V_i - V_0)^2 / max(sum_i valid_i, 1), with
- *              W_i = sigmoid(conv_1x3x3(valid_i * relu(P (V_i - V_0)^2 + p))) * valid_i
+ *   adaptive : C = sum_i valid_i W_i (V_i - V_0)^2 / N, with
+ *              W_i = sigmoid(conv_1x3x3(valid_i * relu(P (V_i - V_0)^2 + p))) * valid_i and the divisor N by the
+ *              normalisation (cost_volume.py): max(n, 1) for eq. 3 (n = sum_i valid_i), max(sum_i W_i, 1e-6)
+ *              for the weighted mean ("weights"), max(sum_i W_i, n / 2, 1e-6) for "weights_floor"
  *
  * Layouts: every feature map is channels-last float32 (H, W, C); plane depths (D, H, W) float32; the output is
  * (D, H, W, C), float32 or bfloat16 (round to nearest even, as torch converts). One call computes planes
@@ -328,7 +330,19 @@ typedef struct {
     const float *conv_w;     /* (K, 3, 3) */
     float conv_b;
     int K;
+    int normalization;       /* NORM_VIEWS, NORM_WEIGHTS or NORM_WEIGHTS_FLOOR */
 } WeightNet;
+
+enum { NORM_VIEWS = 0, NORM_WEIGHTS = 1, NORM_WEIGHTS_FLOOR = 2 };
+#define MIN_WEIGHT_SUM 1e-6f  /* cost_volume.py's _MIN_WEIGHT_SUM */
+
+/* 1 / the divisor of a voxel's weighted sum: n valid sources whose weights sum to wsum (see the file header). */
+static inline __attribute__((always_inline)) float inverse_divisor(int normalization, float n, float wsum) {
+    if (normalization == NORM_VIEWS) return 1.f / (n > 1.f ? n : 1.f);
+    float divisor = wsum;
+    if (normalization == NORM_WEIGHTS_FLOOR && 0.5f * n > divisor) divisor = 0.5f * n;
+    return 1.f / (divisor > MIN_WEIGHT_SUM ? divisor : MIN_WEIGHT_SUM);
+}
 
 /* The four lane sums of dot[0..3] in lanes 0..3 (and again in 4..7): pairs of lanes, then pairs of pairs, then the
  * two halves. */
@@ -478,15 +492,15 @@ static inline __attribute__((always_inline)) void sigmoid_row(float *restrict we
     }
 }
 
-/* The weighted mean of one row for 8 * blocks channels: total[x] = sum_i valid_i w_i (V_i - V_0)^2 / max(n, 1), the
- * sources summed in order per voxel with the sums in registers. */
+/* The weighted sum of one row for 8 * blocks channels: total[x] = sum_i valid_i w_i (V_i - V_0)^2 over its divisor
+ * (the file header), the sources summed in order per voxel with the sums in registers. */
 static inline __attribute__((always_inline)) void weighted_row(const float *const *sq_rows,
                                                                const unsigned char *const *ok_rows,
                                                                const float *weights, size_t row8, int S, int W,
-                                                               int blocks, float *total) {
+                                                               int blocks, int normalization, float *total) {
     for (int x = 0; x < W; ++x) {
         v8f acc[4] = {{0.f}, {0.f}, {0.f}, {0.f}};
-        float n = 0.f;
+        float n = 0.f, wsum = 0.f;
         for (int i = 0; i < S; ++i) {
             if (!ok_rows[i][x]) continue;
             const float weight = weights[(size_t)i * row8 + x];
@@ -497,8 +511,9 @@ static inline __attribute__((always_inline)) void weighted_row(const float *cons
                 acc[b] += weight * value;
             }
             n += 1.f;
+            wsum += weight;
         }
-        const float inv = 1.f / (n > 1.f ? n : 1.f);
+        const float inv = inverse_divisor(normalization, n, wsum);
         for (int b = 0; b < blocks; ++b) {
             const v8f mean = acc[b] * inv;
             memcpy(total + (size_t)x * 8 * blocks + 8 * b, &mean, sizeof mean);
@@ -554,13 +569,14 @@ WIDE_VECTORS static int adaptive_planes(const CostJob *job, const WeightNet *net
                 }
                 sigmoid_row(weights + (size_t)i * row8, logits, W);
             }
-            if (C == 8) weighted_row(sq_rows, ok_rows, weights, row8, S, W, 1, total);
-            else if (C == 16) weighted_row(sq_rows, ok_rows, weights, row8, S, W, 2, total);
-            else if (C == 32) weighted_row(sq_rows, ok_rows, weights, row8, S, W, 4, total);
+            const int norm = net->normalization;
+            if (C == 8) weighted_row(sq_rows, ok_rows, weights, row8, S, W, 1, norm, total);
+            else if (C == 16) weighted_row(sq_rows, ok_rows, weights, row8, S, W, 2, norm, total);
+            else if (C == 32) weighted_row(sq_rows, ok_rows, weights, row8, S, W, 4, norm, total);
             else
                 for (int x = 0; x < W; ++x) {
                     float *acc = total + (size_t)x * C;
-                    float n = 0.f;
+                    float n = 0.f, wsum = 0.f;
                     for (int c = 0; c < C; ++c) acc[c] = 0.f;
                     for (int i = 0; i < S; ++i) {
                         if (!ok_rows[i][x]) continue;
@@ -568,8 +584,9 @@ WIDE_VECTORS static int adaptive_planes(const CostJob *job, const WeightNet *net
                         const float *sqd = sq_rows[i] + (size_t)x * C;
                         for (int c = 0; c < C; ++c) acc[c] += weight * sqd[c];
                         n += 1.f;
+                        wsum += weight;
                     }
-                    const float inv = 1.f / (n > 1.f ? n : 1.f);
+                    const float inv = inverse_divisor(norm, n, wsum);
                     for (int c = 0; c < C; ++c) acc[c] *= inv;
                 }
             store(job, ((size_t)d * hw + (size_t)y * W) * C, total, W * C);
@@ -624,20 +641,25 @@ static PyObject *variance(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
-/* adaptive(<17 job arguments>, project (K, C), project_b, conv_w, conv_b, K) */
+/* adaptive(<17 job arguments>, project (K, C), project_b, conv_w, conv_b, K, normalization) */
 static PyObject *adaptive(PyObject *self, PyObject *args) {
     (void)self;
     CostJob job;
     WeightNet net;
-    PyObject *extra[5];
-    if (PyTuple_GET_SIZE(args) != 22) { PyErr_SetString(PyExc_TypeError, "adaptive takes 22 arguments"); return NULL; }
+    PyObject *extra[6];
+    if (PyTuple_GET_SIZE(args) != 23) { PyErr_SetString(PyExc_TypeError, "adaptive takes 23 arguments"); return NULL; }
     if (parse_job(args, &job, 17, extra) < 0) return NULL;
     net.project = address(extra[0]);
     net.project_b = address(extra[1]);
     net.conv_w = address(extra[2]);
     net.conv_b = (float)PyFloat_AsDouble(extra[3]);
     net.K = (int)PyLong_AsLong(extra[4]);
+    net.normalization = (int)PyLong_AsLong(extra[5]);
     if (PyErr_Occurred()) return NULL;
+    if (net.normalization < NORM_VIEWS || net.normalization > NORM_WEIGHTS_FLOOR) {
+        PyErr_SetString(PyExc_ValueError, "normalization is 0 (views), 1 (weights) or 2 (weights_floor)");
+        return NULL;
+    }
     if (net.K < 1 || net.K > MAX_HIDDEN) { PyErr_SetString(PyExc_ValueError, "1..16 hidden channels"); return NULL; }
     int status;
     Py_BEGIN_ALLOW_THREADS
@@ -649,7 +671,7 @@ static PyObject *adaptive(PyObject *self, PyObject *args) {
 
 static PyMethodDef methods[] = {
     {"variance", variance, METH_VARARGS, "Variance cost of planes [d0, d1) of one batch item (see the file header)."},
-    {"adaptive", adaptive, METH_VARARGS, "Adaptive (eq. 3) cost of planes [d0, d1) of one batch item."},
+    {"adaptive", adaptive, METH_VARARGS, "Adaptive cost (eq. 3 or a weighted mean) of planes [d0, d1) of one batch item."},
     {NULL, NULL, 0, NULL},
 };
 

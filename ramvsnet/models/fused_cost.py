@@ -9,8 +9,9 @@ execution plan (``execution.py``) for CPU float32 features under the aligned war
 
 Same numbers as the reference: the same projection (``M = K_src R K_ref⁻¹``, ``o = K_src t``, float32), the same
 validity rule and border tolerance, exact bilinear weights with zero padding (``grid_sample(align_corners=True)``),
-the same variance (the reference counts at every voxel) and the same adaptive weights (eq. 3, the weight net's
-1×1×1 and 1×3×3 convolutions in float32). ``tests/models/test_fused_cost.py`` holds it to the reference within
+the same variance (the reference counts at every voxel) and the same adaptive weights (the weight net's 1×1×1 and
+1×3×3 convolutions in float32) under each of the adaptive cost's normalisations (eq. 3's division by the valid
+views, or the weighted mean's by the weights' sum, floored or not; ``cost_volume.py``). ``tests/models/test_fused_cost.py`` holds it to the reference within
 float32 round-off.
 
 The extension is optional (``setup.py``): :func:`available` is False where it was not built, and the plan then
@@ -35,6 +36,9 @@ from ramvsnet.geometry.warping import (
 )
 from ramvsnet.models.cost_volume import AdaptiveAggregation, VarianceAggregation
 from ramvsnet.models.native_jobs import plane_ranges, run_jobs
+
+# the kernel's code for each AdaptiveAggregation.normalization (NORM_* in _fused_cost.c)
+_NORMALIZATION_CODES = {"views": 0, "weights": 1, "weights_floor": 2}
 
 try:
     from ramvsnet.models import _fused_cost as _kernels
@@ -86,15 +90,15 @@ class SourceViews:
 
 
 def supports(aggregation: object, sources: object, ref: Tensor) -> bool:
-    """Whether :func:`fused_cost` computes this stage: kernels built, a variance or adaptive (eq. 3, normalised by
-    the views) aggregation, aligned warps of CPU float32 features without autograd, at most 64 source views and 256
-    channels."""
+    """Whether :func:`fused_cost` computes this stage: kernels built, a variance or adaptive aggregation (any of
+    its normalisations) with at most 16 hidden channels, aligned warps of CPU float32 features without autograd,
+    at most 64 source views and 256 channels."""
     if _kernels is None or not isinstance(sources, SourceViews) or sources.convention != "aligned":
         return False
     if not isinstance(aggregation, (VarianceAggregation, AdaptiveAggregation)):
         return False
     if isinstance(aggregation, AdaptiveAggregation) and (aggregation.project.out_channels > 16
-                                                         or aggregation.normalization != "views"):
+                                                         or aggregation.normalization not in _NORMALIZATION_CODES):
         return False
     feats = sources.features
     grad = torch.is_grad_enabled() and (ref.requires_grad or any(f.requires_grad for f in feats))
@@ -155,7 +159,8 @@ def fused_cost(aggregation: VarianceAggregation | AdaptiveAggregation, ref: Tens
         project_b = aggregation.project.bias.detach().to(torch.float32).contiguous()
         conv_w = aggregation.weight_conv.weight.detach().to(torch.float32).reshape(k, 3, 3).contiguous()
         conv_b = float(aggregation.weight_conv.bias.detach()[0])
-        net_args = (project.data_ptr(), project_b.data_ptr(), conv_w.data_ptr(), conv_b, k)
+        net_args = (project.data_ptr(), project_b.data_ptr(), conv_w.data_ptr(), conv_b, k,
+                    _NORMALIZATION_CODES[aggregation.normalization])
         kernel = _kernels.adaptive
     else:
         kernel = _kernels.variance

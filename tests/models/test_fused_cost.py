@@ -87,14 +87,50 @@ def test_fused_cost_equals_the_reference_warp_and_aggregation(kind: str) -> None
     torch.testing.assert_close(fused, reference, atol=1e-4, rtol=1e-4)
 
 
+def _adaptive_normalised(channels: int, normalization: str, hidden: int = 4) -> AdaptiveAggregation:
+    """An adaptive aggregation whose weights span (0, 1) widely, with the weight conv's bias pulled down so that
+    some voxels' weights sum below ½ of their valid views (where "weights_floor" takes the floor)."""
+    torch.manual_seed(3)
+    agg = AdaptiveAggregation(channels, hidden, normalization=normalization)
+    with torch.no_grad():
+        agg.project.weight.mul_(3.0)
+        agg.weight_conv.weight.mul_(3.0)
+        agg.weight_conv.bias.fill_(-1.0)
+    return agg
+
+
 @needs_kernels
-def test_weights_normalised_adaptive_aggregation_is_left_to_the_reference_path() -> None:
-    sources, _ = _stage(batch=1, planes=4)
+@pytest.mark.parametrize("normalization", ["views", "weights", "weights_floor"])
+@pytest.mark.parametrize(("channels", "width"), [(8, 40), (32, 37), (6, 21)])  # vector rows, and the generic loop
+def test_each_normalisation_of_the_adaptive_cost_equals_the_reference(normalization: str, channels: int,
+                                                                       width: int) -> None:
+    sources, hypotheses = _stage(channels=channels, width=width, batch=1, planes=6)
+    agg = _adaptive_normalised(channels, normalization)
     with torch.inference_mode():
-        assert fused_cost.supports(_adaptive(8), sources, sources.features[0])
-        for normalization in ("weights", "weights_floor"):
-            agg = AdaptiveAggregation(8, normalization=normalization)
-            assert not fused_cost.supports(agg, sources, sources.features[0])
+        assert fused_cost.supports(agg, sources, sources.features[0])
+        reference = agg(sources.features[0], sources(hypotheses, "torch"))
+        fused = fused_cost.fused_cost(agg, sources.features[0], sources, hypotheses)
+        if normalization == "weights_floor":  # the floor is reached at some voxels, the weights' sum at others
+            sums = sum(agg.view_weights(w.features.sub_(sources.features[0].unsqueeze(2)).square_(),
+                                        w.valid.unsqueeze(1).float()) * w.valid.unsqueeze(1)
+                       for w in sources(hypotheses, "torch"))
+            counts = sum(w.valid.unsqueeze(1).float() for w in sources(hypotheses, "torch"))
+            seen = counts > 0
+            floored = (sums < 0.5 * counts) & seen
+            assert 0.02 < float(floored.sum() / seen.sum()) < 0.98
+    torch.testing.assert_close(fused, reference, atol=1e-4, rtol=1e-4)
+
+
+@needs_kernels
+def test_the_three_normalisations_give_three_different_costs() -> None:
+    """The kernel reads the normalisation: the same weights under another rule give another cost."""
+    sources, hypotheses = _stage(batch=1, planes=4)
+    with torch.inference_mode():
+        costs = [fused_cost.fused_cost(_adaptive_normalised(8, n), sources.features[0], sources, hypotheses)
+                 for n in ("views", "weights", "weights_floor")]
+    for i in range(3):
+        for j in range(i + 1, 3):
+            assert not torch.allclose(costs[i], costs[j], atol=1e-3, rtol=1e-3)
 
 
 @needs_kernels
@@ -219,10 +255,13 @@ def test_the_default_inference_plan_is_fused_and_explicit_samplers_are_not() -> 
 
 
 @needs_kernels
-@pytest.mark.parametrize("preset", ["ramvsnet", "casmvsnet"])
-def test_a_fused_forward_equals_the_reference_forward(preset: str, monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize(("preset", "normalization"), [("ramvsnet", "views"), ("ramvsnet", "weights"),
+                                                       ("casmvsnet", "views")])
+def test_a_fused_forward_equals_the_reference_forward(preset: str, normalization: str,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
     torch.manual_seed(0)
-    model = CascadeMVSNet(getattr(ModelConfig, preset)(num_hypotheses=(8, 4, 4))).eval()
+    config = getattr(ModelConfig, preset)(num_hypotheses=(8, 4, 4), adaptive_normalization=normalization)
+    model = CascadeMVSNet(config).eval()
     calls = count_calls(monkeypatch, fused_cost, "fused_cost")
     batch = plane_batch(views=3, height=64, width=96)
     with torch.inference_mode():
