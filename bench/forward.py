@@ -18,6 +18,11 @@ Method:
   kept apart because interleaving a model with the memory-hungry unfused path slowed the model's own next forward
   by about 14 % on the EPYC VM (2026-12-22: CasMVSNet 1.26 s alone, 1.44 s alternating with every variant), which
   is not what a user's ``infer``, running one model view after view, waits for.
+- Also timed: RA-MVSNet with the weighted-mean view aggregation (``adaptive_normalization="weights"``,
+  ``ramvsnet_weighted``) against eq. (3), and the same on the torch cost path it took before the fused kernel
+  computed it (``ramvsnet_weighted_torch_cost``: fast plan, native convs, ``fused=False``), alternating in one
+  process: ``ratio_time_weighted_over_eq3`` is what the weighted mean costs now, and
+  ``ratio_time_weighted_torch_cost_over_fused`` the kernel's speed-up for it.
 - Peak memory: a fresh subprocess per model (nothing cached from another model). It builds the model and inputs,
   reads VmRSS, resets the kernel's peak-RSS counter (``echo 5 > /proc/self/clear_refs``), runs one forward and
   reads VmHWM; the figure is VmHWM − VmRSS before the forward, in MiB (2²⁰ bytes), the median over
@@ -106,7 +111,8 @@ def make_inputs(height: int = HEIGHT, width: int = WIDTH, views: int = VIEWS, ba
 
 
 def build(name: str, planes: tuple[int, int, int] = PLANES):
-    """One of MODELS, random-initialised (seed 0), in eval mode; ``<model>_tiled`` with ``stage_memory_mb``."""
+    """One of MODELS or ``ramvsnet_weighted``, random-initialised (seed 0), in eval mode; ``<model>_tiled`` with
+    ``stage_memory_mb``."""
     from ramvsnet.models.cascade import CascadeMVSNet
     from ramvsnet.models.config import ModelConfig
 
@@ -116,6 +122,7 @@ def build(name: str, planes: tuple[int, int, int] = PLANES):
         return model
     torch.manual_seed(0)
     configs = {"ramvsnet": ModelConfig.ramvsnet(num_hypotheses=planes),
+               "ramvsnet_weighted": ModelConfig.ramvsnet(num_hypotheses=planes, adaptive_normalization="weights"),
                "casmvsnet": ModelConfig.casmvsnet(num_hypotheses=planes),
                "casdist": ModelConfig.casmvsnet(distance_branch=True, fusion=True, num_hypotheses=planes)}
     config = configs[name]
@@ -164,16 +171,31 @@ def _unfused(model):
     return forward
 
 
+def _torch_cost(model):
+    """A forward on today's fast path but for the cost volumes, which take the torch path (``fused=False``): what a
+    weighted-mean RA-MVSNet ran before ``_fused_cost.c`` computed its normalisation."""
+    from ramvsnet.models.execution import ExecutionPlan
+
+    def forward(*inputs):
+        return model(*inputs, plan=ExecutionPlan.fast("cpu", precision=model.inference_precision, fused=False))
+
+    return forward
+
+
 #: The forwards timed together in one process (see the module docstring): name → the runs it alternates.
 TIME_GROUPS = {"models": MODELS,
                "unfused": tuple(f"{m}{suffix}" for m in UNFUSED for suffix in ("", "_unfused")),
-               "tiled": tuple(f"{m}{suffix}" for m in TILED for suffix in ("", "_tiled"))}
+               "tiled": tuple(f"{m}{suffix}" for m in TILED for suffix in ("", "_tiled")),
+               "weighted": ("ramvsnet", "ramvsnet_weighted", "ramvsnet_weighted_torch_cost")}
 
 
 def _run_of(name: str):
-    """The forward callable timed as ``name`` (a model, ``<model>_unfused`` or ``<model>_tiled``)."""
+    """The forward callable timed as ``name`` (a model, ``<model>_unfused``, ``<model>_torch_cost`` or
+    ``<model>_tiled``)."""
     if name.endswith("_unfused"):
         return _unfused(build(name.removesuffix("_unfused")))
+    if name.endswith("_torch_cost"):
+        return _torch_cost(build(name.removesuffix("_torch_cost")))
     return build(name)
 
 
@@ -220,6 +242,12 @@ def run() -> dict[str, float]:
     headline = _spawn("time", "models")
     results.update({f"forward_s_{name}_{_SUFFIX}": headline[name] for name in MODELS})
     unfused, tiled = _spawn("time", "unfused"), _spawn("time", "tiled")
+    weighted = _spawn("time", "weighted")
+    for name in ("ramvsnet_weighted", "ramvsnet_weighted_torch_cost"):
+        results[f"forward_s_{name}_{_SUFFIX}"] = weighted[name]
+    results["ratio_time_weighted_over_eq3"] = weighted["ramvsnet_weighted"] / weighted["ramvsnet"]
+    results["ratio_time_weighted_torch_cost_over_fused"] = (weighted["ramvsnet_weighted_torch_cost"]
+                                                            / weighted["ramvsnet_weighted"])
     for name in UNFUSED:
         results[f"forward_s_{name}_unfused_{_SUFFIX}"] = unfused[f"{name}_unfused"]
         results[f"ratio_time_{name}_unfused_over_fused"] = unfused[f"{name}_unfused"] / unfused[name]
