@@ -11,8 +11,8 @@ Same numbers as the reference: the same projection (``M = K_src R K_ref⁻¹``, 
 validity rule and border tolerance, exact bilinear weights with zero padding (``grid_sample(align_corners=True)``),
 the same variance (the reference counts at every voxel) and the same adaptive weights (the weight net's 1×1×1 and
 1×3×3 convolutions in float32) under each of the adaptive cost's normalisations (eq. 3's division by the valid
-views, or the weighted mean's by the weights' sum, floored or not; ``cost_volume.py``). ``tests/models/test_fused_cost.py`` holds it to the reference within
-float32 round-off.
+views, or the weighted mean's by the weights' sum, floored or not; ``cost_volume.py``).
+``tests/models/test_fused_cost.py`` holds it to the reference within float32 round-off.
 
 The extension is optional (``setup.py``): :func:`available` is False where it was not built, and the plan then
 uses the torch path.
