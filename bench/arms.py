@@ -14,12 +14,17 @@ apart.
 
 prints a markdown table to stderr and the scores as JSON to stdout: ``{"sets": [...], "arms": {name: [{"weights":
 path, "sha256": digest, "scores": {set: {"all": AbsRel, "boundary": ..., "textureless": ..., "other": ...,
-"occluded": ..., "unoccluded": ..., "median_ae": ...}}}, ...]}}`` (the occluded pixels and the rest on the synthetic
-sets only). With ``--work`` the held-out scenes and each file's scores are kept there (scores by the file's sha256
-and :data:`SCORE_VERSION`), so a later call with another arm reruns only what is new; the key is the file, not the
-code, so empty ``DIR/scores`` after changing inference or evaluation. A file takes about 75 s on 2 cores
-for all five sets once the scenes exist (the first call renders them). The COLMAP-capture row (scored against
+"occluded": ..., "unoccluded": ..., "median_ae": ..., "median_ae_occluded": ..., "median_ae_unoccluded": ...}}},
+...]}}`` (the occluded pixels and the rest on the synthetic sets only). With ``--work`` the held-out scenes and
+each file's scores are kept there (scores by the file's sha256 and :data:`SCORE_VERSION`), so a later call with
+another arm reruns only what is new; the key is the file, not the code, so empty ``DIR/scores`` after changing
+inference or evaluation. A file takes about 75 s on 2 cores for all five sets once the scenes exist (the first
+call renders them). The COLMAP-capture row (scored against
 SfM points) is ``bench.ablation``'s only.
+
+``--sets dtu_512x640 dtu_864x1152`` adds DTU's geometry at DTU's sizes (``bench.plane_counts``' scenes and
+reference views, every file at the same plane counts: :func:`dtu_sets`), where the view weights' effect on
+occluded pixels is largest (bench/RESULTS.md, thirteenth and fourteenth sessions); about 2 and 4 minutes a file.
 """
 
 from __future__ import annotations
@@ -27,21 +32,27 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
+import statistics
 import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from bench import plane_counts
 from bench.ablation import HELD_OUT_SETS, VISIBILITY, HeldOutSet, _scene_metrics, held_out_sets, infer_scenes
 from ramvsnet.errors import InputError
 from ramvsnet.evaluation.run_depth import REGIONS
 from ramvsnet.io.atomic import atomic_path
 
 #: The numbers kept per set: pooled AbsRel over all GT pixels, per region, over the occluded pixels and the rest
-#: (sets whose every view has GT depth), and the median absolute error.
-METRICS = ("all", *REGIONS, *VISIBILITY, "median_ae")
+#: (sets whose every view has GT depth), and the median absolute error, overall and over those two.
+METRICS = ("all", *REGIONS, *VISIBILITY, "median_ae", *(f"median_ae_{part}" for part in VISIBILITY))
 #: Bumped when what a set's score holds changes, so that cached scores of an older version are computed again.
-SCORE_VERSION = 2
+SCORE_VERSION = 3
+#: DTU's geometry at DTU's sizes, asked for by name only: ``bench.plane_counts``' scenes and reference views.
+DTU_SETS = {f"dtu_{size.name}": size for size in plane_counts.SIZES}
+#: Every set ``--sets`` accepts; the default is ``bench.ablation``'s held-out sets.
+ARM_SETS = (*HELD_OUT_SETS, *DTU_SETS)
 
 
 @dataclass(frozen=True)
@@ -65,6 +76,29 @@ def parse_arm(text: str) -> Arm:
     return Arm(name, paths)
 
 
+def dtu_sets(work: Path, names: tuple[str, ...],
+             sizes: dict[str, plane_counts.SizeSet] = DTU_SETS) -> dict[str, HeldOutSet]:
+    """The named DTU-size sets, their scenes under ``work`` (kept where a previous call wrote them).
+
+    Every file of every arm runs at the same plane counts, N = 5: stage 1 at the median over the set's scenes of
+    what ``infer``'s default rule gives the *bundled* RA-MVSNet weights (a fine-tune's own card would ask for
+    another count, and the arms would differ by more than their training), stages 2–3 at its trained counts. The
+    counts are fixed by the bundled card when the set is built, so empty ``DIR/scores`` after the bundled weights
+    change."""
+    from ramvsnet.data.scene_folder import load_scene_folder
+
+    sets: dict[str, HeldOutSet] = {}
+    for name in names:
+        size = sizes[name]
+        scenes = plane_counts.render_size(work / name, size)
+        rules = [plane_counts.rule_planes(scene, "ramvsnet") for scene in scenes]
+        planes = tuple(int(statistics.median(rule[stage] for rule in rules)) for stage in range(3))
+        view_ids = load_scene_folder(scenes[0]).view_ids
+        extra = {"planes": planes, "views": plane_counts.spread_references(view_ids, size.references)}
+        sets[name] = HeldOutSet(tuple(scenes), plane_counts.NUM_VIEWS, extra)
+    return sets
+
+
 def score_weights(weights: Path, sets: dict[str, HeldOutSet], work: Path) -> dict[str, dict[str, float]]:
     """One weights file on each set: {set: {metric: value}} (``METRICS``). Its run folders are made under ``work``
     and removed once scored."""
@@ -78,6 +112,9 @@ def score_weights(weights: Path, sets: dict[str, HeldOutSet], work: Path) -> dic
             scores[name] = {region: float(metrics[region]["abs_rel"])
                             for region in ("all", *REGIONS, *VISIBILITY) if region in metrics}
             scores[name]["median_ae"] = float(metrics["all"]["median_ae"])
+            for part in VISIBILITY:
+                if part in metrics:
+                    scores[name][f"median_ae_{part}"] = float(metrics[part]["median_ae"])
     finally:
         shutil.rmtree(runs_root, ignore_errors=True)
     return scores
@@ -130,7 +167,9 @@ def run(arms: list[Arm], set_names: tuple[str, ...] = HELD_OUT_SETS, work: Path 
         root = Path(work) if work is not None else Path(tmp)
         root.mkdir(parents=True, exist_ok=True)
         if sets is None:
-            sets = held_out_sets(root / "data", set_names)
+            ours = held_out_sets(root / "data", tuple(name for name in set_names if name in HELD_OUT_SETS))
+            dtu = dtu_sets(root / "data", tuple(name for name in set_names if name in DTU_SETS))
+            sets = {name: {**ours, **dtu}[name] for name in set_names}
         cache = root / "scores"
         cache.mkdir(exist_ok=True)
         out: dict[str, list[dict]] = {}
@@ -154,7 +193,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.arms", description=__doc__.split("\n\n")[0])
     parser.add_argument("--arm", action="append", default=[], metavar="NAME=W1[,W2...]",
                         help="an arm: its weights files, one per seed, in the same seed order for every arm")
-    parser.add_argument("--sets", nargs="+", default=list(HELD_OUT_SETS), choices=HELD_OUT_SETS)
+    parser.add_argument("--sets", nargs="+", default=list(HELD_OUT_SETS), choices=ARM_SETS,
+                        help="held-out sets to score (default: bench.ablation's; dtu_512x640 and dtu_864x1152 "
+                             "are bench.plane_counts' scenes, about 2 and 4 min a file)")
     parser.add_argument("--work", type=Path, default=None, help="keep held-out scenes and scores here")
     args = parser.parse_args(argv)
     try:

@@ -118,17 +118,26 @@ def score(scenes: Sequence[Path], model: str, planes: tuple[int, int, int] | Non
             "forward_s_per_view": forward_s / max(1, views)}
 
 
-def run(sizes: Sequence[SizeSet] = SIZES, models: Sequence[str] = MODELS) -> dict[str, float]:
+def render_size(root: Path, size: SizeSet) -> list[Path]:
+    """The scene folders of ``size`` (DTU's rig, ``--realistic``) under ``root``, rendered unless a previous call
+    wrote them all."""
     from ramvsnet.synth.config import SynthConfig
-    from ramvsnet.synth.scene_writer import generate_scenes
+    from ramvsnet.synth.scene_writer import generate_scenes, is_scene_folder, scene_name
 
+    scenes = [root / scene_name(index) for index in range(size.scenes)]
+    if all(is_scene_folder(scene) for scene in scenes):
+        return scenes
+    config = SynthConfig(views=size.views, height=size.height, width=size.width, seed=size.seed,
+                         lightings=1, rig="dtu", photometric=True, shadows=True)
+    return generate_scenes(root, config, size.scenes, overwrite=True)
+
+
+def run(sizes: Sequence[SizeSet] = SIZES, models: Sequence[str] = MODELS) -> dict[str, float]:
     out: dict[str, float] = {}
     with tempfile.TemporaryDirectory(prefix="ramvsnet-plane-counts-") as tmp:
         work = Path(tmp)
         for size in sizes:
-            config = SynthConfig(views=size.views, height=size.height, width=size.width, seed=size.seed,
-                                 lightings=1, rig="dtu", photometric=True, shadows=True)
-            scenes = generate_scenes(work / f"scenes_{size.name}", config, size.scenes)
+            scenes = render_size(work / f"scenes_{size.name}", size)
             prefix = f"planes_dtu_{size.name}"
             for model in models:
                 rules = [rule_planes(root, model) for root in scenes]

@@ -57,3 +57,26 @@ def test_bad_arms_are_one_line_errors(tmp_path, capsys):
     assert bench_arms.main(["--arm", "broken"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("python -m bench.arms: error: --arm") and "\n" not in err
+
+
+def test_dtu_sets_fix_the_planes_and_spread_the_references(tmp_path):
+    from bench import plane_counts
+
+    size = plane_counts.SizeSet(64, 96, scenes=1, views=4, seed=9100, references=2)
+    sets = bench_arms.dtu_sets(tmp_path, ("dtu_64x96",), sizes={"dtu_64x96": size})
+    held = sets["dtu_64x96"]
+    assert len(held.scenes) == 1 and held.views == plane_counts.NUM_VIEWS
+    assert held.extra["views"] == (0, 2)
+    trained = plane_counts.trained_planes("ramvsnet")
+    assert held.extra["planes"][0] >= trained[0] and held.extra["planes"][1:] == trained[1:]
+    assert held.extra["planes"] == plane_counts.rule_planes(held.scenes[0], "ramvsnet")
+    written = held.scenes[0].stat().st_mtime_ns
+    again = bench_arms.dtu_sets(tmp_path, ("dtu_64x96",), sizes={"dtu_64x96": size})
+    assert again["dtu_64x96"] == held and held.scenes[0].stat().st_mtime_ns == written  # kept, not rendered again
+    scores = bench_arms.score_weights(bundled_weights("ramvsnet"), sets, tmp_path)
+    assert {"all", "median_ae", "median_ae_unoccluded"} <= set(scores["dtu_64x96"])
+
+
+def test_the_dtu_sets_are_plane_counts_sizes():
+    assert set(bench_arms.DTU_SETS) == {"dtu_512x640", "dtu_864x1152"}
+    assert set(bench_arms.ARM_SETS) >= set(bench_arms.HELD_OUT_SETS) | set(bench_arms.DTU_SETS)
