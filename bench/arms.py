@@ -129,8 +129,8 @@ def paired_changes(base: list[dict[str, dict[str, float]]], other: list[dict[str
 def markdown(arms: list[Arm], scores: dict[str, list[dict[str, dict[str, float]]]], sets: list[str]) -> str:
     """The first arm's values per seed, and every other arm's paired change per seed and its mean."""
     first = arms[0].name
-    head = (f"| set | metric | {first} (per seed) | "
-            + " | ".join(f"{arm.name}: change per seed | mean" for arm in arms[1:]) + " |")
+    head = "| " + " | ".join(["set", "metric", f"{first} (per seed)",
+                               *(f"{arm.name}: change per seed | mean" for arm in arms[1:])]) + " |"
     rows = [head, "|" + "---|" * (3 + 2 * (len(arms) - 1))]
     for set_name in sets:
         for metric in METRICS:

@@ -33,6 +33,10 @@ def test_paired_changes_against_the_same_seed(tmp_path, tiny_sets, monkeypatch, 
     assert bench_arms.paired_changes(runs["ra"], runs["cas"], "tiny", "all") != [0.0]
     table = bench_arms.markdown(arms, runs, ["tiny"])
     assert "| tiny | all |" in table and "+0.0 %" in table and "| tiny | occluded |" in table
+    assert table.splitlines()[0] == ("| set | metric | ra (per seed) | ra_again: change per seed | mean | "
+                                     "cas: change per seed | mean |")
+    alone = bench_arms.markdown(arms[:1], {"ra": runs["ra"]}, ["tiny"]).splitlines()
+    assert alone[0] == "| set | metric | ra (per seed) |" and alone[1] == "|---|---|---|"
     assert not any(p.name.startswith("runs-") for p in tmp_path.iterdir())  # run folders removed once scored
     digest = result["arms"]["ra"][0]["sha256"]
     cached = json.loads((tmp_path / "scores" / f"{digest}.v{bench_arms.SCORE_VERSION}.json").read_text())
