@@ -25,6 +25,9 @@ SfM points) is ``bench.ablation``'s only.
 ``--sets dtu_512x640 dtu_864x1152`` adds DTU's geometry at DTU's sizes (``bench.plane_counts``' scenes and
 reference views, every file at the same plane counts: :func:`dtu_sets`), where the view weights' effect on
 occluded pixels is largest (bench/RESULTS.md, thirteenth and fourteenth sessions); about 2 and 4 minutes a file.
+On so few scenes their AbsRel is carried by a tail of gross errors on occluded pixels: the shipped file on one
+512×640 scene scores 0.0086 to 0.0112 over stage-1 counts 145 to 153 while its median moves by 1 %, so compare
+their medians, and their AbsRel only beyond that spread.
 """
 
 from __future__ import annotations
