@@ -19,12 +19,12 @@ path, "sha256": digest, "scores": {set: {"all": AbsRel, "boundary": ..., "textur
 each file's scores are kept there (scores by the file's sha256 and :data:`SCORE_VERSION`), so a later call with
 another arm reruns only what is new; the key is the file, not the code, so empty ``DIR/scores`` after changing
 inference or evaluation. A file takes about 75 s on 2 cores for all five sets once the scenes exist (the first
-call renders them). The COLMAP-capture row (scored against
-SfM points) is ``bench.ablation``'s only.
+call renders them). The COLMAP-capture row (scored against SfM points) is ``bench.ablation``'s only.
 
 ``--sets dtu_512x640 dtu_864x1152`` adds DTU's geometry at DTU's sizes (``bench.plane_counts``' scenes and
 reference views, every file at the same plane counts: :func:`dtu_sets`), where the view weights' effect on
-occluded pixels is largest (bench/RESULTS.md, thirteenth and fourteenth sessions); about 2 and 4 minutes a file.
+occluded pixels is largest (bench/RESULTS.md, thirteenth to fifteenth sessions); about a minute a file each on 2
+cores, the first call's rendering included.
 On so few scenes their AbsRel is carried by a tail of gross errors on occluded pixels: the shipped file on one
 512×640 scene scores 0.0086 to 0.0112 over stage-1 counts 145 to 153 while its median moves by 1 %, so compare
 their medians, and their AbsRel only beyond that spread.
@@ -170,9 +170,9 @@ def run(arms: list[Arm], set_names: tuple[str, ...] = HELD_OUT_SETS, work: Path 
         root = Path(work) if work is not None else Path(tmp)
         root.mkdir(parents=True, exist_ok=True)
         if sets is None:
-            ours = held_out_sets(root / "data", tuple(name for name in set_names if name in HELD_OUT_SETS))
-            dtu = dtu_sets(root / "data", tuple(name for name in set_names if name in DTU_SETS))
-            sets = {name: {**ours, **dtu}[name] for name in set_names}
+            built = {**held_out_sets(root / "data", tuple(name for name in set_names if name in HELD_OUT_SETS)),
+                     **dtu_sets(root / "data", tuple(name for name in set_names if name in DTU_SETS))}
+            sets = {name: built[name] for name in set_names}
         cache = root / "scores"
         cache.mkdir(exist_ok=True)
         out: dict[str, list[dict]] = {}
@@ -198,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="an arm: its weights files, one per seed, in the same seed order for every arm")
     parser.add_argument("--sets", nargs="+", default=list(HELD_OUT_SETS), choices=ARM_SETS,
                         help="held-out sets to score (default: bench.ablation's; dtu_512x640 and dtu_864x1152 "
-                             "are bench.plane_counts' scenes, about 2 and 4 min a file)")
+                             "are bench.plane_counts' scenes, about a minute a file each)")
     parser.add_argument("--work", type=Path, default=None, help="keep held-out scenes and scores here")
     args = parser.parse_args(argv)
     try:
