@@ -39,7 +39,7 @@ from ramvsnet.evaluation.run_depth import REGIONS
 from ramvsnet.pipeline import InferConfig, infer
 from ramvsnet.samples.motorcycle import write_motorcycle_scene
 from ramvsnet.synth.config import SynthConfig
-from ramvsnet.synth.scene_writer import generate_scenes, is_scene_folder, scene_name
+from ramvsnet.synth.scene_writer import generate_scenes_once, is_scene_folder
 
 SCENES, VIEWS, SEED = 6, 10, 1000
 #: ``ramvsnet synth --realistic --rig dtu-varied`` (realistic = photometric + shadows).
@@ -206,12 +206,8 @@ def held_out_sets(work: Path, names: tuple[str, ...] = HELD_OUT_SETS) -> dict[st
         name = f"{kind}_{height}x{width}"
         if name not in names:
             continue
-        root = work / name
-        scenes = tuple(root / scene_name(index) for index in range(SCENES))
-        if not all(is_scene_folder(scene) for scene in scenes):  # written all at once, or not at all
-            config = SynthConfig(views=VIEWS, height=height, width=width, seed=SEED, lightings=1, **switches)
-            generate_scenes(root, config, SCENES, overwrite=True)
-        sets[name] = HeldOutSet(scenes, 5)
+        config = SynthConfig(views=VIEWS, height=height, width=width, seed=SEED, lightings=1, **switches)
+        sets[name] = HeldOutSet(tuple(generate_scenes_once(work / name, config, SCENES)), 5)
     if "motorcycle" in names or "motorcycle_half" in names:
         moto = work / "motorcycle"
         if not is_scene_folder(moto):

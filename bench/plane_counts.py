@@ -122,14 +122,11 @@ def render_size(root: Path, size: SizeSet) -> list[Path]:
     """The scene folders of ``size`` (DTU's rig, ``--realistic``) under ``root``, rendered unless a previous call
     wrote them all."""
     from ramvsnet.synth.config import SynthConfig
-    from ramvsnet.synth.scene_writer import generate_scenes, is_scene_folder, scene_name
+    from ramvsnet.synth.scene_writer import generate_scenes_once
 
-    scenes = [root / scene_name(index) for index in range(size.scenes)]
-    if all(is_scene_folder(scene) for scene in scenes):
-        return scenes
     config = SynthConfig(views=size.views, height=size.height, width=size.width, seed=size.seed,
                          lightings=1, rig="dtu", photometric=True, shadows=True)
-    return generate_scenes(root, config, size.scenes, overwrite=True)
+    return generate_scenes_once(root, config, size.scenes)
 
 
 def run(sizes: Sequence[SizeSet] = SIZES, models: Sequence[str] = MODELS) -> dict[str, float]:

@@ -387,3 +387,13 @@ def generate_scenes(out: str | Path, config: SynthConfig, scenes: int, *, overwr
         if not existed and out.is_dir() and not any(out.iterdir()):
             out.rmdir()
     return targets
+
+
+def generate_scenes_once(out: str | Path, config: SynthConfig, scenes: int) -> list[Path]:
+    """``out/scene_0000`` … ``out/scene_{scenes-1}``: kept as they are when every one is a scene folder already (a
+    previous call wrote them; ``generate_scenes`` writes all or none), otherwise rendered again over whatever is
+    there. The benchmarks' cache of held-out scenes; the caller keys ``out`` by the settings."""
+    targets = [Path(out) / scene_name(index) for index in range(scenes)]
+    if all(is_scene_folder(target) for target in targets):
+        return targets
+    return generate_scenes(out, config, scenes, overwrite=True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import warnings
 from pathlib import Path
 
@@ -19,7 +20,7 @@ from ramvsnet.io.pair_file import read_pair_file
 from ramvsnet.io.pfm import read_pfm
 from ramvsnet.synth import scene_writer
 from ramvsnet.synth.config import SynthConfig
-from ramvsnet.synth.scene_writer import generate_scenes, write_scene
+from ramvsnet.synth.scene_writer import generate_scenes, generate_scenes_once, write_scene
 
 CONFIG = SynthConfig(views=4, height=96, width=128, lightings=2, seed=5)
 
@@ -211,6 +212,19 @@ def test_existing_scene_is_refused_unless_overwrite(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="itself a scene"):
         generate_scenes(out / "scene_0000", TINY, 1, overwrite=True)
     assert not [p for p in out.iterdir() if p.name.startswith(".")]
+
+
+def test_generate_scenes_once_keeps_a_complete_set_and_renders_an_incomplete_one(tmp_path: Path) -> None:
+    out = tmp_path / "cache"
+    first = generate_scenes_once(out, TINY, 2)
+    assert [p.name for p in first] == ["scene_0000", "scene_0001"]
+    stamp = (out / "scene_0000" / "images" / "00000000.png").stat().st_mtime_ns
+    assert generate_scenes_once(out, TINY, 2) == first  # complete: kept
+    assert (out / "scene_0000" / "images" / "00000000.png").stat().st_mtime_ns == stamp
+    shutil.rmtree(out / "scene_0001")  # one scene missing: the set is rendered again
+    assert generate_scenes_once(out, TINY, 2) == first
+    assert (out / "scene_0001" / "cams" / "00000000_cam.txt").is_file()
+    assert (out / "scene_0000" / "images" / "00000000.png").stat().st_mtime_ns != stamp
 
 
 @pytest.mark.parametrize("scenes", [0, -1, 2.0])
