@@ -187,11 +187,13 @@ def _colmap_capture(work: Path) -> tuple[str, dict[str, float]]:
 
 @dataclass(frozen=True)
 class HeldOutSet:
-    """One held-out data set with depth GT: its scene folders, the views per forward N, and InferConfig fields."""
+    """One held-out data set: its scene folders, the views per forward N, InferConfig fields, and how it is scored."""
 
     scenes: tuple[Path, ...]
     views: int
     extra: dict[str, Any] = field(default_factory=dict)
+    #: scored against the scenes' SfM points (``bench.colmap_capture.sfm_scores``) instead of their GT depth
+    sfm: bool = False
 
 
 #: The held-out sets with depth GT, in the order they are run and printed.

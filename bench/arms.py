@@ -19,7 +19,12 @@ path, "sha256": digest, "scores": {set: {"all": AbsRel, "boundary": ..., "textur
 each file's scores are kept there (scores by the file's sha256 and :data:`SCORE_VERSION`), so a later call with
 another arm reruns only what is new; the key is the file, not the code, so empty ``DIR/scores`` after changing
 inference or evaluation. A file takes about 75 s on 2 cores for all five sets once the scenes exist (the first
-call renders them). The COLMAP-capture row (scored against SfM points) is ``bench.ablation``'s only.
+call renders them).
+
+``--sets colmap_capture`` adds ``bench.ablation``'s COLMAP-capture row: one rendered hand-held orbit exported as a
+COLMAP model and imported, scored against its SfM points as the held-out real capture is (:data:`SFM_METRICS`:
+``all`` is the AbsRel at the points, ``median_rel`` and ``within_1pct`` the rest; higher is better for the last).
+A few seconds a file once the capture exists.
 
 ``--sets dtu_512x640 dtu_864x1152`` adds DTU's geometry at DTU's sizes (``bench.plane_counts``' scenes and
 reference views, every file at the same plane counts: :func:`dtu_sets`), where the view weights' effect on
@@ -50,12 +55,17 @@ from ramvsnet.io.atomic import atomic_path
 #: The numbers kept per set: pooled AbsRel over all GT pixels, per region, over the occluded pixels and the rest
 #: (sets whose every view has GT depth), and the median absolute error, overall and over those two.
 METRICS = ("all", *REGIONS, *VISIBILITY, "median_ae", *(f"median_ae_{part}" for part in VISIBILITY))
+#: The numbers kept for a set scored against SfM points (``colmap_capture``): AbsRel at the points as ``all``, the
+#: median relative error, and the share of points within 1 %.
+SFM_METRICS = ("all", "median_rel", "within_1pct")
+#: The set scored against SfM points, asked for by name only: ``bench.ablation``'s COLMAP capture.
+CAPTURE_SET = "colmap_capture"
 #: Bumped when what a set's score holds changes, so that cached scores of an older version are computed again.
 SCORE_VERSION = 3
 #: DTU's geometry at DTU's sizes, asked for by name only: ``bench.plane_counts``' scenes and reference views.
 DTU_SETS = {f"dtu_{size.name}": size for size in plane_counts.SIZES}
 #: Every set ``--sets`` accepts; the default is ``bench.ablation``'s held-out sets.
-ARM_SETS = (*HELD_OUT_SETS, *DTU_SETS)
+ARM_SETS = (*HELD_OUT_SETS, CAPTURE_SET, *DTU_SETS)
 
 
 @dataclass(frozen=True)
@@ -102,8 +112,22 @@ def dtu_sets(work: Path, names: tuple[str, ...],
     return sets
 
 
+def capture_set(work: Path) -> HeldOutSet:
+    """``bench.ablation``'s COLMAP capture under ``work/capture`` (kept where a previous call imported it), N = 5."""
+    from bench.colmap_capture import capture_scene
+    from ramvsnet.synth.scene_writer import is_scene_folder
+
+    root = work / "capture"
+    scene = root / "scene"
+    if not is_scene_folder(scene) or not (scene / "sfm").is_dir():
+        shutil.rmtree(root, ignore_errors=True)  # a capture cut off half-way is made again from nothing
+        scene = capture_scene(root)
+    return HeldOutSet((scene,), 5, sfm=True)
+
+
 def score_weights(weights: Path, sets: dict[str, HeldOutSet], work: Path) -> dict[str, dict[str, float]]:
-    """One weights file on each set: {set: {metric: value}} (``METRICS``). Its run folders are made under ``work``
+    """One weights file on each set: {set: {metric: value}} (``METRICS``, or ``SFM_METRICS`` for a set scored
+    against SfM points). Its run folders are made under ``work``
     and removed once scored."""
     scores: dict[str, dict[str, float]] = {}
     runs_root = Path(tempfile.mkdtemp(prefix="runs-", dir=work))
@@ -111,6 +135,14 @@ def score_weights(weights: Path, sets: dict[str, HeldOutSet], work: Path) -> dic
         for name, held_out in sets.items():
             runs = infer_scenes(held_out.scenes, runs_root, name, weights=weights, num_views=held_out.views,
                                 **held_out.extra)
+            if held_out.sfm:
+                from bench.colmap_capture import sfm_scores
+
+                (scene,), (run,) = held_out.scenes, runs
+                sfm = sfm_scores(run, scene)
+                scores[name] = {"all": float(sfm["abs_rel"]), "median_rel": float(sfm["median_rel"]),
+                                "within_1pct": float(sfm["within_1pct"])}
+                continue
             metrics = _scene_metrics(list(held_out.scenes), runs)
             scores[name] = {region: float(metrics[region]["abs_rel"])
                             for region in ("all", *REGIONS, *VISIBILITY) if region in metrics}
@@ -136,7 +168,7 @@ def markdown(arms: list[Arm], scores: dict[str, list[dict[str, dict[str, float]]
                                *(f"{arm.name}: change per seed | mean" for arm in arms[1:])]) + " |"
     rows = [head, "|" + "---|" * (3 + 2 * (len(arms) - 1))]
     for set_name in sets:
-        for metric in METRICS:
+        for metric in dict.fromkeys((*METRICS, *SFM_METRICS)):
             if any(metric not in run[set_name] for runs in scores.values() for run in runs):
                 continue  # e.g. the occluded pixels of a set without GT in its source views
             base = " / ".join(f"{run[set_name][metric]:.4g}" for run in scores[first])
@@ -172,6 +204,8 @@ def run(arms: list[Arm], set_names: tuple[str, ...] = HELD_OUT_SETS, work: Path 
         if sets is None:
             built = {**held_out_sets(root / "data", tuple(name for name in set_names if name in HELD_OUT_SETS)),
                      **dtu_sets(root / "data", tuple(name for name in set_names if name in DTU_SETS))}
+            if CAPTURE_SET in set_names:
+                built[CAPTURE_SET] = capture_set(root / "data")
             sets = {name: built[name] for name in set_names}
         cache = root / "scores"
         cache.mkdir(exist_ok=True)
@@ -197,7 +231,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--arm", action="append", default=[], metavar="NAME=W1[,W2...]",
                         help="an arm: its weights files, one per seed, in the same seed order for every arm")
     parser.add_argument("--sets", nargs="+", default=list(HELD_OUT_SETS), choices=ARM_SETS,
-                        help="held-out sets to score (default: bench.ablation's; dtu_512x640 and dtu_864x1152 "
+                        help="held-out sets to score (default: bench.ablation's with depth GT; colmap_capture "
+                             "is its COLMAP capture, scored against SfM points; dtu_512x640 and dtu_864x1152 "
                              "are bench.plane_counts' scenes, about a minute a file each)")
     parser.add_argument("--work", type=Path, default=None, help="keep held-out scenes and scores here")
     args = parser.parse_args(argv)

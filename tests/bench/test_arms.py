@@ -84,3 +84,28 @@ def test_dtu_sets_fix_the_planes_and_spread_the_references(tmp_path):
 def test_the_dtu_sets_are_plane_counts_sizes():
     assert set(bench_arms.DTU_SETS) == {"dtu_512x640", "dtu_864x1152"}
     assert set(bench_arms.ARM_SETS) >= set(bench_arms.HELD_OUT_SETS) | set(bench_arms.DTU_SETS)
+
+
+def test_the_colmap_capture_is_scored_against_its_sfm_points(tmp_path, monkeypatch):
+    from bench import colmap_capture
+
+    made, full_size = [], colmap_capture.capture_scene
+
+    def tiny_capture(work):
+        made.append(work)
+        return full_size(work, views=4, height=64, width=96, seed=9400)
+
+    monkeypatch.setattr(colmap_capture, "capture_scene", tiny_capture)
+    held = bench_arms.capture_set(tmp_path)
+    assert held.sfm and held.views == 5 and (held.scenes[0] / "sfm").is_dir()
+    assert bench_arms.capture_set(tmp_path) == held and len(made) == 1  # imported once, then kept
+    ra, cas = bundled_weights("ramvsnet"), bundled_weights("casmvsnet")
+    arms = [bench_arms.Arm("ra", (ra,)), bench_arms.Arm("cas", (cas,))]
+    result = bench_arms.run(arms, work=tmp_path, sets={"capture": held})
+    runs = {name: [r["scores"] for r in rs] for name, rs in result["arms"].items()}
+    assert set(runs["ra"][0]["capture"]) == set(bench_arms.SFM_METRICS)
+    assert 0 < runs["ra"][0]["capture"]["median_rel"] < 0.5 and 0 <= runs["ra"][0]["capture"]["within_1pct"] <= 1
+    assert runs["ra"][0]["capture"] != runs["cas"][0]["capture"]
+    table = bench_arms.markdown(arms, runs, ["capture"])
+    assert "| capture | median_rel |" in table and "| capture | within_1pct |" in table
+    assert "| capture | boundary |" not in table
