@@ -14,15 +14,18 @@ Rules:
   their dtype; integer tensors (BatchNorm's step counters) are taken from the first ingredient;
 - the card records each ingredient's path, sha256 and card (``soup.ingredients``) and the command, and keeps the
   first ingredient's ``trained_relative_spacing`` (the trained epipolar step that ``infer``'s default plane counts
-  follow, ``inference/planes.py``): list the weights the others were fine-tuned from first. Metrics measured on the
-  soup belong to a later step (θ selection, ``bench.ablation``).
+  follow, ``inference/planes.py``): list the weights the others were fine-tuned from first, or, when that file
+  cannot be an ingredient (fine-tunes that changed an architecture switch of the weights they started from),
+  name it with ``--spacing-from W``, whose card's step is kept instead. Metrics measured on the soup belong to a
+  later step (θ selection, ``bench.ablation``).
 
 Shares (``--shares 4,1``): a weighted mean, each ingredient counted with its share (normalised to sum 1). The
 use is a soup grown by one ingredient: if ``A`` is the uniform soup of four fine-tunes, ``--shares 4,1`` of ``A``
 and a fifth fine-tune ``B`` is the uniform soup of all five, without the four files (the card records the shares).
 By default every share is 1 (the uniform soup).
 
-``python -m ramvsnet.training.soup OUT.safetensors A.safetensors B.safetensors [...] [--shares S_A,S_B,...]`` writes
+``python -m ramvsnet.training.soup OUT.safetensors A.safetensors B.safetensors [...] [--shares S_A,S_B,...]
+[--spacing-from W.safetensors]`` writes
 the soup and its card as ``OUT.json`` next to it (both atomically); a bad ingredient or share gets one line naming
 the file or option and the field, exit 2.
 """
@@ -109,7 +112,7 @@ def soup_tensors(ingredients: list[dict[str, torch.Tensor]], names: list[str],
 
 
 def write_soup(out: Path, paths: list[Path], command: list[str] | None = None,
-               shares: Sequence[float] | None = None) -> Path:
+               shares: Sequence[float] | None = None, spacing_from: Path | None = None) -> Path:
     """Writes the soup of the weights files ``paths`` to ``out`` and its card to ``out.json``.
 
     Args:
@@ -117,6 +120,8 @@ def write_soup(out: Path, paths: list[Path], command: list[str] | None = None,
         paths: two or more weights files of one architecture (see the module docstring).
         command: the command line to record (default: this module's, with these paths and shares).
         shares: one positive share per file (normalised); None for the uniform soup.
+        spacing_from: a weights file whose card's ``trained_relative_spacing`` the soup keeps (the weights the
+            ingredients were fine-tuned from); None for the first ingredient's.
 
     Returns:
         ``out``.
@@ -131,6 +136,14 @@ def write_soup(out: Path, paths: list[Path], command: list[str] | None = None,
     if len(paths) < 2:
         raise InputError("soup", "ingredients", f"needs at least two weights files, got {len(paths)}")
     weights = _normalised(shares, len(paths))
+    spacing_card = None
+    if spacing_from is not None:
+        spacing_from = Path(spacing_from)
+        if not spacing_from.is_file():
+            raise InputError(str(spacing_from), "--spacing-from", "no such weights file")
+        spacing_card = read_card(spacing_from)
+        if "trained_relative_spacing" not in spacing_card:
+            raise InputError(str(spacing_from), "trained_relative_spacing", "is not in its card")
     configs = [read_config(p) for p in paths]
     base = _architecture(configs[0])
     for path, config in zip(paths[1:], configs[1:]):
@@ -151,9 +164,13 @@ def write_soup(out: Path, paths: list[Path], command: list[str] | None = None,
                             for p, w, c in zip(paths, weights, cards)],
         },
         "command": command or ["python", "-m", "ramvsnet.training.soup", str(out), *map(str, paths),
-                               *([] if shares is None else ["--shares", ",".join(f"{x:g}" for x in shares)])],
+                               *([] if shares is None else ["--shares", ",".join(f"{x:g}" for x in shares)]),
+                               *([] if spacing_from is None else ["--spacing-from", str(spacing_from)])],
     }
-    if "trained_relative_spacing" in cards[0]:
+    if spacing_card is not None:
+        card["trained_relative_spacing"] = spacing_card["trained_relative_spacing"]
+        card["trained_relative_spacing_from"] = str(spacing_from)
+    elif "trained_relative_spacing" in cards[0]:
         card["trained_relative_spacing"] = cards[0]["trained_relative_spacing"]
         card["trained_relative_spacing_from"] = str(paths[0])
     out = Path(out)
@@ -167,6 +184,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("ingredients", type=Path, nargs="+", help="two or more weights files of one model")
     parser.add_argument("--shares", default=None,
                         help="comma-separated positive shares, one per ingredient (default: equal shares)")
+    parser.add_argument("--spacing-from", type=Path, default=None, metavar="W",
+                        help="keep this weights file's trained_relative_spacing (the weights the ingredients were "
+                             "fine-tuned from; default: the first ingredient's)")
     args = parser.parse_args(argv)
     try:
         shares = None
@@ -175,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
                 shares = [float(x) for x in args.shares.split(",")]
             except ValueError:
                 raise InputError("soup", "--shares", f"must be comma-separated numbers, got {args.shares!r}") from None
-        write_soup(args.out, args.ingredients, shares=shares)
+        write_soup(args.out, args.ingredients, shares=shares, spacing_from=args.spacing_from)
     except InputError as error:
         print(f"soup: error: {error}", file=sys.stderr)
         return 2

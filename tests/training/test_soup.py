@@ -104,3 +104,25 @@ def test_bad_shares_get_one_line_and_nothing_is_written(tmp_path: Path, shares: 
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--shares" in err[0]
     assert not out.exists() and not out.with_suffix(".json").exists()
+
+
+def test_spacing_from_names_the_weights_the_ingredients_started_from(tmp_path: Path,
+                                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    a, b, root = (_weights(tmp_path / f"{n}.safetensors", s) for n, s in (("a", 1), ("b", 2), ("root", 8)))
+    plain = read_card(soup.write_soup(tmp_path / "plain.safetensors", [a, b]))
+    assert plain["trained_relative_spacing"] == {"epipolar_px_median": 0.25}
+    out = tmp_path / "s.safetensors"
+    assert soup.main([str(out), str(a), str(b), "--spacing-from", str(root)]) == 0
+    card = read_card(out)
+    assert card["trained_relative_spacing"] == {"epipolar_px_median": 2.0}
+    assert card["trained_relative_spacing_from"] == str(root)
+    assert card["command"][-2:] == ["--spacing-from", str(root)]
+    assert json.loads(out.with_suffix(".json").read_text())["trained_relative_spacing"] == {"epipolar_px_median": 2.0}
+    for bad, field in ((tmp_path / "missing.safetensors", "no such weights file"),
+                       (save_weights(CascadeMVSNet(ModelConfig.ramvsnet(**TINY)), tmp_path / "bare.safetensors",
+                                     {"seed": 0}), "trained_relative_spacing")):
+        capsys.readouterr()
+        assert soup.main([str(tmp_path / "t.safetensors"), str(a), str(b), "--spacing-from", str(bad)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and field in err[0] and str(bad) in err[0]
+        assert not (tmp_path / "t.safetensors").exists()
