@@ -24,7 +24,9 @@ call renders them).
 ``--sets colmap_capture`` adds ``bench.ablation``'s COLMAP-capture row: one rendered hand-held orbit exported as a
 COLMAP model and imported, scored against its SfM points as the held-out real capture is (:data:`SFM_METRICS`:
 ``all`` is the AbsRel at the points, ``median_rel`` and ``within_1pct`` the rest; higher is better for the last).
-A few seconds a file once the capture exists.
+A few seconds a file once the capture exists. ``colmap_capture_512x640`` is two such captures at 512×640 (scene
+seeds 2000 and 2100), pooled: a capture's size, where the adaptive aggregation's effects differ from 256×320's
+(bench/RESULTS.md, sixteenth session); about 40 s a file.
 
 ``--sets dtu_512x640 dtu_864x1152`` adds DTU's geometry at DTU's sizes (``bench.plane_counts``' scenes and
 reference views, every file at the same plane counts: :func:`dtu_sets`), where the view weights' effect on
@@ -58,14 +60,15 @@ METRICS = ("all", *REGIONS, *VISIBILITY, "median_ae", *(f"median_ae_{part}" for 
 #: The numbers kept for a set scored against SfM points (``colmap_capture``): AbsRel at the points as ``all``, the
 #: median relative error, and the share of points within 1 %.
 SFM_METRICS = ("all", "median_rel", "within_1pct")
-#: The set scored against SfM points, asked for by name only: ``bench.ablation``'s COLMAP capture.
-CAPTURE_SET = "colmap_capture"
+#: The sets scored against SfM points, asked for by name only: ``bench.ablation``'s COLMAP capture, and two at
+#: 512×640: {name: ((height, width), scene seeds)}.
+CAPTURE_SETS = {"colmap_capture": ((256, 320), (2000,)), "colmap_capture_512x640": ((512, 640), (2000, 2100))}
 #: Bumped when what a set's score holds changes, so that cached scores of an older version are computed again.
 SCORE_VERSION = 3
 #: DTU's geometry at DTU's sizes, asked for by name only: ``bench.plane_counts``' scenes and reference views.
 DTU_SETS = {f"dtu_{size.name}": size for size in plane_counts.SIZES}
 #: Every set ``--sets`` accepts; the default is ``bench.ablation``'s held-out sets.
-ARM_SETS = (*HELD_OUT_SETS, CAPTURE_SET, *DTU_SETS)
+ARM_SETS = (*HELD_OUT_SETS, *CAPTURE_SETS, *DTU_SETS)
 
 
 @dataclass(frozen=True)
@@ -112,17 +115,21 @@ def dtu_sets(work: Path, names: tuple[str, ...],
     return sets
 
 
-def capture_set(work: Path) -> HeldOutSet:
-    """``bench.ablation``'s COLMAP capture under ``work/capture`` (kept where a previous call imported it), N = 5."""
-    from bench.colmap_capture import capture_scene
+def capture_set(work: Path, name: str = "colmap_capture") -> HeldOutSet:
+    """The captures of ``CAPTURE_SETS[name]`` under ``work/name`` (kept where a previous call imported them), N = 5."""
+    from bench import colmap_capture
     from ramvsnet.synth.scene_writer import is_scene_folder
 
-    root = work / "capture"
-    scene = root / "scene"
-    if not is_scene_folder(scene) or not (scene / "sfm").is_dir():
-        shutil.rmtree(root, ignore_errors=True)  # a capture cut off half-way is made again from nothing
-        scene = capture_scene(root)
-    return HeldOutSet((scene,), 5, sfm=True)
+    (height, width), seeds = CAPTURE_SETS[name]
+    scenes = []
+    for seed in seeds:
+        root = work / name / f"seed_{seed}"
+        scene = root / "scene"
+        if not is_scene_folder(scene) or not (scene / "sfm").is_dir():
+            shutil.rmtree(root, ignore_errors=True)  # a capture cut off half-way is made again from nothing
+            scene = colmap_capture.capture_scene(root, height=height, width=width, seed=seed)
+        scenes.append(scene)
+    return HeldOutSet(tuple(scenes), 5, sfm=True)
 
 
 def score_weights(weights: Path, sets: dict[str, HeldOutSet], work: Path) -> dict[str, dict[str, float]]:
@@ -138,8 +145,8 @@ def score_weights(weights: Path, sets: dict[str, HeldOutSet], work: Path) -> dic
             if held_out.sfm:
                 from bench.colmap_capture import sfm_scores
 
-                (scene,), (run,) = held_out.scenes, runs
-                sfm = sfm_scores(run, scene)
+                pairs = list(zip(runs, held_out.scenes, strict=True))
+                sfm = sfm_scores(*pairs[0], *pairs[1:])
                 scores[name] = {"all": float(sfm["abs_rel"]), "median_rel": float(sfm["median_rel"]),
                                 "within_1pct": float(sfm["within_1pct"])}
                 continue
@@ -204,8 +211,9 @@ def run(arms: list[Arm], set_names: tuple[str, ...] = HELD_OUT_SETS, work: Path 
         if sets is None:
             built = {**held_out_sets(root / "data", tuple(name for name in set_names if name in HELD_OUT_SETS)),
                      **dtu_sets(root / "data", tuple(name for name in set_names if name in DTU_SETS))}
-            if CAPTURE_SET in set_names:
-                built[CAPTURE_SET] = capture_set(root / "data")
+            for name in CAPTURE_SETS:
+                if name in set_names:
+                    built[name] = capture_set(root / "data", name)
             sets = {name: built[name] for name in set_names}
         cache = root / "scores"
         cache.mkdir(exist_ok=True)
@@ -232,7 +240,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="an arm: its weights files, one per seed, in the same seed order for every arm")
     parser.add_argument("--sets", nargs="+", default=list(HELD_OUT_SETS), choices=ARM_SETS,
                         help="held-out sets to score (default: bench.ablation's with depth GT; colmap_capture "
-                             "is its COLMAP capture, scored against SfM points; dtu_512x640 and dtu_864x1152 "
+                             "is its COLMAP capture, scored against SfM points, colmap_capture_512x640 two at "
+                             "512x640; dtu_512x640 and dtu_864x1152 "
                              "are bench.plane_counts' scenes, about a minute a file each)")
     parser.add_argument("--work", type=Path, default=None, help="keep held-out scenes and scores here")
     args = parser.parse_args(argv)

@@ -53,14 +53,16 @@ def capture_scene(work: Path, views: int = VIEWS, height: int = SIZE[0], width: 
     return import_colmap(colmap.model, colmap.images, scene, ColmapImportConfig(undistort=bool(radial_distortion)))
 
 
-def sfm_scores(run: Path, scene: Path) -> dict[str, float | int]:
+def sfm_scores(run: Path, scene: Path, *more: tuple[Path, Path]) -> dict[str, float | int]:
     """The run's depth at the scene's SfM points: views, points, coverage, abs_rel, median_rel, within_1pct,
-    within_2pct (:class:`ramvsnet.evaluation.sfm_metrics.SfmDepthMetrics`).
+    within_2pct (:class:`ramvsnet.evaluation.sfm_metrics.SfmDepthMetrics`); ``more`` (run, scene) pairs are pooled
+    with it, every point counted once.
 
     Raises:
-        ValueError: the scene has no SfM points for the run's views.
+        ValueError: the scenes have no SfM points for the runs' views.
     """
-    metrics = sfm_depth_metrics([(RunFolder.open(run), load_scene_folder(scene))])
+    pairs = [(run, scene), *more]
+    metrics = sfm_depth_metrics([(RunFolder.open(r), load_scene_folder(s)) for r, s in pairs])
     if metrics is None:
         raise ValueError(f"{scene}: no SfM points for the views of {run}")
     return {name: getattr(metrics, name) for name in metrics.__dataclass_fields__}

@@ -91,14 +91,18 @@ def test_the_colmap_capture_is_scored_against_its_sfm_points(tmp_path, monkeypat
 
     made, full_size = [], colmap_capture.capture_scene
 
-    def tiny_capture(work):
-        made.append(work)
-        return full_size(work, views=4, height=64, width=96, seed=9400)
+    def tiny_capture(work, height, width, seed):
+        made.append((height, width, seed))
+        return full_size(work, views=4, height=height, width=width, seed=seed)
 
     monkeypatch.setattr(colmap_capture, "capture_scene", tiny_capture)
+    monkeypatch.setattr(bench_arms, "CAPTURE_SETS", {"colmap_capture": ((64, 96), (9400,)),
+                                                      "two": ((64, 96), (9401, 9402))})
     held = bench_arms.capture_set(tmp_path)
     assert held.sfm and held.views == 5 and (held.scenes[0] / "sfm").is_dir()
-    assert bench_arms.capture_set(tmp_path) == held and len(made) == 1  # imported once, then kept
+    assert bench_arms.capture_set(tmp_path) == held and made == [(64, 96, 9400)]  # imported once, then kept
+    two = bench_arms.capture_set(tmp_path, "two")
+    assert len(two.scenes) == 2 and made[1:] == [(64, 96, 9401), (64, 96, 9402)]
     ra, cas = bundled_weights("ramvsnet"), bundled_weights("casmvsnet")
     arms = [bench_arms.Arm("ra", (ra,)), bench_arms.Arm("cas", (cas,))]
     result = bench_arms.run(arms, work=tmp_path, sets={"capture": held})
@@ -109,3 +113,8 @@ def test_the_colmap_capture_is_scored_against_its_sfm_points(tmp_path, monkeypat
     table = bench_arms.markdown(arms, runs, ["capture"])
     assert "| capture | median_rel |" in table and "| capture | within_1pct |" in table
     assert "| capture | boundary |" not in table
+    ra_runs = bench_arms.infer_scenes(two.scenes, tmp_path, "pool", weights=ra, num_views=5)
+    pooled = colmap_capture.sfm_scores(ra_runs[0], two.scenes[0], (ra_runs[1], two.scenes[1]))
+    alone = [colmap_capture.sfm_scores(run, scene) for run, scene in zip(ra_runs, two.scenes)]
+    assert pooled["points"] == sum(a["points"] for a in alone) > 0
+    assert min(a["abs_rel"] for a in alone) <= pooled["abs_rel"] <= max(a["abs_rel"] for a in alone)
