@@ -105,11 +105,14 @@ def _boundary_wins(scenes: list[Path], runs_a: list[Path], runs_b: list[Path]) -
 
 
 def infer_scenes(scenes: list[Path] | tuple[Path, ...], work: Path, prefix: str, **options: Any) -> list[Path]:
-    """``infer`` on each scene into ``work/{prefix}_{scene name}`` (replaced if there), InferConfig ``options``
-    besides; returns the run folders in scene order."""
+    """``infer`` on each scene into ``work/{prefix}_{scene name}`` (``{prefix}_{index}_{scene name}`` when two
+    scenes share a name; replaced if there), InferConfig ``options`` besides; returns the run folders in scene
+    order."""
+    names = [scene.name for scene in scenes]
+    repeated = len(set(names)) < len(names)
     runs = []
-    for scene in scenes:
-        out = work / f"{prefix}_{scene.name}"
+    for index, scene in enumerate(scenes):
+        out = work / (f"{prefix}_{index}_{scene.name}" if repeated else f"{prefix}_{scene.name}")
         infer(scene, out, InferConfig(overwrite=True, progress=False, **options))
         runs.append(out)
     return runs

@@ -113,8 +113,14 @@ def test_the_colmap_capture_is_scored_against_its_sfm_points(tmp_path, monkeypat
     table = bench_arms.markdown(arms, runs, ["capture"])
     assert "| capture | median_rel |" in table and "| capture | within_1pct |" in table
     assert "| capture | boundary |" not in table
+    assert two.scenes[0].name == two.scenes[1].name  # both imported as .../scene: their runs must not collide
     ra_runs = bench_arms.infer_scenes(two.scenes, tmp_path, "pool", weights=ra, num_views=5)
+    assert len(set(ra_runs)) == 2
     pooled = colmap_capture.sfm_scores(ra_runs[0], two.scenes[0], (ra_runs[1], two.scenes[1]))
     alone = [colmap_capture.sfm_scores(run, scene) for run, scene in zip(ra_runs, two.scenes)]
+    assert alone[0]["abs_rel"] != alone[1]["abs_rel"]
     assert pooled["points"] == sum(a["points"] for a in alone) > 0
     assert min(a["abs_rel"] for a in alone) <= pooled["abs_rel"] <= max(a["abs_rel"] for a in alone)
+    scored = bench_arms.run(arms[:1], work=tmp_path, sets={"two": two})["arms"]["ra"][0]["scores"]["two"]
+    assert scored["all"] == pytest.approx(pooled["abs_rel"]) and scored["median_rel"] == pytest.approx(
+        pooled["median_rel"])
