@@ -5,7 +5,9 @@ Held-out synthetic scenes: ``ramvsnet synth`` with seed 1000 (the shipped weight
 DTU-like rig, and at 256×320 capture-like (``--realistic --rig dtu-varied``, row ``realistic_256x320``); a
 hand-held capture rendered, exported as a COLMAP model with noisy SfM points and imported with ``ramvsnet import
 colmap`` (``bench/colmap_capture.py``), scored against its SfM points like a real capture without GT (row
-``colmap_capture``: AbsRel, median relative error, share within 1 %); and the real Middlebury motorcycle pair
+``colmap_capture``: AbsRel, median relative error, share within 1 %), and two such captures at 512×640 pooled
+(row ``colmap_capture_512x640``, the two bundled models only: a capture's size, where they differ from
+256×320's); and the real Middlebury motorcycle pair
 (``ramvsnet sample motorcycle``; 2 views, 500×741, depths 2.1–5.0 m, disparities up to 62 px), at full size and at
 half size (``--max-size 370``, 250×370, which brings its disparities into the range the zoom-augmented training
 covers; GT is resized to the prediction by nearest neighbour). Both models run with their bundled weights, N = 5
@@ -188,6 +190,25 @@ def _colmap_capture(work: Path) -> tuple[str, dict[str, float]]:
     return "\n".join(rows), flat
 
 
+def _colmap_captures_large(work: Path) -> tuple[str, dict[str, float]]:
+    """The 512×640 captures' row: each bundled model, pooled over the captures' SfM points."""
+    from bench.colmap_capture import LARGE_SEEDS, LARGE_SIZE, capture_scene, sfm_scores
+
+    name = f"colmap_capture_{LARGE_SIZE[0]}x{LARGE_SIZE[1]}"
+    scenes = [capture_scene(work / f"{name}_{seed}", height=LARGE_SIZE[0], width=LARGE_SIZE[1], seed=seed)
+              for seed in LARGE_SEEDS]
+    rows = [f"| {name} | model | AbsRel (SfM) | median rel | <1 % |", "|---|---|---|---|---|"]
+    flat: dict[str, float] = {}
+    for model in ("ramvsnet", "casmvsnet"):
+        runs = infer_scenes(scenes, work, f"{name}_{model}", model=model, num_views=5)
+        scores = sfm_scores(runs[0], scenes[0], *zip(runs[1:], scenes[1:], strict=True))
+        rows.append(f"| | {model} | {scores['abs_rel']:.4f} | {scores['median_rel']:.4f} | "
+                    f"{scores['within_1pct']:.3f} |")
+        for key in ("abs_rel", "median_rel", "within_1pct"):
+            flat[f"ablation_{name}_{model}_{key}"] = float(scores[key])
+    return "\n".join(rows), flat
+
+
 @dataclass(frozen=True)
 class HeldOutSet:
     """One held-out data set: its scene folders, the views per forward N, InferConfig fields, and how it is scored."""
@@ -238,6 +259,9 @@ def run() -> dict[str, float]:
         capture, capture_rows = _colmap_capture(work)
         tables.append(capture)
         flat.update(capture_rows)
+        large, large_rows = _colmap_captures_large(work)
+        tables.append(large)
+        flat.update(large_rows)
     print("\n\n".join(tables), file=sys.stderr)
     return flat
 

@@ -48,7 +48,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from bench import plane_counts
+from bench import colmap_capture, plane_counts
 from bench.ablation import HELD_OUT_SETS, VISIBILITY, HeldOutSet, _scene_metrics, held_out_sets, infer_scenes
 from ramvsnet.errors import InputError
 from ramvsnet.evaluation.run_depth import REGIONS
@@ -62,7 +62,8 @@ METRICS = ("all", *REGIONS, *VISIBILITY, "median_ae", *(f"median_ae_{part}" for 
 SFM_METRICS = ("all", "median_rel", "within_1pct")
 #: The sets scored against SfM points, asked for by name only: ``bench.ablation``'s COLMAP capture, and two at
 #: 512×640: {name: ((height, width), scene seeds)}.
-CAPTURE_SETS = {"colmap_capture": ((256, 320), (2000,)), "colmap_capture_512x640": ((512, 640), (2000, 2100))}
+CAPTURE_SETS = {"colmap_capture": (colmap_capture.SIZE, (colmap_capture.SEED,)),
+                "colmap_capture_512x640": (colmap_capture.LARGE_SIZE, colmap_capture.LARGE_SEEDS)}
 #: Bumped when what a set's score holds changes, so that cached scores of an older version are computed again.
 SCORE_VERSION = 3
 #: DTU's geometry at DTU's sizes, asked for by name only: ``bench.plane_counts``' scenes and reference views.
@@ -117,7 +118,6 @@ def dtu_sets(work: Path, names: tuple[str, ...],
 
 def capture_set(work: Path, name: str = "colmap_capture") -> HeldOutSet:
     """The captures of ``CAPTURE_SETS[name]`` under ``work/name`` (kept where a previous call imported them), N = 5."""
-    from bench import colmap_capture
     from ramvsnet.synth.scene_writer import is_scene_folder
 
     (height, width), seeds = CAPTURE_SETS[name]

@@ -31,6 +31,9 @@ __all__ = ["capture_scene", "sfm_scores"]
 MODELS = ("ramvsnet", "casmvsnet")
 #: The capture: views, (height, width), seed, SfM points per view, their noise in pixels.
 VIEWS, SIZE, SEED, POINTS_PER_VIEW, POINT_NOISE_PX = 20, (256, 320), 2000, 2000, 0.3
+#: The captures at a capture's size: (height, width) and scene seeds, scored pooled (``bench.ablation``'s
+#: ``colmap_capture_512x640`` row, ``bench.arms --sets colmap_capture_512x640``).
+LARGE_SIZE, LARGE_SEEDS = (512, 640), (2000, 2100)
 
 
 def capture_scene(work: Path, views: int = VIEWS, height: int = SIZE[0], width: int = SIZE[1],
