@@ -192,11 +192,10 @@ def _colmap_capture(work: Path) -> tuple[str, dict[str, float]]:
 
 def _colmap_captures_large(work: Path) -> tuple[str, dict[str, float]]:
     """The 512×640 captures' row: each bundled model, pooled over the captures' SfM points."""
-    from bench.colmap_capture import LARGE_SEEDS, LARGE_SIZE, capture_scene, sfm_scores
+    from bench.colmap_capture import LARGE_SEEDS, LARGE_SIZE, capture_scenes, sfm_scores
 
     name = f"colmap_capture_{LARGE_SIZE[0]}x{LARGE_SIZE[1]}"
-    scenes = [capture_scene(work / f"{name}_{seed}", height=LARGE_SIZE[0], width=LARGE_SIZE[1], seed=seed)
-              for seed in LARGE_SEEDS]
+    scenes = capture_scenes(work / name, LARGE_SIZE, LARGE_SEEDS)
     rows = [f"| {name} | model | AbsRel (SfM) | median rel | <1 % |", "|---|---|---|---|---|"]
     flat: dict[str, float] = {}
     for model in ("ramvsnet", "casmvsnet"):

@@ -118,18 +118,8 @@ def dtu_sets(work: Path, names: tuple[str, ...],
 
 def capture_set(work: Path, name: str = "colmap_capture") -> HeldOutSet:
     """The captures of ``CAPTURE_SETS[name]`` under ``work/name`` (kept where a previous call imported them), N = 5."""
-    from ramvsnet.synth.scene_writer import is_scene_folder
-
-    (height, width), seeds = CAPTURE_SETS[name]
-    scenes = []
-    for seed in seeds:
-        root = work / name / f"seed_{seed}"
-        scene = root / "scene"
-        if not is_scene_folder(scene) or not (scene / "sfm").is_dir():
-            shutil.rmtree(root, ignore_errors=True)  # a capture cut off half-way is made again from nothing
-            scene = colmap_capture.capture_scene(root, height=height, width=width, seed=seed)
-        scenes.append(scene)
-    return HeldOutSet(tuple(scenes), 5, sfm=True)
+    size, seeds = CAPTURE_SETS[name]
+    return HeldOutSet(tuple(colmap_capture.capture_scenes(work / name, size, seeds)), 5, sfm=True)
 
 
 def score_weights(weights: Path, sets: dict[str, HeldOutSet], work: Path) -> dict[str, dict[str, float]]:
@@ -143,10 +133,8 @@ def score_weights(weights: Path, sets: dict[str, HeldOutSet], work: Path) -> dic
             runs = infer_scenes(held_out.scenes, runs_root, name, weights=weights, num_views=held_out.views,
                                 **held_out.extra)
             if held_out.sfm:
-                from bench.colmap_capture import sfm_scores
-
                 pairs = list(zip(runs, held_out.scenes, strict=True))
-                sfm = sfm_scores(*pairs[0], *pairs[1:])
+                sfm = colmap_capture.sfm_scores(*pairs[0], *pairs[1:])
                 scores[name] = {"all": float(sfm["abs_rel"]), "median_rel": float(sfm["median_rel"]),
                                 "within_1pct": float(sfm["within_1pct"])}
                 continue

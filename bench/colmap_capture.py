@@ -17,6 +17,7 @@ with ``--undistort`` (pycolmap's undistorter), as a capture straight from COLMAP
 from __future__ import annotations
 
 import json
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -26,7 +27,7 @@ from ramvsnet.evaluation.sfm_metrics import sfm_depth_metrics
 from ramvsnet.importers.colmap_export import export_colmap
 from ramvsnet.inference.run_folder import RunFolder
 
-__all__ = ["capture_scene", "sfm_scores"]
+__all__ = ["capture_scene", "capture_scenes", "sfm_scores"]
 
 MODELS = ("ramvsnet", "casmvsnet")
 #: The capture: views, (height, width), seed, SfM points per view, their noise in pixels.
@@ -54,6 +55,23 @@ def capture_scene(work: Path, views: int = VIEWS, height: int = SIZE[0], width: 
                            seed=seed, point_noise_px=POINT_NOISE_PX, radial_distortion=radial_distortion)
     scene = work / "scene"
     return import_colmap(colmap.model, colmap.images, scene, ColmapImportConfig(undistort=bool(radial_distortion)))
+
+
+def capture_scenes(root: Path, size: tuple[int, int], seeds: tuple[int, ...]) -> list[Path]:
+    """One :func:`capture_scene` per scene seed at ``size`` (height, width), under ``root/seed_<seed>``; a capture
+    imported by an earlier call is kept, one cut off half-way is made again from nothing. Returns the imported
+    scene folders in seed order."""
+    from ramvsnet.synth.scene_writer import is_scene_folder
+
+    scenes = []
+    for seed in seeds:
+        work = Path(root) / f"seed_{seed}"
+        scene = work / "scene"
+        if not is_scene_folder(scene) or not (scene / "sfm").is_dir():
+            shutil.rmtree(work, ignore_errors=True)
+            scene = capture_scene(work, height=size[0], width=size[1], seed=seed)
+        scenes.append(scene)
+    return scenes
 
 
 def sfm_scores(run: Path, scene: Path, *more: tuple[Path, Path]) -> dict[str, float | int]:
