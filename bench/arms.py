@@ -108,9 +108,10 @@ def dtu_sets(work: Path, names: tuple[str, ...],
     for name in names:
         size = sizes[name]
         scenes = plane_counts.render_size(work / name, size)
-        rules = [plane_counts.rule_planes(scene, "ramvsnet") for scene in scenes]
+        loaded = [load_scene_folder(scene) for scene in scenes]
+        rules = [plane_counts.rule_planes(scene, "ramvsnet") for scene in loaded]
         planes = tuple(int(statistics.median(rule[stage] for rule in rules)) for stage in range(3))
-        view_ids = load_scene_folder(scenes[0]).view_ids
+        view_ids = loaded[0].view_ids
         extra = {"planes": planes, "views": plane_counts.spread_references(view_ids, size.references)}
         sets[name] = HeldOutSet(tuple(scenes), plane_counts.NUM_VIEWS, extra)
     return sets

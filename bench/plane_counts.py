@@ -31,6 +31,10 @@ import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from ramvsnet.data.scene_folder import SceneFolder
 
 MODELS = ("ramvsnet", "casmvsnet")
 SCENES_512, VIEWS_512 = 3, 10
@@ -76,15 +80,17 @@ def trained_planes(model: str) -> tuple[int, int, int]:
     return n1, n2, n3
 
 
-def rule_planes(scene_root: Path, model: str) -> tuple[int, int, int]:
-    """The plane counts ``infer`` chooses by default for ``scene_root`` with the bundled ``model`` weights."""
-    from ramvsnet.data.scene_folder import load_scene_folder
+def rule_planes(scene: Path | SceneFolder, model: str) -> tuple[int, int, int]:
+    """The plane counts ``infer`` chooses by default for ``scene`` (a scene folder's root, or one already loaded)
+    with the bundled ``model`` weights."""
+    from ramvsnet.data.scene_folder import SceneFolder, load_scene_folder
     from ramvsnet.inference.bundled import bundled_weights
     from ramvsnet.inference.planes import default_planes, scene_epipolar_lengths
     from ramvsnet.models.weights import read_card
 
     card = read_card(bundled_weights(model))
-    return default_planes(trained_planes(model), card, scene_epipolar_lengths(load_scene_folder(scene_root)))
+    loaded = scene if isinstance(scene, SceneFolder) else load_scene_folder(scene)
+    return default_planes(trained_planes(model), card, scene_epipolar_lengths(loaded))
 
 
 def score(scenes: Sequence[Path], model: str, planes: tuple[int, int, int] | None, references: int | None,
