@@ -36,7 +36,8 @@ def test_commands_run_the_scene_as_the_rows_do(tmp_path: Path) -> None:
 
 def test_a_failing_step_names_the_command_and_its_last_line(monkeypatch: pytest.MonkeyPatch) -> None:
     def fail(args: list[str], **_: object) -> subprocess.CompletedProcess:
-        return subprocess.CompletedProcess(args, 2, stdout=None, stderr="warning: x\nerror: w.safetensors: no such file\n")
+        stderr = "warning: x\nerror: w.safetensors: no such file\n"
+        return subprocess.CompletedProcess(args, 2, stdout=None, stderr=stderr)
 
     monkeypatch.setattr(mesh_quality.subprocess, "run", fail)
     with pytest.raises(RuntimeError, match=r"ramvsnet synth \(seed 5\) exited with 2: error: w.safetensors"):
