@@ -12,7 +12,7 @@ against another. For every seed SEED:
 * ``mesh_quality_seed{SEED}_fused_overall``: the fused point cloud's overall, the input both meshes start from;
 * ``mesh_quality_seed{SEED}_gap``: SDF overall − TSDF overall (≤ 0 meets the target).
 
-About four minutes a scene on two cores.
+About 45 s a scene on two cores.
 """
 
 from __future__ import annotations
