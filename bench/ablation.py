@@ -192,7 +192,7 @@ def _colmap_capture(work: Path) -> tuple[str, dict[str, float]]:
 
 def _colmap_captures_large(work: Path) -> tuple[str, dict[str, float]]:
     """The 512×640 captures' row: each bundled model, pooled over the captures' SfM points."""
-    from bench.colmap_capture import LARGE_SEEDS, LARGE_SIZE, capture_scenes, sfm_scores
+    from bench.colmap_capture import LARGE_SEEDS, LARGE_SIZE, capture_scenes, pooled_sfm_scores
 
     name = f"colmap_capture_{LARGE_SIZE[0]}x{LARGE_SIZE[1]}"
     scenes = capture_scenes(work / name, LARGE_SIZE, LARGE_SEEDS)
@@ -200,7 +200,7 @@ def _colmap_captures_large(work: Path) -> tuple[str, dict[str, float]]:
     flat: dict[str, float] = {}
     for model in ("ramvsnet", "casmvsnet"):
         runs = infer_scenes(scenes, work, f"{name}_{model}", model=model, num_views=5)
-        scores = sfm_scores(runs[0], scenes[0], *zip(runs[1:], scenes[1:], strict=True))
+        scores = pooled_sfm_scores(zip(runs, scenes, strict=True))
         rows.append(f"| | {model} | {scores['abs_rel']:.4f} | {scores['median_rel']:.4f} | "
                     f"{scores['within_1pct']:.3f} |")
         for key in ("abs_rel", "median_rel", "within_1pct"):

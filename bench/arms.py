@@ -134,8 +134,7 @@ def score_weights(weights: Path, sets: dict[str, HeldOutSet], work: Path) -> dic
             runs = infer_scenes(held_out.scenes, runs_root, name, weights=weights, num_views=held_out.views,
                                 **held_out.extra)
             if held_out.sfm:
-                pairs = list(zip(runs, held_out.scenes, strict=True))
-                sfm = colmap_capture.sfm_scores(*pairs[0], *pairs[1:])
+                sfm = colmap_capture.pooled_sfm_scores(zip(runs, held_out.scenes, strict=True))
                 scores[name] = {"all": float(sfm["abs_rel"]), "median_rel": float(sfm["median_rel"]),
                                 "within_1pct": float(sfm["within_1pct"])}
                 continue

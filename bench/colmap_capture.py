@@ -20,6 +20,7 @@ import json
 import shutil
 import tempfile
 import time
+from collections.abc import Iterable
 from pathlib import Path
 
 from ramvsnet.data.scene_folder import load_scene_folder
@@ -27,7 +28,7 @@ from ramvsnet.evaluation.sfm_metrics import sfm_depth_metrics
 from ramvsnet.importers.colmap_export import export_colmap
 from ramvsnet.inference.run_folder import RunFolder
 
-__all__ = ["capture_scene", "capture_scenes", "sfm_scores"]
+__all__ = ["capture_scene", "capture_scenes", "pooled_sfm_scores", "sfm_scores"]
 
 MODELS = ("ramvsnet", "casmvsnet")
 #: The capture: views, (height, width), seed, SfM points per view, their noise in pixels.
@@ -74,18 +75,26 @@ def capture_scenes(root: Path, size: tuple[int, int], seeds: tuple[int, ...]) ->
     return scenes
 
 
-def sfm_scores(run: Path, scene: Path, *more: tuple[Path, Path]) -> dict[str, float | int]:
+def sfm_scores(run: Path, scene: Path) -> dict[str, float | int]:
     """The run's depth at the scene's SfM points: views, points, coverage, abs_rel, median_rel, within_1pct,
-    within_2pct (:class:`ramvsnet.evaluation.sfm_metrics.SfmDepthMetrics`); ``more`` (run, scene) pairs are pooled
-    with it, every point counted once.
+    within_2pct (:class:`ramvsnet.evaluation.sfm_metrics.SfmDepthMetrics`).
+
+    Raises:
+        ValueError: the scene has no SfM points for the run's views.
+    """
+    return pooled_sfm_scores([(run, scene)])
+
+
+def pooled_sfm_scores(pairs: Iterable[tuple[Path, Path]]) -> dict[str, float | int]:
+    """:func:`sfm_scores` pooled over (run, scene) pairs, every point counted once.
 
     Raises:
         ValueError: the scenes have no SfM points for the runs' views.
     """
-    pairs = [(run, scene), *more]
-    metrics = sfm_depth_metrics([(RunFolder.open(r), load_scene_folder(s)) for r, s in pairs])
+    pairs = list(pairs)
+    metrics = sfm_depth_metrics([(RunFolder.open(run), load_scene_folder(scene)) for run, scene in pairs])
     if metrics is None:
-        raise ValueError(f"{scene}: no SfM points for the views of {run}")
+        raise ValueError(f"{', '.join(str(scene) for _, scene in pairs)}: no SfM points for the views of their runs")
     return {name: getattr(metrics, name) for name in metrics.__dataclass_fields__}
 
 

@@ -28,6 +28,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from bench.mesh_quality import fused_run_commands
+
+#: The mesh row's scene (``bench.mesh_quality``'s target scene).
+MESH_ROW_SEED = 1234
 SIZE = "20x256x320"
 SETTINGS = {"": [], "_no_tsdf": ["--no-tsdf"], "_fine": ["--max-voxels", "40000000"],
             "_fine_no_tsdf": ["--max-voxels", "40000000", "--no-tsdf"]}
@@ -61,11 +65,7 @@ def run() -> dict[str, float]:
     results: dict[str, float] = {}
     with tempfile.TemporaryDirectory(prefix="ramvsnet-mesh-bench-") as tmp:
         scenes, run_dir = Path(tmp) / "scenes", Path(tmp) / "run"
-        for command in (["synth", str(scenes), "--scenes", "1", "--views", "20", "--height", "256", "--width", "320",
-                         "--seed", "1234", "--quiet"],
-                        ["infer", str(scenes / "scene_0000"), "--out", str(run_dir), "--save-volumes", "--views", "5",
-                         "--quiet"],
-                        ["fuse", str(run_dir), "--quiet"]):
+        for command in fused_run_commands(MESH_ROW_SEED, scenes, run_dir):
             subprocess.run([cli, *command], check=True, stdout=subprocess.DEVNULL)
         for suffix, options in SETTINGS.items():
             wall, rss = _timed([cli, "mesh", str(run_dir), "--quiet", *options])

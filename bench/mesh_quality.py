@@ -39,16 +39,21 @@ def mesh_metrics(metrics: dict, seed: int) -> dict[str, float]:
     return results
 
 
-def scene_commands(seed: int, scenes: Path, run_dir: Path, weights: Path | None = None) -> list[list[str]]:
-    """The ``ramvsnet`` argument lists that make, run, fuse, mesh and score one scene (``weights``: None for the
-    bundled RA-MVSNet file)."""
+def fused_run_commands(seed: int, scenes: Path, run_dir: Path, weights: Path | None = None) -> list[list[str]]:
+    """The ``ramvsnet`` argument lists that make one mesh-row scene under ``scenes``, run it into ``run_dir`` with
+    its volumes and fuse it (``weights``: None for the bundled RA-MVSNet file); ``bench.mesh_command`` meshes the
+    same run."""
     chosen = [] if weights is None else ["--weights", str(weights)]
     return [["synth", str(scenes), "--scenes", "1", "--views", str(VIEWS), "--height", str(HEIGHT), "--width",
              str(WIDTH), "--seed", str(seed), "--quiet"],
             ["infer", str(scenes / "scene_0000"), "--out", str(run_dir), "--save-volumes", "--views",
              str(NUM_VIEWS), *chosen, "--quiet"],
-            ["fuse", str(run_dir), "--quiet"],
-            ["mesh", str(run_dir), "--quiet"],
+            ["fuse", str(run_dir), "--quiet"]]
+
+
+def scene_commands(seed: int, scenes: Path, run_dir: Path, weights: Path | None = None) -> list[list[str]]:
+    """:func:`fused_run_commands`, then ``mesh`` and ``eval`` on the run."""
+    return [*fused_run_commands(seed, scenes, run_dir, weights), ["mesh", str(run_dir), "--quiet"],
             ["eval", str(run_dir), "--quiet"]]
 
 

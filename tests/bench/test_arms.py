@@ -116,7 +116,7 @@ def test_the_colmap_capture_is_scored_against_its_sfm_points(tmp_path, monkeypat
     assert two.scenes[0].name == two.scenes[1].name  # both imported as .../scene: their runs must not collide
     ra_runs = bench_arms.infer_scenes(two.scenes, tmp_path, "pool", weights=ra, num_views=5)
     assert len(set(ra_runs)) == 2
-    pooled = colmap_capture.sfm_scores(ra_runs[0], two.scenes[0], (ra_runs[1], two.scenes[1]))
+    pooled = colmap_capture.pooled_sfm_scores(zip(ra_runs, two.scenes))
     alone = [colmap_capture.sfm_scores(run, scene) for run, scene in zip(ra_runs, two.scenes)]
     assert alone[0]["abs_rel"] != alone[1]["abs_rel"]
     assert pooled["points"] == sum(a["points"] for a in alone) > 0
