@@ -33,11 +33,12 @@ def _write(tmp_path: Path, raw: dict) -> Path:
 
 @pytest.mark.parametrize("model", MODELS)
 def test_shipped_recipe_reproduces_the_shipped_card(model: str) -> None:
-    """The committed recipe, the shipped soup card and bench/results.json give the shipped card's chain, notes and
-    held-out figures: a recipe, a card or a results file that drifted from the others fails here."""
+    """The committed recipe and the shipped soup card give the shipped card's chain, notes and held-out keys: a
+    recipe or a card that drifted from the other fails here. The figures are the card's own (measured when the
+    file shipped; a later ``make bench`` may re-measure bench/results.json, timings included)."""
     shipped = json.loads((ROOT / "ramvsnet" / "weights" / f"{model}.json").read_text())
     built = card.build_card(card.load_recipe(RECIPE), read_card(ROOT / "ramvsnet" / "weights" /
-                                                               f"{model}.safetensors"), _results())
+                                                               f"{model}.safetensors"), shipped["held_out"])
     assert sorted(built) == sorted(shipped)
     for key in shipped:
         assert built[key] == shipped[key], key
