@@ -99,9 +99,11 @@ def test_bad_recipe_is_one_error_naming_the_field(tmp_path: Path, change, messag
 
 
 def test_command_line_writes_weights_and_card(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    out = tmp_path / "cas.safetensors"
+    out, results = tmp_path / "cas.safetensors", tmp_path / "results.json"
+    shipped = json.loads((ROOT / "ramvsnet" / "weights" / "casmvsnet.json").read_text())
+    results.write_text(json.dumps(shipped["held_out"]))
     code = card.main([str(ROOT / "ramvsnet" / "weights" / "casmvsnet.safetensors"), "--recipe", str(RECIPE),
-                      "--results", str(RESULTS), "--write", str(out)])
+                      "--results", str(results), "--write", str(out)])
     assert code == 0
     written = json.loads(out.with_suffix(".json").read_text())
     assert written == read_card(out)
