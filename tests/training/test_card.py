@@ -69,9 +69,10 @@ def test_seed_that_differs_from_the_soup_is_refused(tmp_path: Path) -> None:
 
 def test_ingredient_count_that_differs_is_refused(tmp_path: Path) -> None:
     raw = _recipe_dict()
+    count = len(raw["ingredients"])
     raw["ingredients"].pop()
     recipe = card.load_recipe(_write(tmp_path, raw))
-    with pytest.raises(InputError, match="ingredients: lists 8, the soup has 9"):
+    with pytest.raises(InputError, match=f"ingredients: lists {count - 1}, the soup has {count}"):
         card.build_card(recipe, read_card(ROOT / "ramvsnet" / "weights" / "casmvsnet.safetensors"), _results())
 
 
