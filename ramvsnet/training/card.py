@@ -37,7 +37,8 @@ from typing import Any
 
 from ramvsnet.errors import InputError
 
-__all__ = ["Ingredient", "Recipe", "build_card", "command_chain", "load_recipe", "main"]
+__all__ = ["Ingredient", "Recipe", "build_card", "command_chain", "held_out_keys", "load_recipe", "main",
+           "soup_command"]
 
 _TEXT_FIELDS = ("base", "train", "soup", "ingredient_path", "command_paths", "schedule_note", "held_out_how")
 _MODELS = ("ramvsnet", "casmvsnet")
@@ -162,11 +163,16 @@ def command_chain(recipe: Recipe, model: str) -> list[str]:
     trains = [_fill(recipe, "train", recipe.train, model=model, data=item.data, seed=item.seed,
                     options=item.options, model_options=recipe.model_options[model])
               for item in recipe.ingredients]
+    after = [_fill(recipe, f"after_soup.{model}", line, model=model) for line in recipe.after_soup[model]]
+    return [_fill(recipe, "base", recipe.base, model=model), *recipe.synth, *trains, soup_command(recipe, model),
+            *after]
+
+
+def soup_command(recipe: Recipe, model: str) -> str:
+    """The chain's soup command for ``model`` (the card's ``command``, split at spaces)."""
     paths = " ".join(_fill(recipe, "ingredient_path", recipe.ingredient_path, seed=item.seed, data=item.data)
                      for item in recipe.ingredients)
-    soup = _fill(recipe, "soup", recipe.soup, model=model, ingredients=paths, count=len(recipe.ingredients))
-    after = [_fill(recipe, f"after_soup.{model}", line, model=model) for line in recipe.after_soup[model]]
-    return [_fill(recipe, "base", recipe.base, model=model), *recipe.synth, *trains, soup, *after]
+    return _fill(recipe, "soup", recipe.soup, model=model, ingredients=paths, count=len(recipe.ingredients))
 
 
 def held_out_keys(recipe: Recipe, model: str) -> list[str]:
@@ -198,7 +204,12 @@ def build_card(recipe: Recipe, card: dict[str, Any], results: dict[str, Any],
         if own.get("seed") != item.seed:
             raise InputError(recipe.path, f"ingredients[{i}].seed", f"is {item.seed}, the soup's ingredient {i} "
                                                                     f"was trained with seed {own.get('seed')}")
-    walls = [float(c.get("wall_s", math.nan)) for c in cards]
+    walls = []
+    for i, own in enumerate(cards):
+        wall = own.get("wall_s")
+        if not isinstance(wall, (int, float)) or isinstance(wall, bool) or not math.isfinite(wall):
+            raise InputError(recipe.path, f"ingredients[{i}]", "the soup's ingredient card has no finite wall_s")
+        walls.append(float(wall))
     lines = command_chain(recipe, model)
     figures = {}
     for key in held_out_keys(recipe, model):
@@ -209,7 +220,7 @@ def build_card(recipe: Recipe, card: dict[str, Any], results: dict[str, Any],
     out = dict(card)
     out.update({
         "model": model,
-        "command": lines[len(recipe.synth) + len(recipe.ingredients) + 1].split(),
+        "command": soup_command(recipe, model).split(),
         "command_chain": lines,
         "command_paths": recipe.command_paths,
         "schedule_note": _fill(recipe, "schedule_note", recipe.schedule_note, model=model,

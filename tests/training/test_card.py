@@ -76,6 +76,13 @@ def test_ingredient_count_that_differs_is_refused(tmp_path: Path) -> None:
         card.build_card(recipe, read_card(ROOT / "ramvsnet" / "weights" / "casmvsnet.safetensors"), _results())
 
 
+def test_ingredient_without_wall_time_is_refused() -> None:
+    soup_card = read_card(ROOT / "ramvsnet" / "weights" / "casmvsnet.safetensors")
+    del soup_card["soup"]["ingredients"][4]["card"]["wall_s"]
+    with pytest.raises(InputError, match=r"ingredients\[4\]: the soup's ingredient card has no finite wall_s"):
+        card.build_card(card.load_recipe(RECIPE), soup_card, _results())
+
+
 def test_missing_result_names_the_key() -> None:
     results = _results()
     results.pop("ablation_motorcycle_casmvsnet_abs_rel")
