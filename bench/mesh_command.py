@@ -28,7 +28,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench.mesh_quality import fused_run_commands
+from bench.mesh_quality import fused_run
 
 #: The mesh row's scene (``bench.mesh_quality``'s target scene).
 MESH_ROW_SEED = 1234
@@ -58,15 +58,15 @@ def _timed(command: list[str]) -> tuple[float, float]:
     return wall, max_rss_kib / 1024
 
 
-def run() -> dict[str, float]:
+def run(shared_work: Path | None = None) -> dict[str, float]:
+    """The keys of the module docstring. ``shared_work``: a folder whose fused run of the mesh row's scene
+    (:func:`bench.mesh_quality.fused_run`) may be reused and kept; None = a temporary one."""
     from ramvsnet.pipeline.mesh_step import MeshConfig, plan_mesh
 
     cli = str(Path(sys.executable).parent / "ramvsnet")
     results: dict[str, float] = {}
     with tempfile.TemporaryDirectory(prefix="ramvsnet-mesh-bench-") as tmp:
-        scenes, run_dir = Path(tmp) / "scenes", Path(tmp) / "run"
-        for command in fused_run_commands(MESH_ROW_SEED, scenes, run_dir):
-            subprocess.run([cli, *command], check=True, stdout=subprocess.DEVNULL)
+        run_dir = fused_run(MESH_ROW_SEED, Path(shared_work) if shared_work is not None else Path(tmp))
         for suffix, options in SETTINGS.items():
             wall, rss = _timed([cli, "mesh", str(run_dir), "--quiet", *options])
             max_voxels = int(options[1]) if options[:1] == ["--max-voxels"] else MeshConfig().max_voxels

@@ -18,6 +18,7 @@ About 45 s a scene on two cores.
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -57,17 +58,48 @@ def scene_commands(seed: int, scenes: Path, run_dir: Path, weights: Path | None 
             ["eval", str(run_dir), "--quiet"]]
 
 
-def run(seeds: Sequence[int] = SEEDS, weights: Path | None = None) -> dict[str, float]:
+#: Written into a fused run's folder once ``fuse`` has finished, so a half-made folder is never reused.
+FUSED_MARK = "fused.done"
+
+
+def _ramvsnet(command: list[str], seed: int) -> None:
+    """Runs ``ramvsnet COMMAND``; a failure raises naming the subcommand, the seed and stderr's last line."""
     cli = str(Path(sys.executable).parent / "ramvsnet")
+    done = subprocess.run([cli, *command], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    if done.returncode != 0:
+        last = done.stderr.strip().splitlines()[-1:] or ["(no message)"]
+        raise RuntimeError(f"ramvsnet {command[0]} (seed {seed}) exited with {done.returncode}: {last[0]}")
+
+
+def fused_run(seed: int, work: Path, weights: Path | None = None) -> Path:
+    """The fused run of one mesh-row scene (:func:`fused_run_commands`) under ``work``, made on the first call and
+    returned as it is by later calls with the same folder, seed and weights (``bench.run`` hands ``bench.mesh_command``
+    and this module one folder, so the seed-1234 scene is rendered and inferred once)."""
+    from ramvsnet.io.digest import sha256_of
+
+    tag = "bundled" if weights is None else sha256_of(weights)[:16]
+    root = Path(work) / f"mesh_seed{seed}_{tag}"
+    run_dir = root / "run"
+    if (root / FUSED_MARK).is_file():
+        return run_dir
+    shutil.rmtree(root, ignore_errors=True)
+    for command in fused_run_commands(seed, root / "scenes", run_dir, weights):
+        _ramvsnet(command, seed)
+    (root / FUSED_MARK).write_text("")
+    return run_dir
+
+
+def run(seeds: Sequence[int] = SEEDS, weights: Path | None = None,
+        shared_work: Path | None = None) -> dict[str, float]:
+    """Every seed's keys (module docstring). ``shared_work``: a folder whose fused runs (:func:`fused_run`) may be
+    reused and kept; None = a temporary one."""
     results: dict[str, float] = {}
-    for seed in seeds:
-        with tempfile.TemporaryDirectory(prefix="ramvsnet-mesh-quality-") as tmp:
-            scenes, run_dir = Path(tmp) / "scenes", Path(tmp) / "run"
-            for command in scene_commands(seed, scenes, run_dir, weights):
-                done = subprocess.run([cli, *command], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-                if done.returncode != 0:
-                    last = done.stderr.strip().splitlines()[-1:] or ["(no message)"]
-                    raise RuntimeError(f"ramvsnet {command[0]} (seed {seed}) exited with {done.returncode}: {last[0]}")
+    with tempfile.TemporaryDirectory(prefix="ramvsnet-mesh-quality-") as tmp:
+        work = Path(shared_work) if shared_work is not None else Path(tmp)
+        for seed in seeds:
+            run_dir = fused_run(seed, work, weights)
+            for command in (["mesh", str(run_dir), "--quiet"], ["eval", str(run_dir), "--quiet"]):
+                _ramvsnet(command, seed)
             results.update(mesh_metrics(json.loads((run_dir / "metrics.json").read_text()), seed))
     return results
 

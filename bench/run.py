@@ -6,17 +6,20 @@ stderr and left out; the others still run. ``python -m bench.run [name ...]`` ru
 existing file. A key that could not be measured is absent, never zero or stale: a benchmark may return None (or a
 non-finite number) for a key it could not measure, which is then dropped with the reason on stderr, and a failing
 benchmark's keys from an earlier run are removed (``bench/results_sources.json`` records which benchmark wrote each
-key).
+key). A benchmark whose ``run`` takes ``shared_work`` gets one folder for the whole call, so what two benchmarks both
+need is made once: ``mesh_command`` and ``mesh_quality`` share the seed-1234 scene's fused run.
 """
 
 from __future__ import annotations
 
 import importlib
+import inspect
 import json
 import math
 import os
 import platform
 import sys
+import tempfile
 import time
 import traceback
 from pathlib import Path
@@ -57,6 +60,7 @@ def main(names: list[str]) -> int:
         if SOURCES.exists():
             sources.update(json.loads(SOURCES.read_text()))
     failed = []
+    shared = tempfile.TemporaryDirectory(prefix="ramvsnet-bench-")  # removed after the loop, or at exit
     for name in names or BENCHMARKS:
         try:
             module = importlib.import_module(f"bench.{name}")
@@ -67,7 +71,8 @@ def main(names: list[str]) -> int:
             raise
         start = time.perf_counter()
         try:
-            figures = module.run()
+            takes_shared = "shared_work" in inspect.signature(module.run).parameters
+            figures = module.run(shared_work=Path(shared.name)) if takes_shared else module.run()
         except Exception:  # a failing benchmark must not hide the others
             traceback.print_exc()
             failed.append(name)
@@ -91,6 +96,7 @@ def main(names: list[str]) -> int:
                 continue
             results[key] = float(value)
             sources[key] = name
+    shared.cleanup()
     results["machine"] = machine_description()
     results["torch"] = torch.__version__
     with atomic_path(RESULTS) as tmp:

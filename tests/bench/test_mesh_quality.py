@@ -42,3 +42,24 @@ def test_a_failing_step_names_the_command_and_its_last_line(monkeypatch: pytest.
     monkeypatch.setattr(mesh_quality.subprocess, "run", fail)
     with pytest.raises(RuntimeError, match=r"ramvsnet synth \(seed 5\) exited with 2: error: w.safetensors"):
         mesh_quality.run(seeds=(5,))
+
+
+def test_fused_run_is_made_once_per_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """bench.run hands mesh_command and mesh_quality one folder: the seed's scene is rendered, inferred and fused
+    on the first call only; a folder left without the mark (a run cut off) is made again."""
+    made: list[str] = []
+
+    def fake(command: list[str], seed: int) -> None:
+        made.append(command[0])
+        if command[0] == "fuse":
+            Path(command[1]).mkdir(parents=True, exist_ok=True)
+
+    monkeypatch.setattr(mesh_quality, "_ramvsnet", fake)
+    first = mesh_quality.fused_run(1234, tmp_path)
+    again = mesh_quality.fused_run(1234, tmp_path)
+    assert first == again and made == ["synth", "infer", "fuse"]
+    (first.parent / mesh_quality.FUSED_MARK).unlink()
+    mesh_quality.fused_run(1234, tmp_path)
+    assert made == ["synth", "infer", "fuse"] * 2
+    mesh_quality.fused_run(777, tmp_path)
+    assert len(made) == 9

@@ -71,3 +71,18 @@ def test_gpu_bench_steps_run_on_the_cpu_at_a_tiny_size() -> None:
     assert forward["cuda_forward_s_casmvsnet_64x96_n2"] > 0 and forward["cuda_peak_mb_casmvsnet_64x96_n2"] is None
     training = gpu._training(torch.device("cpu"), 64, 96, steps=1)
     assert training["cuda_train_it_per_s_dtu_64x96_b2"] > 0
+
+
+def test_benchmarks_that_take_shared_work_get_one_folder(results_files, monkeypatch):
+    seen = []
+
+    def takes(shared_work):
+        assert shared_work.is_dir()
+        seen.append(shared_work)
+        return {"s_s": 1.0}
+
+    _fake(monkeypatch, "fake_a", takes)
+    _fake(monkeypatch, "fake_b", takes)
+    _fake(monkeypatch, "fake_c", lambda: {"c_s": 2.0})
+    assert bench_run.main(["fake_a", "fake_b", "fake_c"]) == 0
+    assert len(seen) == 2 and seen[0] == seen[1] and not seen[0].exists()
