@@ -3,6 +3,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import pytest
 import torch
 
 from ramvsnet.data.dataset import DatasetConfig, MVSDataset, collate_samples
@@ -58,13 +59,24 @@ def test_finite_step_updates_and_reports_terms(tiny_scene):
     assert math.isclose(on.loss, depth_total + loss_config.distance_weight * sum(on.distance), rel_tol=1e-5)
 
 
+@pytest.mark.filterwarnings("ignore:TF32 acceleration on top of oneDNN")  # torch.backends.mkldnn.flags' own note
 def test_autocast_and_loss_scaling_path_on_cpu_kernels(tiny_scene):
     """The CUDA AMP code path (autocast + GradScaler), run on the CPU's kernels at a tiny volume size.
 
     ``resolve_precision`` never picks autocast for CPU training (bf16 Conv3d backward is unreliable on large volumes
     there), so the Precision is built by hand: bf16 autocast steps and updates; fp16 with a GradScaler steps, and a
     scale so large that the gradients overflow skips the update, reports it, and lowers the scale.
+
+    The steps run on torch's reference kernels (oneDNN off): torch 2.13's oneDNN bf16 Conv3d weight gradient is not
+    deterministic on the CPU and now and then returns garbage even at this size (one 16×16×3×3×3 U-Net conv's
+    gradient at 1e23 to 1e37, in 3 of 20 steps with a 4-thread OpenMP pool; it failed this test once in a full
+    ``make test``). The code under test, autocast, the scaler and the skip, is ours either way.
     """
+    with torch.backends.mkldnn.flags(enabled=False):
+        _autocast_and_loss_scaling_steps(tiny_scene)
+
+
+def _autocast_and_loss_scaling_steps(tiny_scene):
     from ramvsnet.training.precision import Precision
 
     model, batch, optimizer, loss_config = _setup(tiny_scene)
