@@ -69,7 +69,7 @@ def test_autocast_and_loss_scaling_path_on_cpu_kernels(tiny_scene):
 
     The steps run on torch's reference kernels (oneDNN off): torch 2.13's oneDNN bf16 Conv3d weight gradient is not
     deterministic on the CPU and now and then returns garbage even at this size (one 16×16×3×3×3 U-Net conv's
-    gradient at 1e23 to 1e37, in 3 of 20 steps with a 4-thread OpenMP pool; it failed this test once in a full
+    gradient at 1e23 to 1e37, in 9 of 44 steps with a 4-thread OpenMP pool; it failed this test once in a full
     ``make test``). The code under test, autocast, the scaler and the skip, is ours either way.
     """
     with torch.backends.mkldnn.flags(enabled=False):
