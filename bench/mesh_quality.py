@@ -53,9 +53,13 @@ def fused_run_commands(seed: int, scenes: Path, run_dir: Path, weights: Path | N
 
 
 def scene_commands(seed: int, scenes: Path, run_dir: Path, weights: Path | None = None) -> list[list[str]]:
-    """:func:`fused_run_commands`, then ``mesh`` and ``eval`` on the run."""
-    return [*fused_run_commands(seed, scenes, run_dir, weights), ["mesh", str(run_dir), "--quiet"],
-            ["eval", str(run_dir), "--quiet"]]
+    """:func:`fused_run_commands`, then :func:`mesh_eval_commands` on the run."""
+    return [*fused_run_commands(seed, scenes, run_dir, weights), *mesh_eval_commands(run_dir)]
+
+
+def mesh_eval_commands(run_dir: Path) -> list[list[str]]:
+    """``mesh`` (the defaults, with the TSDF baseline) and ``eval`` on a fused run."""
+    return [["mesh", str(run_dir), "--quiet"], ["eval", str(run_dir), "--quiet"]]
 
 
 #: Written into a fused run's folder once ``fuse`` has finished, so a half-made folder is never reused.
@@ -98,7 +102,7 @@ def run(seeds: Sequence[int] = SEEDS, weights: Path | None = None,
         work = Path(shared_work) if shared_work is not None else Path(tmp)
         for seed in seeds:
             run_dir = fused_run(seed, work, weights)
-            for command in (["mesh", str(run_dir), "--quiet"], ["eval", str(run_dir), "--quiet"]):
+            for command in mesh_eval_commands(run_dir):
                 _ramvsnet(command, seed)
             results.update(mesh_metrics(json.loads((run_dir / "metrics.json").read_text()), seed))
     return results

@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from ramvsnet.errors import InputError
+from ramvsnet.io.json_object import parse_json_object
 
 __all__ = ["Ingredient", "Recipe", "build_card", "command_chain", "held_out_keys", "load_recipe", "main",
            "soup_command"]
@@ -84,14 +85,7 @@ def load_recipe(path: str | Path) -> Recipe:
         InputError: naming the file and the field that is missing or of the wrong type.
     """
     label = str(path)
-    try:
-        raw = json.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(label, "", "recipe file does not exist") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(label, "", f"is not a readable JSON recipe ({exc})") from None
-    if not isinstance(raw, dict):
-        raise InputError(label, "", "must hold a JSON object")
+    raw = _read_json_object(path, "recipe file")
 
     def need(key: str, kind: type) -> Any:
         if key not in raw:
@@ -144,6 +138,21 @@ def load_recipe(path: str | Path) -> Recipe:
               count=len(recipe.ingredients))
         held_out_keys(recipe, model)
     return recipe
+
+
+def _read_json_object(path: str | Path, what: str) -> dict[str, Any]:
+    """The JSON object in the file ``path``; InputError naming the file when it is absent, unreadable or not one."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(path, "", f"{what} does not exist") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(path, "", f"is not a readable {what} ({exc})") from None
+    return parse_json_object(text, path, "")
+
+
+def _finite_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def _fill(recipe: Recipe, field: str, template: str, **values: Any) -> str:
@@ -207,14 +216,14 @@ def build_card(recipe: Recipe, card: dict[str, Any], results: dict[str, Any],
     walls = []
     for i, own in enumerate(cards):
         wall = own.get("wall_s")
-        if not isinstance(wall, (int, float)) or isinstance(wall, bool) or not math.isfinite(wall):
+        if not _finite_number(wall):
             raise InputError(recipe.path, f"ingredients[{i}]", "the soup's ingredient card has no finite wall_s")
         walls.append(float(wall))
     lines = command_chain(recipe, model)
     figures = {}
     for key in held_out_keys(recipe, model):
         value = results.get(key)
-        if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+        if not _finite_number(value):
             raise InputError(results_label, key, "is missing or not a finite number; run the bench that makes it")
         figures[key] = value
     out = dict(card)
@@ -248,12 +257,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         recipe = load_recipe(args.recipe)
-        try:
-            results = json.loads(args.results.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise InputError(str(args.results), "", f"is not a readable results JSON ({exc})") from None
-        if not isinstance(results, dict):
-            raise InputError(str(args.results), "", "must hold a JSON object")
+        results = _read_json_object(args.results, "results file")
         card = build_card(recipe, read_card(args.weights), results, str(args.results))
         if args.write is not None:
             save_weights_and_card(load_model(args.weights), args.write, card)
