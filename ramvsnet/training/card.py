@@ -219,6 +219,14 @@ def build_card(recipe: Recipe, card: dict[str, Any], results: dict[str, Any],
         if not _finite_number(wall):
             raise InputError(recipe.path, f"ingredients[{i}]", "the soup's ingredient card has no finite wall_s")
         walls.append(float(wall))
+    wall_note = f"sum of the {len(walls)} fine-tunes' recorded wall times: " + ", ".join(f"{w:.0f}" for w in walls)
+    grafted = card.get("graft")
+    if grafted is not None:  # a re-fit grafted onto the soup (training/graft.py): its training time counts too
+        refit_wall = grafted.get("from", {}).get("card", {}).get("wall_s") if isinstance(grafted, dict) else None
+        if not _finite_number(refit_wall):
+            raise InputError(recipe.path, "after_soup", "the weights' graft.from card has no finite wall_s")
+        walls.append(float(refit_wall))
+        wall_note += f" s, and the grafted re-fit's {refit_wall:.0f}"
     lines = command_chain(recipe, model)
     figures = {}
     for key in held_out_keys(recipe, model):
@@ -235,8 +243,7 @@ def build_card(recipe: Recipe, card: dict[str, Any], results: dict[str, Any],
         "schedule_note": _fill(recipe, "schedule_note", recipe.schedule_note, model=model,
                                model_note=recipe.model_notes[model], count=len(recipe.ingredients)),
         "training_wall_s": sum(walls),
-        "training_wall_s_note": f"sum of the {len(walls)} fine-tunes' recorded wall times: "
-                                + ", ".join(f"{w:.0f}" for w in walls) + " s",
+        "training_wall_s_note": wall_note + " s",
         "held_out": figures,
         "held_out_how": recipe.held_out_how,
         "recipe_round": recipe.round,

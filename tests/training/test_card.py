@@ -83,6 +83,18 @@ def test_ingredient_without_wall_time_is_refused() -> None:
         card.build_card(card.load_recipe(RECIPE), soup_card, _results())
 
 
+def test_a_grafted_refit_adds_its_wall_time_and_needs_one() -> None:
+    soup_card = read_card(ROOT / "ramvsnet" / "weights" / "ramvsnet.safetensors")
+    plain = card.build_card(card.load_recipe(RECIPE), soup_card, _results())
+    soup_card["graft"] = {"prefixes": ["distance_heads.2"], "from": {"card": {"wall_s": 600.4}}}
+    built = card.build_card(card.load_recipe(RECIPE), soup_card, _results())
+    assert built["training_wall_s"] == pytest.approx(plain["training_wall_s"] + 600.4)
+    assert built["training_wall_s_note"].endswith(" s, and the grafted re-fit's 600 s")
+    del soup_card["graft"]["from"]["card"]["wall_s"]
+    with pytest.raises(InputError, match="graft.from card has no finite wall_s"):
+        card.build_card(card.load_recipe(RECIPE), soup_card, _results())
+
+
 def test_missing_result_names_the_key() -> None:
     results = _results()
     results.pop("ablation_motorcycle_casmvsnet_abs_rel")
