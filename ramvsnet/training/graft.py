@@ -7,14 +7,15 @@ lacks what ``BASE``'s card knew (a soup's ingredients, the trained epipolar step
 
 - ``prefixes``: the parameter-name prefixes taken from the re-fit (at a dot, as ``trainable`` names them);
 - ``from``: the re-fit's path, sha256 and card (its ``train`` command, seed, steps and ``wall_s``);
-- ``tensors``: the names taken, and ``parameters``: how many numbers they hold.
+- ``tensors``: the names taken, and ``parameters``: how many numbers they hold;
+- ``previous``: BASE's own ``graft`` entry, when BASE was itself grafted.
 
 The config is ``BASE``'s (its θ, fusion and plane settings too). It is checked, not trusted: both files hold the
 same architecture (the config up to the inference settings a soup may differ in, and the tensor names, shapes and
-dtypes); every
-tensor outside the prefixes is bit-identical in both (so the re-fit really froze the rest, its batch norms
-included); and where the re-fit's card records the file it started from (``initialised_from.sha256``), that is
-``BASE``. A re-fit of other weights, or one that trained more than it says, is refused.
+dtypes); every tensor outside the prefixes is bit-identical in both (so the re-fit really froze the rest, its batch
+norms included); the tensors taken are finite; and where the re-fit's card records the file it started from
+(``initialised_from.sha256``), that is ``BASE``. A re-fit of other weights, or one that trained more than it says,
+is refused.
 
 ``python -m ramvsnet.training.graft BASE.safetensors --from RUN/model.safetensors --prefix distance_heads.2
 [--prefix ...] --write OUT.safetensors`` writes ``OUT`` and ``OUT.json`` (atomically; OUT may be BASE); a file
@@ -65,6 +66,8 @@ def graft_tensors(base: dict[str, torch.Tensor], refit: dict[str, torch.Tensor],
             raise InputError(refit_label, name, f"is {tuple(other.shape)} {other.dtype}, {base_label} has "
                                                 f"{tuple(t.shape)} {t.dtype}")
         if matches_prefix(name, prefixes):
+            if other.is_floating_point() and not bool(torch.isfinite(other).all()):
+                raise InputError(refit_label, name, "holds NaN or infinite values (a diverged re-fit)")
             out[name] = other.clone()
         elif not torch.equal(other, t):
             raise InputError(refit_label, name, f"differs from {base_label}'s outside the grafted prefixes "
@@ -85,12 +88,11 @@ def write_graft(base: Path, refit: Path, prefixes: Sequence[str], out: Path) -> 
     from ramvsnet.io.digest import sha256_of
     from ramvsnet.models.cascade import CascadeMVSNet
     from ramvsnet.models.weights import read_card, read_config, read_tensors, save_weights_and_card
+    from ramvsnet.training.soup import INFERENCE_FIELDS
 
     base, refit, out = Path(base), Path(refit), Path(out)
     if not prefixes or not all(isinstance(p, str) and p.strip(".") for p in prefixes):
         raise InputError("graft", "--prefix", f"needs one or more parameter-name prefixes, got {list(prefixes)!r}")
-    from ramvsnet.training.soup import INFERENCE_FIELDS
-
     base_config, refit_config = read_config(base), read_config(refit)
     for f in fields(base_config):
         if f.name not in INFERENCE_FIELDS and getattr(refit_config, f.name) != getattr(base_config, f.name):
@@ -107,6 +109,7 @@ def write_graft(base: Path, refit: Path, prefixes: Sequence[str], out: Path) -> 
     model = CascadeMVSNet(base_config)
     model.load_state_dict(tensors, strict=True)
     card: dict[str, Any] = dict(read_card(base))
+    previous = card.get("graft")
     card["graft"] = {
         "prefixes": list(prefixes),
         "from": {"path": str(refit), "sha256": sha256_of(refit), "card": refit_card},
@@ -115,6 +118,8 @@ def write_graft(base: Path, refit: Path, prefixes: Sequence[str], out: Path) -> 
         "command": ["python", "-m", "ramvsnet.training.graft", str(base), "--from", str(refit),
                     *[arg for p in prefixes for arg in ("--prefix", p)], "--write", str(out)],
     }
+    if previous is not None:  # a graft onto a grafted file keeps the earlier record
+        card["graft"]["previous"] = previous
     return save_weights_and_card(model, out, card)
 
 

@@ -82,7 +82,16 @@ def test_prefixes_match_at_a_dot() -> None:
     assert not graft.matches_prefix("regularizations.2.up0.weight", ["distance_heads"])
 
 
-@pytest.mark.parametrize("case", ["trained_more", "other_base", "other_model", "unknown_prefix"])
+def test_a_graft_onto_a_grafted_file_keeps_the_earlier_record(tmp_path: Path) -> None:
+    base = _base(tmp_path / "base.safetensors")
+    first = graft.write_graft(base, _refit(base, tmp_path / "r1.safetensors"), [HEAD], tmp_path / "g1.safetensors")
+    second = graft.write_graft(first, _refit(first, tmp_path / "r2.safetensors"), [HEAD], tmp_path / "g2.safetensors")
+    card = read_card(second)
+    assert card["graft"]["from"]["path"].endswith("r2.safetensors")
+    assert card["graft"]["previous"]["from"]["path"].endswith("r1.safetensors")
+
+
+@pytest.mark.parametrize("case", ["trained_more", "other_base", "other_model", "unknown_prefix", "diverged"])
 def test_a_refit_that_does_not_qualify_is_refused_with_one_line(tmp_path: Path, case: str,
                                                                 capsys: pytest.CaptureFixture[str]) -> None:
     base = _base(tmp_path / "base.safetensors")
@@ -96,6 +105,13 @@ def test_a_refit_that_does_not_qualify_is_refused_with_one_line(tmp_path: Path, 
         torch.manual_seed(1)
         refit = save_weights(CascadeMVSNet(ModelConfig.casmvsnet(**TINY)), run, {})
         field = "config."
+    elif case == "diverged":
+        refit = _refit(base, run)
+        tensors = read_tensors(refit)
+        tensors[f"{HEAD}.conv.bias"][0] = float("nan")
+        model = CascadeMVSNet(ModelConfig.ramvsnet(**TINY))
+        model.load_state_dict(tensors)
+        refit, field = save_weights(model, run, read_card(refit)), "NaN"
     else:
         refit, field, prefix = _refit(base, run), "--prefix", "no_such_module"
     out = tmp_path / "out.safetensors"
