@@ -18,7 +18,9 @@ A recipe (JSON, ``ramvsnet/weights/recipe.json`` for the shipped files) names th
 Templates are Python format strings over ``model``, ``data``, ``seed``, ``options``, ``model_options``,
 ``model_note``, ``ingredients`` (the soup's ingredient paths) and ``count`` (how many). The card is checked against
 the soup it describes: as many ingredients, in the same order, with the same seeds and the model's name, so a
-recipe that drifts from the weights is refused rather than written.
+recipe that drifts from the weights is refused rather than written. Where re-fits were grafted onto the soup
+(``training/graft.py``; the chain's commands for them belong in ``after_soup``), their recorded wall times count
+in the card's total.
 
 ``python -m ramvsnet.training.card WEIGHTS --recipe RECIPE.json --results bench/results.json [--write OUT]``
 prints the chain (or writes the weights with the new card to OUT and OUT's ``.json``, atomically); a bad recipe,
@@ -220,12 +222,8 @@ def build_card(recipe: Recipe, card: dict[str, Any], results: dict[str, Any],
             raise InputError(recipe.path, f"ingredients[{i}]", "the soup's ingredient card has no finite wall_s")
         walls.append(float(wall))
     wall_note = f"sum of the {len(walls)} fine-tunes' recorded wall times: " + ", ".join(f"{w:.0f}" for w in walls)
-    grafted = card.get("graft")
-    if grafted is not None:  # a re-fit grafted onto the soup (training/graft.py): its training time counts too
-        refit_wall = grafted.get("from", {}).get("card", {}).get("wall_s") if isinstance(grafted, dict) else None
-        if not _finite_number(refit_wall):
-            raise InputError(recipe.path, "after_soup", "the weights' graft.from card has no finite wall_s")
-        walls.append(float(refit_wall))
+    for refit_wall in _grafted_walls(recipe, card.get("graft")):  # re-fits grafted on (training/graft.py)
+        walls.append(refit_wall)
         wall_note += f" s, and the grafted re-fit's {refit_wall:.0f}"
     lines = command_chain(recipe, model)
     figures = {}
@@ -249,6 +247,21 @@ def build_card(recipe: Recipe, card: dict[str, Any], results: dict[str, Any],
         "recipe_round": recipe.round,
     })
     return out
+
+
+def _grafted_walls(recipe: Recipe, grafted: Any) -> list[float]:
+    """The recorded wall times of the re-fits grafted onto a file, oldest first: its ``graft`` entry and the
+    ``previous`` ones it keeps (training/graft.py). InputError when one has no finite ``from.card.wall_s``."""
+    walls = []
+    while grafted is not None:
+        source = grafted.get("from") if isinstance(grafted, dict) else None
+        own = source.get("card") if isinstance(source, dict) else None
+        wall = own.get("wall_s") if isinstance(own, dict) else None
+        if not _finite_number(wall):
+            raise InputError(recipe.path, "after_soup", "the weights' graft.from card has no finite wall_s")
+        walls.append(float(wall))
+        grafted = grafted.get("previous")
+    return walls[::-1]
 
 
 def main(argv: list[str] | None = None) -> int:

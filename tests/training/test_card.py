@@ -90,9 +90,14 @@ def test_a_grafted_refit_adds_its_wall_time_and_needs_one() -> None:
     built = card.build_card(card.load_recipe(RECIPE), soup_card, _results())
     assert built["training_wall_s"] == pytest.approx(plain["training_wall_s"] + 600.4)
     assert built["training_wall_s_note"].endswith(" s, and the grafted re-fit's 600 s")
-    del soup_card["graft"]["from"]["card"]["wall_s"]
-    with pytest.raises(InputError, match="graft.from card has no finite wall_s"):
-        card.build_card(card.load_recipe(RECIPE), soup_card, _results())
+    soup_card["graft"] = {"from": {"card": {"wall_s": 10.0}}, "previous": {"from": {"card": {"wall_s": 600.4}}}}
+    twice = card.build_card(card.load_recipe(RECIPE), soup_card, _results())
+    assert twice["training_wall_s"] == pytest.approx(plain["training_wall_s"] + 610.4)
+    assert twice["training_wall_s_note"].endswith(" s, and the grafted re-fit's 600 s, and the grafted re-fit's 10 s")
+    for broken in ({"from": {"card": {}}}, {"from": "run"}, {"from": {"card": {"wall_s": 1.0}}, "previous": {}}):
+        soup_card["graft"] = broken
+        with pytest.raises(InputError, match="graft.from card has no finite wall_s"):
+            card.build_card(card.load_recipe(RECIPE), soup_card, _results())
 
 
 def test_missing_result_names_the_key() -> None:
