@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
-from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -88,16 +87,17 @@ def write_graft(base: Path, refit: Path, prefixes: Sequence[str], out: Path) -> 
     from ramvsnet.io.digest import sha256_of
     from ramvsnet.models.cascade import CascadeMVSNet
     from ramvsnet.models.weights import read_card, read_config, read_tensors, save_weights_and_card
-    from ramvsnet.training.soup import INFERENCE_FIELDS
+    from ramvsnet.training.soup import architecture
 
     base, refit, out = Path(base), Path(refit), Path(out)
     if not prefixes or not all(isinstance(p, str) and p.strip(".") for p in prefixes):
         raise InputError("graft", "--prefix", f"needs one or more parameter-name prefixes, got {list(prefixes)!r}")
     base_config, refit_config = read_config(base), read_config(refit)
-    for f in fields(base_config):
-        if f.name not in INFERENCE_FIELDS and getattr(refit_config, f.name) != getattr(base_config, f.name):
-            raise InputError(str(refit), f"config.{f.name}", f"is {getattr(refit_config, f.name)!r}, {base} has "
-                                                           f"{getattr(base_config, f.name)!r}: not the same model")
+    wanted = architecture(base_config)
+    for key, value in architecture(refit_config).items():
+        if value != wanted[key]:
+            raise InputError(str(refit), f"config.{key}",
+                             f"is {value!r}, {base} has {wanted[key]!r}: not the same model")
     refit_card = read_card(refit)
     started = refit_card.get("initialised_from")
     base_sha = sha256_of(base)

@@ -46,13 +46,14 @@ from ramvsnet.errors import InputError
 from ramvsnet.io.digest import sha256_of
 from ramvsnet.models.config import ModelConfig
 
-__all__ = ["INFERENCE_FIELDS", "soup_tensors", "write_soup"]
+__all__ = ["INFERENCE_FIELDS", "architecture", "soup_tensors", "write_soup"]
 
 #: ModelConfig fields a soup's ingredients may differ in: they change inference, not the tensors' meaning.
 INFERENCE_FIELDS = ("theta", "fusion_stages", "fusion_fallback", "fusion_min_kept_mass", "num_hypotheses")
 
 
-def _architecture(config: ModelConfig) -> dict[str, Any]:
+def architecture(config: ModelConfig) -> dict[str, Any]:
+    """The config's fields that fix what the tensors mean: all but :data:`INFERENCE_FIELDS`."""
     return {f.name: getattr(config, f.name) for f in fields(config) if f.name not in INFERENCE_FIELDS}
 
 
@@ -145,9 +146,9 @@ def write_soup(out: Path, paths: list[Path], command: list[str] | None = None,
         if "trained_relative_spacing" not in spacing_card:
             raise InputError(str(spacing_from), "trained_relative_spacing", "is not in its card")
     configs = [read_config(p) for p in paths]
-    base = _architecture(configs[0])
+    base = architecture(configs[0])
     for path, config in zip(paths[1:], configs[1:]):
-        for key, value in _architecture(config).items():
+        for key, value in architecture(config).items():
             if value != base[key]:
                 raise InputError(str(path), f"config.{key}", f"is {value!r}, {paths[0]} has {base[key]!r}: "
                                                              "not the same architecture")
