@@ -100,8 +100,7 @@ def write_graft(base: Path, refit: Path, prefixes: Sequence[str], out: Path) -> 
                              f"is {value!r}, {base} has {wanted[key]!r}: not the same model")
     refit_card = read_card(refit)
     started = refit_card.get("initialised_from")
-    base_sha = sha256_of(base)
-    if isinstance(started, dict) and "sha256" in started and started["sha256"] != base_sha:
+    if isinstance(started, dict) and "sha256" in started and started["sha256"] != (base_sha := sha256_of(base)):
         raise InputError(str(refit), "initialised_from.sha256",
                          f"is {str(started['sha256'])[:12]}…, {base} is {base_sha[:12]}…: re-fitted from other weights")
     tensors = graft_tensors(read_tensors(base), read_tensors(refit), prefixes, str(base), str(refit))
