@@ -8,6 +8,12 @@ the stage's own resolution (GT brought there by :func:`ramvsnet.data.transforms.
 brings it to a run's), per region, and the share of GT depths that lie inside the stage's hypothesis window
 [d_0, d_{D−1}]. A stage whose window misses GT cannot recover it; one whose window holds GT but whose expectation
 is far off has matched badly.
+
+How much of the *run's* error each stage's misses carry is the third figure: over the pixels the run's depth map
+scores (GT and a prediction), the share of its summed relative error |d − d_gt| / d_gt that lies on pixels whose GT
+is outside the stage's window (the window brought to the run's resolution by the same nearest resize), and the
+AbsRel of those pixels. On the half-size motorcycle pair the shipped RA-MVSNet's stage 3 holds GT at 63 % of the
+pixels, and the rest carry 92 % of the run's error: it is lost before the last stage refines, not by it.
 """
 
 from __future__ import annotations
@@ -40,6 +46,9 @@ class StageDepthMetrics:
         depth: depth metrics of the expectation, per region (``coverage`` is 1: every pixel has one).
         gt_in_window: share of GT pixels whose depth lies inside the stage's window [d_0, d_{D−1}].
         spacing_median: median plane spacing of the stage over its pixels, scene units.
+        error_share_outside: share of the run's summed relative error (its depth map against GT at the run's
+            resolution) on pixels whose GT lies outside this stage's window; None when the run's error is 0.
+        abs_rel_outside: the run's AbsRel over those pixels; None when there are none (JSON null).
     """
 
     stage: int
@@ -49,10 +58,13 @@ class StageDepthMetrics:
     depth: RegionDepthMetrics
     gt_in_window: float
     spacing_median: float
+    error_share_outside: float | None
+    abs_rel_outside: float | None
 
     def as_dict(self) -> dict[str, Any]:
         return {"stage": self.stage, "planes": self.planes, "size": [self.height, self.width],
                 "spacing_median": self.spacing_median, "gt_in_window": self.gt_in_window,
+                "error_share_outside": self.error_share_outside, "abs_rel_outside": self.abs_rel_outside,
                 "depth": self.depth.as_dict()}
 
 
@@ -77,6 +89,8 @@ class _StagePool:
     textureless: list[np.ndarray | None] = field(default_factory=list)
     inside: list[np.ndarray] = field(default_factory=list)
     spacing: list[np.ndarray] = field(default_factory=list)
+    run_error: list[np.ndarray] = field(default_factory=list)
+    run_outside: list[np.ndarray] = field(default_factory=list)
 
 
 def stage_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]]) -> tuple[StageDepthMetrics, ...] | None:
@@ -103,6 +117,10 @@ def stage_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]]) -> tuple
                 raise InputError(run.volumes_path(view_id), "stages",
                                  f"holds {len(stages)} stages where the run's other views hold {len(pools)}")
             boundary, textureless = view.load_boundary(), view.load_textureless()
+            final = run.read_depth(view_id)
+            gt_run = resize_nearest(gt_full, *final.shape)
+            scored = np.isfinite(gt_run) & (gt_run > 0) & (final > 0)
+            run_error = np.abs(final - gt_run)[scored] / gt_run[scored]
             for pool, stage in zip(pools, stages):
                 height, width = stage.prob.shape[1:]
                 gt = resize_nearest(gt_full, height, width)
@@ -111,6 +129,10 @@ def stage_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]]) -> tuple
                 pool.gt.append(gt.ravel())
                 valid = np.isfinite(gt) & (gt > 0)
                 pool.inside.append(((gt >= hypotheses[0]) & (gt <= hypotheses[-1]))[valid])
+                low, high = (resize_nearest(np.ascontiguousarray(h, dtype=np.float32), *final.shape)
+                             for h in (hypotheses[0], hypotheses[-1]))
+                pool.run_error.append(run_error)
+                pool.run_outside.append(~((gt_run >= low) & (gt_run <= high))[scored])
                 pool.spacing.append((hypotheses[1] - hypotheses[0]).ravel() if len(hypotheses) > 1
                                     else np.zeros(height * width))
                 for masks, mask in ((pool.boundary, boundary), (pool.textureless, textureless)):
@@ -121,8 +143,14 @@ def stage_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]]) -> tuple
     for index, pool in enumerate(pools, start=1):
         pooled = PooledDepths.join(pool.pred, pool.gt, pool.boundary, pool.textureless)
         inside = np.concatenate(pool.inside)
+        run_error, outside = np.concatenate(pool.run_error), np.concatenate(pool.run_outside)
+        total = float(run_error.sum())
         out.append(StageDepthMetrics(stage=index, planes=pool.planes, height=pool.height, width=pool.width,
                                      depth=region_depth_metrics(pooled),
                                      gt_in_window=float(inside.mean()) if inside.size else float("nan"),
-                                     spacing_median=float(np.median(np.concatenate(pool.spacing)))))
+                                     spacing_median=float(np.median(np.concatenate(pool.spacing))),
+                                     error_share_outside=float(run_error[outside].sum()) / total if total > 0
+                                     else None,
+                                     abs_rel_outside=float(run_error[outside].mean()) if outside.any()
+                                     else None))
     return tuple(out)

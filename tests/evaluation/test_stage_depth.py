@@ -73,3 +73,29 @@ def test_runs_without_volumes_have_no_block(tmp_path: Path) -> None:
     scene = load_scene_folder(write_sphere_scene(tmp_path / "scene", rig))
     run = RunFolder.open(write_run(tmp_path / "run", rig, volumes=False, scene=str(scene.root)))
     assert stage_depth_metrics([(run, scene)]) is None
+
+
+def test_the_run_error_a_stage_window_loses(tmp_path: Path) -> None:
+    """The run's depth 10 % off on the left half and 1 % off on the right; stage 2's window misses GT on the left
+    only, so it carries the left half's share of the run's summed relative error, and stage 1 (wide) none."""
+    rig = make_rig(2, 16, 20)
+    scene = load_scene_folder(write_sphere_scene(tmp_path / "scene", rig))
+    left = np.zeros(rig.size, bool)
+    left[:, : rig.size[1] // 2] = True
+    depths = np.where(left, rig.depths * 1.1, rig.depths * 1.01).astype(np.float32)
+    run = RunFolder.open(write_run(tmp_path / "run", rig, depths=depths, volumes=True, scene=str(scene.root)))
+    for view in range(2):
+        exact = sphere_volumes(rig, view)
+        coarse = _shifted(exact, 0.0, step=2)  # its window widened to ±100 mm: it holds GT everywhere
+        coarse.hypotheses[0] -= 100.0
+        coarse.hypotheses[-1] += 100.0
+        missed = StageVolumes(exact.prob, exact.sdf, exact.hypotheses + np.where(left, 20.0, 0.0).astype(np.float32))
+        write_volumes(run.volumes_path(view), [coarse, missed], dtype=np.float32)
+    first, second = stage_depth_metrics([(run, scene)])
+    valid = rig.depths > 0
+    on_left, on_right = int((valid & left).sum()), int((valid & ~left).sum())
+    assert on_left > 0 and on_right > 0
+    assert first.error_share_outside == 0.0 and first.abs_rel_outside is None
+    assert second.error_share_outside == pytest.approx(0.1 * on_left / (0.1 * on_left + 0.01 * on_right), rel=1e-4)
+    assert second.abs_rel_outside == pytest.approx(0.1, rel=1e-4)
+    assert second.as_dict()["error_share_outside"] == second.error_share_outside
