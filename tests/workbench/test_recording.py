@@ -19,7 +19,7 @@ from tests.scene_factory import write_plane_scene
 from workbench.recording import TrainingRecorder, layout
 from workbench.recording.ground_truth import SceneTruth, on_stage_grid
 from workbench.recording.reader import read_component, read_contents, read_tensors
-from workbench.recording.recorder import stage_maps
+from workbench.recording.recorder import missed_classes, stage_maps
 
 HEIGHT, WIDTH, DEPTH = 70, 90, 600.0
 STAGE_SHAPES = [(8, 18, 23), (4, 35, 45), (4, 70, 90)]
@@ -82,7 +82,8 @@ def test_record_holds_every_view_and_stage(recording_run: Path, tmp_path: Path) 
         for region in ("boundary", "textureless", "occluded"):  # every view of the scene has GT: occlusion too
             assert "SegmentationImage:buffer" in entities[layout.camera_child(view, f"regions/{region}")].components
         for name, component in (("prob", "Tensor:data"), ("sdf", "Tensor:data"), ("depth", "DepthImage:buffer"),
-                                ("confidence", "Image:buffer"), ("error", "DepthImage:buffer")):
+                                ("confidence", "Image:buffer"), ("error", "DepthImage:buffer"),
+                                ("missed", "SegmentationImage:buffer")):
             entity = entities[layout.volume(view, name)]
             assert component in entity.components
             assert entity.times == {"stage": [1, 2, 3], "view": [view]}
@@ -126,6 +127,15 @@ def test_camera_pose_error_and_stage_maps_are_right(recording_run: Path, tmp_pat
         stages = run.read_volumes(view)
         # the last stage's recomputed θ-fused depth is the run's depth (float16 volumes: rtol 2e-4)
         np.testing.assert_allclose(stage_maps(stages[-1], info.theta).depth, depth, rtol=2e-4)
+        # the window-miss overlay of each stage: GT (600 everywhere) outside [d_0, d_{D-1}] of that stage
+        buffers = read_component(out, layout.volume(view, "missed"), "SegmentationImage:buffer", "stage")
+        formats = read_component(out, layout.volume(view, "missed"), "SegmentationImage:format", "stage")
+        for s, stage in enumerate(stages, start=1):
+            shape = (formats[s][0]["height"], formats[s][0]["width"])
+            logged = np.asarray(buffers[s][0], dtype=np.uint8).reshape(shape)
+            hypotheses = stage.hypotheses.astype(np.float64)
+            outside = (hypotheses[0] > DEPTH) | (hypotheses[-1] < DEPTH)
+            np.testing.assert_array_equal(logged, np.where(outside, layout.MISSED_CLASS, 0))
         coarse = stage_maps(stages[0], info.theta)
         assert coarse.depth.shape == STAGE_SHAPES[0][1:]
         assert np.all((coarse.confidence >= 0) & (coarse.confidence <= 1))
@@ -249,3 +259,13 @@ def test_ground_truth_counts_the_sources_that_hide_each_pixel(tmp_path: Path) ->
     (scene_dir / "depths" / f"{sources[0]:08d}.pfm").unlink()
     partial = SceneTruth(info).view(2)
     assert partial.depth is not None and partial.hidden is None and partial.sources == 0
+
+
+def test_missed_marks_gt_outside_the_window_only() -> None:
+    """GT below, inside, at the ends of and above a 3-plane window 10–14; no GT (0) is never a miss."""
+    hypotheses = np.broadcast_to(np.array([10.0, 12.0, 14.0], np.float32)[:, None, None], (3, 1, 6))
+    stage = StageVolumes(prob=np.full((3, 1, 6), 1 / 3, np.float32), sdf=None,
+                         hypotheses=np.ascontiguousarray(hypotheses))
+    gt = np.array([[9.0, 10.0, 12.5, 14.0, 15.0, 0.0]], np.float32)
+    m = layout.MISSED_CLASS
+    np.testing.assert_array_equal(missed_classes(stage, gt), [[m, 0, 0, 0, m, 0]])

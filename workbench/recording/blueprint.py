@@ -70,7 +70,8 @@ def _view_tab(view: int, has_sdf: bool) -> rrb.Container:
     maps = [rrb.Spatial2DView(origin=layout.camera(view), name=f"{view:08d} {name}",
                               contents=[f"+ {layout.camera_child(view, name)}"])
             for name in ("depth", "confidence", "error")]
-    stage_depth = rrb.Spatial2DView(origin=layout.volume(view, "depth"), name=f"{view:08d} stage depth")
+    stage_depth = rrb.Spatial2DView(origin=layout.volume(view, "depth"), name=f"{view:08d} stage depth",
+                                    contents=["+ $origin/**", f"+ {layout.volume(view, 'missed')}"])
     volumes = [_volume_view(view, "prob", f"{view:08d} probability")]
     if has_sdf:
         volumes.append(_volume_view(view, "sdf", f"{view:08d} distance"))
@@ -101,9 +102,12 @@ def run_blueprint(view_ids: Sequence[int], has_sdf: bool, eye: Eye | None = None
 
 
 def annotation_context() -> rr.AnnotationContext:
-    """Labels and colours of the region-mask classes (:mod:`ramvsnet.regions`; class 0 is transparent) and of the
-    occlusion overlay (:data:`layout.OCCLUDED_CLASS`)."""
+    """Labels and colours of the region-mask classes (:mod:`ramvsnet.regions`; class 0 is transparent), of the
+    occlusion overlay (:data:`layout.OCCLUDED_CLASS`) and of the per-stage window misses
+    (:data:`layout.MISSED_CLASS`)."""
     colours = {region.name: (*region.colour, OVERLAY_ALPHA) for region in MASKED_REGIONS}
     return rr.AnnotationContext([(0, "other", (0, 0, 0, 0))]
                                 + [(cid, name, colours[name]) for name, cid in layout.REGION_CLASSES.items()]
-                                + [(layout.OCCLUDED_CLASS, "occluded", (*layout.OCCLUDED_COLOUR, OVERLAY_ALPHA))])
+                                + [(layout.OCCLUDED_CLASS, "occluded", (*layout.OCCLUDED_COLOUR, OVERLAY_ALPHA)),
+                                   (layout.MISSED_CLASS, "GT outside the stage's window",
+                                    (*layout.MISSED_COLOUR, OVERLAY_ALPHA))])

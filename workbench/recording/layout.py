@@ -30,7 +30,8 @@ from __future__ import annotations
 from ramvsnet.regions import MASKED_REGIONS
 
 __all__ = [
-    "APPLICATION_ID", "CAMERAS", "MESH", "OCCLUDED_CLASS", "OCCLUDED_COLOUR", "POINTS", "REGION_CLASSES", "STAGE",
+    "APPLICATION_ID", "CAMERAS", "MESH", "MISSED_CLASS", "MISSED_COLOUR", "OCCLUDED_CLASS", "OCCLUDED_COLOUR",
+    "POINTS", "REGION_CLASSES", "STAGE",
     "STEP", "TRAIN", "VIEW", "VOLUMES",
     "WORLD", "camera", "camera_child", "train_scalar", "volume",
 ]
@@ -68,7 +69,8 @@ def camera_child(view: int, name: str) -> str:
 
 def volume(view: int, name: str) -> str:
     """A per-stage entity of a view: ``prob``, ``sdf``, ``depth``, ``confidence``, ``kept_mass`` (runs with distance
-    volumes: the probability mass of the planes θ-fusion kept), ``error``."""
+    volumes: the probability mass of the planes θ-fusion kept), ``error``, ``missed`` (scenes with GT depth: the
+    pixels whose GT lies outside the stage's hypothesis window, :data:`MISSED_CLASS`)."""
     return f"{VOLUMES}/{view:08d}/{name}"
 
 
@@ -80,3 +82,9 @@ def train_scalar(name: str) -> str:
 #: (:mod:`ramvsnet.evaluation.visibility`), in the same AnnotationContext as the regions.
 OCCLUDED_CLASS = 3
 OCCLUDED_COLOUR = (190, 60, 220)
+
+#: Class id and colour of the per-stage overlay ``volume(view, "missed")``: pixels whose GT depth lies outside the
+#: stage's hypothesis window [d_0, d_{D−1}], which no later stage can recover (``eval``'s ``stages`` block pools
+#: them: :mod:`ramvsnet.evaluation.stage_depth`).
+MISSED_CLASS = 4
+MISSED_COLOUR = (255, 255, 255)

@@ -35,7 +35,7 @@ from workbench.recording.blueprint import annotation_context, reference_eye, run
 from workbench.recording.geometry_files import read_mesh_file, read_points_file
 from workbench.recording.ground_truth import SceneTruth, ViewTruth, on_stage_grid
 
-__all__ = ["SDF_RANGE", "RecordConfig", "RecordSummary", "record_run", "stage_maps"]
+__all__ = ["SDF_RANGE", "RecordConfig", "RecordSummary", "missed_classes", "record_run", "stage_maps"]
 
 _DIM_NAMES = ("hypothesis", "height", "width")
 #: The value range logged with every distance tensor.
@@ -158,6 +158,14 @@ def _error(depth: np.ndarray, gt: np.ndarray) -> np.ndarray:
     return np.where(gt > 0, np.abs(depth - gt), 0.0).astype(np.float32)
 
 
+def missed_classes(stage: StageVolumes, gt: np.ndarray) -> np.ndarray:
+    """(H_s, W_s) uint8: :data:`layout.MISSED_CLASS` where the GT depth ``gt`` (on the stage's grid, 0 = none)
+    lies outside the stage's window [d_0, d_{D−1}] (hypotheses (D, H_s, W_s)), else 0."""
+    hypotheses = np.asarray(stage.hypotheses)
+    outside = (gt > 0) & ((gt < hypotheses[0]) | (gt > hypotheses[-1]))
+    return np.where(outside, layout.MISSED_CLASS, 0).astype(np.uint8)
+
+
 def _log_stage(rec: rr.RecordingStream, view: int, stage: StageVolumes, maps: StageMaps, truth: ViewTruth,
                dtype: np.dtype) -> None:
     rec.log(layout.volume(view, "prob"), rr.Tensor(stage.prob.astype(dtype), dim_names=_DIM_NAMES))
@@ -173,6 +181,7 @@ def _log_stage(rec: rr.RecordingStream, view: int, stage: StageVolumes, maps: St
     gt = None if truth.depth is None else on_stage_grid(truth.depth, maps.depth.shape)
     if gt is not None:
         rec.log(layout.volume(view, "error"), rr.DepthImage(_error(maps.depth, gt), meter=1.0, colormap="turbo"))
+        rec.log(layout.volume(view, "missed"), rr.SegmentationImage(missed_classes(stage, gt)))
 
 
 def _log_final(rec: rr.RecordingStream, run: RunFolder, view: int, truth: ViewTruth) -> None:
@@ -198,6 +207,7 @@ def _log_final(rec: rr.RecordingStream, run: RunFolder, view: int, truth: ViewTr
 def _log_world(rec: rr.RecordingStream, run: RunFolder) -> tuple[bool, bool]:
     rec.log(layout.WORLD, rr.ViewCoordinates.RDF, static=True)
     rec.log(layout.CAMERAS, annotation_context(), static=True)
+    rec.log(layout.VOLUMES, annotation_context(), static=True)  # the per-stage overlays (``missed``) look up here
     has_points = run.points_path.is_file()
     if has_points:
         points = read_points_file(run.points_path)
