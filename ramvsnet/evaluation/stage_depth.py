@@ -32,7 +32,7 @@ from ramvsnet.evaluation.run_depth import PooledDepths, RegionDepthMetrics, regi
 from ramvsnet.inference.run_folder import RunFolder, StageVolumes
 from ramvsnet.models.fusion import expected_depth
 
-__all__ = ["StageDepthMetrics", "stage_depth", "stage_depth_metrics"]
+__all__ = ["StageDepthMetrics", "gt_outside_window", "stage_depth", "stage_depth_metrics"]
 
 
 @dataclass(frozen=True)
@@ -76,6 +76,13 @@ def stage_depth(stage: StageVolumes) -> np.ndarray:
     return expected_depth(prob, hypotheses)[0].numpy().astype(np.float32)
 
 
+def gt_outside_window(gt: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """(H, W) bool: GT depth known (finite, > 0) and outside the window [``low``, ``high``] (a stage's first and
+    last hypothesis depths on the same grid, scene units)."""
+    known = np.isfinite(gt) & (gt > 0)
+    return known & ~((gt >= low) & (gt <= high))
+
+
 @dataclass
 class _StagePool:
     """One stage's pixels over the views scored so far (lists of flat arrays)."""
@@ -89,7 +96,6 @@ class _StagePool:
     textureless: list[np.ndarray | None] = field(default_factory=list)
     inside: list[np.ndarray] = field(default_factory=list)
     spacing: list[np.ndarray] = field(default_factory=list)
-    run_error: list[np.ndarray] = field(default_factory=list)
     run_outside: list[np.ndarray] = field(default_factory=list)
 
 
@@ -102,6 +108,7 @@ def stage_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]]) -> tuple
             different numbers of stages.
     """
     pools: list[_StagePool] | None = None
+    run_errors: list[np.ndarray] = []  # the run's relative error at its scored pixels, per view (for every stage)
     for run, scene in pairs:
         for view_id in run.info().view_ids:
             view = scene.views.get(view_id)
@@ -120,7 +127,7 @@ def stage_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]]) -> tuple
             final = run.read_depth(view_id)
             gt_run = resize_nearest(gt_full, *final.shape)
             scored = np.isfinite(gt_run) & (gt_run > 0) & (final > 0)
-            run_error = np.abs(final - gt_run)[scored] / gt_run[scored]
+            run_errors.append(np.abs(final - gt_run)[scored] / gt_run[scored])
             for pool, stage in zip(pools, stages):
                 height, width = stage.prob.shape[1:]
                 gt = resize_nearest(gt_full, height, width)
@@ -128,11 +135,10 @@ def stage_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]]) -> tuple
                 pool.pred.append(stage_depth(stage).ravel())
                 pool.gt.append(gt.ravel())
                 valid = np.isfinite(gt) & (gt > 0)
-                pool.inside.append(((gt >= hypotheses[0]) & (gt <= hypotheses[-1]))[valid])
+                pool.inside.append(~gt_outside_window(gt, hypotheses[0], hypotheses[-1])[valid])
                 low, high = (resize_nearest(np.ascontiguousarray(h, dtype=np.float32), *final.shape)
                              for h in (hypotheses[0], hypotheses[-1]))
-                pool.run_error.append(run_error)
-                pool.run_outside.append(~((gt_run >= low) & (gt_run <= high))[scored])
+                pool.run_outside.append(gt_outside_window(gt_run, low, high)[scored])
                 pool.spacing.append((hypotheses[1] - hypotheses[0]).ravel() if len(hypotheses) > 1
                                     else np.zeros(height * width))
                 for masks, mask in ((pool.boundary, boundary), (pool.textureless, textureless)):
@@ -140,11 +146,12 @@ def stage_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]]) -> tuple
     if pools is None:
         return None
     out = []
+    run_error = np.concatenate(run_errors)
+    total = float(run_error.sum())
     for index, pool in enumerate(pools, start=1):
         pooled = PooledDepths.join(pool.pred, pool.gt, pool.boundary, pool.textureless)
         inside = np.concatenate(pool.inside)
-        run_error, outside = np.concatenate(pool.run_error), np.concatenate(pool.run_outside)
-        total = float(run_error.sum())
+        outside = np.concatenate(pool.run_outside)
         out.append(StageDepthMetrics(stage=index, planes=pool.planes, height=pool.height, width=pool.width,
                                      depth=region_depth_metrics(pooled),
                                      gt_in_window=float(inside.mean()) if inside.size else float("nan"),

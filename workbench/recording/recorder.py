@@ -25,6 +25,7 @@ import torch
 from tqdm import tqdm
 
 from ramvsnet.errors import InputError
+from ramvsnet.evaluation.stage_depth import gt_outside_window
 from ramvsnet.inference.run_folder import RunFolder, RunInfo, StageVolumes
 from ramvsnet.io.atomic import atomic_path
 from ramvsnet.models.confidence import expected_index, photometric_confidence
@@ -162,8 +163,7 @@ def missed_classes(stage: StageVolumes, gt: np.ndarray) -> np.ndarray:
     """(H_s, W_s) uint8: :data:`layout.MISSED_CLASS` where the GT depth ``gt`` (on the stage's grid, 0 = none)
     lies outside the stage's window [d_0, d_{D−1}] (hypotheses (D, H_s, W_s)), else 0."""
     hypotheses = np.asarray(stage.hypotheses)
-    outside = (gt > 0) & ((gt < hypotheses[0]) | (gt > hypotheses[-1]))
-    return np.where(outside, layout.MISSED_CLASS, 0).astype(np.uint8)
+    return np.where(gt_outside_window(gt, hypotheses[0], hypotheses[-1]), layout.MISSED_CLASS, 0).astype(np.uint8)
 
 
 def _log_stage(rec: rr.RecordingStream, view: int, stage: StageVolumes, maps: StageMaps, truth: ViewTruth,
