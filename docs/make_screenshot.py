@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path(__file__).with_name("workbench.png"))
     parser.add_argument("--settle", type=float, default=8.0, help="seconds for the 3D scene to render")
     parser.add_argument("--colour", default=None, help="a point colour mode to pick before the picture (rgb, "
-                        "confidence, error, region, occlusion; default: the workbench's own, rgb)")
+                        "confidence, error, region, occlusion, window; default: the workbench's own, rgb)")
     parser.add_argument("--zoom-out", type=int, default=3, help="mouse-wheel steps back from the first reference "
                         "camera, where the workbench opens, so that the rig is in the picture")
     args = parser.parse_args(argv)

@@ -32,7 +32,8 @@ from ramvsnet.evaluation.run_depth import PooledDepths, RegionDepthMetrics, regi
 from ramvsnet.inference.run_folder import RunFolder, StageVolumes
 from ramvsnet.models.fusion import expected_depth
 
-__all__ = ["StageDepthMetrics", "gt_outside_window", "stage_depth", "stage_depth_metrics"]
+__all__ = ["StageDepthMetrics", "StageWindowMisses", "gt_outside_window", "stage_depth", "stage_depth_metrics",
+           "stage_window_misses"]
 
 
 @dataclass(frozen=True)
@@ -81,6 +82,38 @@ def gt_outside_window(gt: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.n
     last hypothesis depths on the same grid, scene units)."""
     known = np.isfinite(gt) & (gt > 0)
     return known & ~((gt >= low) & (gt <= high))
+
+
+@dataclass(frozen=True)
+class StageWindowMisses:
+    """Where one stage's window misses GT, in one view.
+
+    Attributes:
+        valid: (H_s, W_s) bool, GT known on the stage's grid.
+        outside: (H_s, W_s) bool, GT known there and outside the stage's window [d_0, d_{D−1}].
+        outside_at_run: (H, W) bool, the same test at the run's resolution: GT there against the window brought
+            there by the nearest resize.
+    """
+
+    valid: np.ndarray
+    outside: np.ndarray
+    outside_at_run: np.ndarray
+
+
+def stage_window_misses(gt_full: np.ndarray, run_shape: tuple[int, int],
+                        hypotheses: np.ndarray) -> StageWindowMisses:
+    """:class:`StageWindowMisses` of one stage (``hypotheses`` (D, H_s, W_s), scene units) against a view's
+    full-resolution GT depth ``gt_full`` (0 or non-finite = none), with GT brought to the stage's grid and to the
+    run's (``run_shape``, its depth maps' size) by :func:`ramvsnet.data.transforms.resize_nearest`, as ``eval``
+    brings GT to a run."""
+    height, width = hypotheses.shape[1:]
+    low = np.ascontiguousarray(hypotheses[0], dtype=np.float32)
+    high = np.ascontiguousarray(hypotheses[-1], dtype=np.float32)
+    gt = resize_nearest(gt_full, height, width)
+    gt_run = resize_nearest(gt_full, *run_shape)
+    return StageWindowMisses(valid=np.isfinite(gt) & (gt > 0), outside=gt_outside_window(gt, low, high),
+                             outside_at_run=gt_outside_window(gt_run, *(resize_nearest(h, *run_shape)
+                                                                         for h in (low, high))))
 
 
 @dataclass
@@ -134,11 +167,9 @@ def stage_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]]) -> tuple
                 hypotheses = np.asarray(stage.hypotheses, dtype=np.float64)
                 pool.pred.append(stage_depth(stage).ravel())
                 pool.gt.append(gt.ravel())
-                valid = np.isfinite(gt) & (gt > 0)
-                pool.inside.append(~gt_outside_window(gt, hypotheses[0], hypotheses[-1])[valid])
-                low, high = (resize_nearest(np.ascontiguousarray(h, dtype=np.float32), *final.shape)
-                             for h in (hypotheses[0], hypotheses[-1]))
-                pool.run_outside.append(gt_outside_window(gt_run, low, high)[scored])
+                misses = stage_window_misses(gt_full, final.shape, hypotheses)
+                pool.inside.append(~misses.outside[misses.valid])
+                pool.run_outside.append(misses.outside_at_run[scored])
                 pool.spacing.append((hypotheses[1] - hypotheses[0]).ravel() if len(hypotheses) > 1
                                     else np.zeros(height * width))
                 for masks, mask in ((pool.boundary, boundary), (pool.textureless, textureless)):

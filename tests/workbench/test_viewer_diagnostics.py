@@ -21,6 +21,7 @@ from workbench.viewer.state import (
     CLOSER_COLOR,
     FARTHER_COLOR,
     THETA_GRID,
+    WINDOW_MISS_COLOR,
     ColorMode,
     RunViewer,
     colorize,
@@ -188,6 +189,25 @@ def test_outliers_by_theta_colour_the_current_points(app: WorkbenchApp) -> None:
         app.set_outliers_by_theta(False)
         app.set_outlier_threshold(app._default_outlier_threshold())
     assert "closer" not in app.stats_md.content
+
+
+def test_window_mode_and_line(app: WorkbenchApp) -> None:
+    app.set_view(1)
+    app.set_theta(0.2)
+    depth = app.viewer.depth(1, 3, 0.2)
+    stats = app.viewer.window_stats(1, depth)
+    assert stats is not None
+    line = next(row for row in app.stats_md.content.splitlines() if row.startswith("GT inside each stage's window"))
+    for st in stats:
+        assert f"stage {st.stage}: {100 * st.gt_in_window:.1f} % in" in line
+    app.set_color(ColorMode.WINDOW)
+    try:
+        assert app.settings.color is ColorMode.WINDOW
+        cloud = app.viewer.cloud(1, 3, depth, 0.0, ColorMode.WINDOW, None)
+        missed = app.viewer.window_missed(1, 3)
+        np.testing.assert_array_equal((cloud.colors == WINDOW_MISS_COLOR).all(1), missed.reshape(-1)[cloud.pixels])
+    finally:
+        app.set_color(ColorMode.RGB)
 
 
 def test_a_sweep_that_finishes_after_stop_draws_nothing(run_path: Path) -> None:

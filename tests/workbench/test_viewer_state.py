@@ -12,9 +12,11 @@ import pytest
 import torch
 
 from ramvsnet.cli import main
+from ramvsnet.data.scene_folder import load_scene_folder
 from ramvsnet.errors import InputError
+from ramvsnet.evaluation.stage_depth import gt_outside_window, stage_depth_metrics
 from ramvsnet.geometry.projection import backproject, camera_to_world
-from ramvsnet.inference.run_folder import RunFolder, StageVolumes
+from ramvsnet.inference.run_folder import RunFolder, StageVolumes, write_volumes
 from ramvsnet.models.cascade import CascadeMVSNet
 from ramvsnet.models.config import ModelConfig
 from ramvsnet.models.fusion import theta_fusion
@@ -28,6 +30,7 @@ from workbench.viewer.state import (
     NO_GT_COLOR,
     REGION_NAMES,
     SEEN_COLOR,
+    WINDOW_MISS_COLOR,
     ColorMode,
     RunViewer,
     colorize,
@@ -36,6 +39,7 @@ from workbench.viewer.state import (
     region_labels,
     region_statistics,
     subsample_pixels,
+    window_colours,
 )
 
 HEIGHT, WIDTH = 48, 64
@@ -273,6 +277,67 @@ def test_view_knows_what_its_sources_hide(viewer: RunViewer) -> None:
     assert names[-2:] == ["occluded", "unoccluded"]
     cloud = viewer.stored_cloud(0, 0.0, ColorMode.OCCLUSION, None)
     assert len(cloud.colors) and (cloud.colors == SEEN_COLOR).all()
+
+
+def test_window_colours() -> None:
+    image = np.array([[10, 20, 30], [200, 101, 7], [255, 255, 255]], np.uint8)
+    colors = window_colours(np.array([False, True, False]), image)
+    np.testing.assert_array_equal(colors[[0, 2]], image[[0, 2]] // 2)  # inside the window: the image, halved
+    assert (colors[1] == WINDOW_MISS_COLOR).all()
+    shown = colorize(ColorMode.WINDOW, np.array([2, 0]), image.reshape(1, 3, 3), np.ones((1, 3), np.float32), None,
+                     np.zeros((1, 3), np.uint8), missed=np.array([[False, True, True]]))
+    np.testing.assert_array_equal(shown, [WINDOW_MISS_COLOR, image[0] // 2])
+    no_map = colorize(ColorMode.WINDOW, np.arange(3), image.reshape(1, 3, 3), np.ones((1, 3), np.float32), None,
+                      np.zeros((1, 3), np.uint8))
+    assert (no_map == 128).all()
+    error = np.array([[9.0, 9.0, 0.0]], np.float32)  # outliers at pixels 0 and 1: red only where GT was in the window
+    red = colorize(ColorMode.WINDOW, np.arange(3), image.reshape(1, 3, 3), np.ones((1, 3), np.float32), error,
+                   np.zeros((1, 3), np.uint8), outlier_threshold=1.0, missed=np.array([[False, True, False]]))
+    np.testing.assert_array_equal(red, [[255, 0, 40], WINDOW_MISS_COLOR, image[2] // 2])
+
+
+def test_window_mode_and_figures_match_eval(run_path: Path, tmp_path: Path) -> None:
+    """Stage 2's window moved far behind GT on the left half of view 0: the window colour mode paints exactly the
+    pixels whose GT it misses cyan, and the viewer's per-stage figures equal ``eval``'s stages block for that view
+    (a second copy keeps only view 0's volumes, which eval then scores alone)."""
+    run = tmp_path / "run"
+    shutil.copytree(run_path, run)
+    stages = RunFolder.open(run).read_volumes(0)
+    moved = stages[1].hypotheses.copy()
+    moved[:, :, : moved.shape[2] // 2] += 1000.0
+    stages[1] = StageVolumes(stages[1].prob, stages[1].sdf, moved)
+    write_volumes(RunFolder.open(run).volumes_path(0), stages)
+    alone = tmp_path / "alone"  # for eval: view 0's volumes only
+    shutil.copytree(run, alone)
+    for view in (1, 2):
+        RunFolder.open(alone).volumes_path(view).unlink()
+    viewer = RunViewer(load_run_data(run))
+    missed = viewer.window_missed(0, 2)
+    gt = viewer.stage_map(0, 2, viewer.view(0).gt_depth)
+    hypotheses = viewer.stages(0)[1].hypotheses.numpy()
+    np.testing.assert_array_equal(missed, gt_outside_window(gt, hypotheses[0], hypotheses[-1]))
+    assert missed[:, : moved.shape[2] // 2].all()  # every left-half pixel has GT, and the moved window misses it
+    depth = viewer.depth(0, 2, 1.0)
+    cloud = viewer.cloud(0, 2, depth, 0.0, ColorMode.WINDOW, None)
+    cyan = (cloud.colors == WINDOW_MISS_COLOR).all(axis=1)
+    np.testing.assert_array_equal(cyan, missed.reshape(-1)[cloud.pixels])
+    image = viewer.stage_map(0, 2, viewer.view(0).image).reshape(-1, 3)[cloud.pixels]
+    np.testing.assert_array_equal(cloud.colors[~cyan], image[~cyan] // 2)
+
+    stored = viewer.view(0).depth
+    figures = viewer.window_stats(0, stored)
+    expected = stage_depth_metrics([(RunFolder.open(alone), load_scene_folder(run_path.parent / "scene"))])
+    assert figures is not None and expected is not None and len(figures) == len(expected) == 3
+    for mine, theirs in zip(figures, expected):
+        assert mine.stage == theirs.stage
+        assert mine.gt_in_window == pytest.approx(theirs.gt_in_window, abs=1e-12)
+        assert mine.error_share_outside == pytest.approx(theirs.error_share_outside, rel=1e-6)  # eval: float32 errors
+    assert figures[1].gt_in_window <= 0.5 and 0.0 < figures[1].error_share_outside < 1.0  # left half: missed
+
+
+def test_window_figures_need_gt_and_volumes(run_path: Path, tmp_path: Path) -> None:
+    plain = RunViewer(load_run_data(make_run(run_path.parent, volumes=False)))
+    assert plain.window_stats(0, plain.view(0).depth) is None and plain.window_missed(0, 3) is None
 
 
 def _random_rotation(seed: int) -> np.ndarray:

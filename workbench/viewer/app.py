@@ -644,7 +644,22 @@ class WorkbenchApp:
                 rows.append(f"| {st.region} | 0 | – | – | – |")
         if effect_text is not None:
             rows.append("\n" + effect_text)
+        window = self._window_text(depth)
+        if window is not None:
+            rows.append("\n" + window)
         self.stats_md.content = "\n".join(rows)
+
+    def _window_text(self, depth: np.ndarray) -> str | None:
+        """Per stage, how much GT its hypothesis window holds and how much of the last stage's error (``depth`` at
+        the current θ) lies where it does not: the pixels the ``window`` colour mode paints cyan."""
+        stats = self.viewer.window_stats(self.settings.view, depth)
+        if stats is None:
+            return None
+        parts = [f"stage {st.stage}: {100 * st.gt_in_window:.1f} % in, "
+                 + ("–" if st.error_share_outside is None else f"{100 * st.error_share_outside:.0f} % of the error")
+                 + " outside" for st in stats]
+        return ("GT inside each stage's window (the `window` colour mode's cyan points lie outside): "
+                + "; ".join(parts))
 
     def _refresh_diagnostics(self, depth: np.ndarray) -> None:
         """The θ-sweep plot of the current view with a marker at the current θ (``depth``: the last stage's at

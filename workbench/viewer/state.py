@@ -33,6 +33,7 @@ import numpy as np
 import torch
 
 from ramvsnet.evaluation.depth_metrics import depth_metrics
+from ramvsnet.evaluation.stage_depth import gt_outside_window, stage_window_misses
 from ramvsnet.geometry.projection import camera_to_world, depth_to_world, scale_intrinsics_for_stride
 from ramvsnet.models.fusion import FusionRule
 from ramvsnet.pointcloud.consistency import pad_source_depths
@@ -53,6 +54,7 @@ __all__ = [
     "ThetaSweep",
     "ViewCloud",
     "VolumeSlice",
+    "WindowStat",
     "colorize",
     "depth_error",
     "keep_fraction",
@@ -63,6 +65,7 @@ __all__ = [
     "stage_depth",
     "subsample_pixels",
     "theta_effect",
+    "window_colours",
     "world_rays",
 ]
 
@@ -74,6 +77,10 @@ FRUSTUM_SCALE_OF_DEPTH = 0.08
 #: plain expectation) puts it, or farther; an unchanged outlier keeps :data:`_OUTLIER_COLOR`.
 CLOSER_COLOR = np.array([0, 200, 90], dtype=np.uint8)
 FARTHER_COLOR = np.array([200, 0, 255], dtype=np.uint8)
+#: The window colour mode: a point whose GT lies outside its stage's hypothesis window (the stage cannot reach it),
+#: the pixels the recording's ``volumes/{view}/missed`` overlay paints white; cyan here, since the 3D scene's
+#: background is white. The others show the image at half brightness.
+WINDOW_MISS_COLOR = np.array([0, 190, 255], dtype=np.uint8)
 #: θ of the diagnostics sweep (:meth:`RunViewer.theta_sweep`).
 THETA_GRID: tuple[float, ...] = tuple(round(0.05 * i, 2) for i in range(1, 21))
 #: Default byte budget of the volume cache (:class:`RunViewer`): four views of 1152×864 (64/32/8 planes, float32
@@ -91,6 +98,7 @@ class ColorMode(str, enum.Enum):
     ERROR = "error"
     REGION = "region"
     OCCLUSION = "occlusion"
+    WINDOW = "window"
 
 
 @dataclass(frozen=True)
@@ -364,16 +372,43 @@ def occlusion_colours(hidden: np.ndarray, sources: int) -> np.ndarray:
     return out
 
 
+def window_colours(missed: np.ndarray, image: np.ndarray) -> np.ndarray:
+    """(N, 3) uint8: :data:`WINDOW_MISS_COLOR` where ``missed`` (N,) bool (GT outside the stage's window), else the
+    image colour ``image`` (N, 3) uint8 at half brightness."""
+    out = (np.asarray(image, dtype=np.uint8) // 2).astype(np.uint8)
+    out[np.asarray(missed, dtype=bool)] = WINDOW_MISS_COLOR
+    return out
+
+
+@dataclass(frozen=True)
+class WindowStat:
+    """Where one stage's hypothesis window misses GT in one view, against the last stage's depth at θ.
+
+    Attributes:
+        stage: 1 (coarsest) to the number of stages.
+        gt_in_window: share of the stage's GT pixels whose depth lies inside its window [d_0, d_{D−1}].
+        error_share_outside: share of the depth's summed relative error |d − d_gt| / d_gt on pixels whose GT lies
+            outside this stage's window (brought to the depth's grid); None when that error is 0.
+    """
+
+    stage: int
+    gt_in_window: float
+    error_share_outside: float | None
+
+
 def colorize(mode: ColorMode, pixels: np.ndarray, image: np.ndarray, confidence: np.ndarray,
              error: np.ndarray | None, labels: np.ndarray, outlier_threshold: float | None = None,
-             effect: np.ndarray | None = None, hidden: np.ndarray | None = None, sources: int = 0) -> np.ndarray:
+             effect: np.ndarray | None = None, hidden: np.ndarray | None = None, sources: int = 0,
+             missed: np.ndarray | None = None) -> np.ndarray:
     """(N, 3) uint8 colours of the points at flat ``pixels`` of a view's maps (all (H_s, W_s[, 3])).
 
     RGB: the image; CONFIDENCE: turbo over [0, 1]; ERROR: turbo over [0, 2·threshold] (grey without GT);
     REGION: the colours of :data:`ramvsnet.regions.REGIONS`; OCCLUSION: :func:`occlusion_colours` of ``hidden`` (grey
-    without it). Points whose error exceeds ``outlier_threshold`` are
-    red in every mode; with ``effect`` (:func:`theta_effect`) those θ-fusion moved closer to GT than θ = 1 are
-    :data:`CLOSER_COLOR` and those it moved farther :data:`FARTHER_COLOR` (unchanged ones stay red).
+    without it); WINDOW: :func:`window_colours` of ``missed`` (grey without it). Points whose error exceeds
+    ``outlier_threshold`` are red in every mode, except the WINDOW mode's cyan ones: there red means the window held
+    GT and the stage still missed it, cyan that the window had lost it. With ``effect`` (:func:`theta_effect`)
+    outliers θ-fusion moved closer to GT than θ = 1 are :data:`CLOSER_COLOR` and those it moved farther
+    :data:`FARTHER_COLOR` (unchanged ones stay red).
     """
     if mode is ColorMode.RGB:
         colors = image.reshape(-1, 3)[pixels]
@@ -388,11 +423,16 @@ def colorize(mode: ColorMode, pixels: np.ndarray, image: np.ndarray, confidence:
     elif mode is ColorMode.OCCLUSION:
         colors = (np.full((pixels.size, 3), 128, dtype=np.uint8) if hidden is None
                   else occlusion_colours(hidden.reshape(-1)[pixels], sources))
+    elif mode is ColorMode.WINDOW:
+        colors = (np.full((pixels.size, 3), 128, dtype=np.uint8) if missed is None
+                  else window_colours(missed.reshape(-1)[pixels], image.reshape(-1, 3)[pixels]))
     else:
         colors = REGION_COLOURS[labels.reshape(-1)[pixels]]
     if outlier_threshold is not None and error is not None:
         colors = colors.copy()
         outlier = error.reshape(-1)[pixels] > outlier_threshold
+        if mode is ColorMode.WINDOW and missed is not None:  # cyan (lost before the stage) stays cyan
+            outlier &= ~missed.reshape(-1)[pixels]
         colors[outlier] = _OUTLIER_COLOR
         if effect is not None:
             moved = effect.reshape(-1)[pixels]
@@ -508,6 +548,39 @@ class RunViewer:
     def stride(self, view_id: int, stage: int) -> int:
         """Pixel stride of 1-based ``stage`` relative to the run's resolution."""
         return 2 ** (self.num_stages(view_id) - stage)
+
+    def window_missed(self, view_id: int, stage: int) -> np.ndarray | None:
+        """(H_s, W_s) bool: GT known and outside the stage's hypothesis window [d_0, d_{D−1}] at each stage pixel
+        (GT taken at the pixel's own position, as the points and the recording's ``missed`` overlay take it); None
+        without GT or volumes."""
+        if not self.has_volumes or self.view(view_id).gt_depth is None:
+            return None
+        gt = self.stage_map(view_id, stage, self.view(view_id).gt_depth)
+        hypotheses = self.stages(view_id)[stage - 1].hypotheses
+        return gt_outside_window(gt, hypotheses[0].numpy(), hypotheses[-1].numpy())
+
+    def window_stats(self, view_id: int, depth: np.ndarray) -> list[WindowStat] | None:
+        """:class:`WindowStat` of every stage against the last stage's ``depth`` (H, W) (the θ-fused depth shown),
+        with GT brought to each grid as ``eval``'s ``stages`` block brings it (one view's share of the run's error
+        there); None without GT or volumes."""
+        gt_full = self.view(view_id).gt_depth
+        if gt_full is None or not self.has_volumes:
+            return None
+        depth = np.asarray(depth, dtype=np.float32)
+        gt = self.stage_map(view_id, self.num_stages(view_id), gt_full)
+        scored = np.isfinite(gt) & (gt > 0) & (depth > 0)
+        error = np.zeros(depth.shape, np.float64)
+        error[scored] = np.abs(depth[scored] - gt[scored]) / gt[scored]
+        total = float(error.sum())
+        out = []
+        for index, stage in enumerate(self.stages(view_id), start=1):
+            misses = stage_window_misses(gt_full, depth.shape, stage.hypotheses.numpy())
+            valid = int(misses.valid.sum())
+            out.append(WindowStat(stage=index,
+                                  gt_in_window=1.0 - float(misses.outside.sum()) / valid if valid else float("nan"),
+                                  error_share_outside=float(error[misses.outside_at_run & scored].sum()) / total
+                                  if total > 0 else None))
+        return out
 
     def occlusion(self, view_id: int) -> tuple[np.ndarray | None, int]:
         """(how many source views hide each pixel's GT point, (H, W) int16, −1 without GT, or None; the number of
@@ -665,9 +738,10 @@ class RunViewer:
             np.zeros(pixels.shape, dtype=np.uint8)
         counts, sources = self.occlusion(view_id) if mode is ColorMode.OCCLUSION else (None, 0)
         hidden = None if counts is None else counts.reshape(-1)[full]
+        missed = self.window_missed(view_id, stage) if mode is ColorMode.WINDOW else None
         return colorize(mode, np.arange(pixels.shape[0]), view.image.reshape(-1, 3)[full], confidence[pixels], error,
                         labels, outlier_threshold, None if effect is None else effect.reshape(-1)[pixels],
-                        hidden=hidden, sources=sources)
+                        hidden=hidden, sources=sources, missed=None if missed is None else missed.reshape(-1)[pixels])
 
     def stored_cloud(self, view_id: int, min_confidence: float, mode: ColorMode,
                      outlier_threshold: float | None, fraction: float = 1.0) -> ViewCloud:
