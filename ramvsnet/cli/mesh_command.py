@@ -12,10 +12,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "mesh", help="mesh from the predicted distance volumes (needs infer --save-volumes)",
         description="Integrates every view's last-stage distance volume (S = tanh(dist / τ), τ = run.json's "
-                    "sdf_scale_planes hypothesis spacings, 10 by default) into a world voxel grid and extracts "
-                    "the zero level set with marching cubes: RUN/mesh.ply. Only pixels that pass the point-cloud "
-                    "fusion's consistency checks contribute (as for the TSDF baseline). Also writes the open3d "
-                    "TSDF mesh of the fused depth maps as RUN/mesh_tsdf.ply.")
+                    "sdf_scale_planes hypothesis spacings, 10 by default) into a world voxel grid (per voxel, the "
+                    "median of the views' distances) and extracts the zero level set with marching cubes: "
+                    "RUN/mesh.ply. Only pixels that pass the point-cloud fusion's consistency checks contribute "
+                    "(as for the TSDF baseline). Also writes the open3d TSDF mesh of the fused depth maps as "
+                    "RUN/mesh_tsdf.ply.")
     parser.add_argument("run", type=Path, help="run folder written by `ramvsnet infer --save-volumes`")
     parser.add_argument("--voxel", type=float, help="voxel edge, scene units (default: the median hypothesis "
                         "spacing of the last stage)")
@@ -25,6 +26,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "refused when that exceeds this machine's memory)")
     parser.add_argument("--all-pixels", action="store_true", help="integrate the distances of every pixel, also "
                         "those the fusion rejects")
+    parser.add_argument("--aggregate", choices=("median", "mean"), default="median", help="how a voxel's views "
+                        "are combined: the median of their distances (default; robust to a view gone wrong there) "
+                        "or their mean")
     parser.add_argument("--no-tsdf", action="store_true", help="skip the TSDF baseline mesh")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
@@ -34,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     from ramvsnet.pipeline import MeshConfig, mesh
 
     config = MeshConfig(voxel=args.voxel, max_voxels=args.max_voxels, all_pixels=args.all_pixels,
-                        tsdf=not args.no_tsdf, progress=not args.quiet)
+                        tsdf=not args.no_tsdf, progress=not args.quiet, aggregate=args.aggregate)
     result = mesh(args.run, config)
     print(f"wrote {result.path}: {len(result.mesh.vertices)} vertices, {len(result.mesh.faces)} faces "
           f"(grid {result.grid.shape}, voxel {result.grid.voxel:.4g})")

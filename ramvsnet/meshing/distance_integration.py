@@ -16,14 +16,23 @@ front of the surface. For a voxel centre seen by the view at pixel (u, v) (neare
   as the TSDF baseline's depth maps are): not observed by this view either, so unreliable pixels (silhouettes,
   occlusions, failed matches) neither add surface nor carve free space.
 
-The grid keeps the mean distance and the observation count (weight), both float32. Voxels are integrated a chunk at
-a time (every view per chunk, each step vectorised over the chunk), so the working memory is set by the chunk, and
-the grid itself costs 8 bytes a voxel.
+The grid keeps, per voxel, the median of the observing views' distances (the mean of the two middle ones for an
+even count) and the observation count (weight), both float32. The median is the minimiser of the summed absolute
+deviations, the L1 data term of robust range-image integration (Zach, Pock and Bischof, ICCV 2007, without their
+TV regulariser): one view whose window or mask went wrong near a voxel moves the median by at most one rank, where
+it drags a mean by its whole error. ``aggregate="mean"`` keeps the plain mean (the first version's rule). On four
+20-view 256×320 scenes the median's mesh is 0.007–0.037 mm better overall than the mean's with the shipped
+weights; with two other weight files it is better on seven of the eight scenes and 0.008 mm worse on one
+(bench/RESULTS.md). Voxels are integrated a chunk at a time (every view
+per chunk, each step vectorised over the chunk), so the working memory is set by the chunk (the median holds every
+view's value of the chunk: it shrinks the chunk so that views × voxels stays under :data:`MEDIAN_VALUES`), and the
+grid itself costs 8 bytes a voxel.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import torch
@@ -31,13 +40,17 @@ import torch
 from ramvsnet.inference.run_folder import MAX_SDF_MAGNITUDE, StageVolumes
 from ramvsnet.meshing.voxel_grid import VoxelGrid
 
-__all__ = ["DistanceGrid", "integrate_distance_volumes"]
+__all__ = ["Aggregate", "DistanceGrid", "integrate_distance_volumes", "median_of_observed"]
+
+#: How a voxel's views are combined: their median (default) or their mean.
+Aggregate = Literal["median", "mean"]
 
 
 @dataclass(frozen=True)
 class DistanceGrid:
-    """grid: placement; distance: (X, Y, Z) float32 mean signed distance, scene units; weight: (X, Y, Z)
-    float32 number of views that observed the voxel; truncation: the clip distance."""
+    """grid: placement; distance: (X, Y, Z) float32 signed distance, the median (or mean) over the views that
+    observed the voxel, scene units; weight: (X, Y, Z) float32 number of those views; truncation: the clip
+    distance."""
 
     grid: VoxelGrid
     distance: np.ndarray
@@ -48,12 +61,26 @@ class DistanceGrid:
 #: Voxels integrated at a time: each chunk's per-view projections take a few hundred bytes per voxel, so the
 #: integration's working memory stays near 0.5 GB whatever the grid's size.
 CHUNK_VOXELS = 1 << 20
+#: The median's cap on views × voxels per chunk: each value, its observed flag, its sorted copy and the sort's
+#: int64 index take 17 bytes, so about 0.3 GB.
+MEDIAN_VALUES = 1 << 24
+
+
+def median_of_observed(values: torch.Tensor, used: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per column, the median of ``values`` (V, n) over the rows where ``used`` (V, n) bool holds (the mean of the
+    two middle values for an even count), and that count (n,) int64; columns with no row give 0."""
+    count = used.sum(0)
+    ordered = torch.sort(torch.where(used, values, torch.inf), dim=0).values  # the used values first, ascending
+    k = count.clamp_min(1)
+    low = ordered.gather(0, ((k - 1) // 2)[None])[0]
+    high = ordered.gather(0, (k // 2)[None])[0]
+    return torch.where(count > 0, (low + high) / 2, 0.0), count
 
 
 def integrate_distance_volumes(volumes: list[StageVolumes], intrinsics: np.ndarray, extrinsics: np.ndarray,
                                grid: VoxelGrid, truncation: float, sdf_scale_planes: float = 10.0,
                                progress: bool = False, masks: np.ndarray | None = None,
-                               chunk_voxels: int = CHUNK_VOXELS) -> DistanceGrid:
+                               chunk_voxels: int = CHUNK_VOXELS, aggregate: Aggregate = "median") -> DistanceGrid:
     """Integrate the views' distance volumes into ``grid``.
 
     Args:
@@ -65,6 +92,7 @@ def integrate_distance_volumes(volumes: list[StageVolumes], intrinsics: np.ndarr
         progress: show a progress bar over voxel chunks.
         masks: optional (V, H, W) bool, the pixels each view may contribute; None = every pixel.
         chunk_voxels: voxels integrated at a time (every view per chunk); sets the working memory, not the result.
+        aggregate: ``"median"`` or ``"mean"`` of the observing views' distances (the module's docstring).
 
     Returns:
         The :class:`DistanceGrid`.
@@ -72,11 +100,15 @@ def integrate_distance_volumes(volumes: list[StageVolumes], intrinsics: np.ndarr
     for stage in volumes:
         if stage.sdf is None:
             raise ValueError("distance integration needs sdf volumes")
+    if aggregate not in ("median", "mean"):
+        raise ValueError(f"aggregate must be 'median' or 'mean', not {aggregate!r}")
     views = [_ViewColumns.of(stage, intrinsics[i], extrinsics[i], None if masks is None else masks[i])
              for i, stage in enumerate(volumes)]
     distance = np.empty(grid.count, np.float32)
     weight = np.empty(grid.count, np.float32)
     chunk = max(int(chunk_voxels), 1)
+    if aggregate == "median":
+        chunk = max(min(chunk, MEDIAN_VALUES // max(len(views), 1)), 1)
     starts = range(0, grid.count, chunk)
     if progress:
         from tqdm import tqdm
@@ -85,13 +117,23 @@ def integrate_distance_volumes(volumes: list[StageVolumes], intrinsics: np.ndarr
     for start in starts:  # voxel chunks; within one, a loop over views, each step vectorised over the chunk
         stop = min(start + chunk, grid.count)
         centres = torch.from_numpy(grid.centres(start, stop))  # (n, 3) float64
-        total = torch.zeros(len(centres), dtype=torch.float64)
-        count = torch.zeros(len(centres), dtype=torch.float64)
-        for view in views:
-            value, used = view.distances(centres, truncation, sdf_scale_planes)
-            total += torch.where(used, value, 0.0)
-            count += used.double()
-        distance[start:stop] = torch.where(count > 0, total / count.clamp_min(1), truncation).numpy()
+        if aggregate == "median":
+            values = torch.empty((len(views), len(centres)), dtype=torch.float32)
+            observed = torch.empty((len(views), len(centres)), dtype=torch.bool)
+            for row, view in enumerate(views):
+                values[row], observed[row] = view.distances(centres, truncation, sdf_scale_planes)
+            middle, count = median_of_observed(values, observed)
+            del values, observed
+            value = middle.double()
+        else:
+            total = torch.zeros(len(centres), dtype=torch.float64)
+            count = torch.zeros(len(centres), dtype=torch.int64)
+            for view in views:
+                one, used = view.distances(centres, truncation, sdf_scale_planes)
+                total += torch.where(used, one, 0.0)
+                count += used
+            value = total / count.clamp_min(1)
+        distance[start:stop] = torch.where(count > 0, value, truncation).numpy()
         weight[start:stop] = count.numpy()
     return DistanceGrid(grid=grid, distance=distance.reshape(grid.shape), weight=weight.reshape(grid.shape),
                         truncation=float(truncation))

@@ -15,6 +15,7 @@ from ramvsnet.errors import InputError
 
 if TYPE_CHECKING:
     from ramvsnet.inference.run_folder import RunFolder, StageVolumes
+    from ramvsnet.meshing.distance_integration import Aggregate
     from ramvsnet.meshing.surface import TriangleMesh
     from ramvsnet.meshing.voxel_grid import VoxelGrid
     from ramvsnet.pointcloud.fusion import FusedCloud
@@ -23,13 +24,16 @@ if TYPE_CHECKING:
 __all__ = ["BYTES_PER_VOXEL", "TSDF_BYTES_PER_CUBE_VOXEL", "MeshConfig", "MeshPlan", "MeshResult", "distance_scales",
            "mesh", "mesh_memory", "plan_mesh"]
 
-#: Peak bytes per grid voxel of the distance mesh: the float32 mean distance and weight, and marching cubes'
+#: Peak bytes per grid voxel of the distance mesh: the float32 distance and weight, and marching cubes'
 #: copies (measured: 1.04 GB at 8.0M voxels, 1.36 GB at 33.5M, so about 13 bytes a voxel over a fixed ~0.9 GB).
 BYTES_PER_VOXEL = 16
 #: Peak bytes per voxel of the TSDF baseline's open3d cube, max(X, Y, Z)³ voxels (measured: 5.6 GB for 496³).
 TSDF_BYTES_PER_CUBE_VOXEL = 48
 #: The fixed part: the process, the views' volumes and one chunk of the integration's per-view projections.
 BASE_BYTES = 1 << 30
+#: The median's extra working memory: every view's values of one chunk, sorted (measured on the 20-view scene: +50
+#: MB of peak RSS at 8.0M voxels, +147 MB at 32.6M; capped by distance_integration.MEDIAN_VALUES).
+MEDIAN_BYTES = 1 << 28
 
 
 def _physical_memory() -> int | None:
@@ -54,6 +58,8 @@ class MeshConfig:
         tsdf: also write the open3d TSDF mesh of the fused depth maps, RUN/mesh_tsdf.ply (``--no-tsdf`` turns it
             off).
         progress: show a progress bar (``--quiet`` turns it off).
+        aggregate: ``"median"`` (default) or ``"mean"`` of the views' distances at each voxel
+            (:mod:`ramvsnet.meshing.distance_integration`; ``--aggregate``).
 
     Raises:
         InputError: on construction, for a value the command line refuses, naming its option.
@@ -64,10 +70,13 @@ class MeshConfig:
     all_pixels: bool = False
     tsdf: bool = True
     progress: bool = True
+    aggregate: Aggregate = "median"
 
     def __post_init__(self) -> None:
         if self.voxel is not None and not (math.isfinite(self.voxel) and self.voxel > 0):
             raise InputError("--voxel", "", f"must be a finite voxel edge > 0 (scene units), got {self.voxel:g}")
+        if self.aggregate not in ("median", "mean"):
+            raise InputError("--aggregate", "", f"must be median or mean, got {self.aggregate!r}")
         if self.max_voxels < 1:
             raise InputError("--max-voxels", "", f"must be a positive integer, got {self.max_voxels}")
         memory = _physical_memory()
@@ -134,7 +143,8 @@ class MeshPlan:
         cloud: the point-cloud fusion of ``views`` (the consistency masks and the grid's extent).
         grid: the voxel grid (origin, voxel edge, shape), at most ``MeshConfig.max_voxels`` voxels.
         spacing, truncation, sdf_scale_planes: as in :class:`MeshResult`.
-        memory_bytes: :func:`mesh_memory` of ``grid``, with the TSDF cube when ``MeshConfig.tsdf``.
+        memory_bytes: :func:`mesh_memory` of ``grid``, with the TSDF cube when ``MeshConfig.tsdf`` and the median's
+            chunk when ``MeshConfig.aggregate`` is ``"median"``.
     """
 
     run_folder: RunFolder
@@ -181,7 +191,7 @@ def plan_mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> 
                        config.max_voxels)
     return MeshPlan(run_folder=run_folder, views=views, stages=tuple(stages), cloud=cloud, grid=grid,
                     spacing=spacing, truncation=truncation, sdf_scale_planes=scale,
-                    memory_bytes=mesh_memory(grid, config.tsdf))
+                    memory_bytes=mesh_memory(grid, config.tsdf, config.aggregate))
 
 
 def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshResult:
@@ -211,7 +221,7 @@ def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshR
     masks = None if config.all_pixels or not len(cloud.points) else cloud.depths > 0
     distance = integrate_distance_volumes(list(plan.stages), views.intrinsics, views.extrinsics, grid,
                                           plan.truncation, plan.sdf_scale_planes, progress=config.progress,
-                                          masks=masks)
+                                          masks=masks, aggregate=config.aggregate)
     surface = extract_surface(distance)
     if len(surface.faces) == 0:
         first = run_folder.volumes_path(run_folder.info().view_ids[0])
@@ -228,10 +238,10 @@ def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshR
                       tsdf=tsdf)
 
 
-def mesh_memory(grid: VoxelGrid, tsdf: bool) -> int:
-    """Estimated peak bytes of :func:`mesh` on ``grid``: the distance mesh, plus the TSDF baseline's open3d cube
-    (side max(X, Y, Z)) when ``tsdf``."""
-    need = BASE_BYTES + BYTES_PER_VOXEL * grid.count
+def mesh_memory(grid: VoxelGrid, tsdf: bool, aggregate: Aggregate = "median") -> int:
+    """Estimated peak bytes of :func:`mesh` on ``grid``: the distance mesh (with the median's chunk of sorted values
+    when ``aggregate`` is ``"median"``), plus the TSDF baseline's open3d cube (side max(X, Y, Z)) when ``tsdf``."""
+    need = BASE_BYTES + BYTES_PER_VOXEL * grid.count + (MEDIAN_BYTES if aggregate == "median" else 0)
     if tsdf:
         need += TSDF_BYTES_PER_CUBE_VOXEL * max(grid.shape) ** 3
     return int(need)

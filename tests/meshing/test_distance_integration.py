@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from ramvsnet.cli import main
-from ramvsnet.meshing.distance_integration import integrate_distance_volumes
+from ramvsnet.meshing.distance_integration import integrate_distance_volumes, median_of_observed
 from ramvsnet.meshing.surface import extract_surface
 from ramvsnet.meshing.voxel_grid import grid_around
 from tests.pointcloud.sphere_rig import SPHERE_RADIUS, make_rig, sphere_volumes, write_run
@@ -156,3 +159,69 @@ def test_plan_mesh_is_the_grid_and_estimate_mesh_uses(tmp_path) -> None:
     assert plan.memory_bytes == mesh_memory(plan.grid, tsdf=True)
     no_tsdf = plan_mesh(run, MeshConfig(voxel=4.0, tsdf=False, progress=False))
     assert no_tsdf.memory_bytes == mesh_memory(plan.grid, tsdf=False) < plan.memory_bytes
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 7), st.integers(1, 9), st.integers(0, 2**31 - 1))
+def test_median_of_observed_is_numpys_median_of_the_observed(views: int, voxels: int, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    values = rng.normal(size=(views, voxels)).astype(np.float32)
+    used = rng.random((views, voxels)) < 0.6
+    middle, count = median_of_observed(torch.from_numpy(values), torch.from_numpy(used))
+    np.testing.assert_array_equal(count.numpy(), used.sum(0))
+    for j in range(voxels):
+        expected = np.median(values[used[:, j], j]) if used[:, j].any() else 0.0
+        assert middle[j].item() == pytest.approx(float(expected), abs=1e-6)
+
+
+def _plane_view(plane: float, near_end: float = 96.0) -> tuple:
+    """One 4×4 view straight down the z axis at a plane at depth ``plane``, exact S on 8 planes 1 unit apart from
+    ``near_end``: (StageVolumes, intrinsics (3, 3), extrinsics (4, 4))."""
+    from ramvsnet.inference.run_folder import StageVolumes
+
+    depths = near_end + np.arange(8, dtype=np.float64)
+    hypotheses = np.broadcast_to(depths[:, None, None], (8, 4, 4)).astype(np.float32)
+    sdf = np.tanh((plane - hypotheses) / 10.0).astype(np.float32)
+    return (StageVolumes(prob=np.full_like(sdf, 1 / 8), sdf=sdf, hypotheses=hypotheses),
+            np.array([[10.0, 0.0, 1.5], [0.0, 10.0, 1.5], [0.0, 0.0, 1.0]]), np.eye(4))
+
+
+def test_one_wrong_view_moves_the_median_not_at_all_and_the_mean_by_a_quarter() -> None:
+    """Three views put the plane at depth 100 and a fourth, gone wrong, at 102: along the axis the median (of four:
+    the two middle values, both the agreeing views') is 100 − z, the mean 100 − z + 2/4, so the mean's surface
+    moves half a unit back and the median's stays."""
+    from ramvsnet.meshing.voxel_grid import VoxelGrid
+
+    views = [_plane_view(100.0), _plane_view(100.0), _plane_view(100.0), _plane_view(102.0)]
+    volumes = [v for v, _, _ in views]
+    intrinsics = np.stack([k for _, k, _ in views])
+    extrinsics = np.stack([e for _, _, e in views])
+    grid = VoxelGrid(origin=np.array([0.0, 0.0, 97.0]), voxel=0.25, shape=(1, 1, 25))  # z = 97 … 103
+    z = 97.0 + 0.25 * np.arange(25)
+    median = integrate_distance_volumes(volumes, intrinsics, extrinsics, grid, 6.0, 10.0)
+    mean = integrate_distance_volumes(volumes, intrinsics, extrinsics, grid, 6.0, 10.0, aggregate="mean")
+    assert (median.weight == 4).all() and (mean.weight == 4).all()
+    np.testing.assert_allclose(median.distance.reshape(-1), 100.0 - z, atol=0.02)
+    np.testing.assert_allclose(mean.distance.reshape(-1), 100.0 - z + 0.5, atol=0.02)
+    with pytest.raises(ValueError, match="aggregate"):
+        integrate_distance_volumes(volumes, intrinsics, extrinsics, grid, 6.0, 10.0, aggregate="max")
+
+
+def test_median_chunks_do_not_change_the_distances() -> None:
+    rig = make_rig(5, 32, 40, arc=np.pi)
+    volumes = [sphere_volumes(rig, i) for i in range(5)]
+    grid = grid_around(np.array([[-110.0] * 3, [110.0] * 3]), 9.0, 0.0, 10**6)
+    whole = integrate_distance_volumes(volumes, rig.intrinsics, rig.extrinsics, grid, 12.0, chunk_voxels=10**7)
+    chunked = integrate_distance_volumes(volumes, rig.intrinsics, rig.extrinsics, grid, 12.0, chunk_voxels=777)
+    np.testing.assert_array_equal(chunked.distance, whole.distance)
+    np.testing.assert_array_equal(chunked.weight, whole.weight)
+
+
+def test_mesh_command_aggregate_option(tmp_path, capsys) -> None:
+    run = write_run(tmp_path / "run", make_rig(4, 32, 40), volumes=True)
+    assert main(["mesh", str(run), "--voxel", "4", "--quiet", "--no-tsdf", "--aggregate", "mean"]) == 0
+    assert (run / "mesh.ply").is_file()
+    with pytest.raises(SystemExit) as exit_info:
+        main(["mesh", str(run), "--aggregate", "max"])
+    assert exit_info.value.code == 2
+    assert "--aggregate" in capsys.readouterr().err
