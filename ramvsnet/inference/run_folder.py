@@ -42,7 +42,7 @@ from ramvsnet.io.cam_file import CamFile, read_cam_file
 from ramvsnet.io.pfm import read_pfm
 
 __all__ = ["MAX_HYPOTHESES", "MAX_SDF_MAGNITUDE", "RunFolder", "RunInfo", "StageVolumes", "VolumesLayout",
-           "read_volumes", "stage_sizes", "volumes_layout", "write_volumes"]
+           "read_volumes", "read_window", "stage_sizes", "volumes_layout", "write_volumes"]
 
 RUN_JSON = "run.json"
 #: Most hypotheses a stage of a volumes file may declare when run.json does not say how many the run used (a bound
@@ -395,6 +395,28 @@ def read_volumes(path: Path, last_only: bool = False, *, size: tuple[int, int] |
     return stages
 
 
+def read_window(path: Path, stage: int, *, size: tuple[int, int] | None = None,
+                num_hypotheses: tuple[int, ...] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The first and last hypothesis depths (d_0, d_{D−1}), each (H_s, W_s) float32, of ``stage`` (from 1) of a
+    :func:`write_volumes` file: the stage's window, read from its hypotheses alone (no probability or distance is
+    decompressed), after the checks of :func:`read_volumes`.
+
+    Raises:
+        InputError: see :func:`read_volumes`; also a stage the file does not hold.
+    """
+    path = Path(path)
+    try:
+        with zipfile.ZipFile(path) as archive:
+            layout, members = _layout(path, archive, size, num_hypotheses)
+            if not 1 <= stage <= len(layout.stage_shapes):
+                raise InputError(path, f"hypo_stage{stage}", f"no such stage (the file holds "
+                                                             f"{len(layout.stage_shapes)})")
+            hypotheses = _read_member(path, archive, members[f"hypo_stage{stage}"])
+    except (OSError, zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error) as error:
+        raise InputError(path, "", f"cannot read volumes ({error})") from None
+    return hypotheses[0].copy(), hypotheses[-1].copy()
+
+
 @dataclass(frozen=True)
 class RunFolder:
     """Paths into a run folder, and readers for what it holds."""
@@ -475,6 +497,12 @@ class RunFolder:
         path = self._existing_volumes(view)
         info = self.info()
         return read_volumes(path, last_only=last_only, size=tuple(info.size), num_hypotheses=_num_hypotheses(info))
+
+    def read_window(self, view: int, stage: int) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`read_window` of the view's cached volumes, checked against run.json like :meth:`read_volumes`."""
+        path = self._existing_volumes(view)
+        info = self.info()
+        return read_window(path, stage, size=tuple(info.size), num_hypotheses=_num_hypotheses(info))
 
     def volumes_layout(self, view: int) -> VolumesLayout:
         """Stage shapes and distance presence of the view's volumes from their headers alone, checked like

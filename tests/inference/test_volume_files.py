@@ -21,7 +21,7 @@ import pytest
 
 from ramvsnet.cli import main
 from ramvsnet.errors import InputError
-from ramvsnet.inference.run_folder import RunFolder, read_volumes, volumes_layout
+from ramvsnet.inference.run_folder import RunFolder, read_volumes, read_window, volumes_layout
 from ramvsnet.pointcloud.ply import write_points
 from tests.workbench.test_viewer_state import make_run
 
@@ -155,6 +155,18 @@ def test_layout_and_last_stage_read(base_run: Path) -> None:
     assert len(full) == 3 and len(last) == 1
     np.testing.assert_array_equal(last[0].prob, full[-1].prob)
     np.testing.assert_array_equal(last[0].sdf, full[-1].sdf)
+
+
+def test_window_read_from_the_hypotheses_alone(base_run: Path) -> None:
+    path = base_run / "volumes" / f"{HOSTILE_VIEW:08d}.npz"
+    full = read_volumes(path, size=(48, 64))
+    for stage, volumes in enumerate(full, start=1):
+        low, high = RunFolder.open(base_run).read_window(HOSTILE_VIEW, stage)
+        np.testing.assert_array_equal(low, volumes.hypotheses[0])
+        np.testing.assert_array_equal(high, volumes.hypotheses[-1])
+        assert low.shape == STAGE_SHAPES[stage - 1][1:]
+    with pytest.raises(InputError, match="hypo_stage4.*holds 3"):
+        read_window(path, 4)
 
 
 def test_stage_off_the_run_grid_and_non_float_arrays_are_refused(base_run: Path, tmp_path: Path) -> None:

@@ -335,6 +335,28 @@ def test_window_mode_and_figures_match_eval(run_path: Path, tmp_path: Path) -> N
     assert figures[1].gt_in_window <= 0.5 and 0.0 < figures[1].error_share_outside < 1.0  # left half: missed
 
 
+def test_other_views_show_the_window_mode_without_loading_their_volumes(run_path: Path) -> None:
+    """The other views' points in the window mode take each view's window from its hypotheses alone
+    (RunData.window_of), not from its whole volumes; the masks equal those from the volumes."""
+    data = load_run_data(run_path)
+    loaded: list[int] = []
+
+    def volumes_of(view_id: int) -> list[StageVolumes]:
+        loaded.append(view_id)
+        return data.volumes_of(view_id)
+
+    viewer = RunViewer(dataclasses.replace(data, volumes_of=volumes_of))
+    clouds = [viewer.stored_cloud(v, 0.0, ColorMode.WINDOW, None) for v in (1, 2)]
+    assert loaded == [] and all(len(c.colors) for c in clouds)
+    reference = RunViewer(data)
+    for view in (1, 2):
+        hypotheses = reference.stages(view)[2].hypotheses.numpy()
+        gt = reference.stage_map(view, 3, reference.view(view).gt_depth)
+        np.testing.assert_array_equal(viewer.window_missed(view, 3), gt_outside_window(gt, hypotheses[0],
+                                                                                        hypotheses[-1]))
+    assert loaded == []
+
+
 def test_window_figures_need_gt_and_volumes(run_path: Path, tmp_path: Path) -> None:
     plain = RunViewer(load_run_data(make_run(run_path.parent, volumes=False)))
     assert plain.window_stats(0, plain.view(0).depth) is None and plain.window_missed(0, 3) is None

@@ -88,6 +88,9 @@ class RunData:
         occlusion_of: view id → (how many of its source views hide each pixel's GT point, (H, W) int16 with −1
             where the view has no GT, or None where a source lacks GT depth; the number of sources), computed when
             first asked for (:meth:`workbench.recording.ground_truth.SceneTruth.occlusion`).
+        window_of: (view id, stage from 1) → the stage's first and last hypothesis depths, each (H_s, W_s), read
+            without the probability and distance volumes (``RunFolder.read_window``); None = take them from
+            ``volumes_of``.
     """
 
     name: str
@@ -103,6 +106,7 @@ class RunData:
     has_volumes: bool = True
     volumes_note: str = ""
     occlusion_of: Callable[[int], tuple[np.ndarray | None, int]] = field(default=lambda view_id: (None, 0))
+    window_of: Callable[[int, int], tuple[np.ndarray, np.ndarray]] | None = None
 
     @property
     def has_distance(self) -> bool:
@@ -168,4 +172,5 @@ def load_run_data(root: str | Path) -> RunData:
                    points_path=run.points_path if run.points_path.is_file() else None,
                    mesh_path=run.mesh_path if run.mesh_path.is_file() else None, gt_note=note, layouts=layouts,
                    fusion=FusionRule.from_config(info.model_config, info.theta), has_volumes=has_volumes,
-                   volumes_note=volumes_note, occlusion_of=truth.occlusion)
+                   volumes_note=volumes_note, occlusion_of=truth.occlusion,
+                   window_of=run.read_window if has_volumes else None)

@@ -88,6 +88,9 @@ THETA_GRID: tuple[float, ...] = tuple(round(0.05 * i, 2) for i in range(1, 21))
 CACHE_BYTES = 1 << 30
 #: Entries of the small per-view caches (world-ray grids, geometric-check sources, depth at θ = 1).
 _SMALL_CACHE = 6
+#: Entries of the window-miss cache ((view, stage) → (H_s, W_s) bool, at most a few MB each): every view of a
+#: DTU-sized run at its last stage.
+_WINDOW_CACHE = 64
 
 
 class ColorMode(str, enum.Enum):
@@ -474,6 +477,7 @@ class RunViewer:
         self._sweeps: dict[tuple[int, tuple[float, ...]], ThetaSweep | None] = {}
         self._at_one: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()  # (view, stage) → depth at θ = 1
         self._counts: dict[tuple[int, float], int] = {}  # (view, min confidence) → stored points
+        self._windows: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()  # (view, stage) → window misses
         median_depth = float(np.median([np.median(v.depth[v.depth > 0]) if (v.depth > 0).any() else 1.0
                                         for v in data.views]))
         self.frustum_scale = FRUSTUM_SCALE_OF_DEPTH * median_depth
@@ -552,12 +556,23 @@ class RunViewer:
     def window_missed(self, view_id: int, stage: int) -> np.ndarray | None:
         """(H_s, W_s) bool: GT known and outside the stage's hypothesis window [d_0, d_{D−1}] at each stage pixel
         (GT taken at the pixel's own position, as the points and the recording's ``missed`` overlay take it); None
-        without GT or volumes."""
+        without GT or volumes. Cached per (view, stage); a view whose volumes are not in memory has only its
+        hypotheses read (:attr:`RunData.window_of`), so the other views' points can show the mode."""
         if not self.has_volumes or self.view(view_id).gt_depth is None:
             return None
-        gt = self.stage_map(view_id, stage, self.view(view_id).gt_depth)
-        hypotheses = self.stages(view_id)[stage - 1].hypotheses
-        return gt_outside_window(gt, hypotheses[0].numpy(), hypotheses[-1].numpy())
+        key = (view_id, stage)
+        if key not in self._windows:
+            if view_id in self._volumes or self.data.window_of is None:
+                hypotheses = self.stages(view_id)[stage - 1].hypotheses
+                low, high = hypotheses[0].numpy(), hypotheses[-1].numpy()
+            else:
+                low, high = self.data.window_of(view_id, stage)
+            gt = self.stage_map(view_id, stage, self.view(view_id).gt_depth)
+            self._windows[key] = gt_outside_window(gt, low, high)
+            while len(self._windows) > _WINDOW_CACHE:
+                self._windows.popitem(last=False)
+        self._windows.move_to_end(key)
+        return self._windows[key]
 
     def window_stats(self, view_id: int, depth: np.ndarray) -> list[WindowStat] | None:
         """:class:`WindowStat` of every stage against the last stage's ``depth`` (H, W) (the θ-fused depth shown),
