@@ -23,10 +23,11 @@ TV regulariser): one view whose window or mask went wrong near a voxel moves the
 it drags a mean by its whole error. ``aggregate="mean"`` keeps the plain mean (the first version's rule). On four
 20-view 256×320 scenes the median's mesh is 0.007–0.037 mm better overall than the mean's with the shipped
 weights; with two other weight files it is better on seven of the eight scenes and 0.008 mm worse on one
-(bench/RESULTS.md). Voxels are integrated a chunk at a time (every view
-per chunk, each step vectorised over the chunk), so the working memory is set by the chunk (the median holds every
-view's value of the chunk: it shrinks the chunk so that views × voxels stays under :data:`MEDIAN_VALUES`), and the
-grid itself costs 8 bytes a voxel.
+(bench/RESULTS.md).
+
+Voxels are integrated a chunk at a time (every view per chunk, each step vectorised over the chunk), so the working
+memory is set by the chunk, and the grid itself costs 8 bytes a voxel. The median holds every view's value of the
+chunk, so it shrinks the chunk until views × voxels is at most :data:`MEDIAN_VALUES`.
 """
 
 from __future__ import annotations

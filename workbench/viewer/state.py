@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 from ramvsnet.evaluation.depth_metrics import depth_metrics
-from ramvsnet.evaluation.stage_depth import gt_outside_window, stage_window_misses
+from ramvsnet.evaluation.stage_depth import StageWindowMisses, gt_outside_window, stage_window_misses
 from ramvsnet.geometry.projection import camera_to_world, depth_to_world, scale_intrinsics_for_stride
 from ramvsnet.models.fusion import FusionRule
 from ramvsnet.pointcloud.consistency import pad_source_depths
@@ -478,6 +478,7 @@ class RunViewer:
         self._at_one: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()  # (view, stage) → depth at θ = 1
         self._counts: dict[tuple[int, float], int] = {}  # (view, min confidence) → stored points
         self._windows: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()  # (view, stage) → window misses
+        self._window_misses: OrderedDict[tuple[int, tuple[int, ...]], list[StageWindowMisses]] = OrderedDict()
         median_depth = float(np.median([np.median(v.depth[v.depth > 0]) if (v.depth > 0).any() else 1.0
                                         for v in data.views]))
         self.frustum_scale = FRUSTUM_SCALE_OF_DEPTH * median_depth
@@ -587,9 +588,14 @@ class RunViewer:
         error = np.zeros(depth.shape, np.float64)
         error[scored] = np.abs(depth[scored] - gt[scored]) / gt[scored]
         total = float(error.sum())
+        key = (view_id, depth.shape)
+        if key not in self._window_misses:  # θ changes the error only: the windows are the view's
+            self._window_misses[key] = [stage_window_misses(gt_full, depth.shape, stage.hypotheses.numpy())
+                                        for stage in self.stages(view_id)]
+            while len(self._window_misses) > _SMALL_CACHE:
+                self._window_misses.popitem(last=False)
         out = []
-        for index, stage in enumerate(self.stages(view_id), start=1):
-            misses = stage_window_misses(gt_full, depth.shape, stage.hypotheses.numpy())
+        for index, misses in enumerate(self._window_misses[key], start=1):
             valid = int(misses.valid.sum())
             out.append(WindowStat(stage=index,
                                   gt_in_window=1.0 - float(misses.outside.sum()) / valid if valid else float("nan"),
