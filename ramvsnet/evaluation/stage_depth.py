@@ -100,19 +100,15 @@ class StageWindowMisses:
     outside_at_run: np.ndarray
 
 
-def stage_window_misses(gt_full: np.ndarray, run_shape: tuple[int, int],
-                        hypotheses: np.ndarray) -> StageWindowMisses:
-    """:class:`StageWindowMisses` of one stage (``hypotheses`` (D, H_s, W_s), scene units) against a view's
-    full-resolution GT depth ``gt_full`` (0 or non-finite = none), with GT brought to the stage's grid and to the
-    run's (``run_shape``, its depth maps' size) by :func:`ramvsnet.data.transforms.resize_nearest`, as ``eval``
-    brings GT to a run."""
-    height, width = hypotheses.shape[1:]
+def stage_window_misses(gt: np.ndarray, gt_run: np.ndarray, hypotheses: np.ndarray) -> StageWindowMisses:
+    """:class:`StageWindowMisses` of one stage (``hypotheses`` (D, H_s, W_s), scene units) against a view's GT depth
+    on the stage's grid ``gt`` (H_s, W_s) and on the run's ``gt_run`` (H, W) (0 or non-finite = none; both brought
+    from full resolution by :func:`ramvsnet.data.transforms.resize_nearest`, as ``eval`` brings GT to a run). The
+    window reaches the run's grid by the same resize."""
     low = np.ascontiguousarray(hypotheses[0], dtype=np.float32)
     high = np.ascontiguousarray(hypotheses[-1], dtype=np.float32)
-    gt = resize_nearest(gt_full, height, width)
-    gt_run = resize_nearest(gt_full, *run_shape)
     return StageWindowMisses(valid=np.isfinite(gt) & (gt > 0), outside=gt_outside_window(gt, low, high),
-                             outside_at_run=gt_outside_window(gt_run, *(resize_nearest(h, *run_shape)
+                             outside_at_run=gt_outside_window(gt_run, *(resize_nearest(h, *gt_run.shape)
                                                                          for h in (low, high))))
 
 
@@ -167,7 +163,7 @@ def stage_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]]) -> tuple
                 hypotheses = np.asarray(stage.hypotheses, dtype=np.float64)
                 pool.pred.append(stage_depth(stage).ravel())
                 pool.gt.append(gt.ravel())
-                misses = stage_window_misses(gt_full, final.shape, hypotheses)
+                misses = stage_window_misses(gt, gt_run, hypotheses)
                 pool.inside.append(~misses.outside[misses.valid])
                 pool.run_outside.append(misses.outside_at_run[scored])
                 pool.spacing.append((hypotheses[1] - hypotheses[0]).ravel() if len(hypotheses) > 1

@@ -32,6 +32,7 @@ import cv2
 import numpy as np
 import torch
 
+from ramvsnet.data.transforms import resize_nearest
 from ramvsnet.evaluation.depth_metrics import depth_metrics
 from ramvsnet.evaluation.stage_depth import StageWindowMisses, gt_outside_window, stage_window_misses
 from ramvsnet.geometry.projection import camera_to_world, depth_to_world, scale_intrinsics_for_stride
@@ -590,7 +591,9 @@ class RunViewer:
         total = float(error.sum())
         key = (view_id, depth.shape)
         if key not in self._window_misses:  # θ changes the error only: the windows are the view's
-            self._window_misses[key] = [stage_window_misses(gt_full, depth.shape, stage.hypotheses.numpy())
+            gt_run = resize_nearest(gt_full, *depth.shape)
+            self._window_misses[key] = [stage_window_misses(resize_nearest(gt_full, *stage.shape[1:]), gt_run,
+                                                            stage.hypotheses.numpy())
                                         for stage in self.stages(view_id)]
             while len(self._window_misses) > _SMALL_CACHE:
                 self._window_misses.popitem(last=False)
