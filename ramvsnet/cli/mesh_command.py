@@ -13,10 +13,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "mesh", help="mesh from the predicted distance volumes (needs infer --save-volumes)",
         description="Integrates every view's last-stage distance volume (S = tanh(dist / τ), τ = run.json's "
                     "sdf_scale_planes hypothesis spacings, 10 by default) into a world voxel grid (per voxel, the "
-                    "median of the views' distances) and extracts the zero level set with marching cubes: "
-                    "RUN/mesh.ply. Only pixels that pass the point-cloud fusion's consistency checks contribute "
-                    "(as for the TSDF baseline). Also writes the open3d TSDF mesh of the fused depth maps as "
-                    "RUN/mesh_tsdf.ply.")
+                    "median of the views' distances, then smoothed over the observed voxels) and extracts the zero "
+                    "level set with marching cubes: RUN/mesh.ply. Only pixels that pass the point-cloud fusion's "
+                    "consistency checks contribute (as for the TSDF baseline). Also writes the open3d TSDF mesh of "
+                    "the fused depth maps as RUN/mesh_tsdf.ply.")
     parser.add_argument("run", type=Path, help="run folder written by `ramvsnet infer --save-volumes`")
     parser.add_argument("--voxel", type=float, help="voxel edge, scene units (default: the median hypothesis "
                         "spacing of the last stage)")
@@ -29,6 +29,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--aggregate", choices=("median", "mean"), default="median", help="how a voxel's views "
                         "are combined: the median of their distances (default; robust to a view gone wrong there) "
                         "or their mean")
+    parser.add_argument("--smooth", type=float, default=1.1, metavar="SPACINGS", help="σ of a Gaussian "
+                        "smoothing of the integrated distances over the observed voxels, in last-stage hypothesis "
+                        "spacings (default 1.1; 0 = none)")
     parser.add_argument("--no-tsdf", action="store_true", help="skip the TSDF baseline mesh")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
@@ -38,7 +41,8 @@ def run(args: argparse.Namespace) -> int:
     from ramvsnet.pipeline import MeshConfig, mesh
 
     config = MeshConfig(voxel=args.voxel, max_voxels=args.max_voxels, all_pixels=args.all_pixels,
-                        tsdf=not args.no_tsdf, progress=not args.quiet, aggregate=args.aggregate)
+                        tsdf=not args.no_tsdf, progress=not args.quiet, aggregate=args.aggregate,
+                        smooth=args.smooth)
     result = mesh(args.run, config)
     print(f"wrote {result.path}: {len(result.mesh.vertices)} vertices, {len(result.mesh.faces)} faces "
           f"(grid {result.grid.shape}, voxel {result.grid.voxel:.4g})")

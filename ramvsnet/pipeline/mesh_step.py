@@ -34,6 +34,11 @@ BASE_BYTES = 1 << 30
 #: The median's extra working memory: every view's values of one chunk, sorted (measured on the 20-view scene: +50
 #: MB of peak RSS at 8.0M voxels, +147 MB at 32.6M; capped by distance_integration.MEDIAN_VALUES).
 MEDIAN_BYTES = 1 << 28
+#: The smoothing's extra peak bytes per voxel: the observed share, the masked and filtered distances and the result,
+#: float32 each (:func:`ramvsnet.meshing.smoothing.smooth_distance`).
+SMOOTH_BYTES_PER_VOXEL = 16
+#: The largest ``--smooth`` σ, in hypothesis spacings.
+MAX_SMOOTH_SPACINGS = 8.0
 
 
 def _physical_memory() -> int | None:
@@ -60,6 +65,9 @@ class MeshConfig:
         progress: show a progress bar (``--quiet`` turns it off).
         aggregate: ``"median"`` (default) or ``"mean"`` of the views' distances at each voxel
             (:mod:`ramvsnet.meshing.distance_integration`; ``--aggregate``).
+        smooth: σ of the Gaussian smoothing of the integrated grid over its observed voxels, in last-stage
+            hypothesis spacings, 0 ≤ σ ≤ :data:`MAX_SMOOTH_SPACINGS`; 0 = none (:mod:`ramvsnet.meshing.smoothing`;
+            ``--smooth``). The default, 1.1, is about 0.7 voxels on the 8M-voxel grid of a 20-view 256×320 scene.
 
     Raises:
         InputError: on construction, for a value the command line refuses, naming its option.
@@ -71,12 +79,16 @@ class MeshConfig:
     tsdf: bool = True
     progress: bool = True
     aggregate: Aggregate = "median"
+    smooth: float = 1.1
 
     def __post_init__(self) -> None:
         if self.voxel is not None and not (math.isfinite(self.voxel) and self.voxel > 0):
             raise InputError("--voxel", "", f"must be a finite voxel edge > 0 (scene units), got {self.voxel:g}")
         if self.aggregate not in ("median", "mean"):
             raise InputError("--aggregate", "", f"must be median or mean, got {self.aggregate!r}")
+        if not (math.isfinite(self.smooth) and 0 <= self.smooth <= MAX_SMOOTH_SPACINGS):
+            raise InputError("--smooth", "", f"must be a σ from 0 to {MAX_SMOOTH_SPACINGS:g} hypothesis spacings, "
+                                             f"got {self.smooth:g}")
         if self.max_voxels < 1:
             raise InputError("--max-voxels", "", f"must be a positive integer, got {self.max_voxels}")
         memory = _physical_memory()
@@ -144,7 +156,7 @@ class MeshPlan:
         grid: the voxel grid (origin, voxel edge, shape), at most ``MeshConfig.max_voxels`` voxels.
         spacing, truncation, sdf_scale_planes: as in :class:`MeshResult`.
         memory_bytes: :func:`mesh_memory` of ``grid``, with the TSDF cube when ``MeshConfig.tsdf`` and the median's
-            chunk when ``MeshConfig.aggregate`` is ``"median"``.
+            chunk when ``MeshConfig.aggregate`` is ``"median"`` and the smoothing's arrays when ``MeshConfig.smooth``.
     """
 
     run_folder: RunFolder
@@ -191,12 +203,13 @@ def plan_mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> 
                        config.max_voxels)
     return MeshPlan(run_folder=run_folder, views=views, stages=tuple(stages), cloud=cloud, grid=grid,
                     spacing=spacing, truncation=truncation, sdf_scale_planes=scale,
-                    memory_bytes=mesh_memory(grid, config.tsdf, config.aggregate))
+                    memory_bytes=mesh_memory(grid, config.tsdf, config.aggregate, config.smooth > 0))
 
 
 def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshResult:
-    """Integrates every view's last-stage distance volume of ``run`` into a world voxel grid and writes the zero
-    level set (marching cubes) as RUN/mesh.ply; with ``config.tsdf`` also the TSDF mesh as RUN/mesh_tsdf.ply.
+    """Integrates every view's last-stage distance volume of ``run`` into a world voxel grid, smooths it over the
+    observed voxels (``config.smooth``) and writes the zero level set (marching cubes) as RUN/mesh.ply; with
+    ``config.tsdf`` also the TSDF mesh as RUN/mesh_tsdf.ply.
 
     Only pixels that pass the point-cloud fusion's consistency checks contribute (unless ``all_pixels``).
 
@@ -205,6 +218,7 @@ def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshR
             memory (naming ``--max-voxels``), or no zero crossing inside the grid.
     """
     from ramvsnet.meshing.distance_integration import integrate_distance_volumes
+    from ramvsnet.meshing.smoothing import smooth_distance
     from ramvsnet.meshing.surface import extract_surface, write_mesh
     from ramvsnet.meshing.tsdf import tsdf_mesh
 
@@ -222,6 +236,7 @@ def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshR
     distance = integrate_distance_volumes(list(plan.stages), views.intrinsics, views.extrinsics, grid,
                                           plan.truncation, plan.sdf_scale_planes, progress=config.progress,
                                           masks=masks, aggregate=config.aggregate)
+    distance = smooth_distance(distance, config.smooth * plan.spacing / grid.voxel)
     surface = extract_surface(distance)
     if len(surface.faces) == 0:
         first = run_folder.volumes_path(run_folder.info().view_ids[0])
@@ -238,10 +253,13 @@ def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshR
                       tsdf=tsdf)
 
 
-def mesh_memory(grid: VoxelGrid, tsdf: bool, aggregate: Aggregate = "median") -> int:
+def mesh_memory(grid: VoxelGrid, tsdf: bool, aggregate: Aggregate = "median", smooth: bool = True) -> int:
     """Estimated peak bytes of :func:`mesh` on ``grid``: the distance mesh (with the median's chunk of sorted values
-    when ``aggregate`` is ``"median"``), plus the TSDF baseline's open3d cube (side max(X, Y, Z)) when ``tsdf``."""
+    when ``aggregate`` is ``"median"``, and the smoothing's arrays when ``smooth``), plus the TSDF baseline's open3d
+    cube (side max(X, Y, Z)) when ``tsdf``."""
     need = BASE_BYTES + BYTES_PER_VOXEL * grid.count + (MEDIAN_BYTES if aggregate == "median" else 0)
+    if smooth:
+        need += SMOOTH_BYTES_PER_VOXEL * grid.count
     if tsdf:
         need += TSDF_BYTES_PER_CUBE_VOXEL * max(grid.shape) ** 3
     return int(need)
