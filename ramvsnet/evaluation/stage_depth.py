@@ -4,14 +4,15 @@ A run's depth map is the last stage's (θ-fused) depth. When it is wrong, the ca
 may pick the wrong surface, or a later stage's window (its D planes around the previous stage's depth) may miss
 GT, or the last stage may find the right surface but place it imprecisely. For runs with cached volumes
 (``infer --save-volumes``) this scores, per stage s, the plain expectation Σ_i P_i d_i over the stage's planes at
-the stage's own resolution (GT brought there by :func:`ramvsnet.data.transforms.resize_nearest`, as ``eval``
-brings it to a run's), per region, and the share of GT depths that lie inside the stage's hypothesis window
+the stage's own resolution (GT brought to the run's grid by :func:`ramvsnet.data.transforms.resize_nearest`, as
+``eval`` brings it to a run's, then taken at the stage's own pixels by :mod:`ramvsnet.geometry.stage_grid`, as
+training takes it), per region, and the share of GT depths that lie inside the stage's hypothesis window
 [d_0, d_{D−1}]. A stage whose window misses GT cannot recover it; one whose window holds GT but whose expectation
 is far off has matched badly.
 
 How much of the *run's* error each stage's misses carry is the third figure: over the pixels the run's depth map
 scores (GT and a prediction), the share of its summed relative error |d − d_gt| / d_gt that lies on pixels whose GT
-is outside the stage's window (the window brought to the run's resolution by the same nearest resize), and the
+is outside the stage's window (each run pixel tested against its nearest stage pixel's window), and the
 AbsRel of those pixels. On the half-size motorcycle pair the shipped RA-MVSNet's stage 3 holds GT at 63 % of the
 pixels, and the rest carry 92 % of the run's error: it is lost before the last stage refines, not by it.
 """
@@ -29,6 +30,7 @@ from ramvsnet.data.scene_folder import SceneFolder
 from ramvsnet.data.transforms import resize_nearest
 from ramvsnet.errors import InputError
 from ramvsnet.evaluation.run_depth import PooledDepths, RegionDepthMetrics, region_depth_metrics
+from ramvsnet.geometry.stage_grid import from_stage_grid, stage_stride, to_stage_grid
 from ramvsnet.inference.run_folder import RunFolder, StageVolumes
 from ramvsnet.models.fusion import expected_depth
 
@@ -91,8 +93,8 @@ class StageWindowMisses:
     Attributes:
         valid: (H_s, W_s) bool, GT known on the stage's grid.
         outside: (H_s, W_s) bool, GT known there and outside the stage's window [d_0, d_{D−1}].
-        outside_at_run: (H, W) bool, the same test at the run's resolution: GT there against the window brought
-            there by the nearest resize.
+        outside_at_run: (H, W) bool, the same test at the run's resolution: GT there against the window of the
+            nearest stage pixel (:func:`ramvsnet.geometry.stage_grid.from_stage_grid`).
     """
 
     valid: np.ndarray
@@ -100,15 +102,16 @@ class StageWindowMisses:
     outside_at_run: np.ndarray
 
 
-def stage_window_misses(gt: np.ndarray, gt_run: np.ndarray, hypotheses: np.ndarray) -> StageWindowMisses:
+def stage_window_misses(gt_run: np.ndarray, hypotheses: np.ndarray) -> StageWindowMisses:
     """:class:`StageWindowMisses` of one stage (``hypotheses`` (D, H_s, W_s), scene units) against a view's GT depth
-    on the stage's grid ``gt`` (H_s, W_s) and on the run's ``gt_run`` (H, W) (0 or non-finite = none; both brought
-    from full resolution by :func:`ramvsnet.data.transforms.resize_nearest`, as ``eval`` brings GT to a run). The
-    window reaches the run's grid by the same resize."""
+    on the run's grid ``gt_run`` (H, W) (0 or non-finite = none); the stage's GT is ``gt_run`` at the stage's own
+    pixels (:func:`ramvsnet.geometry.stage_grid.to_stage_grid`)."""
+    stride = stage_stride(gt_run.shape, hypotheses.shape)
+    gt = to_stage_grid(gt_run, stride)
     low = np.ascontiguousarray(hypotheses[0], dtype=np.float32)
     high = np.ascontiguousarray(hypotheses[-1], dtype=np.float32)
     return StageWindowMisses(valid=np.isfinite(gt) & (gt > 0), outside=gt_outside_window(gt, low, high),
-                             outside_at_run=gt_outside_window(gt_run, *(resize_nearest(h, *gt_run.shape)
+                             outside_at_run=gt_outside_window(gt_run, *(from_stage_grid(h, *gt_run.shape, stride)
                                                                          for h in (low, high))))
 
 
@@ -152,24 +155,26 @@ def stage_depth_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]]) -> tuple
             if len(stages) != len(pools):
                 raise InputError(run.volumes_path(view_id), "stages",
                                  f"holds {len(stages)} stages where the run's other views hold {len(pools)}")
-            boundary, textureless = view.load_boundary(), view.load_textureless()
             final = run.read_depth(view_id)
+            boundary, textureless = (resize_nearest(mask, *final.shape)
+                                     for mask in (view.load_boundary(), view.load_textureless()))
             gt_run = resize_nearest(gt_full, *final.shape)
             scored = np.isfinite(gt_run) & (gt_run > 0) & (final > 0)
             run_errors.append(np.abs(final - gt_run)[scored] / gt_run[scored])
             for pool, stage in zip(pools, stages):
                 height, width = stage.prob.shape[1:]
-                gt = resize_nearest(gt_full, height, width)
+                stride = stage_stride(final.shape, (height, width))
+                gt = to_stage_grid(gt_run, stride)
                 hypotheses = np.asarray(stage.hypotheses, dtype=np.float64)
                 pool.pred.append(stage_depth(stage).ravel())
                 pool.gt.append(gt.ravel())
-                misses = stage_window_misses(gt, gt_run, hypotheses)
+                misses = stage_window_misses(gt_run, hypotheses)
                 pool.inside.append(~misses.outside[misses.valid])
                 pool.run_outside.append(misses.outside_at_run[scored])
                 pool.spacing.append((hypotheses[1] - hypotheses[0]).ravel() if len(hypotheses) > 1
                                     else np.zeros(height * width))
                 for masks, mask in ((pool.boundary, boundary), (pool.textureless, textureless)):
-                    masks.append(None if mask is None else resize_nearest(mask, height, width).ravel())
+                    masks.append(None if mask is None else to_stage_grid(mask, stride).ravel())
     if pools is None:
         return None
     out = []

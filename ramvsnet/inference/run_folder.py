@@ -31,6 +31,8 @@ import math
 import re
 import zipfile
 import zlib
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 
@@ -346,9 +348,19 @@ def volumes_layout(path: Path, size: tuple[int, int] | None = None,
             declared size differs from the member's uncompressed size, arrays of one stage that disagree, a stage
             off the run's grid, missing stages or hypothesis arrays, distance volumes on some stages only.
     """
+    with _checked_volumes(Path(path), size, num_hypotheses) as (_, layout, _):
+        return layout
+
+
+@contextmanager
+def _checked_volumes(path: Path, size: tuple[int, int] | None, num_hypotheses: tuple[int, ...] | None,
+                     ) -> Iterator[tuple[zipfile.ZipFile, VolumesLayout, dict[str, zipfile.ZipInfo]]]:
+    """The open archive of a volumes file, its layout and members once every header passed :func:`_layout`'s
+    checks; a file the zip reader cannot read, here or in the ``with`` body, is an :class:`InputError` naming it."""
     try:
         with zipfile.ZipFile(path) as archive:
-            return _layout(Path(path), archive, size, num_hypotheses)[0]
+            layout, members = _layout(path, archive, size, num_hypotheses)
+            yield archive, layout, members
     except (OSError, zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error) as error:
         raise InputError(path, "", f"cannot read volumes ({error})") from None
 
@@ -378,21 +390,13 @@ def read_volumes(path: Path, last_only: bool = False, *, size: tuple[int, int] |
         InputError: see :func:`volumes_layout`; also non-finite values, and corrupt compressed data.
     """
     path = Path(path)
-    try:
-        with zipfile.ZipFile(path) as archive:
-            layout, members = _layout(path, archive, size, num_hypotheses)
-            count = len(layout.stage_shapes)
-            stages = []
-            for index in range(count if last_only else 1, count + 1):
-                sdf_key = f"sdf_stage{index}"
-                stages.append(StageVolumes(
-                    prob=_read_member(path, archive, members[f"prob_stage{index}"]),
-                    sdf=_read_member(path, archive, members[sdf_key]) if layout.has_sdf else None,
-                    hypotheses=_read_member(path, archive, members[f"hypo_stage{index}"]),
-                ))
-    except (OSError, zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error) as error:
-        raise InputError(path, "", f"cannot read volumes ({error})") from None
-    return stages
+    with _checked_volumes(path, size, num_hypotheses) as (archive, layout, members):
+        count = len(layout.stage_shapes)
+        return [StageVolumes(prob=_read_member(path, archive, members[f"prob_stage{index}"]),
+                             sdf=(_read_member(path, archive, members[f"sdf_stage{index}"]) if layout.has_sdf
+                                  else None),
+                             hypotheses=_read_member(path, archive, members[f"hypo_stage{index}"]))
+                for index in range(count if last_only else 1, count + 1)]
 
 
 def read_window(path: Path, stage: int, *, size: tuple[int, int] | None = None,
@@ -405,15 +409,10 @@ def read_window(path: Path, stage: int, *, size: tuple[int, int] | None = None,
         InputError: see :func:`read_volumes`; also a stage the file does not hold.
     """
     path = Path(path)
-    try:
-        with zipfile.ZipFile(path) as archive:
-            layout, members = _layout(path, archive, size, num_hypotheses)
-            if not 1 <= stage <= len(layout.stage_shapes):
-                raise InputError(path, f"hypo_stage{stage}", f"no such stage (the file holds "
-                                                             f"{len(layout.stage_shapes)})")
-            hypotheses = _read_member(path, archive, members[f"hypo_stage{stage}"])
-    except (OSError, zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error) as error:
-        raise InputError(path, "", f"cannot read volumes ({error})") from None
+    with _checked_volumes(path, size, num_hypotheses) as (archive, layout, members):
+        if not 1 <= stage <= len(layout.stage_shapes):
+            raise InputError(path, f"hypo_stage{stage}", f"no such stage (the file holds {len(layout.stage_shapes)})")
+        hypotheses = _read_member(path, archive, members[f"hypo_stage{stage}"])
     return hypotheses[0].copy(), hypotheses[-1].copy()
 
 

@@ -15,9 +15,10 @@ from tests.pointcloud.sphere_rig import make_rig, sphere_volumes, write_run, wri
 
 
 def _shifted(stage: StageVolumes, shift: float, step: int = 1) -> StageVolumes:
-    """The stage moved ``shift`` mm back along every ray, at 1/``step`` of the resolution (the pixels the
-    half-pixel nearest resize of GT picks)."""
-    cut = (slice(None), slice(step // 2, None, step), slice(step // 2, None, step))
+    """The stage moved ``shift`` mm back along every ray, at 1/``step`` of the resolution: stage pixel j is the run's
+    pixel step·j, where the network's stage grids sit (a stage cut half a stage pixel off, at step·j + step/2, is
+    scored 11.9 mm off instead of 3 below, so the test tells the two apart)."""
+    cut = (slice(None), slice(0, None, step), slice(0, None, step))
     return StageVolumes(np.ascontiguousarray(stage.prob[cut]), np.ascontiguousarray(stage.sdf[cut]),
                         np.ascontiguousarray(stage.hypotheses[cut]) + np.float32(shift))
 

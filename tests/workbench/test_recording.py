@@ -70,6 +70,9 @@ def test_record_holds_every_view_and_stage(recording_run: Path, tmp_path: Path) 
     assert contents.application_id == "ramvsnet"
     assert any(e.startswith("/viewport") for e in contents.blueprint_entities)  # a default blueprint is stored
     entities = contents.entities
+    annotated = [path for path, entity in entities.items() if any(c.startswith("AnnotationContext")
+                                                                  for c in entity.components)]
+    assert annotated == [layout.ANNOTATIONS.strip("/")]  # one context, at the root, for every overlay
     run = RunFolder.open(run_dir)
     for view in run.info().view_ids:
         camera = entities[layout.camera(view)]

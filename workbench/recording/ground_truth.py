@@ -18,6 +18,7 @@ import numpy as np
 
 from ramvsnet.data.scene_folder import SceneFolder, load_scene_folder
 from ramvsnet.errors import InputError
+from ramvsnet.geometry.stage_grid import stage_stride, to_stage_grid
 from ramvsnet.inference.run_folder import RunInfo
 
 __all__ = ["SceneTruth", "ViewTruth", "on_stage_grid"]
@@ -53,15 +54,14 @@ def _to_size(array: np.ndarray, size: tuple[int, int]) -> np.ndarray:
 
 
 def on_stage_grid(full: np.ndarray, stage_shape: tuple[int, int]) -> np.ndarray | None:
-    """A full-resolution (H, W) map subsampled to a stage grid (H_s, W_s): stage pixel j sits at full pixel s·j.
-
-    The stride s = H / H_s rounded (the cascade's stages are 1/4, 1/2 and 1 of the input; a stage grid is the
-    ceiling of the input size over s). Returns None when the shapes do not fit that pattern.
-    """
-    height, width = full.shape
-    stride = max(1, round(height / stage_shape[0]))
-    sub = full[::stride, ::stride][: stage_shape[0], : stage_shape[1]]
-    return sub if sub.shape == tuple(stage_shape) and -(-width // stride) == stage_shape[1] else None
+    """A full-resolution (H, W) map subsampled to a stage grid (H_s, W_s): stage pixel j sits at full pixel s·j
+    (:mod:`ramvsnet.geometry.stage_grid`, as eval and training take a stage's GT). Returns None when no
+    power-of-two stride gives that grid."""
+    try:
+        stride = stage_stride(full.shape, stage_shape)
+    except ValueError:
+        return None
+    return to_stage_grid(full, stride)
 
 
 class SceneTruth:

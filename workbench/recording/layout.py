@@ -50,8 +50,11 @@ MESH = "world/mesh"
 CAMERAS = "world/cameras"
 VOLUMES = "volumes"
 TRAIN = "train"
+#: The recording's root: its one AnnotationContext (region, occlusion and window-miss classes) is logged here, so the
+#: SegmentationImages under ``world/cameras`` and ``volumes`` both find it.
+ANNOTATIONS = "/"
 
-#: Class ids of the region masks (SegmentationImage), with the AnnotationContext logged at ``world/cameras``: the
+#: Class ids of the region masks (SegmentationImage), with the AnnotationContext logged at :data:`ANNOTATIONS`: the
 #: ids of :mod:`ramvsnet.regions` (boundary 1, textureless 2; 0 = other).
 REGION_CLASSES: dict[str, int] = {region.name: region.id for region in MASKED_REGIONS}
 

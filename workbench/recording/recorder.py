@@ -206,8 +206,7 @@ def _log_final(rec: rr.RecordingStream, run: RunFolder, view: int, truth: ViewTr
 
 def _log_world(rec: rr.RecordingStream, run: RunFolder) -> tuple[bool, bool]:
     rec.log(layout.WORLD, rr.ViewCoordinates.RDF, static=True)
-    rec.log(layout.CAMERAS, annotation_context(), static=True)
-    rec.log(layout.VOLUMES, annotation_context(), static=True)  # the per-stage overlays (``missed``) look up here
+    rec.log(layout.ANNOTATIONS, annotation_context(), static=True)  # once, for the cameras' and volumes' overlays
     has_points = run.points_path.is_file()
     if has_points:
         points = read_points_file(run.points_path)

@@ -36,6 +36,7 @@ from ramvsnet.data.transforms import resize_nearest
 from ramvsnet.evaluation.depth_metrics import depth_metrics
 from ramvsnet.evaluation.stage_depth import StageWindowMisses, gt_outside_window, stage_window_misses
 from ramvsnet.geometry.projection import camera_to_world, depth_to_world, scale_intrinsics_for_stride
+from ramvsnet.geometry.stage_grid import to_stage_grid
 from ramvsnet.models.fusion import FusionRule
 from ramvsnet.pointcloud.consistency import pad_source_depths
 from ramvsnet.pointcloud.fusion import FusionConfig, check_view
@@ -592,8 +593,7 @@ class RunViewer:
         key = (view_id, depth.shape)
         if key not in self._window_misses:  # θ changes the error only: the windows are the view's
             gt_run = resize_nearest(gt_full, *depth.shape)
-            self._window_misses[key] = [stage_window_misses(resize_nearest(gt_full, *stage.shape[1:]), gt_run,
-                                                            stage.hypotheses.numpy())
+            self._window_misses[key] = [stage_window_misses(gt_run, stage.hypotheses.numpy())
                                         for stage in self.stages(view_id)]
             while len(self._window_misses) > _SMALL_CACHE:
                 self._window_misses.popitem(last=False)
@@ -676,9 +676,8 @@ class RunViewer:
         """A full-resolution (H, W[, C]) map at the stage's resolution (every stride-th pixel)."""
         if array is None:
             return None
-        s = self.stride(view_id, stage)
         _, h, w = self.stage_shapes(view_id)[stage - 1]
-        return array[::s, ::s][:h, :w]
+        return to_stage_grid(array, self.stride(view_id, stage))[:h, :w]
 
     # --------------------------------------------------------------- depth and points
 
