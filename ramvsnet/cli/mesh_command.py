@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
                         smooth=args.smooth)
     result = mesh(args.run, config)
     print(f"wrote {result.path}: {len(result.mesh.vertices)} vertices, {len(result.mesh.faces)} faces "
-          f"(grid {result.grid.shape}, voxel {result.grid.voxel:.4g})")
+          f"(grid {result.grid.shape}, voxel {result.grid.voxel:.4g}, smoothed σ {result.smooth_voxels:.3g} voxels)")
     if result.tsdf is not None:
         print(f"wrote {result.tsdf_path}: {len(result.tsdf.vertices)} vertices")
     return 0

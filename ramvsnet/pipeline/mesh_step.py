@@ -112,6 +112,7 @@ class MeshResult:
         sdf_scale_planes: τ in hypothesis spacings (S = tanh(dist / (τ · spacing))), from run.json.
         tsdf_path: RUN/mesh_tsdf.ply, or None when the TSDF baseline was not asked for.
         tsdf: the TSDF baseline mesh, or None.
+        smooth_voxels: σ of the grid's smoothing, voxels (``MeshConfig.smooth`` spacings; 0 = none).
     """
 
     path: Path
@@ -122,6 +123,7 @@ class MeshResult:
     sdf_scale_planes: float
     tsdf_path: Path | None = None
     tsdf: TriangleMesh | None = None
+    smooth_voxels: float = 0.0
 
 
 def distance_scales(stages: Sequence[StageVolumes], model_config: object) -> tuple[float, float, float]:
@@ -236,7 +238,8 @@ def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshR
     distance = integrate_distance_volumes(list(plan.stages), views.intrinsics, views.extrinsics, grid,
                                           plan.truncation, plan.sdf_scale_planes, progress=config.progress,
                                           masks=masks, aggregate=config.aggregate)
-    distance = smooth_distance(distance, config.smooth * plan.spacing / grid.voxel)
+    smooth_voxels = config.smooth * plan.spacing / grid.voxel
+    distance = smooth_distance(distance, smooth_voxels)
     surface = extract_surface(distance)
     if len(surface.faces) == 0:
         first = run_folder.volumes_path(run_folder.info().view_ids[0])
@@ -250,7 +253,7 @@ def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshR
         write_mesh(tsdf_path, tsdf, colors)
     return MeshResult(path=run_folder.mesh_path, mesh=surface, grid=grid, spacing=plan.spacing,
                       truncation=plan.truncation, sdf_scale_planes=plan.sdf_scale_planes, tsdf_path=tsdf_path,
-                      tsdf=tsdf)
+                      tsdf=tsdf, smooth_voxels=smooth_voxels)
 
 
 def mesh_memory(grid: VoxelGrid, tsdf: bool, aggregate: Aggregate = "median", smooth: bool = True) -> int:

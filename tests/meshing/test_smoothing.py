@@ -90,7 +90,9 @@ def test_mesh_command_smooth_option(tmp_path, capsys) -> None:
     run = write_run(tmp_path / "run", make_rig(4, 32, 40), volumes=True)
     assert main(["mesh", str(run), "--voxel", "4", "--quiet", "--no-tsdf", "--smooth", "0"]) == 0
     plain = trimesh.load(run / "mesh.ply", process=False).vertices
+    assert "smoothed σ 0 voxels" in capsys.readouterr().out
     assert main(["mesh", str(run), "--voxel", "4", "--quiet", "--no-tsdf"]) == 0
+    assert "smoothed σ 0.55 voxels" in capsys.readouterr().out  # 1.1 of the rig's 2-unit spacings over 4-unit voxels
     smoothed = trimesh.load(run / "mesh.ply", process=False).vertices
     assert plain.shape != smoothed.shape or not np.allclose(plain, smoothed)
     (run / "mesh.ply").unlink()
