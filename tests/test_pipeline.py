@@ -153,6 +153,7 @@ BAD_CONFIGS = [
     (lambda: MeshConfig(max_voxels=0), "--max-voxels"),
     (lambda: MeshConfig(max_voxels=10**13), "--max-voxels"),
     (lambda: MeshConfig(smooth=-0.5), "--smooth"),
+    (lambda: MeshConfig(distance="truth"), "--distance"),
     (lambda: MeshConfig(smooth=float("nan")), "--smooth"),
     (lambda: EvalConfig(tau=-1.0), "--tau"),
     (lambda: EvalConfig(downsample=float("nan")), "--downsample"),

@@ -29,6 +29,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--aggregate", choices=("median", "mean"), default="median", help="how a voxel's views "
                         "are combined: the median of their distances (default; robust to a view gone wrong there) "
                         "or their mean")
+    parser.add_argument("--distance", choices=("network", "depth"), default="network", help="each view's "
+                        "distances: the predicted distance volumes (default; ramvsnet runs) or the distance along "
+                        "the ray to its depth map on the same hypotheses (any run saved with --save-volumes, "
+                        "casmvsnet included; shows what the network's distances add over its depth)")
     parser.add_argument("--smooth", type=float, default=1.1, metavar="SPACINGS", help="σ of a Gaussian "
                         "smoothing of the integrated distances over the observed voxels, in last-stage hypothesis "
                         "spacings (default 1.1; 0 = none)")
@@ -42,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
 
     config = MeshConfig(voxel=args.voxel, max_voxels=args.max_voxels, all_pixels=args.all_pixels,
                         tsdf=not args.no_tsdf, progress=not args.quiet, aggregate=args.aggregate,
-                        smooth=args.smooth)
+                        distance=args.distance, smooth=args.smooth)
     result = mesh(args.run, config)
     print(f"wrote {result.path}: {len(result.mesh.vertices)} vertices, {len(result.mesh.faces)} faces "
           f"(grid {result.grid.shape}, voxel {result.grid.voxel:.4g}, smoothed σ {result.smooth_voxels:.3g} voxels)")

@@ -7,7 +7,7 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -21,8 +21,8 @@ if TYPE_CHECKING:
     from ramvsnet.pointcloud.fusion import FusedCloud
     from ramvsnet.pointcloud.run_views import RunViews
 
-__all__ = ["BYTES_PER_VOXEL", "TSDF_BYTES_PER_CUBE_VOXEL", "MeshConfig", "MeshPlan", "MeshResult", "distance_scales",
-           "mesh", "mesh_memory", "plan_mesh"]
+__all__ = ["BYTES_PER_VOXEL", "TSDF_BYTES_PER_CUBE_VOXEL", "DistanceSource", "MeshConfig", "MeshPlan", "MeshResult",
+           "distance_scales", "mesh", "mesh_memory", "plan_mesh"]
 
 #: Peak bytes per grid voxel of the distance mesh: the float32 distance and weight, and marching cubes'
 #: copies (measured: 1.04 GB at 8.0M voxels, 1.36 GB at 33.5M, so about 13 bytes a voxel over a fixed ~0.9 GB).
@@ -37,6 +37,8 @@ MEDIAN_BYTES = 1 << 28
 #: The smoothing's extra peak bytes per voxel: the observed share, the masked and filtered distances and the result,
 #: float32 each (:func:`ramvsnet.meshing.smoothing.smooth_distance`).
 SMOOTH_BYTES_PER_VOXEL = 16
+#: Where :func:`mesh` takes each view's distances from: the predicted distance volumes or the depth map.
+DistanceSource = Literal["network", "depth"]
 #: The largest ``--smooth`` σ, in hypothesis spacings.
 MAX_SMOOTH_SPACINGS = 8.0
 
@@ -65,6 +67,9 @@ class MeshConfig:
         progress: show a progress bar (``--quiet`` turns it off).
         aggregate: ``"median"`` (default) or ``"mean"`` of the views' distances at each voxel
             (:mod:`ramvsnet.meshing.distance_integration`; ``--aggregate``).
+        distance: where each view's distances come from (``--distance``): ``"network"`` (default), the run's predicted
+            distance volumes (RA-MVSNet); ``"depth"``, the distance along the ray to the view's depth map on the same
+            hypotheses (:mod:`ramvsnet.meshing.depth_distance`; any run saved with volumes, CasMVSNet's included).
         smooth: σ of the Gaussian smoothing of the integrated grid over its observed voxels, in last-stage
             hypothesis spacings, 0 ≤ σ ≤ :data:`MAX_SMOOTH_SPACINGS`; 0 = none (:mod:`ramvsnet.meshing.smoothing`;
             ``--smooth``). The default, 1.1, is about 0.7 voxels on the 8M-voxel grid of a 20-view 256×320 scene.
@@ -79,6 +84,7 @@ class MeshConfig:
     tsdf: bool = True
     progress: bool = True
     aggregate: Aggregate = "median"
+    distance: DistanceSource = "network"
     smooth: float = 1.1
 
     def __post_init__(self) -> None:
@@ -86,6 +92,8 @@ class MeshConfig:
             raise InputError("--voxel", "", f"must be a finite voxel edge > 0 (scene units), got {self.voxel:g}")
         if self.aggregate not in ("median", "mean"):
             raise InputError("--aggregate", "", f"must be median or mean, got {self.aggregate!r}")
+        if self.distance not in ("network", "depth"):
+            raise InputError("--distance", "", f"must be network or depth, got {self.distance!r}")
         if not (math.isfinite(self.smooth) and 0 <= self.smooth <= MAX_SMOOTH_SPACINGS):
             raise InputError("--smooth", "", f"must be a σ from 0 to {MAX_SMOOTH_SPACINGS:g} hypothesis spacings, "
                                              f"got {self.smooth:g}")
@@ -130,7 +138,7 @@ def distance_scales(stages: Sequence[StageVolumes], model_config: object) -> tup
     """(spacing, truncation, τ) of a run's last-stage volumes.
 
     Args:
-        stages: every view's last-stage volumes (``hypotheses`` (D, H, W) depths, ``sdf`` (D, H, W)).
+        stages: every view's last-stage volumes (``hypotheses`` (D, H, W) depths).
         model_config: run.json's ``model_config`` (a dict; anything else falls back to the default τ).
 
     Returns:
@@ -140,7 +148,7 @@ def distance_scales(stages: Sequence[StageVolumes], model_config: object) -> tup
     from ramvsnet.models.config import ModelConfig
 
     spacing = float(np.median([np.median(s.hypotheses[1] - s.hypotheses[0]) for s in stages]))
-    truncation = spacing * stages[0].sdf.shape[0] / 2
+    truncation = spacing * stages[0].hypotheses.shape[0] / 2
     default = ModelConfig().sdf_scale_planes
     scale = float(model_config.get("sdf_scale_planes", default)) if isinstance(model_config, dict) else default
     return spacing, truncation, scale
@@ -176,8 +184,8 @@ def plan_mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> 
     """Reads ``run``'s volumes, fuses its depth maps and sizes the voxel grid of :func:`mesh` (no integration).
 
     Raises:
-        InputError: not a run folder, no distance volumes (a casmvsnet run, or infer without ``save_volumes``), or
-            volumes that do not match the depth maps.
+        InputError: not a run folder, no volumes (infer without ``save_volumes``), no distance volumes with
+            ``config.distance`` ``"network"`` (a casmvsnet run), or volumes that do not match the depth maps.
     """
     from ramvsnet.inference.run_folder import RunFolder
     from ramvsnet.meshing.voxel_grid import grid_around
@@ -191,12 +199,12 @@ def plan_mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> 
     stages = []
     for view in info.view_ids:
         last = run_folder.read_volumes(view, last_only=True)[0]
-        if last.sdf is None:
-            raise InputError(run_folder.volumes_path(view), "sdf", "no distance volume (a casmvsnet run?); mesh "
-                                                                  "needs a ramvsnet run")
-        if last.sdf.shape[1:] != views.depths.shape[1:] or last.sdf.shape[0] < 2:
-            raise InputError(run_folder.volumes_path(view), "sdf", f"shape {last.sdf.shape} does not match the "
-                                                                   f"depth maps {views.depths.shape[1:]}")
+        if last.sdf is None and config.distance == "network":
+            raise InputError(run_folder.volumes_path(view), "sdf", "no distance volume (a casmvsnet run?); "
+                                                                  "--distance depth meshes its depth maps instead")
+        if last.hypotheses.shape[1:] != views.depths.shape[1:] or last.hypotheses.shape[0] < 2:
+            raise InputError(run_folder.volumes_path(view), "hypo", f"shape {last.hypotheses.shape} does not match "
+                                                                    f"the depth maps {views.depths.shape[1:]}")
         stages.append(last)
     spacing, truncation, scale = distance_scales(stages, info.model_config)
     cloud = fuse_views(views, progress=False)
@@ -209,9 +217,10 @@ def plan_mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> 
 
 
 def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshResult:
-    """Integrates every view's last-stage distance volume of ``run`` into a world voxel grid, smooths it over the
-    observed voxels (``config.smooth``) and writes the zero level set (marching cubes) as RUN/mesh.ply; with
-    ``config.tsdf`` also the TSDF mesh as RUN/mesh_tsdf.ply.
+    """Integrates every view's last-stage distance volume of ``run`` (or, with ``config.distance`` ``"depth"``, the
+    distance to its depth map on the same hypotheses) into a world voxel grid, smooths it over the observed voxels
+    (``config.smooth``) and writes the zero level set (marching cubes) as RUN/mesh.ply; with ``config.tsdf`` also
+    the TSDF mesh as RUN/mesh_tsdf.ply.
 
     Only pixels that pass the point-cloud fusion's consistency checks contribute (unless ``all_pixels``).
 
@@ -219,6 +228,7 @@ def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshR
         InputError: what :func:`plan_mesh` raises, a grid whose :func:`mesh_memory` exceeds this machine's
             memory (naming ``--max-voxels``), or no zero crossing inside the grid.
     """
+    from ramvsnet.meshing.depth_distance import depth_distance_volumes
     from ramvsnet.meshing.distance_integration import integrate_distance_volumes
     from ramvsnet.meshing.smoothing import smooth_distance
     from ramvsnet.meshing.surface import extract_surface, write_mesh
@@ -235,7 +245,12 @@ def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshR
                                              f"{memory / 2**30:.4g} GiB; pass a smaller --max-voxels, a larger "
                                              "--voxel, or --no-tsdf")
     masks = None if config.all_pixels or not len(cloud.points) else cloud.depths > 0
-    distance = integrate_distance_volumes(list(plan.stages), views.intrinsics, views.extrinsics, grid,
+    stages = list(plan.stages)
+    if config.distance == "depth":
+        stages = [depth_distance_volumes(stage, depth, plan.sdf_scale_planes)
+                  for stage, depth in zip(stages, views.depths)]
+        masks = views.depths > 0 if masks is None else masks & (views.depths > 0)
+    distance = integrate_distance_volumes(stages, views.intrinsics, views.extrinsics, grid,
                                           plan.truncation, plan.sdf_scale_planes, progress=config.progress,
                                           masks=masks, aggregate=config.aggregate)
     smooth_voxels = config.smooth * plan.spacing / grid.voxel
