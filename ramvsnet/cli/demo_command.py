@@ -21,7 +21,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "demo", help="bundled scene → infer (both models) → fuse → mesh → eval → record → live workbench",
         description="Writes the bundled demo scene (9 synthetic views of 256×320 with ground truth), runs RA-MVSNet "
                     "and the CasMVSNet baseline on it with the bundled weights, fuses point clouds, extracts "
-                    "meshes, evaluates both against the ground truth, records both runs for Rerun, prints the "
+                    "meshes (RA-MVSNet's from its predicted distances, CasMVSNet's from its depth maps through the "
+                    "same integrator), evaluates both against the ground truth, records both runs for Rerun, prints the "
                     "comparison and serves the live workbench with an A/B switch between the two runs.")
     parser.add_argument("--out", type=Path, default=Path("demo_run"), help="folder for the scene, the runs and "
                         "the recordings (default ./demo_run); reused runs are replaced")
@@ -43,7 +44,7 @@ def _summary(out: Path) -> str:
     """The two runs' headline metrics as a table."""
     nan = float("nan")
     lines = [f"{'model':<10} {'AbsRel':>7} {'<1%':>6} {'<2%':>6} {'AbsRel boundary':>16} {'AbsRel textureless':>19} "
-             f"{'AbsRel other':>13} {'points overall':>15}"]
+             f"{'AbsRel other':>13} {'points overall':>15} {'mesh overall':>12}"]
     for model in MODELS:
         metrics = json.loads((out / model / "metrics.json").read_text())
         depth = metrics.get("depth", {})
@@ -52,7 +53,8 @@ def _summary(out: Path) -> str:
         lines.append(
             f"{model:<10} {all_.get('abs_rel', nan):>7.4f} {all_.get('within_1pct', nan):>6.3f} "
             f"{all_.get('within_2pct', nan):>6.3f} {region['boundary']:>16.4f} {region['textureless']:>19.4f} "
-            f"{region['other']:>13.4f} {metrics.get('points_dtu', {}).get('overall', nan):>12.3f} mm")
+            f"{region['other']:>13.4f} {metrics.get('points_dtu', {}).get('overall', nan):>12.3f} mm "
+            f"{metrics.get('mesh', {}).get('overall', nan):>9.3f} mm")
     return "\n".join(lines)
 
 
@@ -80,8 +82,9 @@ def run(args: argparse.Namespace) -> int:
         run_dir = out / model
         _step(["infer", str(scene), "--out", str(run_dir), "--model", model, "--save-volumes", "--overwrite"])
         _step(["fuse", str(run_dir), "--quiet"])
-        if model == "ramvsnet":
-            _step(["mesh", str(run_dir), "--quiet"])
+        # RA-MVSNet's mesh from its predicted distances; CasMVSNet has none, so its depth maps go through the same
+        # integrator, and the two meshes differ only in where each view puts the surface
+        _step(["mesh", str(run_dir), "--quiet", *(["--distance", "depth"] if model == "casmvsnet" else [])])
         print(f"$ ramvsnet eval {run_dir} > {run_dir / 'metrics.json'}", flush=True)
         _quiet_eval(run_dir)
         _step(["record", str(run_dir), "--out", str(out / f"{model}.rrd"), "--overwrite"])
