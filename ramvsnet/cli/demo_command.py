@@ -21,9 +21,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "demo", help="bundled scene → infer (both models) → fuse → mesh → eval → record → live workbench",
         description="Writes the bundled demo scene (9 synthetic views of 256×320 with ground truth), runs RA-MVSNet "
                     "and the CasMVSNet baseline on it with the bundled weights, fuses point clouds, extracts "
-                    "meshes (RA-MVSNet's from its predicted distances, CasMVSNet's from its depth maps through the "
-                    "same integrator), evaluates both against the ground truth, records both runs for Rerun, prints the "
-                    "comparison and serves the live workbench with an A/B switch between the two runs.")
+                    "meshes (RA-MVSNet's from its predicted distances, CasMVSNet's from its depth maps through "
+                    "the same integrator), evaluates both against the ground truth, records both runs for Rerun, "
+                    "prints the comparison and serves the live workbench with an A/B switch between the two runs.")
     parser.add_argument("--out", type=Path, default=Path("demo_run"), help="folder for the scene, the runs and "
                         "the recordings (default ./demo_run); reused runs are replaced")
     parser.add_argument("--no-serve", action="store_true", help="stop after writing everything")
