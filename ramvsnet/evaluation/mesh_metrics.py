@@ -6,18 +6,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ramvsnet.evaluation.point_metrics import nearest_distances
+from ramvsnet.evaluation.point_metrics import nearest_distances, share_beyond
 
 __all__ = ["MeshMetrics", "mesh_metrics", "sample_surface"]
 
 
 @dataclass(frozen=True)
 class MeshMetrics:
-    """accuracy: mean predicted-surface → GT distance; completeness: mean GT → predicted; scene units."""
+    """accuracy: mean predicted-surface → GT distance; completeness: mean GT → predicted; scene units, each over
+    the samples within ``max_dist``; accuracy_dropped / completeness_dropped: the share of the predicted / GT
+    samples beyond it (surface where GT has none / GT the prediction does not reach)."""
 
     accuracy: float
     completeness: float
     overall: float
+    accuracy_dropped: float = float("nan")
+    completeness_dropped: float = float("nan")
 
 
 def sample_surface(vertices: np.ndarray, faces: np.ndarray, count: int, seed: int = 0) -> np.ndarray:
@@ -41,7 +45,9 @@ def mesh_metrics(pred_vertices: np.ndarray, pred_faces: np.ndarray, gt_vertices:
     gt = sample_surface(gt_vertices, gt_faces, samples, seed=1)
     acc_d = nearest_distances(pred, gt)
     comp_d = nearest_distances(gt, pred)
+    dropped = (share_beyond(acc_d, max_dist), share_beyond(comp_d, max_dist))
     acc_d, comp_d = acc_d[acc_d <= max_dist], comp_d[comp_d <= max_dist]
     acc = float(acc_d.mean()) if len(acc_d) else float("nan")
     comp = float(comp_d.mean()) if len(comp_d) else float("nan")
-    return MeshMetrics(accuracy=acc, completeness=comp, overall=(acc + comp) / 2)
+    return MeshMetrics(accuracy=acc, completeness=comp, overall=(acc + comp) / 2, accuracy_dropped=dropped[0],
+                       completeness_dropped=dropped[1])

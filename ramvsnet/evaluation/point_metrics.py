@@ -3,7 +3,9 @@
 DTU (scene units = mm): both clouds voxel-downsampled to ``downsample`` (0.2 mm); predicted points outside the
 observability mask are dropped before accuracy; GT points below the ground plane are dropped before
 completeness; accuracy = mean prediction→GT nearest distance and completeness = mean GT→prediction distance, each
-over distances ≤ ``max_dist`` (20 mm); overall = their mean.
+over distances ≤ ``max_dist`` (20 mm); overall = their mean. The shares of the predicted and GT points that the cut
+leaves out are reported beside them (``accuracy_dropped``, ``completeness_dropped``): the protocol never counts a
+prediction far from any GT (background kept by the fusion, floaters), so accuracy alone cannot show it.
 
 Tanks and Temples, with the calls of the official toolbox (``EvaluateHisto`` of tanksandtemples.org's
 ``python_toolbox/evaluation``), through open3d: the prediction is transformed by the alignment (4×4,
@@ -29,7 +31,7 @@ from scipy.spatial import cKDTree
 from ramvsnet.errors import InputError
 
 __all__ = ["CropVolume", "DtuMetrics", "ObservabilityMask", "TanksMetrics", "dtu_metrics", "nearest_distances",
-           "read_crop_volume", "tanks_metrics", "voxel_downsample"]
+           "read_crop_volume", "share_beyond", "tanks_metrics", "voxel_downsample"]
 
 
 def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
@@ -114,13 +116,17 @@ def read_observability_mask(path: Path) -> ObservabilityMask:
 
 @dataclass(frozen=True)
 class DtuMetrics:
-    """accuracy, completeness, overall in scene units; points counted on each side after filtering."""
+    """accuracy, completeness, overall in scene units; points counted on each side after filtering;
+    accuracy_dropped / completeness_dropped: the share of those predicted / GT points farther than ``max_dist`` from
+    the other cloud, which accuracy / completeness leave out (nan for an empty side)."""
 
     accuracy: float
     completeness: float
     overall: float
     pred_points: int
     gt_points: int
+    accuracy_dropped: float = float("nan")
+    completeness_dropped: float = float("nan")
 
 
 def dtu_metrics(pred: np.ndarray, gt: np.ndarray, obs_mask: ObservabilityMask | None = None,
@@ -135,11 +141,17 @@ def dtu_metrics(pred: np.ndarray, gt: np.ndarray, obs_mask: ObservabilityMask | 
         gt = gt[gt @ ground_plane[:3] + ground_plane[3] > 0]
     acc_d = nearest_distances(pred, gt)
     comp_d = nearest_distances(gt, pred)
+    dropped = (share_beyond(acc_d, max_dist), share_beyond(comp_d, max_dist))
     acc_d, comp_d = acc_d[acc_d <= max_dist], comp_d[comp_d <= max_dist]
     acc = float(acc_d.mean()) if len(acc_d) else float("nan")
     comp = float(comp_d.mean()) if len(comp_d) else float("nan")
     return DtuMetrics(accuracy=acc, completeness=comp, overall=(acc + comp) / 2, pred_points=len(pred),
-                      gt_points=len(gt))
+                      gt_points=len(gt), accuracy_dropped=dropped[0], completeness_dropped=dropped[1])
+
+
+def share_beyond(distances: np.ndarray, max_dist: float) -> float:
+    """The share of ``distances`` (N,) greater than ``max_dist`` (nan for N = 0)."""
+    return float((distances > max_dist).mean()) if len(distances) else float("nan")
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,8 @@ def test_dtu_metrics_hand_values() -> None:
     m = dtu_metrics(pred, gt, downsample=0.0, max_dist=20)
     # pred→gt: 1, 2, 40 (cut); gt→pred: 1, 2, 50 (cut)
     assert m.accuracy == pytest.approx(1.5) and m.completeness == pytest.approx(1.5) and m.overall == 1.5
+    assert m.accuracy_dropped == pytest.approx(1 / 3) and m.completeness_dropped == pytest.approx(1 / 3)
+    assert dtu_metrics(pred, gt, downsample=0.0, max_dist=100).accuracy_dropped == 0.0
     plane = np.array([1.0, 0, 0, -5])  # keep GT with x > 5
     m = dtu_metrics(pred, gt, ground_plane=plane, downsample=0.0)
     assert m.gt_points == 2 and m.completeness == pytest.approx(2.0)
@@ -61,6 +63,22 @@ def test_mesh_metrics_identical_and_offset() -> None:
     assert same.accuracy < 0.3
     bigger = mesh_metrics(sphere.vertices * 1.1, sphere.faces, sphere.vertices, sphere.faces, samples=5000)
     assert bigger.accuracy == pytest.approx(1.0, abs=0.2)
+    assert same.accuracy_dropped == 0.0 and same.completeness_dropped == 0.0
+
+
+def test_mesh_metrics_count_the_surface_far_from_gt_that_accuracy_leaves_out() -> None:
+    """A second sphere 100 units away, of the same area: half the prediction's samples lie beyond max_dist, so
+    accuracy alone (over the near half) cannot tell it from the sphere alone; accuracy_dropped says 0.5."""
+    import trimesh
+
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=10.0)
+    twice = trimesh.util.concatenate([sphere, sphere.copy().apply_translation([100.0, 0, 0])])
+    alone = mesh_metrics(sphere.vertices, sphere.faces, sphere.vertices, sphere.faces, samples=20000, max_dist=20)
+    with_floater = mesh_metrics(twice.vertices, twice.faces, sphere.vertices, sphere.faces, samples=20000,
+                                max_dist=20)
+    assert with_floater.accuracy == pytest.approx(alone.accuracy, abs=0.05)
+    assert with_floater.accuracy_dropped == pytest.approx(0.5, abs=0.02) and alone.accuracy_dropped == 0.0
+    assert with_floater.completeness_dropped == 0.0
 
 
 def test_coverage_and_predicted_only_for_filtered_depth_maps():
