@@ -64,7 +64,7 @@ def main() -> None:
     plan = plan_mesh(run, config)
     grid = integrate_distance_volumes(list(plan.stages), plan.views.intrinsics, plan.views.extrinsics, plan.grid,
                                       plan.truncation, plan.sdf_scale_planes, masks=plan.cloud.depths > 0)
-    sigma = config.smooth * plan.spacing / plan.grid.voxel
+    sigma = plan.smooth_voxels(config.smooth)
     meshes = [("SDF mesh, median only (--smooth 0)", extract_surface(grid)),
               (f"SDF mesh, smoothed (default, sigma {sigma:.2f} voxels)",
                extract_surface(smooth_distance(grid, sigma)))]

@@ -24,7 +24,7 @@ def depth_distance_volumes(stage: StageVolumes, depth: np.ndarray, sdf_scale_pla
     tanh((depth − d_i) / (τ · Δ)), τ = ``sdf_scale_planes`` spacings, clipped to ±:data:`MAX_SDF_MAGNITUDE` as
     stored volumes are. Pixels without depth (≤ 0) get S = −1 everywhere; the caller masks them out."""
     hypotheses = np.asarray(stage.hypotheses, dtype=np.float64)
-    spacing = np.maximum(hypotheses[1] - hypotheses[0], 1e-12)[None] if len(hypotheses) > 1 else 1.0
+    spacing = np.maximum(hypotheses[1] - hypotheses[0], 1e-12)[None]  # D ≥ 2: plan_mesh refuses fewer
     distance = (np.asarray(depth, dtype=np.float64)[None] - hypotheses) / (sdf_scale_planes * spacing)
     sdf = np.clip(np.tanh(distance), -MAX_SDF_MAGNITUDE, MAX_SDF_MAGNITUDE).astype(np.float32)
     return StageVolumes(prob=stage.prob, sdf=sdf, hypotheses=stage.hypotheses)

@@ -179,6 +179,10 @@ class MeshPlan:
     sdf_scale_planes: float
     memory_bytes: int
 
+    def smooth_voxels(self, smooth: float) -> float:
+        """``MeshConfig.smooth`` (hypothesis spacings) as a σ in this grid's voxels."""
+        return smooth * self.spacing / self.grid.voxel
+
 
 def plan_mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshPlan:
     """Reads ``run``'s volumes, fuses its depth maps and sizes the voxel grid of :func:`mesh` (no integration).
@@ -253,7 +257,7 @@ def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshR
     distance = integrate_distance_volumes(stages, views.intrinsics, views.extrinsics, grid,
                                           plan.truncation, plan.sdf_scale_planes, progress=config.progress,
                                           masks=masks, aggregate=config.aggregate)
-    smooth_voxels = config.smooth * plan.spacing / grid.voxel
+    smooth_voxels = plan.smooth_voxels(config.smooth)
     distance = smooth_distance(distance, smooth_voxels)
     surface = extract_surface(distance)
     if len(surface.faces) == 0:
