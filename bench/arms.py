@@ -12,6 +12,9 @@ apart.
                          --arm weighted=runs/b_s10/model.safetensors,runs/b_s11/model.safetensors \\
                          [--sets motorcycle motorcycle_half] [--work DIR]
 
+An arm may also set ``infer`` options after its files, ``NAME=W1,W2;upscale=2`` (:data:`ARM_OPTIONS`): the same
+weights at another inference setting, cached apart.
+
 prints a markdown table to stderr and the scores as JSON to stdout: ``{"sets": [...], "arms": {name: [{"weights":
 path, "sha256": digest, "scores": {set: {"all": AbsRel, "boundary": ..., "textureless": ..., "other": ...,
 "occluded": ..., "unoccluded": ..., "median_ae": ..., "median_ae_occluded": ..., "median_ae_unoccluded": ...}}},
@@ -72,25 +75,49 @@ DTU_SETS = {f"dtu_{size.name}": size for size in plane_counts.SIZES}
 ARM_SETS = (*HELD_OUT_SETS, *CAPTURE_SETS, *DTU_SETS)
 
 
+#: Inference options an arm may set after its files (``NAME=W1,W2;upscale=2``): {name: type}.
+ARM_OPTIONS = {"upscale": int}
+
+
 @dataclass(frozen=True)
 class Arm:
-    """name: how the arm is printed; weights: its runs' weights files, one per seed, in seed order."""
+    """name: how the arm is printed; weights: its runs' weights files, one per seed, in seed order; options:
+    ``infer`` options its files run with (:data:`ARM_OPTIONS`), as sorted (name, value) pairs."""
 
     name: str
     weights: tuple[Path, ...]
+    options: tuple[tuple[str, int], ...] = ()
+
+    @property
+    def tag(self) -> str:
+        """The options in a score cache file's name ("" without options)."""
+        return "".join(f".{key}{value}" for key, value in self.options)
 
 
 def parse_arm(text: str) -> Arm:
-    """``"NAME=W1,W2,..."`` → :class:`Arm`; InputError naming ``--arm`` when malformed or a file is missing."""
-    name, sep, files = text.partition("=")
+    """``"NAME=W1,W2,...[;OPTION=VALUE...]"`` → :class:`Arm`; InputError naming ``--arm`` when malformed, an option
+    unknown or a file missing."""
+    name, sep, rest = text.partition("=")
     name = name.strip()
+    files, *option_texts = rest.split(";")
     paths = tuple(Path(f.strip()) for f in files.split(",") if f.strip())
     if not sep or not name or not paths:
-        raise InputError("--arm", text, "expects NAME=WEIGHTS[,WEIGHTS...]")
+        raise InputError("--arm", text, "expects NAME=WEIGHTS[,WEIGHTS...][;OPTION=VALUE...]")
+    options = {}
+    for option in option_texts:
+        key, eq, value = option.partition("=")
+        key = key.strip()
+        if not eq or key not in ARM_OPTIONS:
+            raise InputError("--arm", text, f"options are {', '.join(f'{k}=VALUE' for k in ARM_OPTIONS)}, got "
+                                            f"{option!r}")
+        try:
+            options[key] = ARM_OPTIONS[key](value.strip())
+        except ValueError:
+            raise InputError("--arm", text, f"{key} needs a {ARM_OPTIONS[key].__name__}, got {value!r}") from None
     for path in paths:
         if not path.is_file():
             raise InputError(path, "--arm", "no such weights file")
-    return Arm(name, paths)
+    return Arm(name, paths, tuple(sorted(options.items())))
 
 
 def dtu_sets(work: Path, names: tuple[str, ...],
@@ -123,16 +150,22 @@ def capture_set(work: Path, name: str = "colmap_capture") -> HeldOutSet:
     return HeldOutSet(tuple(colmap_capture.capture_scenes(work / name, size, seeds)), 5, sfm=True)
 
 
-def score_weights(weights: Path, sets: dict[str, HeldOutSet], work: Path) -> dict[str, dict[str, float]]:
+def score_weights(weights: Path, sets: dict[str, HeldOutSet], work: Path,
+                  options: dict | None = None) -> dict[str, dict[str, float]]:
     """One weights file on each set: {set: {metric: value}} (``METRICS``, or ``SFM_METRICS`` for a set scored
-    against SfM points). Its run folders are made under ``work``
-    and removed once scored."""
+    against SfM points), ``infer`` ``options`` besides the set's own. With ``upscale`` the sets' fixed stage-1
+    counts give way to ``infer``'s rule, which keeps the trained step at the network's size. Its run folders are
+    made under ``work`` and removed once scored."""
+    options = dict(options or {})
     scores: dict[str, dict[str, float]] = {}
     runs_root = Path(tempfile.mkdtemp(prefix="runs-", dir=work))
     try:
         for name, held_out in sets.items():
+            extra = dict(held_out.extra)
+            if options.get("upscale", 1) > 1:
+                extra.pop("planes", None)
             runs = infer_scenes(held_out.scenes, runs_root, name, weights=weights, num_views=held_out.views,
-                                **held_out.extra)
+                                **extra, **options)
             if held_out.sfm:
                 sfm = colmap_capture.pooled_sfm_scores(zip(runs, held_out.scenes, strict=True))
                 scores[name] = {"all": float(sfm["abs_rel"]), "median_rel": float(sfm["median_rel"]),
@@ -210,22 +243,23 @@ def run(arms: list[Arm], set_names: tuple[str, ...] = HELD_OUT_SETS, work: Path 
             out[arm.name] = []
             for weights in arm.weights:
                 digest = sha256_of(weights)
-                cached = cache / f"{digest}.v{SCORE_VERSION}.json"
+                cached = cache / f"{digest}{arm.tag}.v{SCORE_VERSION}.json"
                 scores = json.loads(cached.read_text()) if cached.exists() else {}
                 missing = {name: held for name, held in sets.items() if name not in scores}
                 if missing:
-                    scores.update(score_weights(weights, missing, root))
+                    scores.update(score_weights(weights, missing, root, dict(arm.options)))
                     with atomic_path(cached) as partial:
                         partial.write_text(json.dumps(scores, indent=1))
-                out[arm.name].append({"weights": str(weights), "sha256": digest,
+                out[arm.name].append({"weights": str(weights), "sha256": digest, "options": dict(arm.options),
                                       "scores": {name: scores[name] for name in sets}})
     return {"sets": list(sets), "arms": out}
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.arms", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--arm", action="append", default=[], metavar="NAME=W1[,W2...]",
-                        help="an arm: its weights files, one per seed, in the same seed order for every arm")
+    parser.add_argument("--arm", action="append", default=[], metavar="NAME=W1[,W2...][;upscale=F]",
+                        help="an arm: its weights files, one per seed, in the same seed order for every arm; "
+                             "after ';' the infer options its files run with")
     parser.add_argument("--sets", nargs="+", default=list(HELD_OUT_SETS), choices=ARM_SETS,
                         help="held-out sets to score (default: bench.ablation's with depth GT; colmap_capture "
                              "is its COLMAP capture, scored against SfM points, colmap_capture_512x640 two at "

@@ -55,6 +55,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              "the weights were trained at, never fewer than trained, at most 256; see "
                              "ramvsnet/inference/planes.py)")
     parser.add_argument("--max-size", type=int, help="resize so the longer image side is at most this many pixels")
+    parser.add_argument("--upscale", type=int, default=1, metavar="F",
+                        help="run the network on the images enlarged F times (1-4) and keep every F-th pixel of "
+                             "its outputs: the same depth-map size, thinner boundary halos, about F² the time and "
+                             "memory (default 1)")
     parser.add_argument("--save-volumes", action="store_true", help="write volumes/<id>.npz (float16) for the "
                         "workbench, re-fusion with another θ and SDF meshing")
     parser.add_argument("--stage-memory-mb", type=float, metavar="MB",
@@ -79,10 +83,11 @@ def run(args: argparse.Namespace) -> int:
                          min_kept_mass=args.min_kept_mass,
                          planes=parse_planes(args.planes) if args.planes is not None else None,
                          max_size=args.max_size, save_volumes=args.save_volumes, precision=args.precision,
-                         stage_memory_mb=args.stage_memory_mb,
+                         stage_memory_mb=args.stage_memory_mb, upscale=args.upscale,
                          device=args.device, views=tuple(args.only) if args.only else None,
                          overwrite=args.overwrite, progress=not args.quiet)
     info = infer(args.scene, args.out, config).info
-    print(f"wrote {args.out}: {len(info.view_ids)} views at {info.size[0]}×{info.size[1]}, "
+    network = f", network at {info.upscale}×" if info.upscale > 1 else ""
+    print(f"wrote {args.out}: {len(info.view_ids)} views at {info.size[0]}×{info.size[1]}{network}, "
           f"{info.timings_s['forward_s_per_view']:.2f} s per view ({info.precision})")
     return 0

@@ -14,13 +14,14 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
-from ramvsnet.geometry.projection import crop_intrinsics, scale_intrinsics_for_resize
+from ramvsnet.geometry.projection import crop_intrinsics, scale_intrinsics_for_resize, scale_intrinsics_for_stride
 
 __all__ = [
     "SIZE_MULTIPLE",
     "ViewArrays",
     "center_crop_origin",
     "crop_view",
+    "enlarge_view",
     "fit_to_multiple",
     "random_crop_origin",
     "resize_cover",
@@ -85,6 +86,34 @@ def resize_view(view: ViewArrays, height: int, width: int) -> ViewArrays:
     return ViewArrays(image=image, intrinsic=intrinsic, depth=resize_nearest(view.depth, height, width),
                       textureless=resize_nearest(view.textureless, height, width),
                       boundary=resize_nearest(view.boundary, height, width))
+
+
+def enlarge_view(view: ViewArrays, factor: int) -> ViewArrays:
+    """``view``'s image enlarged ``factor`` times on the grid where pixel factor·j is the view's pixel j (the
+    stride convention of the network's stages, ``scale_intrinsics_for_stride`` with stride 1/factor), bicubic (uint8
+    saturates; float may overshoot a little), the last row and column replicated beyond the last pixel centre.
+
+    Args:
+        view: the view, (H, W) image only (GT and masks are not enlarged).
+        factor: integer ≥ 1.
+
+    Returns:
+        A view of (factor·H, factor·W); ``view`` itself for factor 1.
+
+    Raises:
+        ValueError: a factor below 1, or a view with GT depth or masks.
+    """
+    if factor < 1:
+        raise ValueError(f"factor must be an integer ≥ 1, got {factor}")
+    if factor == 1:
+        return view
+    if view.depth is not None or view.textureless is not None or view.boundary is not None:
+        raise ValueError("enlarge_view enlarges images only; drop GT depth and masks first")
+    height, width = view.size
+    warp = np.array([[factor, 0.0, 0.0], [0.0, factor, 0.0]])
+    image = cv2.warpAffine(view.image, warp, (factor * width, factor * height), flags=cv2.INTER_CUBIC,
+                           borderMode=cv2.BORDER_REPLICATE)
+    return ViewArrays(image=image, intrinsic=scale_intrinsics_for_stride(view.intrinsic, 1.0 / factor))
 
 
 def crop_view(view: ViewArrays, top: int, left: int, height: int, width: int) -> ViewArrays:

@@ -9,7 +9,10 @@ from dataclasses import dataclass, field
 
 from ramvsnet.errors import InputError
 
-__all__ = ["InferenceConfig"]
+__all__ = ["MAX_UPSCALE", "InferenceConfig"]
+
+#: The largest ``--upscale``: the forward's time and memory grow with its square.
+MAX_UPSCALE = 4
 
 
 @dataclass(frozen=True)
@@ -26,6 +29,10 @@ class InferenceConfig:
             (``--fusion-stages``).
         max_size: resize so the longer image side is at most this many pixels (≥ 32), or None to keep the scene's
             size (``--max-size``).
+        upscale: run the network on the run's images enlarged F times (an integer 1–4; ``--upscale``) and take
+            every output back to the run's pixels (network pixel F·j is the run's pixel j): the depth maps keep
+            the run's size, each stage's boundary halo, a few of its cells wide, covers F times fewer of the
+            run's pixels, and the forward costs about F² as much (``runner.py``).
         save_volumes: also write volumes/<id>.npz (float16 probabilities and distances), needed by ``mesh``,
             re-fusion and the workbench (``--save-volumes``).
         precision: "auto" (bf16 on CPUs with native bf16), "bf16" or "fp32" (``--precision``).
@@ -58,6 +65,7 @@ class InferenceConfig:
     fusion_fallback: str | None = None
     min_kept_mass: float | None = None
     stage_memory_mb: float | None = None
+    upscale: int = 1
     card: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -74,6 +82,8 @@ class InferenceConfig:
             raise InputError("--fusion-stages", "", f"must be one of {FUSION_STAGES}, got {self.fusion_stages!r}")
         if self.max_size is not None and self.max_size < SIZE_MULTIPLE:
             raise InputError("--max-size", "", f"must be at least {SIZE_MULTIPLE} pixels, got {self.max_size}")
+        if isinstance(self.upscale, bool) or not isinstance(self.upscale, int) or not 1 <= self.upscale <= MAX_UPSCALE:
+            raise InputError("--upscale", "", f"must be an integer from 1 to {MAX_UPSCALE}, got {self.upscale!r}")
         if self.fusion_fallback is not None and self.fusion_fallback not in FUSION_FALLBACKS:
             raise InputError("--fusion-fallback", "",
                              f"must be one of {FUSION_FALLBACKS}, got {self.fusion_fallback!r}")

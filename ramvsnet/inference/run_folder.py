@@ -99,6 +99,8 @@ class RunInfo:
         save_volumes: whether volumes/ was written.
         stage_memory_mb: the row-tile budget of ``--stage-memory-mb`` (MiB), or None (whole stages); tiles give the
             same depths, so this records how the run was computed, not what it means.
+        upscale: the network ran on the images enlarged this many times (``--upscale``; 1: at ``size``); every
+            map and volume is on the run's own grid either way.
     """
 
     model: str
@@ -118,6 +120,7 @@ class RunInfo:
     precision: str = "fp32"
     save_volumes: bool = False
     stage_memory_mb: float | None = None
+    upscale: int = 1
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), indent=2)
@@ -171,6 +174,10 @@ class RunInfo:
                 raise InputError(path, "stage_memory_mb", f"must be a positive number of MiB or null, got "
                                                           f"{_short(budget)}")
             checked["stage_memory_mb"] = float(budget)
+        upscale = data.get("upscale", 1)
+        if not (_is_int(upscale) and 1 <= upscale <= 16):
+            raise InputError(path, "upscale", f"must be an integer in 1..16, got {_short(upscale)}")
+        checked["upscale"] = int(upscale)
         theta = data["theta"]
         if not (isinstance(theta, (int, float)) and not isinstance(theta, bool) and 0 < theta <= 1):
             raise InputError(path, "theta", f"must be a number in (0, 1], got {_short(theta)}")

@@ -4,7 +4,10 @@ One reference view at a time (peak memory bounded by one forward pass), sources 
 Images whose sides are not multiples of 32 are padded at the bottom and right by edge replication, which leaves the
 intrinsics unchanged; every output is cropped back to the image grid (stage s volumes to ceil(H / stride)). With
 ``max_size`` the views are first resized so their longer side is at most that many pixels (intrinsics rescaled with
-the half-pixel convention), and the depth maps are at that resolution.
+the half-pixel convention), and the depth maps are at that resolution. With ``upscale`` F > 1 the network runs on
+those images enlarged F times (:func:`ramvsnet.data.transforms.enlarge_view`: network pixel F·j is the run's pixel
+j), and every map and stage volume is taken back at every F-th pixel, so the run folder has the same grids,
+stage by stage, as a run at F = 1: only the network saw more pixels.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from tqdm import tqdm
 
 from ramvsnet import __version__
 from ramvsnet.data.scene_folder import SceneFolder
-from ramvsnet.data.transforms import ViewArrays, resize_view
+from ramvsnet.data.transforms import ViewArrays, enlarge_view, resize_view
 from ramvsnet.errors import InputError
 from ramvsnet.inference.background_writer import BackgroundWriter
 from ramvsnet.inference.config import InferenceConfig
@@ -59,20 +62,30 @@ def _target_size(size: tuple[int, int], max_size: int | None) -> tuple[int, int]
 
 
 class _ViewCache:
-    """Loads each view once (image resized, intrinsics adjusted) and keeps it until no later forward uses it; views
-    recur as sources of many references."""
+    """Loads each view once (image resized to the run's size, intrinsics adjusted; then enlarged ``upscale`` times
+    for the network) and keeps it until no later forward uses it; views recur as sources of many references."""
 
-    def __init__(self, scene: SceneFolder, size: tuple[int, int]) -> None:
+    def __init__(self, scene: SceneFolder, size: tuple[int, int], upscale: int = 1) -> None:
         self.scene = scene
         self.size = size
-        self._views: dict[int, ViewArrays] = {}
+        self.upscale = upscale
+        self._views: dict[int, tuple[ViewArrays, ViewArrays]] = {}
 
-    def get(self, view_id: int) -> ViewArrays:
+    def _load(self, view_id: int) -> tuple[ViewArrays, ViewArrays]:
         if view_id not in self._views:
             view = self.scene.views[view_id]
-            arrays = ViewArrays(image=view.load_image(), intrinsic=np.asarray(view.cam.intrinsic))
-            self._views[view_id] = resize_view(arrays, *self.size)
+            arrays = resize_view(ViewArrays(image=view.load_image(), intrinsic=np.asarray(view.cam.intrinsic)),
+                                 *self.size)
+            self._views[view_id] = arrays, enlarge_view(arrays, self.upscale)
         return self._views[view_id]
+
+    def get(self, view_id: int) -> ViewArrays:
+        """The view as the network sees it (the run's size times ``upscale``)."""
+        return self._load(view_id)[1]
+
+    def run_view(self, view_id: int) -> ViewArrays:
+        """The view at the run's size (the image and intrinsics the run folder stores)."""
+        return self._load(view_id)[0]
 
     def drop(self, view_id: int) -> None:
         """Forgets a view that no later forward uses (a large capture's images need not all stay in memory)."""
@@ -104,12 +117,13 @@ class _FeatureCache:
         return out
 
 
-def _warn_capped_planes(scene: SceneFolder, size: tuple[int, int], needed: int | None) -> None:
+def _warn_capped_planes(scene: SceneFolder, size: tuple[int, int], needed: int | None, upscale: int = 1) -> None:
     """One warning where the default N₁ is cut to :data:`MAX_PLANES`: stage 1 then samples the depth range more
-    coarsely than the weights were trained at (``planes.py``), and a smaller ``--max-size`` would keep the step."""
+    coarsely than the weights were trained at (``planes.py``), and a smaller ``--max-size`` would keep the step.
+    ``size`` is the network's (the run's times ``upscale``)."""
     if needed is None or needed <= MAX_PLANES:
         return
-    longest = longest_side_for_planes(max(size), needed)
+    longest = max(SIZE_MULTIPLE, longest_side_for_planes(max(size), needed) // upscale)
     _log.warning(f"{scene.root}: at {size[0]}×{size[1]} stage 1 needs {needed} planes to keep the trained "
                  f"spacing and gets {MAX_PLANES} ({needed / MAX_PLANES:.1f}× coarser); --max-size {longest} keeps "
                  f"the trained spacing, --planes sets the counts")
@@ -142,34 +156,38 @@ def _padded_batch(views: list[ViewArrays], cams: list[CamFile]) -> tuple[torch.T
     return images[None], intrinsics[None], extrinsics[None]
 
 
-def stage_volumes(output: MVSOutput, size: tuple[int, int], dtype: torch.dtype = torch.float32
+def stage_volumes(output: MVSOutput, size: tuple[int, int], dtype: torch.dtype = torch.float32, step: int = 1
                   ) -> list[StageVolumes]:
     """The first batch item's per-stage volumes as numpy, cropped to the image grid of ``size`` (stage s to
-    ceil(H / stride) × ceil(W / stride)): probabilities and distances in ``dtype`` (float32, or float16 as
-    :func:`write_volumes` stores them: torch's cast, vectorised and threaded), hypotheses in float32."""
+    ceil(H / stride) × ceil(W / stride)), then every ``step``-th pixel of it (an upscaled forward back on the
+    run's stage grids): probabilities and distances in ``dtype`` (float32, or float16 as :func:`write_volumes`
+    stores them: torch's cast, vectorised and threaded), hypotheses in float32."""
     volumes = []
     for stage, stride in zip(output.stages, STAGE_STRIDES):
         h, w = math.ceil(size[0] / stride), math.ceil(size[1] / stride)
         sdf = stage.distance_volume
         volumes.append(StageVolumes(
-            prob=stage.prob_volume[0, :, :h, :w].to(dtype).cpu().numpy(),
-            sdf=None if sdf is None else sdf[0, :, :h, :w].to(dtype).cpu().numpy(),
-            hypotheses=stage.hypotheses[0, :, :h, :w].float().cpu().numpy(),
+            prob=stage.prob_volume[0, :, :h:step, :w:step].to(dtype).cpu().numpy(),
+            sdf=None if sdf is None else sdf[0, :, :h:step, :w:step].to(dtype).cpu().numpy(),
+            hypotheses=stage.hypotheses[0, :, :h:step, :w:step].float().cpu().numpy(),
         ))
     return volumes
 
 
 def _view_writes(run: RunFolder, view_id: int, output: MVSOutput, size: tuple[int, int], cam: CamFile,
-                 view: ViewArrays, save_volumes: bool) -> Callable[[], None]:
+                 view: ViewArrays, save_volumes: bool, upscale: int = 1) -> Callable[[], None]:
     """The writes of one reference view's outputs, as a job for :class:`BackgroundWriter`.
 
-    The arrays are taken from ``output`` here (CPU copies of the final maps; views of the volumes), so the job
-    holds what it writes and nothing else of the forward."""
-    final = output.final
-    depth = final.depth[0, : size[0], : size[1]].float().cpu().numpy()
-    confidence = final.confidence[0, : size[0], : size[1]].float().cpu().numpy()
-    kept_mass = None if final.kept_mass is None else final.kept_mass[0, : size[0], : size[1]].float().cpu().numpy()
-    volumes = stage_volumes(output, size, torch.float16) if save_volumes else None  # as write_volumes stores
+    ``size`` is the run's (H, W) and ``view`` the reference at that size; the forward ran at ``upscale`` times it,
+    and its every ``upscale``-th pixel is the run's. The arrays are taken from ``output`` here (CPU copies of the
+    final maps; views of the volumes), so the job holds what it writes and nothing else of the forward."""
+    final, f = output.final, upscale
+    net_h, net_w = size[0] * f, size[1] * f
+    depth = final.depth[0, :net_h:f, :net_w:f].float().cpu().numpy()
+    confidence = final.confidence[0, :net_h:f, :net_w:f].float().cpu().numpy()
+    kept_mass = None if final.kept_mass is None else final.kept_mass[0, :net_h:f, :net_w:f].float().cpu().numpy()
+    volumes = (stage_volumes(output, (net_h, net_w), torch.float16, step=f)  # float16: as write_volumes stores
+               if save_volumes else None)
     cam_file = CamFile(cam.extrinsic, view.intrinsic, cam.depth_min, cam.depth_interval, cam.depth_num,
                        cam.depth_max)
 
@@ -219,12 +237,13 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
         model.config = replace(model.config, fusion_min_kept_mass=config.min_kept_mass)
     device = next(model.parameters()).device
     size = _target_size(scene.image_size, config.max_size)
+    network_size = (size[0] * config.upscale, size[1] * config.upscale)
     planes = config.planes
     if planes is None:
-        scale = size[1] / scene.image_size[1]
+        scale = network_size[1] / scene.image_size[1]  # the step the network sees, in its own pixels
         lengths = scene_epipolar_lengths(scene, scale)
         planes = default_planes(model.config.num_hypotheses, config.card, lengths)
-        _warn_capped_planes(scene, size, stage1_planes_needed(config.card, lengths))
+        _warn_capped_planes(scene, network_size, stage1_planes_needed(config.card, lengths), config.upscale)
     model.config = replace(model.config, num_hypotheses=tuple(planes))
     theta = model.config.theta if config.theta is None else config.theta
     references = list(config.views) if config.views is not None else scene.view_ids
@@ -241,7 +260,7 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
     order = reference_order(view_sets, references)
 
     run = RunFolder(out)
-    cache = _ViewCache(scene, size)
+    cache = _ViewCache(scene, size, config.upscale)
     reuse = FeatureReuse([view_sets[r] for r in order], cache_capacity(config.num_views, config.stage_memory_mb))
     features = _FeatureCache(model, cache, reuse)
     timings = {"forward_s": 0.0, "write_s": 0.0}
@@ -260,7 +279,8 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
                                torch.tensor([depth_min], device=device), torch.tensor([depth_max], device=device),
                                theta=theta, plan=plan, features=features.get(ids, step, plan, device))
             timings["forward_s"] += time.perf_counter() - tick
-            writer.submit(_view_writes(run, view_id, output, size, cams[0], arrays[0], config.save_volumes))
+            writer.submit(_view_writes(run, view_id, output, size, cams[0], cache.run_view(view_id),
+                                       config.save_volumes, config.upscale))
             del output
             for done in ids:
                 if reuse.next_use(done, step) == float("inf"):
@@ -278,7 +298,7 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
         input_size=scene.image_size, size=size, view_ids=references, timings_s=timings,
         package_version=__version__, torch_version=torch.__version__, device=str(device),
         precision=_effective_precision(model, device),
-        save_volumes=config.save_volumes, stage_memory_mb=config.stage_memory_mb,
+        save_volumes=config.save_volumes, stage_memory_mb=config.stage_memory_mb, upscale=config.upscale,
     )
     with atomic_path(out / "run.json") as tmp:
         tmp.write_text(info.to_json())

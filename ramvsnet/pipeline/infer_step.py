@@ -28,8 +28,9 @@ class InferConfig(InferenceConfig):
     names).
 
     Every field of the runner's :class:`~ramvsnet.inference.config.InferenceConfig` (``num_views``, ``theta``,
-    ``fusion_stages``, ``fusion_fallback``, ``min_kept_mass``, ``planes``, ``max_size``, ``stage_memory_mb``,
-    ``save_volumes``, ``precision``, ``views``, ``progress``; its ``card`` is filled from the weights by
+    ``fusion_stages``, ``fusion_fallback``, ``min_kept_mass``, ``planes``, ``max_size``, ``upscale``,
+    ``stage_memory_mb``, ``save_volumes``, ``precision``, ``views``, ``progress``; its ``card`` is filled from the
+    weights by
     :func:`infer`), and:
 
     Attributes:

@@ -50,6 +50,29 @@ def test_paired_changes_against_the_same_seed(tmp_path, tiny_sets, monkeypatch, 
     assert again["arms"]["ra"][0]["scores"] == runs["ra"][0]
 
 
+def test_arm_options_reach_infer_and_are_cached_apart(tmp_path, tiny_sets, monkeypatch):
+    ra = bundled_weights("ramvsnet")
+    arm = bench_arms.parse_arm(f"up=  {ra};upscale=2")
+    assert arm.weights == (ra,) and arm.options == (("upscale", 2),) and arm.tag == ".upscale2"
+    seen = []
+    real = bench_arms.infer_scenes
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs.get("upscale"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(bench_arms, "infer_scenes", spy)
+    result = bench_arms.run([bench_arms.Arm("ra", (ra,)), arm], work=tmp_path, sets=tiny_sets)
+    assert seen == [None, 2]
+    assert result["arms"]["up"][0]["options"] == {"upscale": 2}
+    digest = result["arms"]["ra"][0]["sha256"]
+    assert {p.name for p in (tmp_path / "scores").iterdir()} == {
+        f"{digest}.v{bench_arms.SCORE_VERSION}.json", f"{digest}.upscale2.v{bench_arms.SCORE_VERSION}.json"}
+    for text in (f"a={ra};size=2", f"a={ra};upscale=two", f"a={ra};upscale"):
+        with pytest.raises(InputError):
+            bench_arms.parse_arm(text)
+
+
 def test_bad_arms_are_one_line_errors(tmp_path, capsys):
     with pytest.raises(InputError, match="expects NAME=WEIGHTS"):
         bench_arms.parse_arm("no_files")

@@ -5,6 +5,7 @@ from ramvsnet.data.transforms import (
     ViewArrays,
     center_crop_origin,
     crop_view,
+    enlarge_view,
     fit_to_multiple,
     random_crop_origin,
     resize_cover,
@@ -41,6 +42,29 @@ def test_resize_keeps_projection_on_the_image_content(height: int, width: int) -
     assert out.image.shape == (height, width, 3)
     np.testing.assert_allclose(_centroid(out.image), _project(out.intrinsic), atol=0.03)
     assert not np.allclose(out.intrinsic, view.intrinsic)
+
+
+@pytest.mark.parametrize("factor", [2, 3, 4])
+def test_enlarge_keeps_projection_on_the_image_content_and_the_views_pixels(factor: int) -> None:
+    """Pixel factor·j of the enlarged view is pixel j of the view (the stride convention), and the blob stays
+    where the enlarged intrinsics project its point."""
+    view = _blob_view()
+    out = enlarge_view(view, factor)
+    assert out.image.shape == (64 * factor, 80 * factor, 3)
+    np.testing.assert_allclose(out.image[::factor, ::factor], view.image, atol=1e-6)
+    np.testing.assert_allclose(_project(out.intrinsic), factor * _project(K), atol=1e-9)
+    np.testing.assert_allclose(_centroid(out.image), _project(out.intrinsic), atol=0.03 * factor)
+    assert enlarge_view(view, 1) is view
+
+
+def test_enlarge_keeps_uint8_and_refuses_gt() -> None:
+    image = np.random.default_rng(0).integers(0, 256, (6, 7, 3), dtype=np.uint8)
+    out = enlarge_view(ViewArrays(image=image, intrinsic=K.copy()), 2)
+    assert out.image.dtype == np.uint8 and np.array_equal(out.image[::2, ::2], image)
+    with pytest.raises(ValueError):
+        enlarge_view(ViewArrays(image=image, intrinsic=K.copy(), depth=np.ones((6, 7), np.float32)), 2)
+    with pytest.raises(ValueError):
+        enlarge_view(ViewArrays(image=image, intrinsic=K.copy()), 0)
 
 
 def test_crop_then_resize_chain_matches() -> None:

@@ -231,9 +231,9 @@ def test_saved_volumes_are_the_forwards_float16_values(odd_scene: Path, tiny_wei
     seen = {}
     real = runner.stage_volumes
 
-    def keep(output, size, dtype=torch.float32):
-        seen["float32"] = real(output, size)
-        return real(output, size, dtype)
+    def keep(output, size, dtype=torch.float32, step=1):
+        seen["float32"] = real(output, size, step=step)
+        return real(output, size, dtype, step=step)
 
     monkeypatch.setattr(runner, "stage_volumes", keep)
     assert _infer(odd_scene, tmp_path / "run", tiny_weights["ramvsnet"], "--save-volumes", "--only", "0") == 0
@@ -244,3 +244,52 @@ def test_saved_volumes_are_the_forwards_float16_values(odd_scene: Path, tiny_wei
         np.testing.assert_array_equal(got.prob, want.prob.astype(np.float16).astype(np.float32))
         np.testing.assert_array_equal(got.sdf, want.sdf.astype(np.float16).astype(np.float32))
         np.testing.assert_array_equal(got.hypotheses, want.hypotheses)
+
+
+def test_upscale_runs_the_network_on_enlarged_images_and_keeps_the_runs_grids(
+        odd_scene: Path, tiny_weights: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """--upscale 2: the forward sees 140×180 images, the run folder keeps 70×90 maps and the stage grids of a
+    plain run, each the forward's every second pixel; the stored volumes re-fuse to the stored depth."""
+    from ramvsnet.inference import runner
+
+    finals = {}
+    real = runner._view_writes
+
+    def capture(run, view_id, output, *args, **kwargs):
+        finals[view_id] = output.final.depth[0].float().clone()
+        return real(run, view_id, output, *args, **kwargs)
+
+    monkeypatch.setattr(runner, "_view_writes", capture)
+    out = tmp_path / "run"
+    assert _infer(odd_scene, out, tiny_weights["ramvsnet"], "--save-volumes", "--upscale", "2") == 0
+    run = RunFolder.open(out)
+    info = run.info()
+    assert info.size == (70, 90) and info.upscale == 2
+    for view in info.view_ids:
+        depth = run.read_depth(view)
+        assert finals[view].shape == (160, 192)  # 140×180 padded to the network's multiple of 32
+        np.testing.assert_array_equal(depth, finals[view][:140:2, :180:2].numpy())
+        stages = run.read_volumes(view)
+        assert [s.prob.shape for s in stages] == [(8, 18, 23), (4, 35, 45), (4, 70, 90)]
+        last = stages[-1]
+        fused = theta_fusion(*(torch.from_numpy(a)[None] for a in (last.prob, last.sdf, last.hypotheses)),
+                             info.theta)[0].numpy()
+        np.testing.assert_allclose(fused, depth, rtol=2e-4)
+        assert run.read_cam(view).intrinsic == pytest.approx(
+            scene_intrinsic(odd_scene, view))  # the run's own camera, not the enlarged one
+        assert read_pfm(run.confidence_path(view)).shape == (70, 90)
+
+
+def scene_intrinsic(scene: Path, view: int) -> np.ndarray:
+    from ramvsnet.io.cam_file import read_cam_file
+
+    return read_cam_file(scene / "cams" / f"{view:08d}_cam.txt").intrinsic
+
+
+@pytest.mark.parametrize("value", ["0", "5", "-1"])
+def test_bad_upscale_is_one_line_naming_the_option(odd_scene: Path, tiny_weights: dict[str, Path], tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str], value: str) -> None:
+    assert _infer(odd_scene, tmp_path / "run", tiny_weights["ramvsnet"], "--upscale", value) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--upscale" in err[0]
+    assert not (tmp_path / "run").exists()
