@@ -30,7 +30,8 @@ from ramvsnet.io.atomic import atomic_path
 
 BENCHMARKS = ("forward", "reference_forward", "arithmetic_floor", "forward_scaling", "commands", "warping", "sdf_gt",
               "synth", "fuse", "theta_refusion", "theta_latency", "record", "train", "ablation", "fallback_points",
-              "fuse_command", "mesh_command", "mesh_quality", "large_view", "plane_counts", "feature_reuse", "gpu")
+              "fuse_command", "mesh_command", "mesh_quality", "large_view", "plane_counts", "feature_reuse", "upscale",
+              "gpu")
 #: The keys that hold text (the rest are numbers): the CUDA device's name from ``bench.gpu``.
 TEXT_KEYS = ("cuda_device",)
 RESULTS = Path(__file__).with_name("results.json")
