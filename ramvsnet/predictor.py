@@ -23,10 +23,12 @@ from typing import Any
 import numpy as np
 import torch
 
+from ramvsnet.data.transforms import ViewArrays, enlarge_view
 from ramvsnet.errors import InputError
+from ramvsnet.inference.config import MAX_UPSCALE
 from ramvsnet.inference.planes import default_planes, epipolar_length_px, parse_planes
 from ramvsnet.inference.runner import pad_images, stage_volumes
-from ramvsnet.models.cascade import CascadeMVSNet
+from ramvsnet.models.cascade import STAGE_STRIDES, CascadeMVSNet
 from ramvsnet.models.tiling import checked_budget
 
 __all__ = ["Prediction", "Predictor", "StagePrediction", "load"]
@@ -97,6 +99,15 @@ def _images(images: Any) -> torch.Tensor:
     return tensor.contiguous()
 
 
+def _enlarged(images: torch.Tensor, intrinsics: torch.Tensor, factor: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(V, 3, H, W) images in [0, 1] and (V, 3, 3) K enlarged ``factor`` times as ``infer --upscale`` enlarges
+    them (:func:`ramvsnet.data.transforms.enlarge_view`)."""
+    views = [enlarge_view(ViewArrays(image=image.permute(1, 2, 0).numpy(), intrinsic=k.double().numpy()), factor)
+             for image, k in zip(images, intrinsics)]
+    enlarged = torch.from_numpy(np.stack([view.image for view in views])).permute(0, 3, 1, 2).clamp(0.0, 1.0)
+    return enlarged.contiguous(), torch.from_numpy(np.stack([view.intrinsic for view in views])).float()
+
+
 class Predictor:
     """A loaded network, ready to predict (eval mode, its device, bf16 convolutions where the CPU has them).
 
@@ -119,7 +130,7 @@ class Predictor:
 
     def predict(self, images: Any, intrinsics: Any, extrinsics: Any, depth_range: tuple[float, float], *,
                 theta: float | None = None, planes: tuple[int, int, int] | str | None = None,
-                precision: str = "auto", stage_memory_mb: float | None = None) -> Prediction:
+                precision: str = "auto", stage_memory_mb: float | None = None, upscale: int = 1) -> Prediction:
         """Depth of view 0 from V ≥ 2 views.
 
         Args:
@@ -132,9 +143,15 @@ class Predictor:
             precision: "auto", "bf16" or "fp32".
             stage_memory_mb: None, or the MiB one stage's cost, U-Net and heads may take at once: larger stages run
                 in row tiles with halos, the same depth in less memory, slower (``ramvsnet/models/tiling.py``).
+            upscale: run the network on the images enlarged this many times (1–4, ``infer --upscale``) and return
+                every output at the given images' pixels (the network's every ``upscale``-th pixel).
         """
         imgs = _images(images)
         v, _, height, width = imgs.shape
+        if isinstance(upscale, bool) or not isinstance(upscale, int) or not 1 <= upscale <= MAX_UPSCALE:
+            raise InputError("Predictor.predict", "upscale", f"must be an integer from 1 to {MAX_UPSCALE}, got "
+                                                            f"{upscale!r}")
+        factor = upscale
         k = _as_tensor(intrinsics, "intrinsics")
         e = _as_tensor(extrinsics, "extrinsics")
         if tuple(k.shape) != (v, 3, 3):
@@ -147,6 +164,8 @@ class Predictor:
             lo, hi = (float(x) for x in depth_range)
         except (TypeError, ValueError):
             raise InputError("Predictor.predict", "depth_range", f"must be (min, max), got {depth_range!r}") from None
+        if factor > 1:
+            imgs, k = _enlarged(imgs, k, factor)
         if isinstance(planes, str):
             planes = parse_planes(planes, "planes")
         elif planes is not None:
@@ -170,16 +189,18 @@ class Predictor:
                                torch.tensor([lo], device=device), torch.tensor([hi], device=device), theta=applied)
         finally:
             model.config = self._trained
+        net_h, net_w, f = height * factor, width * factor, factor
         stages = tuple(
             StagePrediction(prob=volumes.prob, hypotheses=volumes.hypotheses, distance=volumes.sdf,
-                            depth=stage.depth[0, : volumes.prob.shape[1], : volumes.prob.shape[2]].float().cpu()
+                            depth=stage.depth[0, : -(-net_h // stride):f, : -(-net_w // stride):f].float().cpu()
                             .numpy())
-            for volumes, stage in zip(stage_volumes(output, (height, width)), output.stages))
+            for volumes, stage, stride in zip(stage_volumes(output, (net_h, net_w), step=f), output.stages,
+                                              STAGE_STRIDES))
         final = output.final
         kept = final.kept_mass
-        return Prediction(depth=final.depth[0, :height, :width].float().cpu().numpy(),
-                          confidence=final.confidence[0, :height, :width].float().cpu().numpy(),
-                          kept_mass=None if kept is None else kept[0, :height, :width].float().cpu().numpy(),
+        return Prediction(depth=final.depth[0, :net_h:f, :net_w:f].float().cpu().numpy(),
+                          confidence=final.confidence[0, :net_h:f, :net_w:f].float().cpu().numpy(),
+                          kept_mass=None if kept is None else kept[0, :net_h:f, :net_w:f].float().cpu().numpy(),
                           stages=stages, theta=applied, planes=tuple(planes))
 
 

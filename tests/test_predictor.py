@@ -44,6 +44,27 @@ def test_predict_matches_infer_for_numpy_and_torch_inputs(plane_scene, tmp_path)
         predictor.predict(images, k, e, scene.views[0].cam.depth_range, stage_memory_mb=0)
 
 
+def test_predict_upscale_matches_infer_upscale(plane_scene, tmp_path):
+    """upscale=2 returns maps at the given images' size, as `infer --upscale 2` writes them."""
+    out = tmp_path / "run"
+    assert main(["infer", str(plane_scene), "--out", str(out), "--views", "2", "--only", "0", "--quiet",
+                 "--precision", "fp32", "--upscale", "2"]) == 0
+    scene, images, k, e = _views(plane_scene, [0, scene_sources(plane_scene)])
+    predictor = ramvsnet.load("ramvsnet")
+    pred = predictor.predict(images, k, e, scene.views[0].cam.depth_range, precision="fp32", upscale=2)
+    expected = read_pfm(out / "depth" / "00000000.pfm")
+    assert pred.depth.shape == expected.shape == images.shape[1:3]
+    # infer enlarges the uint8 images, predict their float copy: the same cubic up to rounding
+    assert np.median(np.abs(pred.depth - expected) / expected) < 1e-3
+    assert [s.prob.shape[1:] for s in pred.stages] == [s.depth.shape for s in pred.stages]
+    assert pred.stages[-1].prob.shape[1:] == images.shape[1:3]
+    plain = predictor.predict(images, k, e, scene.views[0].cam.depth_range, precision="fp32")
+    assert not np.allclose(plain.depth, pred.depth)
+    for bad in (0, 5, 1.5, True):
+        with pytest.raises(InputError, match="upscale"):
+            predictor.predict(images, k, e, scene.views[0].cam.depth_range, upscale=bad)
+
+
 def scene_sources(root):
     scene = load_scene_folder(root)
     return scene.pairs[0][0][0]
