@@ -29,6 +29,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import threading
 import zipfile
 import zlib
 from collections.abc import Iterator
@@ -55,6 +56,12 @@ MAX_HYPOTHESES = 1024
 MAX_SDF_MAGNITUDE = 1.0 - 1e-6
 _VOLUME_MEMBER = re.compile(r"^(prob|sdf|hypo)_stage([1-9][0-9]{0,2})\.npy$")
 _VOLUME_ITEMSIZES = (2, 4, 8)  # float16, float32, float64
+#: numpy parses a .npy header with ``ast.literal_eval``, and CPython 3.11 before 3.11.8 keeps the AST constructor's
+#: recursion depth per interpreter, not per thread: two threads parsing at once can raise a spurious
+#: "SystemError: AST constructor recursion depth mismatch" (python/cpython#106905). Views are read in threads
+#: (``ramvsnet.io.parallel_reads``), so every header parse of this module takes this lock; the data is read
+#: outside it.
+_NPY_HEADER_LOCK = threading.Lock()
 
 
 #: Largest depth-map side run.json may record (a bound against hostile files; larger than any image format's).
@@ -250,19 +257,25 @@ def _human_bytes(count: int) -> str:
     raise AssertionError("unreachable")
 
 
+def _npy_header(path: Path, name: str, handle) -> tuple[tuple[int, ...], bool, np.dtype]:
+    """(shape, fortran_order, dtype) of the ``.npy`` stream ``handle``, left at the first data byte (under
+    :data:`_NPY_HEADER_LOCK`)."""
+    with _NPY_HEADER_LOCK:
+        version = np.lib.format.read_magic(handle)
+        if version == (1, 0):
+            return np.lib.format.read_array_header_1_0(handle)
+        if version == (2, 0):
+            return np.lib.format.read_array_header_2_0(handle)
+    raise InputError(path, name, f"unsupported .npy format version {version[0]}.{version[1]}")
+
+
 def _member_header(path: Path, archive: zipfile.ZipFile, member: zipfile.ZipInfo
                    ) -> tuple[tuple[int, ...], np.dtype]:
     """Shape and dtype of one ``.npy`` member from its header, checked against the member's uncompressed size."""
     name = member.filename.removesuffix(".npy")
     try:
         with archive.open(member) as handle:
-            version = np.lib.format.read_magic(handle)
-            if version == (1, 0):
-                shape, _, dtype = np.lib.format.read_array_header_1_0(handle)
-            elif version == (2, 0):
-                shape, _, dtype = np.lib.format.read_array_header_2_0(handle)
-            else:
-                raise InputError(path, name, f"unsupported .npy format version {version[0]}.{version[1]}")
+            shape, _, dtype = _npy_header(path, name, handle)
             offset = handle.tell()
     except (ValueError, EOFError, OSError, NotImplementedError, zipfile.BadZipFile, zlib.error) as error:
         raise InputError(path, name, f"not a readable .npy array ({error})") from None
@@ -376,7 +389,14 @@ def _read_member(path: Path, archive: zipfile.ZipFile, member: zipfile.ZipInfo) 
     name = member.filename.removesuffix(".npy")
     try:
         with archive.open(member) as handle:
-            array = np.lib.format.read_array(handle, allow_pickle=False)
+            shape, fortran_order, dtype = _npy_header(path, name, handle)
+            if dtype.hasobject:
+                raise ValueError(f"dtype {dtype} holds Python objects")
+            flat = np.empty(math.prod(shape), dtype=dtype)
+            read = handle.readinto(memoryview(flat).cast("B"))
+            if read != flat.nbytes:
+                raise EOFError(f"{read} of {flat.nbytes} data bytes")
+            array = flat.reshape(shape, order="F" if fortran_order else "C")
     except (ValueError, EOFError, OSError, NotImplementedError, zipfile.BadZipFile, zlib.error) as error:
         raise InputError(path, name, f"cannot read the array ({error})") from None
     array = array.astype(np.float32, copy=False)

@@ -157,6 +157,39 @@ def test_layout_and_last_stage_read(base_run: Path) -> None:
     np.testing.assert_array_equal(last[0].sdf, full[-1].sdf)
 
 
+def test_npy_headers_are_parsed_under_the_lock_and_arrays_read_as_numpy_would(base_run: Path,
+                                                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    """numpy parses .npy headers with ast, which CPython 3.11 < 3.11.8 cannot run in two threads at once
+    (python/cpython#106905): every header parse of a volume read holds the module's lock; the arrays read
+    outside it equal numpy's own reading, and reads from eight threads agree."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from ramvsnet.inference import run_folder
+
+    path = base_run / "volumes" / f"{HOSTILE_VIEW:08d}.npz"
+    real = np.lib.format.read_array_header_1_0
+    parsed = []
+
+    def checked(handle, *args, **kwargs):
+        assert run_folder._NPY_HEADER_LOCK.locked()
+        parsed.append(1)
+        return real(handle, *args, **kwargs)
+
+    monkeypatch.setattr(np.lib.format, "read_array_header_1_0", checked)
+    stages = read_volumes(path, size=(48, 64))
+    assert len(parsed) >= 2 * 9  # every member's header, once to check the layout and once to read it
+    with np.load(path) as members:
+        for index, stage in enumerate(stages, start=1):
+            np.testing.assert_array_equal(stage.prob, members[f"prob_stage{index}"].astype(np.float32))
+            np.testing.assert_array_equal(stage.hypotheses, members[f"hypo_stage{index}"])
+    monkeypatch.setattr(np.lib.format, "read_array_header_1_0", real)
+    with ThreadPoolExecutor(8) as pool:
+        reads = list(pool.map(lambda _: read_volumes(path, size=(48, 64)), range(32)))
+    for again in reads:
+        for a, b in zip(again, stages):
+            np.testing.assert_array_equal(a.sdf, b.sdf)
+
+
 def test_window_read_from_the_hypotheses_alone(base_run: Path) -> None:
     path = base_run / "volumes" / f"{HOSTILE_VIEW:08d}.npz"
     full = read_volumes(path, size=(48, 64))
