@@ -25,9 +25,9 @@ import torch
 
 from ramvsnet.data.transforms import ViewArrays, enlarge_view
 from ramvsnet.errors import InputError
-from ramvsnet.inference.config import MAX_UPSCALE
+from ramvsnet.inference.config import checked_upscale
 from ramvsnet.inference.planes import default_planes, epipolar_length_px, parse_planes
-from ramvsnet.inference.runner import pad_images, stage_volumes
+from ramvsnet.inference.runner import on_run_grid, pad_images, stage_volumes
 from ramvsnet.models.cascade import STAGE_STRIDES, CascadeMVSNet
 from ramvsnet.models.tiling import checked_budget
 
@@ -148,10 +148,7 @@ class Predictor:
         """
         imgs = _images(images)
         v, _, height, width = imgs.shape
-        if isinstance(upscale, bool) or not isinstance(upscale, int) or not 1 <= upscale <= MAX_UPSCALE:
-            raise InputError("Predictor.predict", "upscale", f"must be an integer from 1 to {MAX_UPSCALE}, got "
-                                                            f"{upscale!r}")
-        factor = upscale
+        factor = checked_upscale(upscale, "Predictor.predict", "upscale")
         k = _as_tensor(intrinsics, "intrinsics")
         e = _as_tensor(extrinsics, "extrinsics")
         if tuple(k.shape) != (v, 3, 3):
@@ -189,18 +186,16 @@ class Predictor:
                                torch.tensor([lo], device=device), torch.tensor([hi], device=device), theta=applied)
         finally:
             model.config = self._trained
-        net_h, net_w, f = height * factor, width * factor, factor
         stages = tuple(
             StagePrediction(prob=volumes.prob, hypotheses=volumes.hypotheses, distance=volumes.sdf,
-                            depth=stage.depth[0, : -(-net_h // stride):f, : -(-net_w // stride):f].float().cpu()
-                            .numpy())
-            for volumes, stage, stride in zip(stage_volumes(output, (net_h, net_w), step=f), output.stages,
-                                              STAGE_STRIDES))
+                            depth=on_run_grid(stage.depth, (-(-height // stride), -(-width // stride)), factor))
+            for volumes, stage, stride in zip(stage_volumes(output, (height * factor, width * factor), step=factor),
+                                              output.stages, STAGE_STRIDES))
         final = output.final
         kept = final.kept_mass
-        return Prediction(depth=final.depth[0, :net_h:f, :net_w:f].float().cpu().numpy(),
-                          confidence=final.confidence[0, :net_h:f, :net_w:f].float().cpu().numpy(),
-                          kept_mass=None if kept is None else kept[0, :net_h:f, :net_w:f].float().cpu().numpy(),
+        return Prediction(depth=on_run_grid(final.depth, (height, width), factor),
+                          confidence=on_run_grid(final.confidence, (height, width), factor),
+                          kept_mass=None if kept is None else on_run_grid(kept, (height, width), factor),
                           stages=stages, theta=applied, planes=tuple(planes))
 
 

@@ -9,10 +9,20 @@ from dataclasses import dataclass, field
 
 from ramvsnet.errors import InputError
 
-__all__ = ["MAX_UPSCALE", "InferenceConfig"]
+__all__ = ["MAX_UPSCALE", "InferenceConfig", "checked_upscale"]
 
 #: The largest ``--upscale``: the forward's time and memory grow with its square.
 MAX_UPSCALE = 4
+
+
+def checked_upscale(value: object, source: str, name: str) -> int:
+    """``value`` as an upscale factor, an integer 1..:data:`MAX_UPSCALE` (bools refused); InputError naming
+    ``source`` and ``name`` otherwise."""
+    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAX_UPSCALE:
+        shown = repr(value)
+        shown = shown if len(shown) <= 40 else shown[:37] + "..."
+        raise InputError(source, name, f"must be an integer from 1 to {MAX_UPSCALE}, got {shown}")
+    return value
 
 
 @dataclass(frozen=True)
@@ -82,8 +92,7 @@ class InferenceConfig:
             raise InputError("--fusion-stages", "", f"must be one of {FUSION_STAGES}, got {self.fusion_stages!r}")
         if self.max_size is not None and self.max_size < SIZE_MULTIPLE:
             raise InputError("--max-size", "", f"must be at least {SIZE_MULTIPLE} pixels, got {self.max_size}")
-        if isinstance(self.upscale, bool) or not isinstance(self.upscale, int) or not 1 <= self.upscale <= MAX_UPSCALE:
-            raise InputError("--upscale", "", f"must be an integer from 1 to {MAX_UPSCALE}, got {self.upscale!r}")
+        checked_upscale(self.upscale, "--upscale", "")
         if self.fusion_fallback is not None and self.fusion_fallback not in FUSION_FALLBACKS:
             raise InputError("--fusion-fallback", "",
                              f"must be one of {FUSION_FALLBACKS}, got {self.fusion_fallback!r}")

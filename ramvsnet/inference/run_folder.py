@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from ramvsnet.errors import InputError
+from ramvsnet.inference.config import checked_upscale
 from ramvsnet.io.atomic import atomic_path
 from ramvsnet.io.cam_file import CamFile, read_cam_file
 from ramvsnet.io.pfm import read_pfm
@@ -181,10 +182,7 @@ class RunInfo:
                 raise InputError(path, "stage_memory_mb", f"must be a positive number of MiB or null, got "
                                                           f"{_short(budget)}")
             checked["stage_memory_mb"] = float(budget)
-        upscale = data.get("upscale", 1)
-        if not (_is_int(upscale) and 1 <= upscale <= 16):
-            raise InputError(path, "upscale", f"must be an integer in 1..16, got {_short(upscale)}")
-        checked["upscale"] = int(upscale)
+        checked["upscale"] = checked_upscale(data.get("upscale", 1), str(path), "upscale")
         theta = data["theta"]
         if not (isinstance(theta, (int, float)) and not isinstance(theta, bool) and 0 < theta <= 1):
             raise InputError(path, "theta", f"must be a number in (0, 1], got {_short(theta)}")

@@ -174,6 +174,13 @@ def stage_volumes(output: MVSOutput, size: tuple[int, int], dtype: torch.dtype =
     return volumes
 
 
+def on_run_grid(network_map: torch.Tensor, size: tuple[int, int], upscale: int = 1) -> np.ndarray:
+    """The first batch item of a (B, H', W') network map (padded, ``upscale`` times the run) at the run's (H, W)
+    ``size``: its every ``upscale``-th pixel, cropped to the image grid, float32 on the CPU."""
+    height, width = size[0] * upscale, size[1] * upscale
+    return network_map[0, :height:upscale, :width:upscale].float().cpu().numpy()
+
+
 def _view_writes(run: RunFolder, view_id: int, output: MVSOutput, size: tuple[int, int], cam: CamFile,
                  view: ViewArrays, save_volumes: bool, upscale: int = 1) -> Callable[[], None]:
     """The writes of one reference view's outputs, as a job for :class:`BackgroundWriter`.
@@ -181,13 +188,12 @@ def _view_writes(run: RunFolder, view_id: int, output: MVSOutput, size: tuple[in
     ``size`` is the run's (H, W) and ``view`` the reference at that size; the forward ran at ``upscale`` times it,
     and its every ``upscale``-th pixel is the run's. The arrays are taken from ``output`` here (CPU copies of the
     final maps; views of the volumes), so the job holds what it writes and nothing else of the forward."""
-    final, f = output.final, upscale
-    net_h, net_w = size[0] * f, size[1] * f
-    depth = final.depth[0, :net_h:f, :net_w:f].float().cpu().numpy()
-    confidence = final.confidence[0, :net_h:f, :net_w:f].float().cpu().numpy()
-    kept_mass = None if final.kept_mass is None else final.kept_mass[0, :net_h:f, :net_w:f].float().cpu().numpy()
-    volumes = (stage_volumes(output, (net_h, net_w), torch.float16, step=f)  # float16: as write_volumes stores
-               if save_volumes else None)
+    final = output.final
+    depth = on_run_grid(final.depth, size, upscale)
+    confidence = on_run_grid(final.confidence, size, upscale)
+    kept_mass = None if final.kept_mass is None else on_run_grid(final.kept_mass, size, upscale)
+    volumes = (stage_volumes(output, (size[0] * upscale, size[1] * upscale), torch.float16, step=upscale)
+               if save_volumes else None)  # float16: as write_volumes stores
     cam_file = CamFile(cam.extrinsic, view.intrinsic, cam.depth_min, cam.depth_interval, cam.depth_num,
                        cam.depth_max)
 

@@ -30,8 +30,7 @@ class InferConfig(InferenceConfig):
     Every field of the runner's :class:`~ramvsnet.inference.config.InferenceConfig` (``num_views``, ``theta``,
     ``fusion_stages``, ``fusion_fallback``, ``min_kept_mass``, ``planes``, ``max_size``, ``upscale``,
     ``stage_memory_mb``, ``save_volumes``, ``precision``, ``views``, ``progress``; its ``card`` is filled from the
-    weights by
-    :func:`infer`), and:
+    weights by :func:`infer`), and:
 
     Attributes:
         model: "ramvsnet" or "casmvsnet": which bundled weights, unless ``weights`` (``--model``).
