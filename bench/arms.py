@@ -12,8 +12,9 @@ apart.
                          --arm weighted=runs/b_s10/model.safetensors,runs/b_s11/model.safetensors \\
                          [--sets motorcycle motorcycle_half] [--work DIR]
 
-An arm may also set ``infer`` options after its files, ``NAME=W1,W2;upscale=2`` (:data:`ARM_OPTIONS`): the same
-weights at another inference setting, cached apart.
+An arm may also set ``infer`` options after its files, ``NAME=W1,W2;upscale=2`` or
+``NAME=W1,W2;upscale=2;upscale_at=edges`` (:data:`ARM_OPTIONS`): the same weights at another inference setting,
+cached apart.
 
 prints a markdown table to stderr and the scores as JSON to stdout: ``{"sets": [...], "arms": {name: [{"weights":
 path, "sha256": digest, "scores": {set: {"all": AbsRel, "boundary": ..., "textureless": ..., "other": ...,
@@ -76,7 +77,7 @@ ARM_SETS = (*HELD_OUT_SETS, *CAPTURE_SETS, *DTU_SETS)
 
 
 #: Inference options an arm may set after its files (``NAME=W1,W2;upscale=2``): {name: type}.
-ARM_OPTIONS = {"upscale": int}
+ARM_OPTIONS = {"upscale": int, "upscale_at": str}
 
 
 @dataclass(frozen=True)
@@ -86,7 +87,7 @@ class Arm:
 
     name: str
     weights: tuple[Path, ...]
-    options: tuple[tuple[str, int], ...] = ()
+    options: tuple[tuple[str, int | str], ...] = ()
 
     @property
     def tag(self) -> str:
@@ -257,7 +258,7 @@ def run(arms: list[Arm], set_names: tuple[str, ...] = HELD_OUT_SETS, work: Path 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.arms", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--arm", action="append", default=[], metavar="NAME=W1[,W2...][;upscale=F]",
+    parser.add_argument("--arm", action="append", default=[], metavar="NAME=W1[,W2...][;upscale=F][;upscale_at=edges]",
                         help="an arm: its weights files, one per seed, in the same seed order for every arm; "
                              "after ';' the infer options its files run with")
     parser.add_argument("--sets", nargs="+", default=list(HELD_OUT_SETS), choices=ARM_SETS,

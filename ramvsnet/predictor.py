@@ -25,9 +25,10 @@ import torch
 
 from ramvsnet.data.transforms import ViewArrays, enlarge_view
 from ramvsnet.errors import InputError
-from ramvsnet.inference.config import checked_upscale
+from ramvsnet.inference.config import checked_upscale, checked_upscale_at
+from ramvsnet.inference.edge_merge import RunMaps, merge_at_edges
 from ramvsnet.inference.planes import default_planes, epipolar_length_px, parse_planes
-from ramvsnet.inference.runner import on_run_grid, pad_images, stage_volumes
+from ramvsnet.inference.runner import final_maps, on_run_grid, pad_images, stage_volumes
 from ramvsnet.models.cascade import STAGE_STRIDES, CascadeMVSNet
 from ramvsnet.models.tiling import checked_budget
 
@@ -130,7 +131,8 @@ class Predictor:
 
     def predict(self, images: Any, intrinsics: Any, extrinsics: Any, depth_range: tuple[float, float], *,
                 theta: float | None = None, planes: tuple[int, int, int] | str | None = None,
-                precision: str = "auto", stage_memory_mb: float | None = None, upscale: int = 1) -> Prediction:
+                precision: str = "auto", stage_memory_mb: float | None = None, upscale: int = 1,
+                upscale_at: str = "all") -> Prediction:
         """Depth of view 0 from V ≥ 2 views.
 
         Args:
@@ -139,16 +141,23 @@ class Predictor:
             extrinsics: (V, 4, 4) world→camera, scene units.
             depth_range: (depth_min, depth_max) of the reference view, scene units.
             theta: θ override in (0, 1]; None = the weights'.
-            planes: (N1, N2, N3) or "N1,N2,N3"; None = the default for this depth range.
+            planes: (N1, N2, N3) or "N1,N2,N3"; None = the default for this depth range (at ``upscale`` times the
+                images' size).
             precision: "auto", "bf16" or "fp32".
             stage_memory_mb: None, or the MiB one stage's cost, U-Net and heads may take at once: larger stages run
                 in row tiles with halos, the same depth in less memory, slower (``ramvsnet/models/tiling.py``).
             upscale: run the network on the images enlarged this many times (1–4, ``infer --upscale``) and return
                 every output at the given images' pixels (the network's every ``upscale``-th pixel).
+            upscale_at: "all", or "edges" (``infer --upscale-at edges``): a plain and an enlarged forward, the
+                enlarged one's depth, confidence and kept mass near the plain depth's edges
+                (:mod:`ramvsnet.inference.edge_merge`); ``stages`` and ``planes`` are then the plain forward's.
         """
         imgs = _images(images)
         v, _, height, width = imgs.shape
         factor = checked_upscale(upscale, "Predictor.predict", "upscale")
+        region = checked_upscale_at(upscale_at, "Predictor.predict", "upscale_at")
+        if region == "edges" and factor == 1:
+            raise InputError("Predictor.predict", "upscale_at", "'edges' needs upscale 2 or more")
         k = _as_tensor(intrinsics, "intrinsics")
         e = _as_tensor(extrinsics, "extrinsics")
         if tuple(k.shape) != (v, 3, 3):
@@ -161,29 +170,43 @@ class Predictor:
             lo, hi = (float(x) for x in depth_range)
         except (TypeError, ValueError):
             raise InputError("Predictor.predict", "depth_range", f"must be (min, max), got {depth_range!r}") from None
-        if factor > 1:
-            imgs, k = _enlarged(imgs, k, factor)
         if isinstance(planes, str):
             planes = parse_planes(planes, "planes")
         elif planes is not None:
             planes = parse_planes(",".join(str(int(p)) for p in planes), "planes")
-        else:
-            length = epipolar_length_px(k[0].numpy(), e[0].numpy(), k[1].numpy(), e[1].numpy(), lo, hi)
-            planes = default_planes(self._trained.num_hypotheses, self.card, [length])
         if precision not in ("auto", "bf16", "fp32"):
             raise InputError("Predictor.predict", "precision", f"must be auto, bf16 or fp32, got {precision!r}")
         budget = checked_budget(stage_memory_mb, "Predictor.predict", "stage_memory_mb")
-        imgs = pad_images(imgs)
-        model = self.model
-        model.stage_memory_mb = budget
-        model.config = replace(self._trained, num_hypotheses=tuple(planes))
-        model.inference_precision = precision  # type: ignore[assignment]
-        device = next(model.parameters()).device
         applied = self._trained.theta if theta is None else float(theta)
+        self.model.stage_memory_mb = budget
+        self.model.inference_precision = precision  # type: ignore[assignment]
+        results = [self._forward(imgs, k, e, (lo, hi), f, planes, applied)
+                   for f in ((1, factor) if region == "edges" else (factor,))]
+        maps, stages, used = results[0]
+        if region == "edges":
+            maps = merge_at_edges(maps, results[1][0])
+        return Prediction(depth=maps.depth, confidence=maps.confidence, kept_mass=maps.kept_mass, stages=stages,
+                          theta=applied, planes=used)
+
+    def _forward(self, imgs: torch.Tensor, k: torch.Tensor, e: torch.Tensor, depth_range: tuple[float, float],
+                 factor: int, planes: tuple[int, int, int] | None, theta: float
+                 ) -> tuple[RunMaps, tuple[StagePrediction, ...], tuple[int, ...]]:
+        """One forward on (V, 3, H, W) ``imgs`` enlarged ``factor`` times: the final maps and the stages at the
+        images' pixels, and the plane counts used (``planes``, or the default at the network's size)."""
+        height, width = imgs.shape[-2:]
+        lo, hi = depth_range
+        if factor > 1:
+            imgs, k = _enlarged(imgs, k, factor)
+        if planes is None:
+            length = epipolar_length_px(k[0].numpy(), e[0].numpy(), k[1].numpy(), e[1].numpy(), lo, hi)
+            planes = default_planes(self._trained.num_hypotheses, self.card, [length])
+        model = self.model
+        model.config = replace(self._trained, num_hypotheses=tuple(planes))
+        device = next(model.parameters()).device
         try:
             with torch.inference_mode():
-                output = model(imgs[None].to(device), k[None].to(device), e[None].to(device),
-                               torch.tensor([lo], device=device), torch.tensor([hi], device=device), theta=applied)
+                output = model(pad_images(imgs)[None].to(device), k[None].to(device), e[None].to(device),
+                               torch.tensor([lo], device=device), torch.tensor([hi], device=device), theta=theta)
         finally:
             model.config = self._trained
         stages = tuple(
@@ -191,12 +214,7 @@ class Predictor:
                             depth=on_run_grid(stage.depth, (-(-height // stride), -(-width // stride)), factor))
             for volumes, stage, stride in zip(stage_volumes(output, (height * factor, width * factor), step=factor),
                                               output.stages, STAGE_STRIDES))
-        final = output.final
-        kept = final.kept_mass
-        return Prediction(depth=on_run_grid(final.depth, (height, width), factor),
-                          confidence=on_run_grid(final.confidence, (height, width), factor),
-                          kept_mass=None if kept is None else on_run_grid(kept, (height, width), factor),
-                          stages=stages, theta=applied, planes=tuple(planes))
+        return final_maps(output, (height, width), factor), stages, tuple(planes)
 
 
 def load(name_or_path: str | Path = "ramvsnet", device: str = "auto") -> Predictor:

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from ramvsnet.devices import device_help
+from ramvsnet.inference.config import UPSCALE_REGIONS
 from ramvsnet.models.config import FUSION_FALLBACKS, FUSION_STAGES
 
 
@@ -59,6 +60,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="run the network on the images enlarged F times (1-4) and keep every F-th pixel of "
                              "its outputs: the same depth-map size, thinner boundary halos, about F² the time and "
                              "memory (default 1)")
+    parser.add_argument("--upscale-at", choices=UPSCALE_REGIONS, default="all",
+                        help="where the enlarged forward's depth is kept: 'all' pixels, or only near the plain "
+                             "forward's depth edges ('edges': both forwards run, about F²+1 the time; no volumes)")
     parser.add_argument("--save-volumes", action="store_true", help="write volumes/<id>.npz (float16) for the "
                         "workbench, re-fusion with another θ and SDF meshing")
     parser.add_argument("--stage-memory-mb", type=float, metavar="MB",
@@ -83,11 +87,12 @@ def run(args: argparse.Namespace) -> int:
                          min_kept_mass=args.min_kept_mass,
                          planes=parse_planes(args.planes) if args.planes is not None else None,
                          max_size=args.max_size, save_volumes=args.save_volumes, precision=args.precision,
-                         stage_memory_mb=args.stage_memory_mb, upscale=args.upscale,
+                         stage_memory_mb=args.stage_memory_mb, upscale=args.upscale, upscale_at=args.upscale_at,
                          device=args.device, views=tuple(args.only) if args.only else None,
                          overwrite=args.overwrite, progress=not args.quiet)
     info = infer(args.scene, args.out, config).info
     network = f", network at {info.upscale}×" if info.upscale > 1 else ""
+    network += " at depth edges, 1× elsewhere" if info.upscale_at == "edges" else ""
     print(f"wrote {args.out}: {len(info.view_ids)} views at {info.size[0]}×{info.size[1]}{network}, "
           f"{info.timings_s['forward_s_per_view']:.2f} s per view ({info.precision})")
     return 0

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 from ramvsnet.errors import InputError
 
-__all__ = ["MAX_UPSCALE", "InferenceConfig", "checked_upscale"]
+__all__ = ["MAX_UPSCALE", "UPSCALE_REGIONS", "InferenceConfig", "checked_upscale", "checked_upscale_at"]
 
 #: The largest ``--upscale``: the forward's time and memory grow with its square.
 MAX_UPSCALE = 4
@@ -22,6 +22,20 @@ def checked_upscale(value: object, source: str, name: str) -> int:
         shown = repr(value)
         shown = shown if len(shown) <= 40 else shown[:37] + "..."
         raise InputError(source, name, f"must be an integer from 1 to {MAX_UPSCALE}, got {shown}")
+    return value
+
+
+#: Where ``--upscale`` applies: "all" pixels, or the plain forward's depth "edges"
+#: (:mod:`ramvsnet.inference.edge_merge`).
+UPSCALE_REGIONS = ("all", "edges")
+
+
+def checked_upscale_at(value: object, source: str, name: str) -> str:
+    """``value`` as one of :data:`UPSCALE_REGIONS`; InputError naming ``source`` and ``name`` otherwise."""
+    if not isinstance(value, str) or value not in UPSCALE_REGIONS:
+        shown = repr(value)
+        shown = shown if len(shown) <= 40 else shown[:37] + "..."
+        raise InputError(source, name, f"must be one of {', '.join(UPSCALE_REGIONS)}, got {shown}")
     return value
 
 
@@ -43,6 +57,10 @@ class InferenceConfig:
             every output back to the run's pixels (network pixel F·j is the run's pixel j): the depth maps keep
             the run's size, each stage's boundary halo, a few of its cells wide, covers F times fewer of the
             run's pixels, and the forward costs about F² as much (``runner.py``).
+        upscale_at: "all" (the enlarged forward's maps everywhere) or "edges": both the plain and the enlarged
+            forward run, and each pixel takes the enlarged one's maps only near the plain depth map's edges
+            (``--upscale-at``; :mod:`ramvsnet.inference.edge_merge`); "edges" needs ``upscale`` ≥ 2 and writes no
+            volumes (no one set of volumes re-fuses to the merged depth).
         save_volumes: also write volumes/<id>.npz (float16 probabilities and distances), needed by ``mesh``,
             re-fusion and the workbench (``--save-volumes``).
         precision: "auto" (bf16 on CPUs with native bf16), "bf16" or "fp32" (``--precision``).
@@ -76,6 +94,7 @@ class InferenceConfig:
     min_kept_mass: float | None = None
     stage_memory_mb: float | None = None
     upscale: int = 1
+    upscale_at: str = "all"
     card: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -93,6 +112,13 @@ class InferenceConfig:
         if self.max_size is not None and self.max_size < SIZE_MULTIPLE:
             raise InputError("--max-size", "", f"must be at least {SIZE_MULTIPLE} pixels, got {self.max_size}")
         checked_upscale(self.upscale, "--upscale", "")
+        checked_upscale_at(self.upscale_at, "--upscale-at", "")
+        if self.upscale_at == "edges" and self.upscale == 1:
+            raise InputError("--upscale-at", "edges", "needs --upscale 2 or more (at 1 both forwards are the same)")
+        if self.upscale_at == "edges" and self.save_volumes:
+            raise InputError("--upscale-at", "edges", "writes no volumes: drop --save-volumes, or use --upscale-at "
+                                                      "all (the merged depth has no one set of volumes that "
+                                                      "re-fuses to it)")
         if self.fusion_fallback is not None and self.fusion_fallback not in FUSION_FALLBACKS:
             raise InputError("--fusion-fallback", "",
                              f"must be one of {FUSION_FALLBACKS}, got {self.fusion_fallback!r}")

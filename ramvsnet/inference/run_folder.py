@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from ramvsnet.errors import InputError
-from ramvsnet.inference.config import checked_upscale
+from ramvsnet.inference.config import checked_upscale, checked_upscale_at
 from ramvsnet.io.atomic import atomic_path
 from ramvsnet.io.cam_file import CamFile, read_cam_file
 from ramvsnet.io.pfm import read_pfm
@@ -109,6 +109,8 @@ class RunInfo:
             same depths, so this records how the run was computed, not what it means.
         upscale: the network ran on the images enlarged this many times (``--upscale``; 1: at ``size``); every
             map and volume is on the run's own grid either way.
+        upscale_at: "all", or "edges": the maps are the enlarged forward's near the plain forward's depth edges
+            and the plain forward's elsewhere (``--upscale-at``); older runs read as "all".
     """
 
     model: str
@@ -129,6 +131,7 @@ class RunInfo:
     save_volumes: bool = False
     stage_memory_mb: float | None = None
     upscale: int = 1
+    upscale_at: str = "all"
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), indent=2)
@@ -183,6 +186,7 @@ class RunInfo:
                                                           f"{_short(budget)}")
             checked["stage_memory_mb"] = float(budget)
         checked["upscale"] = checked_upscale(data.get("upscale", 1), str(path), "upscale")
+        checked["upscale_at"] = checked_upscale_at(data.get("upscale_at", "all"), str(path), "upscale_at")
         theta = data["theta"]
         if not (isinstance(theta, (int, float)) and not isinstance(theta, bool) and 0 < theta <= 1):
             raise InputError(path, "theta", f"must be a number in (0, 1], got {_short(theta)}")

@@ -16,7 +16,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +30,7 @@ from ramvsnet.data.transforms import ViewArrays, enlarge_view, resize_view
 from ramvsnet.errors import InputError
 from ramvsnet.inference.background_writer import BackgroundWriter
 from ramvsnet.inference.config import InferenceConfig
+from ramvsnet.inference.edge_merge import RunMaps, merge_at_edges
 from ramvsnet.inference.feature_reuse import FeatureReuse, cache_capacity, reference_order
 from ramvsnet.inference.planes import (
     MAX_PLANES,
@@ -181,33 +182,60 @@ def on_run_grid(network_map: torch.Tensor, size: tuple[int, int], upscale: int =
     return network_map[0, :height:upscale, :width:upscale].float().cpu().numpy()
 
 
-def _view_writes(run: RunFolder, view_id: int, output: MVSOutput, size: tuple[int, int], cam: CamFile,
-                 view: ViewArrays, save_volumes: bool, upscale: int = 1) -> Callable[[], None]:
+def final_maps(output: MVSOutput, size: tuple[int, int], upscale: int = 1) -> RunMaps:
+    """The first batch item's final maps on the run's (H, W) ``size`` (CPU copies); the forward ran at ``upscale``
+    times it, and its every ``upscale``-th pixel is the run's."""
+    final = output.final
+    return RunMaps(depth=on_run_grid(final.depth, size, upscale),
+                   confidence=on_run_grid(final.confidence, size, upscale),
+                   kept_mass=None if final.kept_mass is None else on_run_grid(final.kept_mass, size, upscale))
+
+
+def _view_writes(run: RunFolder, view_id: int, maps: RunMaps, volumes: list[StageVolumes] | None, cam: CamFile,
+                 view: ViewArrays) -> Callable[[], None]:
     """The writes of one reference view's outputs, as a job for :class:`BackgroundWriter`.
 
-    ``size`` is the run's (H, W) and ``view`` the reference at that size; the forward ran at ``upscale`` times it,
-    and its every ``upscale``-th pixel is the run's. The arrays are taken from ``output`` here (CPU copies of the
-    final maps; views of the volumes), so the job holds what it writes and nothing else of the forward."""
-    final = output.final
-    depth = on_run_grid(final.depth, size, upscale)
-    confidence = on_run_grid(final.confidence, size, upscale)
-    kept_mass = None if final.kept_mass is None else on_run_grid(final.kept_mass, size, upscale)
-    volumes = (stage_volumes(output, (size[0] * upscale, size[1] * upscale), torch.float16, step=upscale)
-               if save_volumes else None)  # float16: as write_volumes stores
+    ``maps`` are on the run's grid, ``volumes`` (or None) on the run's stage grids, float16 as
+    :func:`write_volumes` stores them, and ``view`` is the reference at the run's size; the job holds what it
+    writes and nothing else of the forward."""
     cam_file = CamFile(cam.extrinsic, view.intrinsic, cam.depth_min, cam.depth_interval, cam.depth_num,
                        cam.depth_max)
 
     def job() -> None:
-        write_pfm(run.depth_path(view_id), depth)
-        write_pfm(run.confidence_path(view_id), confidence)
-        if kept_mass is not None:
-            write_pfm(run.kept_mass_path(view_id), kept_mass)
+        write_pfm(run.depth_path(view_id), maps.depth)
+        write_pfm(run.confidence_path(view_id), maps.confidence)
+        if maps.kept_mass is not None:
+            write_pfm(run.kept_mass_path(view_id), maps.kept_mass)
         write_cam_file(run.cam_path(view_id), cam_file)
         write_image(run.image_path(view_id), view.image)
         if volumes is not None:
             write_volumes(run.volumes_path(view_id), volumes)
 
     return job
+
+
+@dataclass
+class _Pass:
+    """One forward per reference view at one enlargement: its images, its cached features and its plane counts.
+    A run has one pass, or two with ``upscale_at="edges"`` (the plain one first)."""
+
+    upscale: int
+    planes: tuple[int, int, int]
+    views: _ViewCache
+    features: _FeatureCache
+
+
+def _pass_planes(scene: SceneFolder, model: CascadeMVSNet, config: InferenceConfig, size: tuple[int, int],
+                 upscale: int) -> tuple[int, int, int]:
+    """The plane counts of a forward at ``upscale`` times the run's ``size``: ``--planes``, or the default for the
+    epipolar lengths the network sees there (with the capped-planes warning)."""
+    if config.planes is not None:
+        return tuple(config.planes)
+    network_size = (size[0] * upscale, size[1] * upscale)
+    scale = network_size[1] / scene.image_size[1]  # the step the network sees, in its own pixels
+    lengths = scene_epipolar_lengths(scene, scale)
+    _warn_capped_planes(scene, network_size, stage1_planes_needed(config.card, lengths), upscale)
+    return tuple(default_planes(model.config.num_hypotheses, config.card, lengths))
 
 
 def _effective_precision(model: CascadeMVSNet, device: torch.device) -> str:
@@ -243,14 +271,9 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
         model.config = replace(model.config, fusion_min_kept_mass=config.min_kept_mass)
     device = next(model.parameters()).device
     size = _target_size(scene.image_size, config.max_size)
-    network_size = (size[0] * config.upscale, size[1] * config.upscale)
-    planes = config.planes
-    if planes is None:
-        scale = network_size[1] / scene.image_size[1]  # the step the network sees, in its own pixels
-        lengths = scene_epipolar_lengths(scene, scale)
-        planes = default_planes(model.config.num_hypotheses, config.card, lengths)
-        _warn_capped_planes(scene, network_size, stage1_planes_needed(config.card, lengths), config.upscale)
-    model.config = replace(model.config, num_hypotheses=tuple(planes))
+    factors = (1, config.upscale) if config.upscale_at == "edges" else (config.upscale,)
+    pass_planes = [_pass_planes(scene, model, config, size, f)
+                   for f in factors]
     theta = model.config.theta if config.theta is None else config.theta
     references = list(config.views) if config.views is not None else scene.view_ids
     for view_id in references:
@@ -266,31 +289,42 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
     order = reference_order(view_sets, references)
 
     run = RunFolder(out)
-    cache = _ViewCache(scene, size, config.upscale)
     reuse = FeatureReuse([view_sets[r] for r in order], cache_capacity(config.num_views, config.stage_memory_mb))
-    features = _FeatureCache(model, cache, reuse)
+    passes = []
+    for factor, planes in zip(factors, pass_planes):
+        views = _ViewCache(scene, size, factor)
+        passes.append(_Pass(factor, planes, views, _FeatureCache(model, views, reuse)))
     timings = {"forward_s": 0.0, "write_s": 0.0}
     start = time.perf_counter()
     with BackgroundWriter() as writer:
         for step, view_id in enumerate(tqdm(order, desc="infer", unit="view", disable=not config.progress)):
             ids = view_sets[view_id]
-            arrays = [cache.get(i) for i in ids]
             cams = [scene.views[i].cam for i in ids]
-            images, intrinsics, extrinsics = _padded_batch(arrays, cams)
             depth_min, depth_max = cams[0].depth_range
-            tick = time.perf_counter()
-            with torch.inference_mode():
-                plan = model.execution_plan(device)
-                output = model(images.to(device), intrinsics.to(device), extrinsics.to(device),
-                               torch.tensor([depth_min], device=device), torch.tensor([depth_max], device=device),
-                               theta=theta, plan=plan, features=features.get(ids, step, plan, device))
-            timings["forward_s"] += time.perf_counter() - tick
-            writer.submit(_view_writes(run, view_id, output, size, cams[0], cache.run_view(view_id),
-                                       config.save_volumes, config.upscale))
-            del output
+            maps, volumes = [], None
+            for forward in passes:
+                model.config = replace(model.config, num_hypotheses=forward.planes)
+                images, intrinsics, extrinsics = _padded_batch([forward.views.get(i) for i in ids], cams)
+                tick = time.perf_counter()
+                with torch.inference_mode():
+                    plan = model.execution_plan(device)
+                    output = model(images.to(device), intrinsics.to(device), extrinsics.to(device),
+                                   torch.tensor([depth_min], device=device),
+                                   torch.tensor([depth_max], device=device), theta=theta, plan=plan,
+                                   features=forward.features.get(ids, step, plan, device))
+                timings["forward_s"] += time.perf_counter() - tick
+                maps.append(final_maps(output, size, forward.upscale))
+                if config.save_volumes:  # one pass: "edges" refuses volumes (InferenceConfig)
+                    volumes = stage_volumes(output, (size[0] * forward.upscale, size[1] * forward.upscale),
+                                            torch.float16, step=forward.upscale)  # float16: as write_volumes stores
+                del output
+            final = maps[0] if len(maps) == 1 else merge_at_edges(maps[0], maps[1])
+            writer.submit(_view_writes(run, view_id, final, volumes, cams[0], passes[0].views.run_view(view_id)))
             for done in ids:
                 if reuse.next_use(done, step) == float("inf"):
-                    cache.drop(done)
+                    for forward in passes:
+                        forward.views.drop(done)
+    model.config = replace(model.config, num_hypotheses=passes[0].planes)
     timings["write_s"] = writer.write_s
     timings["write_wait_s"] = writer.wait_s
     write_pair_file(run.pair_path, {v: scene.pairs[v] for v in scene.view_ids})
@@ -305,6 +339,7 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
         package_version=__version__, torch_version=torch.__version__, device=str(device),
         precision=_effective_precision(model, device),
         save_volumes=config.save_volumes, stage_memory_mb=config.stage_memory_mb, upscale=config.upscale,
+        upscale_at=config.upscale_at,
     )
     with atomic_path(out / "run.json") as tmp:
         tmp.write_text(info.to_json())

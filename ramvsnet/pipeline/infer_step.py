@@ -28,7 +28,7 @@ class InferConfig(InferenceConfig):
     names).
 
     Every field of the runner's :class:`~ramvsnet.inference.config.InferenceConfig` (``num_views``, ``theta``,
-    ``fusion_stages``, ``fusion_fallback``, ``min_kept_mass``, ``planes``, ``max_size``, ``upscale``,
+    ``fusion_stages``, ``fusion_fallback``, ``min_kept_mass``, ``planes``, ``max_size``, ``upscale``, ``upscale_at``,
     ``stage_memory_mb``, ``save_volumes``, ``precision``, ``views``, ``progress``; its ``card`` is filled from the
     weights by :func:`infer`), and:
 

@@ -68,6 +68,8 @@ def test_arm_options_reach_infer_and_are_cached_apart(tmp_path, tiny_sets, monke
     digest = result["arms"]["ra"][0]["sha256"]
     assert {p.name for p in (tmp_path / "scores").iterdir()} == {
         f"{digest}.v{bench_arms.SCORE_VERSION}.json", f"{digest}.upscale2.v{bench_arms.SCORE_VERSION}.json"}
+    edges = bench_arms.parse_arm(f"e={ra};upscale_at=edges;upscale=2")
+    assert edges.options == (("upscale", 2), ("upscale_at", "edges")) and edges.tag == ".upscale2.upscale_atedges"
     for text in (f"a={ra};size=2", f"a={ra};upscale=two", f"a={ra};upscale"):
         with pytest.raises(InputError):
             bench_arms.parse_arm(text)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -252,23 +253,24 @@ def test_upscale_runs_the_network_on_enlarged_images_and_keeps_the_runs_grids(
     plain run, each the forward's every second pixel; the stored volumes re-fuse to the stored depth."""
     from ramvsnet.inference import runner
 
-    finals = {}
-    real = runner._view_writes
+    finals = []
+    real = runner.final_maps
 
-    def capture(run, view_id, output, *args, **kwargs):
-        finals[view_id] = output.final.depth[0].float().clone()
-        return real(run, view_id, output, *args, **kwargs)
+    def capture(output, size, upscale=1):
+        finals.append(output.final.depth[0].float().clone())
+        return real(output, size, upscale)
 
-    monkeypatch.setattr(runner, "_view_writes", capture)
+    monkeypatch.setattr(runner, "final_maps", capture)
     out = tmp_path / "run"
     assert _infer(odd_scene, out, tiny_weights["ramvsnet"], "--save-volumes", "--upscale", "2") == 0
     run = RunFolder.open(out)
     info = run.info()
-    assert info.size == (70, 90) and info.upscale == 2
-    for view in info.view_ids:
+    assert info.size == (70, 90) and info.upscale == 2 and info.upscale_at == "all"
+    assert len(finals) == len(info.view_ids)  # one forward per view
+    for view, final in zip(_forward_order(info), finals):
         depth = run.read_depth(view)
-        assert finals[view].shape == (160, 192)  # 140×180 padded to the network's multiple of 32
-        np.testing.assert_array_equal(depth, finals[view][:140:2, :180:2].numpy())
+        assert final.shape == (160, 192)  # 140×180 padded to the network's multiple of 32
+        np.testing.assert_array_equal(depth, final[:140:2, :180:2].numpy())
         stages = run.read_volumes(view)
         assert [s.prob.shape for s in stages] == [(8, 18, 23), (4, 35, 45), (4, 70, 90)]
         last = stages[-1]
@@ -278,6 +280,71 @@ def test_upscale_runs_the_network_on_enlarged_images_and_keeps_the_runs_grids(
         assert run.read_cam(view).intrinsic == pytest.approx(
             scene_intrinsic(odd_scene, view))  # the run's own camera, not the enlarged one
         assert read_pfm(run.confidence_path(view)).shape == (70, 90)
+
+
+def _forward_order(info) -> list[int]:
+    """The reference views in the order ``infer`` ran them (``feature_reuse.reference_order``)."""
+    from ramvsnet.data.scene_folder import load_scene_folder
+    from ramvsnet.inference.feature_reuse import reference_order
+
+    scene = load_scene_folder(info.scene)
+    sets = {v: [v, *[s for s, _ in scene.pairs[v]][: info.num_views - 1]] for v in info.view_ids}
+    return reference_order(sets, info.view_ids)
+
+
+def test_upscale_at_edges_takes_the_enlarged_maps_only_at_the_plain_depth_edges(
+        odd_scene: Path, tiny_weights: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """--upscale 2 --upscale-at edges: per view a plain forward (70×90 network) and an enlarged one (140×180);
+    the written maps are the enlarged forward's on the plain depth map's edge mask and the plain one's elsewhere,
+    and they equal those of two separate runs (--upscale 1 and --upscale 2) merged the same way."""
+    from ramvsnet.inference import edge_merge, runner
+
+    def mask_of(plain: np.ndarray) -> np.ndarray:
+        """An untrained network's depth of a plane has no 2 % steps: the edge test at its 90th percentile."""
+        spread = (cv2.dilate(plain, np.ones((3, 3))) - cv2.erode(plain, np.ones((3, 3)))) / plain
+        return edge_merge.depth_edges(plain, step=float(np.quantile(spread, 0.9)), dilation=1)
+
+    shapes = []
+    real = runner.final_maps
+
+    def capture(output, size, upscale=1):
+        shapes.append((tuple(output.final.depth.shape[1:]), upscale))
+        return real(output, size, upscale)
+
+    monkeypatch.setattr(runner, "final_maps", capture)
+    monkeypatch.setattr(runner, "merge_at_edges", lambda p, e: edge_merge.merge_at_edges(p, e, mask_of(p.depth)))
+    out = tmp_path / "edges"
+    assert _infer(odd_scene, out, tiny_weights["ramvsnet"], "--upscale", "2", "--upscale-at", "edges") == 0
+    monkeypatch.setattr(runner, "final_maps", real)
+    info = RunFolder.open(out).info()
+    assert info.upscale == 2 and info.upscale_at == "edges" and not info.save_volumes
+    assert shapes == [((96, 96), 1), ((160, 192), 2)] * len(info.view_ids)  # plain first, then enlarged
+    assert _infer(odd_scene, tmp_path / "x1", tiny_weights["ramvsnet"]) == 0
+    assert _infer(odd_scene, tmp_path / "x2", tiny_weights["ramvsnet"], "--upscale", "2") == 0
+    runs = {name: RunFolder.open(tmp_path / name) for name in ("edges", "x1", "x2")}
+    edge_pixels = 0
+    for view in info.view_ids:
+        plain, enlarged, merged = (runs[n].read_depth(view) for n in ("x1", "x2", "edges"))
+        mask = mask_of(plain)
+        edge_pixels += int(mask.sum())
+        np.testing.assert_array_equal(merged, np.where(mask, enlarged, plain))
+        confidences = [read_pfm(runs[n].confidence_path(view)) for n in ("x1", "x2", "edges")]
+        np.testing.assert_array_equal(confidences[2], np.where(mask, confidences[1], confidences[0]))
+        kept = [read_pfm(runs[n].kept_mass_path(view)) for n in ("x1", "x2", "edges")]
+        np.testing.assert_array_equal(kept[2], np.where(mask, kept[1], kept[0]))
+    assert 0 < edge_pixels < 0.9 * len(info.view_ids) * 70 * 90  # both sources appear
+
+
+@pytest.mark.parametrize("extra, needle", [(("--upscale-at", "edges"), "--upscale 2"),
+                                           (("--upscale", "2", "--upscale-at", "edges", "--save-volumes"),
+                                            "--save-volumes")])
+def test_upscale_at_edges_refuses_what_it_cannot_do(odd_scene: Path, tiny_weights: dict[str, Path],
+                                                    tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                    extra: tuple[str, ...], needle: str) -> None:
+    assert _infer(odd_scene, tmp_path / "run", tiny_weights["ramvsnet"], *extra) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--upscale-at" in err[0] and needle in err[0]
+    assert not (tmp_path / "run").exists()
 
 
 def scene_intrinsic(scene: Path, view: int) -> np.ndarray:

@@ -78,7 +78,7 @@ VALID_RUN_JSON = json.dumps({
     "model_config": {"num_hypotheses": [4, 3, 2], "theta": 1.0}, "theta": 1.0, "num_views": 3, "scene": "/s",
     "input_size": [8, 12], "size": [8, 12], "view_ids": [0, 1, 2], "timings_s": {"total_s": 1.5},
     "package_version": "0.1", "torch_version": "2", "device": "cpu", "precision": "fp32", "save_volumes": True,
-    "stage_memory_mb": 256.0, "upscale": 2,
+    "stage_memory_mb": 256.0, "upscale": 2, "upscale_at": "edges",
 }, indent=2).encode()
 
 # tokens that break binary and JSON files in interesting ways
@@ -318,20 +318,32 @@ def _check_run_json(data: bytes) -> None:
         assert isinstance(info.save_volumes, bool)
         budget = info.stage_memory_mb
         assert budget is None or (isinstance(budget, float) and math.isfinite(budget) and budget > 0)
-        assert isinstance(info.upscale, int) and not isinstance(info.upscale, bool) and 1 <= info.upscale <= 16
+        assert isinstance(info.upscale, int) and not isinstance(info.upscale, bool) and 1 <= info.upscale <= 4
+        assert info.upscale_at in ("all", "edges")
 
 
 def test_valid_run_json_parses() -> None:
     info = _parse(RunInfo.from_json, VALID_RUN_JSON, "run.json", 1 << 20)
     assert info is not None and info.size == (8, 12) and info.view_ids == [0, 1, 2] and info.upscale == 2
+    assert info.upscale_at == "edges"
 
 
 def test_run_json_without_upscale_is_a_plain_run() -> None:
-    """Runs written before --upscale existed read as upscale 1."""
+    """Runs written before --upscale (and --upscale-at) existed read as upscale 1 everywhere."""
     data = json.loads(VALID_RUN_JSON)
-    del data["upscale"]
+    del data["upscale"], data["upscale_at"]
     info = _parse(RunInfo.from_json, json.dumps(data).encode(), "run.json", 1 << 20)
-    assert info is not None and info.upscale == 1
+    assert info is not None and info.upscale == 1 and info.upscale_at == "all"
+
+
+@pytest.mark.parametrize("value", ["edge", "", 2, None, ["edges"]])
+def test_run_json_with_a_bad_upscale_at_names_the_field(value, tmp_path) -> None:
+    data = json.loads(VALID_RUN_JSON)
+    data["upscale_at"] = value
+    path = tmp_path / "run.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(InputError, match="upscale_at"):
+        RunInfo.from_json(path)
 
 
 JSON_TOKENS = [b"null", b"true", b"false", b"0", b"-1", b"1.5", b"1e999", b"NaN", b"Infinity", b"\"x\"", b"[]",
