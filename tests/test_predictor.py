@@ -68,8 +68,8 @@ def test_predict_upscale_matches_infer_upscale(plane_scene, tmp_path):
 def test_predict_upscale_at_edges_merges_a_plain_and_an_enlarged_prediction(plane_scene, monkeypatch):
     """upscale_at="edges": the enlarged prediction's maps on the plain depth's edge mask, the plain one's
     elsewhere; the stages and plane counts are the plain forward's."""
-    from ramvsnet.inference import edge_merge
     from ramvsnet import predictor as predictor_module
+    from ramvsnet.inference import edge_merge
 
     scene, images, k, e = _views(plane_scene, [0, scene_sources(plane_scene)])
     predictor = ramvsnet.load("ramvsnet")
