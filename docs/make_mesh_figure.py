@@ -48,10 +48,9 @@ def main() -> None:
     import trimesh
 
     from ramvsnet.io.atomic import atomic_path
-    from ramvsnet.meshing.distance_integration import integrate_distance_volumes
     from ramvsnet.meshing.smoothing import smooth_distance
     from ramvsnet.meshing.surface import TriangleMesh, extract_surface
-    from ramvsnet.pipeline.mesh_step import MeshConfig, plan_mesh
+    from ramvsnet.pipeline.mesh_step import MeshConfig, integrated_distance, plan_mesh
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("scene_run", type=Path)
@@ -62,8 +61,7 @@ def main() -> None:
     scene = next((args.scene_run / "scenes").iterdir())
     config = MeshConfig(tsdf=False, progress=False)
     plan = plan_mesh(run, config)
-    grid = integrate_distance_volumes(list(plan.stages), plan.views.intrinsics, plan.views.extrinsics, plan.grid,
-                                      plan.truncation, plan.sdf_scale_planes, masks=plan.cloud.depths > 0)
+    grid = integrated_distance(plan, config)  # what `mesh` smooths and extracts
     sigma = plan.smooth_voxels(config.smooth)
     meshes = [("SDF mesh, median only (--smooth 0)", extract_surface(grid)),
               (f"SDF mesh, smoothed (default, sigma {sigma:.2f} voxels)",

@@ -22,7 +22,7 @@ if TYPE_CHECKING:
     from ramvsnet.pointcloud.run_views import RunViews
 
 __all__ = ["BYTES_PER_VOXEL", "TSDF_BYTES_PER_CUBE_VOXEL", "DistanceSource", "MeshConfig", "MeshPlan", "MeshResult",
-           "distance_scales", "mesh", "mesh_memory", "plan_mesh"]
+           "distance_scales", "integrated_distance", "mesh", "mesh_memory", "plan_mesh"]
 
 #: Peak bytes per grid voxel of the distance mesh: the float32 distance and weight, and marching cubes'
 #: copies (measured: 1.04 GB at 8.0M voxels, 1.36 GB at 33.5M, so about 13 bytes a voxel over a fixed ~0.9 GB).
@@ -220,6 +220,25 @@ def plan_mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> 
                     memory_bytes=mesh_memory(grid, config.tsdf, config.aggregate, config.smooth > 0))
 
 
+def integrated_distance(plan: MeshPlan, config: MeshConfig) -> np.ndarray:
+    """The (X, Y, Z) float32 distance grid of ``plan.grid`` fused from every view, before smoothing: the network's
+    distance volumes, or with ``config.distance`` "depth" those its depth maps imply; only the pixels fusion kept
+    unless ``config.all_pixels``; ``config.aggregate`` over the views (``distance_integration.py``)."""
+    from ramvsnet.meshing.depth_distance import depth_distance_volumes
+    from ramvsnet.meshing.distance_integration import integrate_distance_volumes
+
+    views, cloud = plan.views, plan.cloud
+    masks = None if config.all_pixels or not len(cloud.points) else cloud.depths > 0
+    stages = list(plan.stages)
+    if config.distance == "depth":
+        stages = [depth_distance_volumes(stage, depth, plan.sdf_scale_planes)
+                  for stage, depth in zip(stages, views.depths)]
+        masks = views.depths > 0 if masks is None else masks & (views.depths > 0)
+    return integrate_distance_volumes(stages, views.intrinsics, views.extrinsics, plan.grid, plan.truncation,
+                                      plan.sdf_scale_planes, progress=config.progress, masks=masks,
+                                      aggregate=config.aggregate)
+
+
 def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshResult:
     """Integrates every view's last-stage distance volume of ``run`` (or, with ``config.distance`` ``"depth"``, the
     distance to its depth map on the same hypotheses) into a world voxel grid, smooths it over the observed voxels
@@ -232,8 +251,6 @@ def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshR
         InputError: what :func:`plan_mesh` raises, a grid whose :func:`mesh_memory` exceeds this machine's
             memory (naming ``--max-voxels``), or no zero crossing inside the grid.
     """
-    from ramvsnet.meshing.depth_distance import depth_distance_volumes
-    from ramvsnet.meshing.distance_integration import integrate_distance_volumes
     from ramvsnet.meshing.smoothing import smooth_distance
     from ramvsnet.meshing.surface import extract_surface, write_mesh
     from ramvsnet.meshing.tsdf import tsdf_mesh
@@ -248,17 +265,8 @@ def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshR
                                              f"{plan.memory_bytes / 2**30:.4g} GiB, more than this machine's "
                                              f"{memory / 2**30:.4g} GiB; pass a smaller --max-voxels, a larger "
                                              "--voxel, or --no-tsdf")
-    masks = None if config.all_pixels or not len(cloud.points) else cloud.depths > 0
-    stages = list(plan.stages)
-    if config.distance == "depth":
-        stages = [depth_distance_volumes(stage, depth, plan.sdf_scale_planes)
-                  for stage, depth in zip(stages, views.depths)]
-        masks = views.depths > 0 if masks is None else masks & (views.depths > 0)
-    distance = integrate_distance_volumes(stages, views.intrinsics, views.extrinsics, grid,
-                                          plan.truncation, plan.sdf_scale_planes, progress=config.progress,
-                                          masks=masks, aggregate=config.aggregate)
     smooth_voxels = plan.smooth_voxels(config.smooth)
-    distance = smooth_distance(distance, smooth_voxels)
+    distance = smooth_distance(integrated_distance(plan, config), smooth_voxels)
     surface = extract_surface(distance)
     if len(surface.faces) == 0:
         first = run_folder.volumes_path(run_folder.info().view_ids[0])

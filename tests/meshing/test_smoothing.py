@@ -101,3 +101,21 @@ def test_mesh_command_smooth_option(tmp_path, capsys) -> None:
         err = capsys.readouterr().err
         assert "--smooth" in err and len(err.strip().splitlines()) == 1
     assert not (run / "mesh.ply").exists()
+
+
+def test_the_mesh_is_the_smoothed_integrated_distance(tmp_path) -> None:
+    """``mesh`` writes the zero level set of ``smooth_distance(integrated_distance(plan, config), σ)``: the grid
+    docs/make_mesh_figure.py shows unsmoothed and smoothed is the one the command meshes."""
+    import trimesh
+
+    from ramvsnet.meshing.surface import extract_surface
+    from ramvsnet.pipeline.mesh_step import MeshConfig, integrated_distance, mesh, plan_mesh
+
+    run = write_run(tmp_path / "run", make_rig(4, 32, 40), volumes=True)
+    config = MeshConfig(voxel=4.0, tsdf=False, progress=False)
+    mesh(run, config)
+    written = trimesh.load(run / "mesh.ply", process=False)
+    plan = plan_mesh(run, config)
+    surface = extract_surface(smooth_distance(integrated_distance(plan, config), plan.smooth_voxels(config.smooth)))
+    np.testing.assert_allclose(np.asarray(written.vertices), surface.vertices, atol=1e-4)
+    np.testing.assert_array_equal(np.asarray(written.faces), surface.faces)

@@ -673,11 +673,11 @@ class RunViewer:
         return self._counts[key]
 
     def stage_map(self, view_id: int, stage: int, array: np.ndarray | None) -> np.ndarray | None:
-        """A full-resolution (H, W[, C]) map at the stage's resolution (every stride-th pixel)."""
+        """A full-resolution (H, W[, C]) map at the stage's resolution (every stride-th pixel: ⌈H / stride⌉ ×
+        ⌈W / stride⌉, the stage grid's own shape)."""
         if array is None:
             return None
-        _, h, w = self.stage_shapes(view_id)[stage - 1]
-        return to_stage_grid(array, self.stride(view_id, stage))[:h, :w]
+        return to_stage_grid(array, self.stride(view_id, stage))
 
     # --------------------------------------------------------------- depth and points
 
