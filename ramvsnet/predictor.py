@@ -25,9 +25,11 @@ import torch
 
 from ramvsnet.data.transforms import ViewArrays, enlarge_view
 from ramvsnet.errors import InputError
+from ramvsnet.geometry.stage_grid import stage_stride, to_stage_grid
 from ramvsnet.inference.config import checked_upscale, checked_upscale_at
-from ramvsnet.inference.edge_merge import RunMaps, merge_at_edges
+from ramvsnet.inference.edge_merge import RunMaps, depth_edges, merge_at_edges, merge_volumes_at_edges
 from ramvsnet.inference.planes import default_planes, epipolar_length_px, parse_planes
+from ramvsnet.inference.run_folder import StageVolumes
 from ramvsnet.inference.runner import final_maps, on_run_grid, pad_images, stage_volumes
 from ramvsnet.models.cascade import STAGE_STRIDES, CascadeMVSNet
 from ramvsnet.models.tiling import checked_budget
@@ -109,6 +111,22 @@ def _enlarged(images: torch.Tensor, intrinsics: torch.Tensor, factor: int) -> tu
     return enlarged.contiguous(), torch.from_numpy(np.stack([view.intrinsic for view in views])).float()
 
 
+def _merged(plain: tuple[RunMaps, tuple[StagePrediction, ...]], enlarged: tuple[RunMaps, tuple[StagePrediction, ...]]
+            ) -> tuple[RunMaps, tuple[StagePrediction, ...]]:
+    """``upscale_at="edges"``: the enlarged forward's maps and later stages near the plain depth's edges, as
+    ``infer`` merges them (:mod:`ramvsnet.inference.edge_merge`)."""
+    edges = depth_edges(plain[0].depth)
+    as_volumes = [[StageVolumes(prob=stage.prob, sdf=stage.distance, hypotheses=stage.hypotheses) for stage in
+                   result[1]] for result in (plain, enlarged)]
+    volumes = merge_volumes_at_edges(*as_volumes, edges)
+    stages = [plain[1][0]]
+    for low, high, merged in zip(plain[1][1:], enlarged[1][1:], volumes[1:]):
+        mask = to_stage_grid(edges, stage_stride(edges.shape, low.depth.shape))
+        stages.append(StagePrediction(prob=merged.prob, hypotheses=merged.hypotheses, distance=merged.sdf,
+                                      depth=np.where(mask, high.depth, low.depth)))
+    return merge_at_edges(plain[0], enlarged[0], edges), tuple(stages)
+
+
 class Predictor:
     """A loaded network, ready to predict (eval mode, its device, bf16 convolutions where the CPU has them).
 
@@ -149,8 +167,8 @@ class Predictor:
             upscale: run the network on the images enlarged this many times (1–4, ``infer --upscale``) and return
                 every output at the given images' pixels (the network's every ``upscale``-th pixel).
             upscale_at: "all", or "edges" (``infer --upscale-at edges``): a plain and an enlarged forward, the
-                enlarged one's depth, confidence and kept mass near the plain depth's edges
-                (:mod:`ramvsnet.inference.edge_merge`); ``stages`` and ``planes`` are then the plain forward's.
+                enlarged one's depth, confidence, kept mass and stages 2–3 near the plain depth's edges
+                (:mod:`ramvsnet.inference.edge_merge`); stage 1 and ``planes`` are then the plain forward's.
         """
         imgs = _images(images)
         v, _, height, width = imgs.shape
@@ -184,7 +202,7 @@ class Predictor:
                    for f in ((1, factor) if region == "edges" else (factor,))]
         maps, stages, used = results[0]
         if region == "edges":
-            maps = merge_at_edges(maps, results[1][0])
+            maps, stages = _merged(results[0][:2], results[1][:2])
         return Prediction(depth=maps.depth, confidence=maps.confidence, kept_mass=maps.kept_mass, stages=stages,
                           theta=applied, planes=used)
 

@@ -66,10 +66,9 @@ def test_predict_upscale_matches_infer_upscale(plane_scene, tmp_path):
 
 
 def test_predict_upscale_at_edges_merges_a_plain_and_an_enlarged_prediction(plane_scene, monkeypatch):
-    """upscale_at="edges": the enlarged prediction's maps on the plain depth's edge mask, the plain one's
-    elsewhere; the stages and plane counts are the plain forward's."""
+    """upscale_at="edges": the enlarged prediction's maps and stages 2–3 on the plain depth's edge mask, the plain
+    one's elsewhere; stage 1 and the plane counts are the plain forward's."""
     from ramvsnet import predictor as predictor_module
-    from ramvsnet.inference import edge_merge
 
     scene, images, k, e = _views(plane_scene, [0, scene_sources(plane_scene)])
     predictor = ramvsnet.load("ramvsnet")
@@ -78,14 +77,19 @@ def test_predict_upscale_at_edges_merges_a_plain_and_an_enlarged_prediction(plan
     enlarged = predictor.predict(images, k, e, depth_range, precision="fp32", upscale=2)
     mask = np.zeros(plain.depth.shape, bool)
     mask[:, : plain.depth.shape[1] // 2] = True  # the plane has no edges: a mask that takes from both
-    monkeypatch.setattr(predictor_module, "merge_at_edges",
-                        lambda p, q: edge_merge.merge_at_edges(p, q, mask))
+    monkeypatch.setattr(predictor_module, "depth_edges", lambda depth: mask)
     merged = predictor.predict(images, k, e, depth_range, precision="fp32", upscale=2, upscale_at="edges")
     np.testing.assert_array_equal(merged.depth, np.where(mask, enlarged.depth, plain.depth))
     np.testing.assert_array_equal(merged.confidence, np.where(mask, enlarged.confidence, plain.confidence))
     np.testing.assert_array_equal(merged.kept_mass, np.where(mask, enlarged.kept_mass, plain.kept_mass))
     assert merged.planes == plain.planes
-    np.testing.assert_array_equal(merged.stages[-1].depth, plain.stages[-1].depth)
+    np.testing.assert_array_equal(merged.stages[0].prob, plain.stages[0].prob)
+    for index, stride in ((1, 2), (2, 1)):
+        on_grid = mask[::stride, ::stride]
+        np.testing.assert_array_equal(merged.stages[index].depth, np.where(on_grid, enlarged.stages[index].depth,
+                                                                           plain.stages[index].depth))
+        np.testing.assert_array_equal(merged.stages[index].prob, np.where(on_grid, enlarged.stages[index].prob,
+                                                                          plain.stages[index].prob))
     for bad, upscale in (("edge", 2), ("edges", 1), (None, 2)):
         with pytest.raises(InputError, match="upscale_at"):
             predictor.predict(images, k, e, depth_range, upscale=upscale, upscale_at=bad)

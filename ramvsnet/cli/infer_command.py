@@ -62,7 +62,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              "memory (default 1)")
     parser.add_argument("--upscale-at", choices=UPSCALE_REGIONS, default="all",
                         help="where the enlarged forward's depth is kept: 'all' pixels, or only near the plain "
-                             "forward's depth edges ('edges': both forwards run, about F²+1 the time; no volumes)")
+                             "forward's depth edges ('edges': both forwards run, about F²+1 the time; default all)")
     parser.add_argument("--save-volumes", action="store_true", help="write volumes/<id>.npz (float16) for the "
                         "workbench, re-fusion with another θ and SDF meshing")
     parser.add_argument("--stage-memory-mb", type=float, metavar="MB",

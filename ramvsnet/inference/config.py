@@ -59,8 +59,8 @@ class InferenceConfig:
             run's pixels, and the forward costs about F² as much (``runner.py``).
         upscale_at: "all" (the enlarged forward's maps everywhere) or "edges": both the plain and the enlarged
             forward run, and each pixel takes the enlarged one's maps only near the plain depth map's edges
-            (``--upscale-at``; :mod:`ramvsnet.inference.edge_merge`); "edges" needs ``upscale`` ≥ 2 and writes no
-            volumes (no one set of volumes re-fuses to the merged depth).
+            (``--upscale-at``; :mod:`ramvsnet.inference.edge_merge`, which merges the volumes of stages 2 and 3
+            the same way; stage 1 is the plain forward's); "edges" needs ``upscale`` ≥ 2.
         save_volumes: also write volumes/<id>.npz (float16 probabilities and distances), needed by ``mesh``,
             re-fusion and the workbench (``--save-volumes``).
         precision: "auto" (bf16 on CPUs with native bf16), "bf16" or "fp32" (``--precision``).
@@ -115,10 +115,6 @@ class InferenceConfig:
         checked_upscale_at(self.upscale_at, "--upscale-at", "")
         if self.upscale_at == "edges" and self.upscale == 1:
             raise InputError("--upscale-at", "edges", "needs --upscale 2 or more (at 1 both forwards are the same)")
-        if self.upscale_at == "edges" and self.save_volumes:
-            raise InputError("--upscale-at", "edges", "writes no volumes: drop --save-volumes, or use --upscale-at "
-                                                      "all (the merged depth has no one set of volumes that "
-                                                      "re-fuses to it)")
         if self.fusion_fallback is not None and self.fusion_fallback not in FUSION_FALLBACKS:
             raise InputError("--fusion-fallback", "",
                              f"must be one of {FUSION_FALLBACKS}, got {self.fusion_fallback!r}")

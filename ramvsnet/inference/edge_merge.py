@@ -10,6 +10,12 @@ An edge is a relative depth step: the largest minus the smallest depth in the pi
 own depth, above :data:`EDGE_STEP` (2 %); the mask is then widened by :data:`EDGE_DILATION` pixels (a square), so it
 covers the halo on both sides of the step. Both parameters were set before any set was scored.
 
+Stage volumes merge the same way, on each stage's grid (the mask at every stride-th pixel,
+:func:`ramvsnet.geometry.stage_grid.to_stage_grid`), for every stage after the first: their plane counts are the
+same in both forwards (the trained N₂, N₃ or ``--planes``), and θ-fusion is per pixel, so the merged last stage
+re-fuses to exactly the merged depth. Stage 1 stays the plain forward's: the enlarged forward's default N₁ keeps
+the trained epipolar step on twice the pixels and is larger, so the two stage-1 volumes do not share planes.
+
 Pure numpy and OpenCV functions of (H, W) float32 maps on the run's pixel grid.
 """
 
@@ -20,7 +26,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["EDGE_DILATION", "EDGE_STEP", "RunMaps", "depth_edges", "merge_at_edges"]
+from ramvsnet.geometry.stage_grid import stage_stride, to_stage_grid
+from ramvsnet.inference.run_folder import StageVolumes
+
+__all__ = ["EDGE_DILATION", "EDGE_STEP", "RunMaps", "depth_edges", "merge_at_edges", "merge_volumes_at_edges"]
 
 #: The relative depth step in a 3×3 neighbourhood, (max − min) / depth, above which a pixel is on an edge.
 EDGE_STEP = 0.02
@@ -72,3 +81,19 @@ def merge_at_edges(plain: RunMaps, enlarged: RunMaps, edges: np.ndarray | None =
     return RunMaps(depth=np.where(mask, enlarged.depth, plain.depth).astype(np.float32),
                    confidence=np.where(mask, enlarged.confidence, plain.confidence).astype(np.float32),
                    kept_mass=kept)
+
+
+def merge_volumes_at_edges(plain: list[StageVolumes], enlarged: list[StageVolumes], edges: np.ndarray
+                           ) -> list[StageVolumes]:
+    """The stage volumes of a merged view: stage 1 ``plain``'s, every later stage ``enlarged``'s at the pixels of
+    its grid that ``edges`` (H, W) marks and ``plain``'s elsewhere. Both lists are on the run's stage grids
+    (D_s, H_s, W_s); a later stage whose plane counts differ raises ValueError."""
+    merged = [plain[0]]
+    for index, (low, high) in enumerate(zip(plain[1:], enlarged[1:]), start=2):
+        if low.prob.shape != high.prob.shape:
+            raise ValueError(f"stage {index} volumes differ: {low.prob.shape} and {high.prob.shape}")
+        mask = to_stage_grid(edges, stage_stride(edges.shape, low.prob.shape))[None]
+        sdf = None if low.sdf is None or high.sdf is None else np.where(mask, high.sdf, low.sdf)
+        merged.append(StageVolumes(prob=np.where(mask, high.prob, low.prob), sdf=sdf,
+                                   hypotheses=np.where(mask, high.hypotheses, low.hypotheses)))
+    return merged

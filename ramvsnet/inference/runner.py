@@ -30,7 +30,7 @@ from ramvsnet.data.transforms import ViewArrays, enlarge_view, resize_view
 from ramvsnet.errors import InputError
 from ramvsnet.inference.background_writer import BackgroundWriter
 from ramvsnet.inference.config import InferenceConfig
-from ramvsnet.inference.edge_merge import RunMaps, merge_at_edges
+from ramvsnet.inference.edge_merge import RunMaps, depth_edges, merge_at_edges, merge_volumes_at_edges
 from ramvsnet.inference.feature_reuse import FeatureReuse, cache_capacity, reference_order
 from ramvsnet.inference.planes import (
     MAX_PLANES,
@@ -301,7 +301,7 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
             ids = view_sets[view_id]
             cams = [scene.views[i].cam for i in ids]
             depth_min, depth_max = cams[0].depth_range
-            maps, volumes = [], None
+            maps, volumes = [], []
             for forward in passes:
                 model.config = replace(model.config, num_hypotheses=forward.planes)
                 images, intrinsics, extrinsics = _padded_batch([forward.views.get(i) for i in ids], cams)
@@ -314,12 +314,16 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
                                    features=forward.features.get(ids, step, plan, device))
                 timings["forward_s"] += time.perf_counter() - tick
                 maps.append(final_maps(output, size, forward.upscale))
-                if config.save_volumes:  # one pass: "edges" refuses volumes (InferenceConfig)
-                    volumes = stage_volumes(output, (size[0] * forward.upscale, size[1] * forward.upscale),
-                                            torch.float16, step=forward.upscale)  # float16: as write_volumes stores
+                if config.save_volumes:  # float16: as write_volumes stores
+                    volumes.append(stage_volumes(output, (size[0] * forward.upscale, size[1] * forward.upscale),
+                                                 torch.float16, step=forward.upscale))
                 del output
-            final = maps[0] if len(maps) == 1 else merge_at_edges(maps[0], maps[1])
-            writer.submit(_view_writes(run, view_id, final, volumes, cams[0], passes[0].views.run_view(view_id)))
+            final, stored = maps[0], volumes[0] if volumes else None
+            if len(passes) == 2:
+                edges = depth_edges(maps[0].depth)
+                final = merge_at_edges(maps[0], maps[1], edges)
+                stored = merge_volumes_at_edges(volumes[0], volumes[1], edges) if volumes else None
+            writer.submit(_view_writes(run, view_id, final, stored, cams[0], passes[0].views.run_view(view_id)))
             for done in ids:
                 if reuse.next_use(done, step) == float("inf"):
                     for forward in passes:

@@ -63,3 +63,29 @@ def test_merge_takes_the_enlarged_maps_on_the_mask_only():
     np.testing.assert_array_equal(default.depth[:, 7:], _step_map(100.0, 110.0, 4, (8, 9))[:, 7:])
     with pytest.raises(ValueError, match="differ in size"):
         merge_at_edges(plain, RunMaps(np.ones((4, 4), np.float32), np.ones((4, 4), np.float32), None))
+
+
+def test_volumes_merge_on_each_stage_grid_and_stage_one_stays_plain():
+    """Stage 2 (stride 2 on a 7×9 run: a 4×5 grid) takes the mask's every second pixel; stage 1 is the plain
+    forward's even where the mask is set; differing later plane counts are refused."""
+    from ramvsnet.inference.edge_merge import merge_volumes_at_edges
+    from ramvsnet.inference.run_folder import StageVolumes
+
+    def volumes(value: float, first_planes: int) -> list[StageVolumes]:
+        shapes = [(first_planes, 2, 3), (4, 4, 5), (4, 7, 9)]
+        return [StageVolumes(prob=np.full(shape, value, np.float32), sdf=np.full(shape, -value, np.float32),
+                             hypotheses=np.full(shape, 10 * value, np.float32)) for shape in shapes]
+
+    edges = np.zeros((7, 9), bool)
+    edges[2, 4] = edges[5, 0] = True  # (2, 4) is stage-2 pixel (1, 2); (5, 0) is on no stage-2 pixel
+    merged = merge_volumes_at_edges(volumes(1.0, 8), volumes(2.0, 16), edges)
+    assert merged[0].prob.shape == (8, 2, 3) and (merged[0].prob == 1.0).all()
+    stage2 = np.ones((4, 5))
+    stage2[1, 2] = 2.0
+    np.testing.assert_array_equal(merged[1].prob, np.broadcast_to(stage2, (4, 4, 5)))
+    np.testing.assert_array_equal(merged[1].sdf, -merged[1].prob)
+    np.testing.assert_array_equal(merged[2].hypotheses, np.where(edges, 20.0, 10.0)[None].repeat(4, 0))
+    other = volumes(2.0, 16)
+    other[2] = StageVolumes(prob=np.zeros((8, 7, 9)), sdf=None, hypotheses=np.zeros((8, 7, 9)))
+    with pytest.raises(ValueError, match="stage 3"):
+        merge_volumes_at_edges(volumes(1.0, 8), other, edges)

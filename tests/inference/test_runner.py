@@ -296,7 +296,8 @@ def test_upscale_at_edges_takes_the_enlarged_maps_only_at_the_plain_depth_edges(
         odd_scene: Path, tiny_weights: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """--upscale 2 --upscale-at edges: per view a plain forward (70×90 network) and an enlarged one (140×180);
     the written maps are the enlarged forward's on the plain depth map's edge mask and the plain one's elsewhere,
-    and they equal those of two separate runs (--upscale 1 and --upscale 2) merged the same way."""
+    and they equal those of two separate runs (--upscale 1 and --upscale 2) merged the same way. So do the
+    volumes of stages 2 and 3 on their grids; stage 1 is the plain run's; the last stage re-fuses to the depth."""
     from ramvsnet.inference import edge_merge, runner
 
     def mask_of(plain: np.ndarray) -> np.ndarray:
@@ -312,15 +313,16 @@ def test_upscale_at_edges_takes_the_enlarged_maps_only_at_the_plain_depth_edges(
         return real(output, size, upscale)
 
     monkeypatch.setattr(runner, "final_maps", capture)
-    monkeypatch.setattr(runner, "merge_at_edges", lambda p, e: edge_merge.merge_at_edges(p, e, mask_of(p.depth)))
+    monkeypatch.setattr(runner, "depth_edges", mask_of)
     out = tmp_path / "edges"
-    assert _infer(odd_scene, out, tiny_weights["ramvsnet"], "--upscale", "2", "--upscale-at", "edges") == 0
+    assert _infer(odd_scene, out, tiny_weights["ramvsnet"], "--upscale", "2", "--upscale-at", "edges",
+                  "--save-volumes") == 0
     monkeypatch.setattr(runner, "final_maps", real)
     info = RunFolder.open(out).info()
-    assert info.upscale == 2 and info.upscale_at == "edges" and not info.save_volumes
+    assert info.upscale == 2 and info.upscale_at == "edges" and info.save_volumes
     assert shapes == [((96, 96), 1), ((160, 192), 2)] * len(info.view_ids)  # plain first, then enlarged
-    assert _infer(odd_scene, tmp_path / "x1", tiny_weights["ramvsnet"]) == 0
-    assert _infer(odd_scene, tmp_path / "x2", tiny_weights["ramvsnet"], "--upscale", "2") == 0
+    assert _infer(odd_scene, tmp_path / "x1", tiny_weights["ramvsnet"], "--save-volumes") == 0
+    assert _infer(odd_scene, tmp_path / "x2", tiny_weights["ramvsnet"], "--upscale", "2", "--save-volumes") == 0
     runs = {name: RunFolder.open(tmp_path / name) for name in ("edges", "x1", "x2")}
     edge_pixels = 0
     for view in info.view_ids:
@@ -332,18 +334,31 @@ def test_upscale_at_edges_takes_the_enlarged_maps_only_at_the_plain_depth_edges(
         np.testing.assert_array_equal(confidences[2], np.where(mask, confidences[1], confidences[0]))
         kept = [read_pfm(runs[n].kept_mass_path(view)) for n in ("x1", "x2", "edges")]
         np.testing.assert_array_equal(kept[2], np.where(mask, kept[1], kept[0]))
+        low, high, both = (runs[n].read_volumes(view) for n in ("x1", "x2", "edges"))
+        for name in ("prob", "sdf", "hypotheses"):
+            np.testing.assert_array_equal(getattr(both[0], name), getattr(low[0], name))
+            for stage, stride in ((1, 2), (2, 1)):
+                on_grid = mask[::stride, ::stride][None]
+                np.testing.assert_array_equal(getattr(both[stage], name),
+                                              np.where(on_grid, getattr(high[stage], name),
+                                                       getattr(low[stage], name)))
+        last = both[-1]
+        fused = theta_fusion(*(torch.from_numpy(a)[None] for a in (last.prob, last.sdf, last.hypotheses)),
+                             info.theta)[0].numpy()
+        np.testing.assert_allclose(fused, merged, rtol=2e-4)
     assert 0 < edge_pixels < 0.9 * len(info.view_ids) * 70 * 90  # both sources appear
 
 
-@pytest.mark.parametrize("extra, needle", [(("--upscale-at", "edges"), "--upscale 2"),
-                                           (("--upscale", "2", "--upscale-at", "edges", "--save-volumes"),
-                                            "--save-volumes")])
 def test_upscale_at_edges_refuses_what_it_cannot_do(odd_scene: Path, tiny_weights: dict[str, Path],
-                                                    tmp_path: Path, capsys: pytest.CaptureFixture[str],
-                                                    extra: tuple[str, ...], needle: str) -> None:
-    assert _infer(odd_scene, tmp_path / "run", tiny_weights["ramvsnet"], *extra) == 2
+                                                    tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert _infer(odd_scene, tmp_path / "run", tiny_weights["ramvsnet"], "--upscale-at", "edges") == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--upscale-at" in err[0] and needle in err[0]
+    assert len(err) == 1 and "--upscale-at" in err[0] and "--upscale 2" in err[0]
+    with pytest.raises(SystemExit) as exit_info:
+        _infer(odd_scene, tmp_path / "run", tiny_weights["ramvsnet"], "--upscale", "2", "--upscale-at", "edge")
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--upscale-at" in err[0] and "invalid choice" in err[0]
     assert not (tmp_path / "run").exists()
 
 
