@@ -18,7 +18,9 @@ views). Keys, for set S, model M and variant V:
 
 What it shows (bench/RESULTS.md, twenty-fourth session): enlarging helps where a stage's boundary halo, a few of
 its cells wide, covers much of a small image (128×160, the half-size motorcycle), and costs textureless regions at
-every size, whose texture the enlarged receptive field no longer spans; so it is an option, not the default.
+every size, whose texture the enlarged receptive field no longer spans; so it is an option, not the default. The
+edge merge (twenty-fifth session) keeps most of the boundary gain and the plain run's textureless figures at
+3.8–6.2× the time.
 """
 
 from __future__ import annotations
