@@ -227,6 +227,25 @@ def test_ab_between_a_run_with_and_one_without_volumes(run_path: Path) -> None:
         app.stop()
 
 
+def test_the_run_line_says_how_the_network_saw_the_images(run_path: Path, tmp_path: Path) -> None:
+    """A plain run's line says nothing of the network; an --upscale 2 --upscale-at edges run's says where 2× applies
+    (read from run.json, so a run written by infer shows it in the viewer)."""
+    import json
+    import shutil
+
+    edges = tmp_path / "edges"
+    shutil.copytree(run_path, edges)
+    info = json.loads((edges / "run.json").read_text())
+    (edges / "run.json").write_text(json.dumps({**info, "upscale": 2, "upscale_at": "edges"}))
+    app = WorkbenchApp([RunViewer(load_run_data(run_path)), RunViewer(load_run_data(edges))], port=0)
+    try:
+        assert "network" not in app.info_md.content
+        app.set_run(1)
+        assert "network at 2× near depth edges" in app.info_md.content and "stage 1" in app.info_md.content
+    finally:
+        app.stop()
+
+
 def test_rrd_resolves_to_its_recorded_run_folder(run_path: Path, tmp_path: Path,
                                                  monkeypatch: pytest.MonkeyPatch) -> None:
     from ramvsnet.cli import view_command

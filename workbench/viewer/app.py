@@ -523,7 +523,8 @@ class WorkbenchApp:
         theta_text = f"θ of the run {viewer.data.theta:g}" if has_distance else "no distance volumes"
         stage_text = f"stage {s.stage}: {d} planes at {h}×{w}" if viewer.has_volumes else \
             f"depth maps of `infer` at θ = {viewer.data.theta:g}, {h}×{w}"
-        self.info_md.content = (f"**{viewer.data.name}**, {theta_text}; {stage_text}"
+        network = f"; {viewer.data.network_note}" if viewer.data.network_note else ""
+        self.info_md.content = (f"**{viewer.data.name}**, {theta_text}; {stage_text}{network}"
                                 + ("" if has_gt else f"  \n_{viewer.data.gt_note or 'no GT depth'}_"))
         # Without volumes: the stored depth maps only; the panels that read the volumes are off, and the note names
         # the command that adds them.

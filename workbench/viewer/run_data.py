@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ramvsnet.errors import InputError
-from ramvsnet.inference.run_folder import RunFolder, StageVolumes, VolumesLayout
+from ramvsnet.inference.run_folder import RunFolder, RunInfo, StageVolumes, VolumesLayout
 from ramvsnet.io.images import read_image
 from ramvsnet.io.parallel_reads import read_in_threads
 from ramvsnet.models.fusion import FusionRule
@@ -91,6 +91,8 @@ class RunData:
         window_of: (view id, stage from 1) → the stage's first and last hypothesis depths, each (H_s, W_s), read
             without the probability and distance volumes (``RunFolder.read_window``); None = take them from
             ``volumes_of``.
+        network_note: how the network saw the images when that is not the run's own size (``infer --upscale``,
+            ``--upscale-at``), for the GUI's run line; empty for a plain run.
     """
 
     name: str
@@ -107,6 +109,7 @@ class RunData:
     volumes_note: str = ""
     occlusion_of: Callable[[int], tuple[np.ndarray | None, int]] = field(default=lambda view_id: (None, 0))
     window_of: Callable[[int, int], tuple[np.ndarray, np.ndarray]] | None = None
+    network_note: str = ""
 
     @property
     def has_distance(self) -> bool:
@@ -173,4 +176,15 @@ def load_run_data(root: str | Path) -> RunData:
                    mesh_path=run.mesh_path if run.mesh_path.is_file() else None, gt_note=note, layouts=layouts,
                    fusion=FusionRule.from_config(info.model_config, info.theta), has_volumes=has_volumes,
                    volumes_note=volumes_note, occlusion_of=truth.occlusion,
-                   window_of=run.read_window if has_volumes else None)
+                   window_of=run.read_window if has_volumes else None, network_note=network_note(info))
+
+
+def network_note(info: RunInfo) -> str:
+    """The GUI's words for how the network saw a run's images: "" at the run's size, else the enlargement and,
+    for ``--upscale-at edges``, where it applies (stages 2–3 and the maps near the plain depth's edges)."""
+    if info.upscale == 1:
+        return ""
+    if info.upscale_at == "edges":
+        return (f"network at {info.upscale}× near depth edges (maps and stages 2–3 there), 1× elsewhere and for "
+                "stage 1")
+    return f"network at {info.upscale}×"
