@@ -272,8 +272,7 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
     device = next(model.parameters()).device
     size = _target_size(scene.image_size, config.max_size)
     factors = (1, config.upscale) if config.upscale_at == "edges" else (config.upscale,)
-    pass_planes = [_pass_planes(scene, model, config, size, f)
-                   for f in factors]
+    pass_planes = [_pass_planes(scene, model, config, size, factor) for factor in factors]
     theta = model.config.theta if config.theta is None else config.theta
     references = list(config.views) if config.views is not None else scene.view_ids
     for view_id in references:
