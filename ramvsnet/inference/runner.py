@@ -63,30 +63,33 @@ def _target_size(size: tuple[int, int], max_size: int | None) -> tuple[int, int]
 
 
 class _ViewCache:
-    """Loads each view once (image resized to the run's size, intrinsics adjusted; then enlarged ``upscale`` times
-    for the network) and keeps it until no later forward uses it; views recur as sources of many references."""
+    """Loads each view once (image resized to the run's size, intrinsics adjusted), enlarges it once per factor the
+    network sees it at, and keeps both until no later forward uses the view; views recur as sources of many
+    references, and a run with ``upscale_at="edges"`` sees each at two factors."""
 
-    def __init__(self, scene: SceneFolder, size: tuple[int, int], upscale: int = 1) -> None:
+    def __init__(self, scene: SceneFolder, size: tuple[int, int]) -> None:
         self.scene = scene
         self.size = size
-        self.upscale = upscale
-        self._views: dict[int, tuple[ViewArrays, ViewArrays]] = {}
+        self._views: dict[int, dict[int, ViewArrays]] = {}
 
-    def _load(self, view_id: int) -> tuple[ViewArrays, ViewArrays]:
+    def _load(self, view_id: int) -> dict[int, ViewArrays]:
         if view_id not in self._views:
             view = self.scene.views[view_id]
             arrays = resize_view(ViewArrays(image=view.load_image(), intrinsic=np.asarray(view.cam.intrinsic)),
                                  *self.size)
-            self._views[view_id] = arrays, enlarge_view(arrays, self.upscale)
+            self._views[view_id] = {1: arrays}
         return self._views[view_id]
 
-    def get(self, view_id: int) -> ViewArrays:
-        """The view as the network sees it (the run's size times ``upscale``)."""
-        return self._load(view_id)[1]
+    def get(self, view_id: int, upscale: int = 1) -> ViewArrays:
+        """The view as the network sees it: the run's size times ``upscale``."""
+        factors = self._load(view_id)
+        if upscale not in factors:
+            factors[upscale] = enlarge_view(factors[1], upscale)
+        return factors[upscale]
 
     def run_view(self, view_id: int) -> ViewArrays:
         """The view at the run's size (the image and intrinsics the run folder stores)."""
-        return self._load(view_id)[0]
+        return self._load(view_id)[1]
 
     def drop(self, view_id: int) -> None:
         """Forgets a view that no later forward uses (a large capture's images need not all stay in memory)."""
@@ -100,17 +103,18 @@ class _FeatureCache:
     """Each view's :meth:`~ramvsnet.models.cascade.CascadeMVSNet.view_features`, kept for the later forwards
     that use it (``feature_reuse.py``: what to keep); exactly the features a forward would compute itself."""
 
-    def __init__(self, model: CascadeMVSNet, views: _ViewCache, reuse: FeatureReuse) -> None:
+    def __init__(self, model: CascadeMVSNet, views: _ViewCache, reuse: FeatureReuse, upscale: int = 1) -> None:
         self.model = model
         self.views = views
         self.reuse = reuse
+        self.upscale = upscale
         self._features: dict[int, ViewFeatures] = {}
 
     def get(self, view_ids: list[int], step: int, plan: ExecutionPlan, device: torch.device) -> list[ViewFeatures]:
         """The features of ``view_ids`` for forward ``step``; afterwards keeps only what later forwards need."""
         for view_id in view_ids:
             if view_id not in self._features:
-                image = _padded_images([self.views.get(view_id)]).to(device)
+                image = _padded_images([self.views.get(view_id, self.upscale)]).to(device)
                 self._features[view_id] = self.model.view_features(image, plan)
         out = [self._features[v] for v in view_ids]
         for view_id in self.reuse.evictions(list(self._features), step):
@@ -216,12 +220,12 @@ def _view_writes(run: RunFolder, view_id: int, maps: RunMaps, volumes: list[Stag
 
 @dataclass
 class _Pass:
-    """One forward per reference view at one enlargement: its images, its cached features and its plane counts.
-    A run has one pass, or two with ``upscale_at="edges"`` (the plain one first)."""
+    """One forward per reference view at one enlargement: its cached features and its plane counts (the images
+    come from the run's one :class:`_ViewCache`). A run has one pass, or two with ``upscale_at="edges"`` (the
+    plain one first)."""
 
     upscale: int
     planes: tuple[int, int, int]
-    views: _ViewCache
     features: _FeatureCache
 
 
@@ -289,10 +293,9 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
 
     run = RunFolder(out)
     reuse = FeatureReuse([view_sets[r] for r in order], cache_capacity(config.num_views, config.stage_memory_mb))
-    passes = []
-    for factor, planes in zip(factors, pass_planes):
-        views = _ViewCache(scene, size, factor)
-        passes.append(_Pass(factor, planes, views, _FeatureCache(model, views, reuse)))
+    views = _ViewCache(scene, size)
+    passes = [_Pass(factor, planes, _FeatureCache(model, views, reuse, factor))
+              for factor, planes in zip(factors, pass_planes)]
     timings = {"forward_s": 0.0, "write_s": 0.0}
     start = time.perf_counter()
     with BackgroundWriter() as writer:
@@ -303,7 +306,7 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
             maps, volumes = [], []
             for forward in passes:
                 model.config = replace(model.config, num_hypotheses=forward.planes)
-                images, intrinsics, extrinsics = _padded_batch([forward.views.get(i) for i in ids], cams)
+                images, intrinsics, extrinsics = _padded_batch([views.get(i, forward.upscale) for i in ids], cams)
                 tick = time.perf_counter()
                 with torch.inference_mode():
                     plan = model.execution_plan(device)
@@ -322,11 +325,10 @@ def infer_scene(scene: SceneFolder, model: CascadeMVSNet, weights: Path, out: Pa
                 edges = depth_edges(maps[0].depth)
                 final = merge_at_edges(maps[0], maps[1], edges)
                 stored = merge_volumes_at_edges(volumes[0], volumes[1], edges) if volumes else None
-            writer.submit(_view_writes(run, view_id, final, stored, cams[0], passes[0].views.run_view(view_id)))
+            writer.submit(_view_writes(run, view_id, final, stored, cams[0], views.run_view(view_id)))
             for done in ids:
                 if reuse.next_use(done, step) == float("inf"):
-                    for forward in passes:
-                        forward.views.drop(done)
+                    views.drop(done)
     model.config = replace(model.config, num_hypotheses=passes[0].planes)
     timings["write_s"] = writer.write_s
     timings["write_wait_s"] = writer.wait_s

@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from ramvsnet.cli import main
+from ramvsnet.data.scene_folder import load_scene_folder
 from ramvsnet.inference.run_folder import RunFolder
 from ramvsnet.io.pfm import read_pfm
 from ramvsnet.models.cascade import CascadeMVSNet
@@ -297,7 +298,8 @@ def test_upscale_at_edges_takes_the_enlarged_maps_only_at_the_plain_depth_edges(
     """--upscale 2 --upscale-at edges: per view a plain forward (70×90 network) and an enlarged one (140×180);
     the written maps are the enlarged forward's on the plain depth map's edge mask and the plain one's elsewhere,
     and they equal those of two separate runs (--upscale 1 and --upscale 2) merged the same way. So do the
-    volumes of stages 2 and 3 on their grids; stage 1 is the plain run's; the last stage re-fuses to the depth."""
+    volumes of stages 2 and 3 on their grids; stage 1 is the plain run's; the last stage re-fuses to the depth.
+    Each image is read and resized once, and enlarged once, for both forwards."""
     from ramvsnet.inference import edge_merge, runner
 
     def mask_of(plain: np.ndarray) -> np.ndarray:
@@ -314,12 +316,16 @@ def test_upscale_at_edges_takes_the_enlarged_maps_only_at_the_plain_depth_edges(
 
     monkeypatch.setattr(runner, "final_maps", capture)
     monkeypatch.setattr(runner, "depth_edges", mask_of)
+    loads = count_calls(monkeypatch, runner, "resize_view")
+    enlargements = count_calls(monkeypatch, runner, "enlarge_view")
     out = tmp_path / "edges"
     assert _infer(odd_scene, out, tiny_weights["ramvsnet"], "--upscale", "2", "--upscale-at", "edges",
                   "--save-volumes") == 0
     monkeypatch.setattr(runner, "final_maps", real)
     info = RunFolder.open(out).info()
     assert info.upscale == 2 and info.upscale_at == "edges" and info.save_volumes
+    num_views = len(load_scene_folder(odd_scene).view_ids)
+    assert len(loads) == num_views and len(enlargements) == num_views  # one read and one enlargement a view
     assert shapes == [((96, 96), 1), ((160, 192), 2)] * len(info.view_ids)  # plain first, then enlarged
     assert _infer(odd_scene, tmp_path / "x1", tiny_weights["ramvsnet"], "--save-volumes") == 0
     assert _infer(odd_scene, tmp_path / "x2", tiny_weights["ramvsnet"], "--upscale", "2", "--save-volumes") == 0
