@@ -201,12 +201,14 @@ class StageVolumes:
     """The cached volumes of one stage of one view.
 
     Attributes:
-        prob: (D, H_s, W_s) softmax probabilities over hypotheses.
-        sdf: (D, H_s, W_s) predicted signed distance in (-1, 1), or None (casmvsnet).
+        prob: (D, H_s, W_s) softmax probabilities over hypotheses, or None where a reader asked for the others
+            only (:func:`read_volumes` with ``probabilities=False``: ``mesh``, which never uses them).
+        sdf: (D, H_s, W_s) predicted signed distance in (-1, 1), or None (casmvsnet, or read with
+            ``distances=False``).
         hypotheses: (D, H_s, W_s) hypothesis depths, scene units.
     """
 
-    prob: np.ndarray
+    prob: np.ndarray | None
     sdf: np.ndarray | None
     hypotheses: np.ndarray
 
@@ -408,9 +410,12 @@ def _read_member(path: Path, archive: zipfile.ZipFile, member: zipfile.ZipInfo) 
 
 
 def read_volumes(path: Path, last_only: bool = False, *, size: tuple[int, int] | None = None,
-                 num_hypotheses: tuple[int, ...] | None = None) -> list[StageVolumes]:
+                 num_hypotheses: tuple[int, ...] | None = None, probabilities: bool = True,
+                 distances: bool = True) -> list[StageVolumes]:
     """Reads what :func:`write_volumes` wrote, as float32 arrays; with ``last_only`` just the final stage (a
-    one-element list; the npz members of the other stages are never decompressed).
+    one-element list; the npz members of the other stages are never decompressed). Without ``probabilities``
+    (or ``distances``) those members are not decompressed either, and each stage's ``prob`` (``sdf``) is None:
+    a reader that needs only the hypotheses and S holds a third less.
 
     Every member's header is checked first (:func:`volumes_layout`, with ``size`` and ``num_hypotheses``); only
     then is data read, each member at most its declared size.
@@ -421,9 +426,10 @@ def read_volumes(path: Path, last_only: bool = False, *, size: tuple[int, int] |
     path = Path(path)
     with _checked_volumes(path, size, num_hypotheses) as (archive, layout, members):
         count = len(layout.stage_shapes)
-        return [StageVolumes(prob=_read_member(path, archive, members[f"prob_stage{index}"]),
-                             sdf=(_read_member(path, archive, members[f"sdf_stage{index}"]) if layout.has_sdf
-                                  else None),
+        return [StageVolumes(prob=(_read_member(path, archive, members[f"prob_stage{index}"]) if probabilities
+                                   else None),
+                             sdf=(_read_member(path, archive, members[f"sdf_stage{index}"])
+                                  if layout.has_sdf and distances else None),
                              hypotheses=_read_member(path, archive, members[f"hypo_stage{index}"]))
                 for index in range(count if last_only else 1, count + 1)]
 
@@ -519,12 +525,14 @@ class RunFolder:
     def read_cam(self, view: int) -> CamFile:
         return read_cam_file(self.cam_path(view))
 
-    def read_volumes(self, view: int, last_only: bool = False) -> list[StageVolumes]:
-        """All stages of the view's cached volumes (or only the last, see :func:`read_volumes`), checked against
-        run.json's size and planes per stage before any data is read."""
+    def read_volumes(self, view: int, last_only: bool = False, *, probabilities: bool = True,
+                     distances: bool = True) -> list[StageVolumes]:
+        """All stages of the view's cached volumes (or only the last, and only the members asked for, see
+        :func:`read_volumes`), checked against run.json's size and planes per stage before any data is read."""
         path = self._existing_volumes(view)
         info = self.info()
-        return read_volumes(path, last_only=last_only, size=tuple(info.size), num_hypotheses=_num_hypotheses(info))
+        return read_volumes(path, last_only=last_only, size=tuple(info.size), num_hypotheses=_num_hypotheses(info),
+                            probabilities=probabilities, distances=distances)
 
     def read_window(self, view: int, stage: int) -> tuple[np.ndarray, np.ndarray]:
         """:func:`read_window` of the view's cached volumes, checked against run.json like :meth:`read_volumes`."""

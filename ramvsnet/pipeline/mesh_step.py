@@ -161,7 +161,8 @@ class MeshPlan:
     Attributes:
         run_folder: the run.
         views: its depth maps, images and cameras.
-        stages: each view's last-stage volumes (probabilities and distances), in ``views``' order.
+        stages: each view's last-stage hypotheses and, with ``MeshConfig.distance`` "network", its distances
+            (no probabilities), in ``views``' order.
         cloud: the point-cloud fusion of ``views`` (the consistency masks and the grid's extent).
         grid: the voxel grid (origin, voxel edge, shape), at most ``MeshConfig.max_voxels`` voxels.
         spacing, truncation, sdf_scale_planes: as in :class:`MeshResult`.
@@ -202,7 +203,9 @@ def plan_mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> 
     views = load_run_views(run_folder)
     stages = []
     for view in info.view_ids:
-        last = run_folder.read_volumes(view, last_only=True)[0]
+        # mesh uses no probabilities, and with --distance depth no S either: neither is decompressed or held
+        last = run_folder.read_volumes(view, last_only=True, probabilities=False,
+                                       distances=config.distance == "network")[0]
         if last.sdf is None and config.distance == "network":
             raise InputError(run_folder.volumes_path(view), "sdf", "no distance volume (a casmvsnet run?); "
                                                                   "--distance depth meshes its depth maps instead")

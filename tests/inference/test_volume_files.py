@@ -155,6 +155,13 @@ def test_layout_and_last_stage_read(base_run: Path) -> None:
     assert len(full) == 3 and len(last) == 1
     np.testing.assert_array_equal(last[0].prob, full[-1].prob)
     np.testing.assert_array_equal(last[0].sdf, full[-1].sdf)
+    hypotheses_only = read_volumes(path, last_only=True, size=(48, 64), probabilities=False, distances=False)
+    assert hypotheses_only[0].prob is None and hypotheses_only[0].sdf is None
+    np.testing.assert_array_equal(hypotheses_only[0].hypotheses, full[-1].hypotheses)
+    no_prob = RunFolder.open(base_run).read_volumes(HOSTILE_VIEW, probabilities=False)
+    assert all(stage.prob is None for stage in no_prob)
+    for stage, whole in zip(no_prob, full, strict=True):
+        np.testing.assert_array_equal(stage.sdf, whole.sdf)
 
 
 def test_npy_headers_are_parsed_under_the_lock_and_arrays_read_as_numpy_would(base_run: Path,

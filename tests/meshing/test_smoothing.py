@@ -119,3 +119,35 @@ def test_the_mesh_is_the_smoothed_integrated_distance(tmp_path) -> None:
     surface = extract_surface(smooth_distance(integrated_distance(plan, config), plan.smooth_voxels(config.smooth)))
     np.testing.assert_allclose(np.asarray(written.vertices), surface.vertices, atol=1e-4)
     np.testing.assert_array_equal(np.asarray(written.faces), surface.faces)
+
+
+def test_mesh_decompresses_only_the_volumes_it_uses(tmp_path) -> None:
+    """``mesh`` reads each view's last-stage hypotheses and S, never its probabilities, and with ``--distance
+    depth`` not S either; the mesh is the one meshed from fully read volumes."""
+    import trimesh
+
+    from ramvsnet.inference import run_folder
+    from ramvsnet.pipeline.mesh_step import MeshConfig, mesh
+
+    run = write_run(tmp_path / "run", make_rig(4, 32, 40), volumes=True)
+    real_read, real_volumes = run_folder._read_member, run_folder.RunFolder.read_volumes
+    read: list[str] = []
+
+    def counted(path, archive, member):
+        read.append(member.filename)
+        return real_read(path, archive, member)
+
+    for distance, wanted in (("network", {"sdf", "hypo"}), ("depth", {"hypo"})):
+        config = MeshConfig(voxel=4.0, tsdf=False, progress=False, distance=distance)
+        read.clear()
+        with pytest.MonkeyPatch.context() as patch:
+            patch.setattr(run_folder, "_read_member", counted)
+            mesh(run, config)
+        assert {name.split("_stage")[0] for name in read} == wanted
+        selective = trimesh.load(run / "mesh.ply", process=False)
+        with pytest.MonkeyPatch.context() as patch:  # every member read, as before
+            patch.setattr(run_folder.RunFolder, "read_volumes",
+                          lambda self, view, last_only=False, **_: real_volumes(self, view, last_only))
+            mesh(run, config)
+        full = trimesh.load(run / "mesh.ply", process=False)
+        np.testing.assert_array_equal(np.asarray(selective.vertices), np.asarray(full.vertices))
