@@ -91,7 +91,7 @@ def distance_surface_metrics(pairs: Sequence[tuple[RunFolder, SceneFolder]]) -> 
     def crossing(run: RunFolder, view_id: int) -> np.ndarray | None:
         if not run.volumes_path(view_id).is_file():
             return None
-        last = run.read_volumes(view_id, last_only=True)[0]
+        last = run.read_volumes(view_id, last_only=True, probabilities=False)[0]  # S and its planes alone
         if last.sdf is None:
             return None
         fused.append(run.read_depth(view_id).ravel())
