@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from ramvsnet.cli.options import add_quiet_flag
@@ -29,8 +32,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
+@contextmanager
+def _rerun_log_off() -> Iterator[None]:
+    """Import Rerun inside this block to keep its own log lines (e.g. its file sink's two on a full disk) off stderr:
+    a failed write is the command's one error line. Rerun reads RUST_LOG once, when first imported; a RUST_LOG the
+    user set is kept, and the environment is restored afterwards (in-process callers, child processes)."""
+    if "RUST_LOG" in os.environ:
+        yield
+        return
+    os.environ["RUST_LOG"] = "off"
+    try:
+        yield
+    finally:
+        os.environ.pop("RUST_LOG", None)
+
+
 def run(args: argparse.Namespace) -> int:
-    from workbench.recording import RecordConfig, record_run
+    with _rerun_log_off():
+        from workbench.recording import RecordConfig, record_run
 
     if args.out.suffix != ".rrd":
         raise InputError(args.out, "", "the recording must end in .rrd")

@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ramvsnet.errors import InputError
+
+if TYPE_CHECKING:
+    from ramvsnet.inference.run_folder import RunInfo
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -59,12 +64,43 @@ def _resolve_run(path: Path) -> Path:
     return folder
 
 
+def _views_text(views: list[int]) -> str:
+    """A list of view ids in words, shortened past a few."""
+    shown = ", ".join(map(str, views[:6]))
+    return f"{len(views)} views ({shown}{', ...' if len(views) > 6 else ''})"
+
+
+def _differences(a: RunInfo, b: RunInfo) -> list[str]:
+    """What makes run B (``--compare``) another scene than run A: the scene folder (when both runs name one), the
+    map size, the reference views; empty when they agree."""
+    found = []
+    if a.scene and b.scene and os.path.realpath(a.scene) != os.path.realpath(b.scene):
+        found.append(f"scene {b.scene}, not {a.scene}")
+    if tuple(a.size) != tuple(b.size):
+        found.append(f"size {b.size[0]}×{b.size[1]}, not {a.size[0]}×{a.size[1]}")
+    if sorted(a.view_ids) != sorted(b.view_ids):
+        found.append(f"{_views_text(sorted(b.view_ids))}, not {_views_text(sorted(a.view_ids))}")
+    return found
+
+
+def _check_same_scene(first: Path, second: Path) -> None:
+    """``--compare`` needs a second run of the same scene: same run.json ``scene``, ``size`` and view ids."""
+    from ramvsnet.inference.run_folder import RunFolder
+
+    found = _differences(RunFolder.open(first).info(), RunFolder.open(second).info())
+    if found:
+        raise InputError("--compare", "", f"{second} is not a run of the same scene as {first}: it has "
+                                          f"{'; '.join(found)}")
+
+
 def run(args: argparse.Namespace) -> int:
     from workbench.viewer.app import WorkbenchApp
     from workbench.viewer.run_data import load_run_data
     from workbench.viewer.state import RunViewer
 
     paths = [_resolve_run(p) for p in [args.run] + ([args.compare] if args.compare is not None else [])]
+    if len(paths) == 2:
+        _check_same_scene(*paths)
     viewers = [RunViewer(load_run_data(path)) for path in paths]
     app = WorkbenchApp(viewers, host=args.host, port=args.port)
     print(f"ramvsnet view: serving {paths[0]} at {app.url}  (Ctrl-C to stop)")

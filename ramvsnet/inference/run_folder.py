@@ -15,6 +15,10 @@ Layout::
 ``cams/``, ``images/`` and ``pair.txt`` make the run self-contained: fusion, meshing and the workbench never need
 the scene folder again (evaluation does, for ground truth).
 
+:meth:`RunFolder.read_depth` and :meth:`RunFolder.read_confidence` check each map against run.json: one channel
+(``Pf``), (H, W) = ``size``, else one InputError line naming the file. Each call parses run.json (about 0.2 ms)
+unless the caller passes ``size``.
+
 Volumes files are checked before any array data is read (:func:`volumes_layout`): the ``.npy`` header of every
 member (shape, dtype, declared size against the member's uncompressed size in the zip directory), the stages'
 shapes against each other and against run.json (stage s of S at ``ceil(size / 2^(S−s))``, the last at ``size``;
@@ -46,7 +50,7 @@ from ramvsnet.io.cam_file import CamFile, read_cam_file
 from ramvsnet.io.pfm import read_pfm
 
 __all__ = ["MAX_HYPOTHESES", "MAX_SDF_MAGNITUDE", "RunFolder", "RunInfo", "StageVolumes", "VolumesLayout",
-           "read_volumes", "read_window", "stage_sizes", "volumes_layout", "write_volumes"]
+           "checked_map", "read_volumes", "read_window", "stage_sizes", "volumes_layout", "write_volumes"]
 
 RUN_JSON = "run.json"
 #: Most hypotheses a stage of a volumes file may declare when run.json does not say how many the run used (a bound
@@ -451,6 +455,21 @@ def read_window(path: Path, stage: int, *, size: tuple[int, int] | None = None,
     return hypotheses[0].copy(), hypotheses[-1].copy()
 
 
+def checked_map(path: Path, array: np.ndarray, size: tuple[int, int], kind: str) -> np.ndarray:
+    """``array`` (read from the PFM ``path``) when it is one (H, W) channel of the run's ``size``.
+
+    Raises:
+        InputError: field ``channels`` for a colour PFM (``PF``, 3 channels), ``size`` for another (H, W) than
+            run.json's, each naming ``path``.
+    """
+    if array.ndim != 2:
+        raise InputError(path, "channels", f"has {array.shape[2]} channels (a colour PFM, 'PF'); a {kind} map has "
+                                           "one ('Pf')")
+    if array.shape != size:
+        raise InputError(path, "size", f"is {array.shape[0]}×{array.shape[1]}, run.json says {size[0]}×{size[1]}")
+    return array
+
+
 @dataclass(frozen=True)
 class RunFolder:
     """Paths into a run folder, and readers for what it holds."""
@@ -506,21 +525,42 @@ class RunFolder:
     def metrics_path(self) -> Path:
         return self.root / "metrics.json"
 
-    def read_depth(self, view: int) -> np.ndarray:
-        """(H, W) float32 depth, scene units; raises InputError for a missing file or NaNs."""
+    def map_size(self) -> tuple[int, int]:
+        """run.json's ``size`` (H, W) of the maps."""
+        return tuple(self.info().size)
+
+    def read_depth(self, view: int, *, size: tuple[int, int] | None = None) -> np.ndarray:
+        """(H, W) float32 depth, scene units.
+
+        Args:
+            view: the view id.
+            size: run.json's ``size``, when the caller has it (else read from run.json, see :meth:`map_size`).
+
+        Raises:
+            InputError: naming the file: missing, not a one-channel map of run.json's size, NaNs.
+        """
         path = self.depth_path(view)
         if not path.is_file():
             raise InputError(path, "", "missing depth map; re-run `ramvsnet infer`")
-        depth = read_pfm(path)
+        depth = self._read_map(path, "depth", size)
         if np.isnan(depth).any():
             raise InputError(path, "depth", f"{int(np.isnan(depth).sum())} NaN values")
         return depth
 
-    def read_confidence(self, view: int) -> np.ndarray:
+    def read_confidence(self, view: int, *, size: tuple[int, int] | None = None) -> np.ndarray:
+        """(H, W) float32 photometric confidence (NaNs kept: callers decide); ``size`` as for :meth:`read_depth`.
+
+        Raises:
+            InputError: naming the file: missing, or not a one-channel map of run.json's size.
+        """
         path = self.confidence_path(view)
         if not path.is_file():
             raise InputError(path, "", "missing confidence map; re-run `ramvsnet infer`")
-        return read_pfm(path)
+        return self._read_map(path, "confidence", size)
+
+    def _read_map(self, path: Path, kind: str, size: tuple[int, int] | None) -> np.ndarray:
+        """The PFM at ``path``, checked to be one channel of run.json's size (``size``, or :meth:`map_size`)."""
+        return checked_map(path, read_pfm(path), tuple(size) if size is not None else self.map_size(), kind)
 
     def read_cam(self, view: int) -> CamFile:
         return read_cam_file(self.cam_path(view))

@@ -15,6 +15,7 @@ The file is written under a temporary name next to ``out`` and renamed onto it o
 
 from __future__ import annotations
 
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -120,6 +121,9 @@ def stage_maps(stage: StageVolumes, theta: float | FusionRule, stage_index: int 
 def _check_views(run: RunFolder, info: RunInfo, views: tuple[int, ...] | None) -> list[int]:
     view_ids = list(info.view_ids)
     if views is not None:
+        repeated = sorted({view for view in views if views.count(view) > 1})
+        if repeated:
+            raise InputError("--only", "", f"view {', '.join(map(str, repeated))} given more than once")
         unknown = [v for v in views if v not in view_ids]
         if unknown:
             raise InputError("--only", "", f"view(s) {unknown} are not in the run (it has {view_ids})")
@@ -184,10 +188,12 @@ def _log_stage(rec: rr.RecordingStream, view: int, stage: StageVolumes, maps: St
         rec.log(layout.volume(view, "missed"), rr.SegmentationImage(missed_classes(stage, gt)))
 
 
-def _log_final(rec: rr.RecordingStream, run: RunFolder, view: int, truth: ViewTruth) -> None:
-    depth = run.read_depth(view)
+def _log_final(rec: rr.RecordingStream, run: RunFolder, view: int, truth: ViewTruth, size: tuple[int, int]) -> None:
+    """The view's final depth, confidence (both checked against run.json's ``size``), GT error and region masks."""
+    depth = run.read_depth(view, size=size)
+    confidence = run.read_confidence(view, size=size)
     rec.log(layout.camera_child(view, "depth"), rr.DepthImage(depth, meter=1.0))
-    rec.log(layout.camera_child(view, "confidence"), rr.Image(run.read_confidence(view).astype(np.float32)))
+    rec.log(layout.camera_child(view, "confidence"), rr.Image(confidence.astype(np.float32)))
     if truth.depth is not None:
         rec.log(layout.camera_child(view, "gt_depth"), rr.DepthImage(truth.depth, meter=1.0))
         rec.log(layout.camera_child(view, "error"),
@@ -202,6 +208,25 @@ def _log_final(rec: rr.RecordingStream, run: RunFolder, view: int, truth: ViewTr
     if truth.hidden is not None:
         classes = np.where(truth.hidden > 0, layout.OCCLUDED_CLASS, 0).astype(np.uint8)
         rec.log(layout.camera_child(view, "regions/occluded"), rr.SegmentationImage(classes))
+
+
+def _free_space(folder: Path) -> str:
+    """How much room is left on ``folder``'s file system, in words ("" when that cannot be told)."""
+    try:
+        free = shutil.disk_usage(folder).free
+    except OSError:
+        return ""
+    return f" {free / 2**20:.1f} MiB free there"
+
+
+def _flush(rec: rr.RecordingStream, out: Path) -> None:
+    """Flush the recording to its file; a writer that failed (Rerun's file-writer thread stops on a full disk or any
+    other write error) is an :class:`InputError` naming ``out``, so the temporary file is removed behind it."""
+    try:
+        rec.flush()
+    except RuntimeError as error:
+        raise InputError(out, "", f"writing the recording failed (disk full?{_free_space(out.parent)}): "
+                                  f"{error}") from None
 
 
 def _log_world(rec: rr.RecordingStream, run: RunFolder) -> tuple[bool, bool]:
@@ -242,7 +267,8 @@ def record_run(run_dir: str | Path, out: str | Path, config: RecordConfig = Reco
     Raises:
         InputError: not a run folder, no cached volumes (says what to re-run), unknown ``--only`` views, a volumes
             file whose headers disagree with each other or with run.json (checked for every view before recording),
-            a missing or unreadable depth map, cam file, image, points.ply or mesh.ply.
+            a missing or unreadable depth map, cam file, image, points.ply or mesh.ply, a depth or confidence map
+            that is not one channel of run.json's size, repeated ``--only`` views, a write that failed (disk full).
 
     A run without distance volumes (casmvsnet, or another network's run) records no ``sdf`` tensors and its stage
     depths are the plain expectation; the summary's notes say so.
@@ -266,7 +292,7 @@ def record_run(run_dir: str | Path, out: str | Path, config: RecordConfig = Reco
         rec = rr.RecordingStream(layout.APPLICATION_ID)
         try:
             first = run.read_volumes(view_ids[0])
-            eye = reference_eye(run.read_cam(view_ids[0]), run.read_depth(view_ids[0]))
+            eye = reference_eye(run.read_cam(view_ids[0]), run.read_depth(view_ids[0], size=tuple(info.size)))
             rec.save(tmp, default_blueprint=run_blueprint(view_ids, has_sdf, eye))
             _log_properties(rec, run, info)
             has_points, has_mesh = _log_world(rec, run)
@@ -284,9 +310,9 @@ def record_run(run_dir: str | Path, out: str | Path, config: RecordConfig = Reco
                     rec.set_time(layout.STAGE, sequence=index)
                     maps = stage_maps(stage, rule, index - 1, num_stages)
                     _log_stage(rec, view, stage, maps, view_truth, dtype)
-                _log_final(rec, run, view, view_truth)
+                _log_final(rec, run, view, view_truth, tuple(info.size))
                 del stages
-            rec.flush()
+            _flush(rec, out)
         finally:
             rec.disconnect()
     one_view = len(info.view_ids) < 2  # fuse and mesh need two views

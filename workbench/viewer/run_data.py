@@ -151,6 +151,7 @@ def load_run_data(root: str | Path) -> RunData:
                                            f"the slices need them; add them with `{command}`")
     layouts = {view_id: run.volumes_layout(view_id) for view_id in info.view_ids} if has_volumes else {}
     truth = SceneTruth(info)  # the same GT on the run's grid as the recordings use
+    size = tuple(info.size)  # every map is checked against it
     note = truth.note or ""
 
     def load_view(view_id: int) -> ViewData:
@@ -158,10 +159,10 @@ def load_run_data(root: str | Path) -> RunData:
         if not image_path.is_file():
             raise InputError(image_path, "", "missing image of the run; re-run `ramvsnet infer`")
         cam = run.read_cam(view_id)
-        depth = run.read_depth(view_id)
+        depth = run.read_depth(view_id, size=size)
         gt = truth.view(view_id, occlusion=False)  # the occlusion counts on demand (occlusion_of)
         return ViewData(view_id=view_id, image=read_image(image_path), depth=depth.astype(np.float32),
-                        confidence=np.nan_to_num(run.read_confidence(view_id)).astype(np.float32),
+                        confidence=np.nan_to_num(run.read_confidence(view_id, size=size)).astype(np.float32),
                         intrinsic=np.array(cam.intrinsic), extrinsic=np.array(cam.extrinsic),
                         gt_depth=gt.depth, textureless=gt.textureless, boundary=gt.boundary)
 
