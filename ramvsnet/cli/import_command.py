@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from ramvsnet.cli.options import add_quiet_flag
+from ramvsnet.io.cam_file import DEFAULT_DEPTH_NUM, MAX_DEPTH_NUM
 
 COLMAP_DESCRIPTION = """\
 Import a COLMAP sparse model (cameras, images and points3D, as .bin or .txt) and its images as a scene folder:
@@ -36,14 +37,17 @@ sfm/<id>.npy: float32 (M, 3) rows (u, v, depth): each observed SfM point project
 (pixels, centres at integers) and its camera z, in the model's units. `ramvsnet eval` scores depth against them
 when the scene has no GT depth.
 
-The scene is built next to OUT and renamed into place when complete; an existing OUT is refused unless
---overwrite.
+The scene is built next to OUT and renamed into place when complete. An existing OUT is refused unless it is an
+empty folder, or a scene folder (cams/, images/ and pair.txt) and --overwrite is given; any other folder (a COLMAP
+project, say) is never replaced, and OUT may not be or contain MODEL_DIR or IMAGES_DIR.
 """
 
 CASCADE_DESCRIPTION = """\
 Convert a CasMVSNet checkpoint of alibaba/cascade-stereo (read with torch.load(weights_only=True), nothing is
 unpickled) into casmvsnet weights (safetensors) with a JSON card beside them, for `ramvsnet infer --model
-casmvsnet --weights W.safetensors`.
+casmvsnet --weights W.safetensors`. Every tensor is checked on the way: a checkpoint holding NaN or infinite
+values is refused, naming the tensor. An existing W.safetensors (or its card W.json) is refused unless
+--overwrite, and even then only a ramvsnet weights file is replaced.
 """
 
 
@@ -68,13 +72,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="shrink the images so that their longer side is at most PX (default: keep the size)")
     colmap.add_argument("--sources", type=int, default=10, metavar="N",
                         help="source views per view in pair.txt (default 10)")
-    colmap.add_argument("--depth-num", type=int, default=192, metavar="D",
-                        help="DEPTH_NUM written in the cam files (default 192)")
+    colmap.add_argument("--depth-num", type=int, default=DEFAULT_DEPTH_NUM, metavar="D",
+                        help=f"DEPTH_NUM written in the cam files, 2-{MAX_DEPTH_NUM} (default {DEFAULT_DEPTH_NUM})")
     colmap.add_argument("--depth-margin", type=float, default=0.1, metavar="M",
                         help="relative widening of the 1st-99th percentile depth range (default 0.1)")
     colmap.add_argument("--undistort", action="store_true",
                         help="undistort non-pinhole cameras with pycolmap first (default: refuse them)")
-    colmap.add_argument("--overwrite", action="store_true", help="replace an existing scene folder at --out")
+    colmap.add_argument("--overwrite", action="store_true",
+                        help="replace an existing scene folder at --out (only a scene folder: cams/, images/, "
+                             "pair.txt; never a folder holding the model or the images)")
     add_quiet_flag(colmap)
     colmap.set_defaults(func=run_colmap)
 
@@ -83,7 +89,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                formatter_class=argparse.RawDescriptionHelpFormatter)
     cascade.add_argument("checkpoint", type=Path, metavar="CKPT", help="the cascade-stereo checkpoint (.ckpt)")
     cascade.add_argument("--out", type=Path, required=True, metavar="W.safetensors",
-                         help="weights file to write (its card goes beside it)")
+                         help="weights file to write (its card goes beside it; refused if either exists, unless "
+                              "--overwrite)")
+    cascade.add_argument("--overwrite", action="store_true",
+                         help="replace an existing weights file at --out and its card (only a ramvsnet weights file)")
     cascade.set_defaults(func=run_cascade_stereo)
 
 
@@ -126,5 +135,5 @@ def run_cascade_stereo(args: argparse.Namespace) -> int:
             raise
         raise InputError(args.checkpoint, "", "the cascade-stereo importer is not available in this installation "
                                               "(no module ramvsnet.importers.cascade_stereo)") from None
-    print(import_cascade_stereo(args.checkpoint, args.out))
+    print(import_cascade_stereo(args.checkpoint, args.out, overwrite=args.overwrite))
     return 0

@@ -34,14 +34,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "folder: depth/, confidence/, cams/, images/, pair.txt, run.json and with --save-volumes the "
                     "per-stage probability, distance and hypothesis volumes.")
     parser.add_argument("scene", type=Path, help="scene folder (images/, cams/, pair.txt; see docs/FOLDERS.md)")
-    parser.add_argument("--out", type=Path, required=True, help="run folder to write (refused if it exists, "
-                        "unless --overwrite; RUN.lock next to it keeps a second infer from writing it meanwhile)")
-    parser.add_argument("--model", choices=("ramvsnet", "casmvsnet"), default="ramvsnet",
-                        help="which network; its bundled weights are used unless --weights (default: ramvsnet)")
-    parser.add_argument("--weights", type=Path, help="a .safetensors file written by `ramvsnet train`")
+    parser.add_argument("--out", type=Path, required=True, help="run folder to write, outside the scene folder "
+                        "(refused if it exists, unless --overwrite; RUN.lock next to it keeps a second infer from "
+                        "writing it meanwhile)")
+    parser.add_argument("--model", choices=("ramvsnet", "casmvsnet"),
+                        help="which network; its bundled weights are used unless --weights, whose own model it must "
+                             "then be (default: the weights' model, ramvsnet without --weights)")
+    parser.add_argument("--weights", type=Path, help="a .safetensors file written by `ramvsnet train` or "
+                        "`ramvsnet import cascade-stereo`")
     parser.add_argument("--views", type=int, default=5, help="views per reference view, itself included (default 5)")
-    parser.add_argument("--theta", type=float, help="fusion threshold on |S| in (0, 1] (default: the weights' own"
-                        f"{_bundled_theta_note()})")
+    parser.add_argument("--theta", type=float, help="fusion threshold on |S| in (0, 1]; RA-MVSNet only, casmvsnet "
+                        f"has no θ-fusion (default: the weights' own{_bundled_theta_note()})")
     parser.add_argument("--fusion-stages", choices=FUSION_STAGES, help="θ-fuse every stage or only the last "
                         "(default: the model's)")
     parser.add_argument("--fusion-fallback", choices=FUSION_FALLBACKS,
@@ -73,7 +76,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--device", default="auto", help=device_help())
     parser.add_argument("--only", type=int, nargs="+", metavar="ID", help="run only these reference views (each "
                         "once)")
-    parser.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing run folder (one written by "
+                        "infer, or an empty folder; any other folder is refused)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 

@@ -27,7 +27,7 @@ from __future__ import annotations
 import json
 import pickle
 import re
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -37,11 +37,12 @@ from torch import Tensor
 from ramvsnet import __version__
 from ramvsnet.errors import InputError
 from ramvsnet.io.digest import sha256_of
+from ramvsnet.io.output_path import check_output_file
 from ramvsnet.models.cascade import CascadeMVSNet
 from ramvsnet.models.config import ModelConfig
 from ramvsnet.models.weights import save_weights_and_card
 
-__all__ = ["REFERENCE_COMMIT", "cascade_stereo_config", "import_cascade_stereo", "key_mapping",
+__all__ = ["REFERENCE_COMMIT", "cascade_stereo_config", "check_outputs", "import_cascade_stereo", "key_mapping",
            "read_cascade_stereo_state_dict", "reference_key"]
 
 #: The alibaba/cascade-stereo commit whose CasMVSNet this importer was checked against (the fixture's).
@@ -158,7 +159,67 @@ def read_cascade_stereo_state_dict(path: str | Path) -> tuple[dict[str, Tensor],
     return tensors, facts
 
 
-def import_cascade_stereo(checkpoint: Path, out: Path) -> Path:
+def _check_finite(checkpoint: Path, key: str, tensor: Tensor) -> None:
+    """Refuse a floating-point tensor holding NaN or infinite values (``infer`` would refuse the converted file).
+
+    Raises:
+        InputError: naming the checkpoint and the reference's tensor ``model.<key>``.
+    """
+    if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+        bad = int((~torch.isfinite(tensor)).sum())
+        raise InputError(checkpoint, f"model.{key}", f"holds {bad} NaN or infinite values of {tensor.numel()} "
+                         "(a damaged checkpoint, or a training run that diverged); refused")
+
+
+def _existing_output_problem(path: Path, is_ours: Callable[[Path], bool], overwrite: bool) -> str | None:
+    """Why the existing output ``path`` may not be replaced (None: it is absent, or ours and ``overwrite``)."""
+    if not (path.exists() or path.is_symlink()):
+        return None
+    if not overwrite:
+        return "already exists; pass --overwrite to replace it"
+    if not path.is_file() or not is_ours(path):
+        return "exists and is not a ramvsnet weights file or card; refusing to replace it: choose another --out"
+    return None
+
+
+def _is_weights_file(path: Path) -> bool:
+    """True when ``path`` is a readable ramvsnet weights file (its header says so)."""
+    from ramvsnet.models.weights import read_card
+
+    try:
+        read_card(path)
+    except InputError:
+        return False
+    return True
+
+
+def _is_card(path: Path) -> bool:
+    """True when ``path`` is a JSON object naming a model: a weights card."""
+    try:
+        card = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(card, dict) and "model" in card
+
+
+def check_outputs(out: Path, overwrite: bool) -> None:
+    """Refuse an ``out`` (or its card ``out.json``) that exists, unless ``overwrite`` and it is a ramvsnet weights
+    file (card); refuse an ``out`` that cannot be written.
+
+    Raises:
+        InputError: naming the file.
+    """
+    if out.suffix != ".safetensors":
+        raise InputError(out, "", "the weights file must end in .safetensors (its card is written beside it as "
+                         ".json)")
+    for path, is_ours in ((out, _is_weights_file), (out.with_suffix(".json"), _is_card)):
+        problem = _existing_output_problem(path, is_ours, overwrite)
+        if problem is not None:
+            raise InputError(path, "", problem)
+    check_output_file(out)
+
+
+def import_cascade_stereo(checkpoint: Path, out: Path, *, overwrite: bool = False) -> Path:
     """Converts a cascade-stereo CasMVSNet checkpoint into casmvsnet weights with a JSON card beside them.
 
     Writes ``out`` (safetensors: tensors, config and card in the header, see :mod:`ramvsnet.models.weights`) and
@@ -169,18 +230,19 @@ def import_cascade_stereo(checkpoint: Path, out: Path) -> Path:
     Args:
         checkpoint: the cascade-stereo checkpoint (``.ckpt``).
         out: the ``.safetensors`` file to write.
+        overwrite: replace an existing ``out`` and card (only a ramvsnet weights file and card are replaced).
 
     Returns:
         ``out``.
 
     Raises:
         InputError: the checkpoint is unreadable, needs a full unpickle, or is not a cascade-stereo CasMVSNet
-            (one line listing the missing and unexpected keys, or the first tensor of the wrong shape).
+            (one line listing the missing and unexpected keys, or the first tensor of the wrong shape or with NaN or
+            infinite values); ``out`` or its card exists (without ``overwrite``; with it, unless they are a
+            ramvsnet weights file and card) or cannot be written.
     """
     checkpoint, out = Path(checkpoint), Path(out)
-    if out.suffix != ".safetensors":
-        raise InputError(out, "", "the weights file must end in .safetensors (its card is written beside it as "
-                         ".json)")
+    check_outputs(out, overwrite)
     tensors, facts = read_cascade_stereo_state_dict(checkpoint)
     # cr_base_chs: the output channels of each stage's first 3D conv (8 in the reference's scripts).
     first_convs = [tensors.get(f"cost_regularization.{s}.conv0.conv.weight") for s in range(3)]
@@ -214,6 +276,7 @@ def import_cascade_stereo(checkpoint: Path, out: Path) -> Path:
         if source.is_floating_point() != target.is_floating_point():
             raise InputError(checkpoint, f"model.{ref_key}", f"has dtype {source.dtype}, expected {target.dtype}")
         converted[our_key] = source.to(target.dtype).contiguous()
+        _check_finite(checkpoint, ref_key, converted[our_key])  # after the cast: a float64 beyond float32 is inf
     model.load_state_dict(converted, strict=True)
 
     card = {

@@ -44,6 +44,7 @@ Conventions and choices:
 from __future__ import annotations
 
 import json
+import logging
 import math
 import shutil
 from collections.abc import Callable
@@ -56,7 +57,7 @@ from ramvsnet import __version__
 from ramvsnet.errors import InputError
 from ramvsnet.geometry.projection import crop_intrinsics, scale_intrinsics_for_resize
 from ramvsnet.importers.undistort import undistort_model, undistorter_name
-from ramvsnet.io.cam_file import DEFAULT_DEPTH_NUM, CamFile, write_cam_file
+from ramvsnet.io.cam_file import DEFAULT_DEPTH_NUM, MAX_DEPTH_NUM, CamFile, write_cam_file
 from ramvsnet.io.images import read_image, read_image_size, write_image
 from ramvsnet.io.pair_file import PairFile, write_pair_file
 
@@ -67,6 +68,7 @@ __all__ = [
     "ColmapModel",
     "ColmapView",
     "ImportPlan",
+    "check_destination",
     "import_colmap",
     "pair_scores",
     "plan_import",
@@ -85,6 +87,11 @@ _COPY_SUFFIXES = {".png": ".png", ".jpg": ".jpg", ".jpeg": ".jpg"}
 #: Called as ``progress(1, number of views)`` after each view is written.
 Progress = Callable[[int, int], None]
 
+#: What makes a folder a scene folder that ``--overwrite`` may replace (docs/FOLDERS.md): all of them.
+_SCENE_FOLDERS, _SCENE_FILES = ("cams", "images"), ("pair.txt",)
+
+_log = logging.getLogger(__name__)
+
 
 @dataclass(frozen=True)
 class ColmapImportConfig:
@@ -93,7 +100,7 @@ class ColmapImportConfig:
     Attributes:
         max_size: longest image side after resizing, pixels (None: keep the common crop's size).
         sources: source views kept per view in pair.txt.
-        depth_num: DEPTH_NUM written in the cam files.
+        depth_num: DEPTH_NUM written in the cam files (2 to the cam reader's MAX_DEPTH_NUM).
         depth_margin: relative widening of the percentile depth range (DEPTH_MIN = lo·(1 − m), DEPTH_MAX =
             hi·(1 + m)).
         undistort: undistort a model with non-pinhole cameras first (pycolmap) instead of refusing it.
@@ -111,8 +118,8 @@ class ColmapImportConfig:
             raise InputError("--max-size", "", f"must be at least 8 pixels, got {self.max_size}")
         if self.sources < 1:
             raise InputError("--sources", "", f"must be at least 1, got {self.sources}")
-        if self.depth_num < 2:
-            raise InputError("--depth-num", "", f"must be at least 2, got {self.depth_num}")
+        if not 2 <= self.depth_num <= MAX_DEPTH_NUM:  # the bound the cam file reader enforces
+            raise InputError("--depth-num", "", f"must be an integer in 2..{MAX_DEPTH_NUM}, got {self.depth_num}")
         if not (math.isfinite(self.depth_margin) and 0.0 <= self.depth_margin < 1.0):
             raise InputError("--depth-margin", "", f"must lie in [0, 1), got {self.depth_margin}")
 
@@ -131,6 +138,8 @@ class ColmapView:
             − 0.5); for a distorted camera, the K of its focal lengths and principal point.
         extrinsic: (4, 4) world→camera.
         points: (M,) int64 indices into :attr:`ColmapModel.points` of the SfM points the image observes.
+        unknown_points: how many of the image's observations name a point id that points3D lacks (ignored; a
+            points3D with its header only, as in known-pose workflows, leaves all of them unknown).
     """
 
     image_id: int
@@ -142,6 +151,7 @@ class ColmapView:
     intrinsic: np.ndarray
     extrinsic: np.ndarray
     points: np.ndarray
+    unknown_points: int = 0
 
 
 @dataclass(frozen=True)
@@ -222,6 +232,14 @@ def _intrinsic(camera, source: Path, allow_distortion: bool = False) -> np.ndarr
     return np.array([[fx, 0.0, cx - 0.5], [0.0, fy, cy - 0.5], [0.0, 0.0, 1.0]])
 
 
+def _observed_points(image, index_of: dict[int, int]) -> tuple[np.ndarray, int]:
+    """(sorted int64 indices of the points ``image`` observes, number of its observations of unknown point ids)."""
+    ids = [int(p.point3D_id) for p in image.points2D if p.has_point3D()]
+    known = sorted({index_of[pid] for pid in ids if pid in index_of})
+    unknown = sum(1 for pid in ids if pid not in index_of)
+    return np.asarray(known, dtype=np.int64), unknown
+
+
 def read_colmap_model(model_dir: str | Path, images_dir: str | Path, *,
                       allow_distortion: bool = False) -> ColmapModel:
     """Read a COLMAP model and locate its images (headers only; no pixel is decoded).
@@ -236,7 +254,8 @@ def read_colmap_model(model_dir: str | Path, images_dir: str | Path, *,
 
     Raises:
         InputError: a missing model file, a model pycolmap cannot read, no registered image, a non-pinhole
-            camera, an image file that is missing or whose size differs from its camera's.
+            camera, an image file that is missing or whose size differs from its camera's. Observations of point
+            ids that points3D lacks are ignored (counted in :attr:`ColmapView.unknown_points`).
     """
     import pycolmap
 
@@ -278,10 +297,10 @@ def read_colmap_model(model_dir: str | Path, images_dir: str | Path, *,
         extrinsic = np.eye(4)
         pose = image.cam_from_world  # a method since pycolmap 3.12 (poses live in frames), a property before
         extrinsic[:3, :] = np.asarray((pose() if callable(pose) else pose).matrix(), dtype=np.float64)
-        observed = sorted({index_of[int(p.point3D_id)] for p in image.points2D if p.has_point3D()})
+        observed, unknown = _observed_points(image, index_of)
         views.append(ColmapView(image_id=int(image_id), camera_id=int(image.camera_id), name=str(image.name),
                                 model=str(camera.model_name), image_path=path, size=size, intrinsic=intrinsic,
-                                extrinsic=extrinsic + 0.0, points=np.asarray(observed, dtype=np.int64)))
+                                extrinsic=extrinsic + 0.0, points=observed, unknown_points=unknown))
     return ColmapModel(root=root, images_dir=images_dir, format=fmt, views=views, points=points)
 
 
@@ -357,11 +376,26 @@ def pair_scores(points: np.ndarray, obs_view: np.ndarray, obs_point: np.ndarray,
     return scores
 
 
+def _no_depth_range(model: ColmapModel, view: ColmapView) -> None:
+    """Raise the InputError of a view without a usable SfM point (so without a depth range), naming the file at fault:
+    points3D when the points the view observes are all missing from it, else the images file."""
+    where = f"image {view.image_id} '{view.name}'"
+    if not len(view.points) and view.unknown_points:
+        raise InputError(model.model_file("points3D"), where,
+                         f"holds none of the {view.unknown_points} SfM points this image observes in "
+                         f"{model.model_file('images').name}, so it has no depth range; import a model whose points3D "
+                         "has its triangulated points (e.g. after COLMAP's point_triangulator)")
+    inside = "" if not len(view.points) else " in front of it inside the crop"
+    raise InputError(model.model_file("images"), where,
+                     f"observes no SfM point{inside}, so it has no depth range; remove it from the model")
+
+
 def plan_import(model: ColmapModel, config: ColmapImportConfig) -> ImportPlan:
     """Crop, size, cams, sfm points and pairs of the scene to write (no pixel work).
 
     Raises:
-        InputError: a view that observes no SfM point in front of it inside the written image.
+        InputError: a view that observes no SfM point in front of it inside the written image (naming points3D
+            when the points it observes are all missing from it).
     """
     from ramvsnet.synth.view_selection import select_sources
 
@@ -377,9 +411,7 @@ def plan_import(model: ColmapModel, config: ColmapImportConfig) -> ImportPlan:
         inside = ((uvz[:, 2] > 0) & (uvz[:, 0] >= -0.5) & (uvz[:, 0] <= size[1] - 0.5)
                   & (uvz[:, 1] >= -0.5) & (uvz[:, 1] <= size[0] - 0.5))
         if not inside.any():
-            where = "" if not len(view.points) else " in front of it inside the crop"
-            raise InputError(model.model_file("images"), f"image {view.image_id} '{view.name}'",
-                             f"observes no SfM point{where}, so it has no depth range; remove it from the model")
+            _no_depth_range(model, view)
         obs_point.append(view.points[inside])
         obs_view.append(np.full(int(inside.sum()), index, dtype=np.int64))
         d_min, d_max = _depth_range(uvz[inside, 2], config)
@@ -387,6 +419,10 @@ def plan_import(model: ColmapModel, config: ColmapImportConfig) -> ImportPlan:
         origins.append((top, left))
         cams.append(CamFile(view.extrinsic, intrinsic, d_min, interval, config.depth_num, d_max))
         sfm.append(uvz[inside].astype(np.float32))
+    unknown = sum(view.unknown_points for view in model.views)
+    if unknown:  # only once every view has a depth range: a refused import prints its one line alone
+        _log.warning(f"{model.model_file('images')}: {unknown} observations name points that "
+                     f"{model.model_file('points3D')} does not hold; they are ignored")
     centres = np.stack([cam.camera_center for cam in cams])
     scores = pair_scores(model.points, np.concatenate(obs_view), np.concatenate(obs_point), centres)
     pairs = select_sources(scores, config.sources)
@@ -467,6 +503,46 @@ def _fill(folder: Path, model: ColmapModel, plan: ImportPlan, config: ColmapImpo
     (folder / "scene.json").write_text(_scene_json(model, plan, config, files, original), encoding="utf-8")
 
 
+def _is_replaceable_scene(folder: Path) -> bool:
+    """True when ``folder`` is a scene folder (``cams/``, ``images/`` and ``pair.txt`` all there): a COLMAP project
+    or any other folder that merely has an ``images/`` is not one."""
+    return all((folder / name).is_dir() for name in _SCENE_FOLDERS) and \
+        all((folder / name).is_file() for name in _SCENE_FILES)
+
+
+def check_destination(out: Path, model_dir: Path, images_dir: Path, overwrite: bool) -> None:
+    """Refuse an ``out`` that holds the import's inputs, or exists and is not an empty folder or (with
+    ``overwrite``) a scene folder.
+
+    Args:
+        out: the scene folder to create.
+        model_dir, images_dir: the COLMAP model folder and the images folder (``--images``).
+        overwrite: ``--overwrite``: an existing scene folder may be replaced.
+
+    Raises:
+        InputError: naming ``out`` and why: it is (or contains) the model or images folder, it is a file, a
+            non-empty folder that is no scene folder (a COLMAP project, say), or a scene folder without
+            ``overwrite``.
+    """
+    out_real = out.resolve()
+    for what, given in (("model folder", model_dir), ("images folder (--images)", images_dir)):
+        if Path(given).resolve().is_relative_to(out_real):
+            held = "is" if Path(given).resolve() == out_real else "contains"
+            raise InputError(out, "", f"{held} the COLMAP {what} {given}, an input of this import; choose an --out "
+                                      "outside the COLMAP project")
+    if not (out.exists() or out.is_symlink()):
+        return
+    if not out.is_dir():
+        raise InputError(out, "", "exists and is not a folder; choose another --out")
+    if not any(out.iterdir()):
+        return
+    if not _is_replaceable_scene(out):
+        raise InputError(out, "", "is not empty and is not a scene folder (cams/, images/ and pair.txt); refusing "
+                                  "to replace it: choose a new or empty folder for --out")
+    if not overwrite:
+        raise InputError(out, "", "already holds a scene (use --overwrite to replace it)")
+
+
 def import_colmap(model_dir: str | Path, images_dir: str | Path, out: str | Path,
                   config: ColmapImportConfig | None = None, *, overwrite: bool = False,
                   progress: Progress | None = None) -> Path:
@@ -480,7 +556,8 @@ def import_colmap(model_dir: str | Path, images_dir: str | Path, out: str | Path
     Args:
         model_dir: COLMAP model folder (``cameras``, ``images``, ``points3D``; ``.bin`` or ``.txt``).
         images_dir: folder of the images, named as in the model.
-        out: scene folder to create; an existing scene folder is replaced only with ``overwrite``.
+        out: scene folder to create; an existing scene folder is replaced only with ``overwrite``, any other
+            non-empty folder never (:func:`check_destination`).
         config: crop/resize, pairs and depth settings (defaults: :class:`ColmapImportConfig`).
         overwrite: replace an existing scene folder at ``out``.
         progress: called as ``progress(1, number of views)`` after each view is written.
@@ -489,15 +566,16 @@ def import_colmap(model_dir: str | Path, images_dir: str | Path, out: str | Path
         ``out`` as a Path.
 
     Raises:
-        InputError: see :func:`read_colmap_model` and :func:`plan_import`; an ``out`` that exists (without
-            ``overwrite``) or cannot be written.
+        InputError: see :func:`read_colmap_model` and :func:`plan_import`; an ``out`` that holds the inputs, is a
+            non-empty folder other than a scene folder, a scene folder (without ``overwrite``), or cannot be
+            written.
     """
-    from ramvsnet.synth.destination import build_scene_folder, check_scene_destination
+    from ramvsnet.synth.destination import build_scene_folder
 
     config = config or ColmapImportConfig()
     config.validate()
     out = Path(out)
-    check_scene_destination(out, overwrite)
+    check_destination(out, Path(model_dir), Path(images_dir), overwrite)
     model = read_colmap_model(model_dir, images_dir, allow_distortion=config.undistort)
     if len(model.views) < 2:
         raise InputError(model.model_file("images"), "", f"a scene needs at least two registered images, found "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import threading
@@ -15,9 +16,14 @@ from ramvsnet.inference.config import InferenceConfig
 
 if TYPE_CHECKING:
     from ramvsnet.inference.run_folder import RunInfo
+    from ramvsnet.models.config import ModelConfig
     from ramvsnet.predictor import Predictor
 
 _log = logging.getLogger(__name__)
+
+#: What a scene folder holds and a run folder never does (its ground truth and provenance): an ``--out`` holding one
+#: of them is not replaced, even with ``--overwrite``.
+_SCENE_ONLY_ENTRIES = ("scene.json", "depths", "gt", "sfm", "regions")
 
 __all__ = ["InferConfig", "InferResult", "infer"]
 
@@ -33,16 +39,19 @@ class InferConfig(InferenceConfig):
     weights by :func:`infer`), and:
 
     Attributes:
-        model: "ramvsnet" or "casmvsnet": which bundled weights, unless ``weights`` (``--model``).
+        model: "ramvsnet" or "casmvsnet": which bundled weights, unless ``weights`` (``--model``); None: the
+            weights' own model, or "ramvsnet" without ``weights``. Given together with ``weights``, it must be the
+            model those weights hold.
         weights: a ``.safetensors`` file written by ``ramvsnet train``, or None for the bundled ones (``--weights``).
         device: "auto", "cpu", "cuda", "cuda:N" or "mps", checked against this machine (``--device``).
-        overwrite: replace an existing run folder (``--overwrite``).
+        overwrite: replace an existing run folder (``--overwrite``): only an empty folder or one ``infer`` wrote
+            (with its run.json), never a scene folder or any other folder.
 
     Raises:
         InputError: on construction, for a value the command line refuses, naming its option.
     """
 
-    model: str = "ramvsnet"
+    model: str | None = None
     weights: Path | None = None
     device: str = "auto"
     overwrite: bool = False
@@ -52,7 +61,7 @@ class InferConfig(InferenceConfig):
         from ramvsnet.inference.bundled import MODEL_NAMES
 
         resolve_device(self.device)  # checked before any work
-        if self.model not in MODEL_NAMES:
+        if self.model is not None and self.model not in MODEL_NAMES:
             raise InputError("--model", "", f"must be one of {', '.join(MODEL_NAMES)}, got {self.model!r}")
         if self.weights is not None:
             object.__setattr__(self, "weights", Path(self.weights))
@@ -116,6 +125,87 @@ def _loaded_predictor(weights: Path, device: object) -> tuple[Predictor, threadi
         return _LOADED[key]
 
 
+def _network_name(config: ModelConfig) -> str:
+    """"ramvsnet" for a network with a distance branch, else "casmvsnet" (what run.json records)."""
+    return "ramvsnet" if config.distance_branch else "casmvsnet"
+
+
+def _check_model_options(model: str | None, theta: float | None, weights: Path, name: str) -> None:
+    """Refuse a ``--model`` that the weights file contradicts, and ``--theta`` for a network without θ-fusion.
+
+    Args:
+        model: the model asked for alongside an explicit weights file (``--model`` with ``--weights``), or None.
+        theta: ``--theta``, or None.
+        weights: the weights file that is to run.
+        name: the model those weights hold (:func:`_network_name`).
+
+    Raises:
+        InputError: naming the weights file and both models, or ``--theta``.
+    """
+    if model is not None and model != name:
+        raise InputError(weights, "", f"holds {name} weights, but --model {model} was given; drop --model "
+                                      f"(the weights choose the network) or pass {name} weights")
+    if name == "casmvsnet" and theta is not None:
+        raise InputError("--theta", "", f"does not apply: {weights} holds casmvsnet weights (no distance branch, "
+                                        "no θ-fusion); run without --theta")
+
+
+def _check_scene_and_out(scene: Path, out: Path) -> None:
+    """Refuse an ``out`` that is the scene folder or contains it (replacing it would delete the input). A run
+    folder inside the scene folder (``scene/runs/ra``) is allowed: replacing it touches nothing of the scene's.
+
+    Raises:
+        InputError: naming ``out`` and the scene folder.
+    """
+    scene_real, out_real = scene.resolve(), out.resolve()
+    if out_real == scene_real:
+        raise InputError(out, "", "is the scene folder itself; choose another --out for the run folder")
+    if scene_real.is_relative_to(out_real):
+        raise InputError(out, "", f"contains the scene folder {scene}; choose an --out that does not hold the input")
+
+
+def _run_json_problem(folder: Path) -> str | None:
+    """None when ``folder`` is a run folder (its run.json a JSON object naming the model and the views), else why
+    it is not one."""
+    from ramvsnet.inference.run_folder import RUN_JSON
+
+    path = folder / RUN_JSON
+    if not path.is_file():
+        return f"no {RUN_JSON}"
+    try:
+        data = json.loads(path.read_text(encoding="utf-8-sig"))
+    except (OSError, ValueError):  # ValueError: JSONDecodeError and UnicodeDecodeError
+        return f"its {RUN_JSON} is not readable JSON"
+    if not isinstance(data, dict) or not {"model", "view_ids"} <= set(data):
+        return f"its {RUN_JSON} is not a ramvsnet run description"
+    return None
+
+
+def _check_destination(out: Path, overwrite: bool) -> None:
+    """Refuse an existing ``out``, unless ``overwrite`` and it is an empty folder or a run folder ``infer`` wrote.
+
+    Anything else (a file, a scene folder, any other non-empty folder) is never replaced: the whole folder would go.
+
+    Raises:
+        InputError: naming ``out`` and why it is refused.
+    """
+    if not (out.exists() or out.is_symlink()):
+        return
+    if not out.is_dir():
+        raise InputError(out, "", "exists and is not a folder; choose another --out")
+    entries = sorted(entry.name for entry in out.iterdir())
+    scene_entries = [name for name in _SCENE_ONLY_ENTRIES if name in entries]
+    if scene_entries:
+        raise InputError(out, "", f"holds a scene ({scene_entries[0]}), not a ramvsnet run folder; refusing to "
+                                  "replace it: choose a new or empty folder for --out")
+    problem = _run_json_problem(out) if entries else None
+    if problem is not None:
+        raise InputError(out, "", f"is not empty and is not a ramvsnet run folder ({problem}); refusing to replace "
+                                  "it: choose a new or empty folder for --out")
+    if not overwrite:
+        raise InputError(out, "", "already exists; pass --overwrite to replace it")
+
+
 def infer(scene: str | os.PathLike[str], out: str | os.PathLike[str], config: InferConfig | None = None, *,
           predictor: Predictor | None = None) -> InferResult:
     """Runs the network on every reference view of ``scene`` and writes the run folder ``out``.
@@ -129,7 +219,8 @@ def infer(scene: str | os.PathLike[str], out: str | os.PathLike[str], config: In
 
     Args:
         scene: a scene folder (images/, cams/, pair.txt).
-        out: the run folder to write; refused if it exists unless ``config.overwrite``.
+        out: the run folder to write; refused if it exists unless ``config.overwrite`` and it is an empty folder or
+            a run folder; never the scene folder, a folder inside it or one that contains it.
         config: the options; None for the defaults.
         predictor: a loaded network to run, or None to load ``config``'s weights.
 
@@ -137,8 +228,10 @@ def infer(scene: str | os.PathLike[str], out: str | os.PathLike[str], config: In
         An :class:`InferResult`.
 
     Raises:
-        InputError: ``out`` exists (without ``overwrite``) or is locked by another ``infer``; an invalid scene or
-            weights file; a view of ``config.views`` not in the scene; a ``predictor`` without a weights file.
+        InputError: ``out`` exists (without ``overwrite``; with it, unless it is an empty or run folder), overlaps
+            the scene folder or is locked by another ``infer``; an invalid scene or weights file; ``config.model``
+            other than the model of ``config.weights``; ``config.theta`` for casmvsnet weights; a view of
+            ``config.views`` not in the scene; a ``predictor`` without a weights file.
     """
     from contextlib import nullcontext
 
@@ -148,6 +241,7 @@ def infer(scene: str | os.PathLike[str], out: str | os.PathLike[str], config: In
     from ramvsnet.inference.runner import infer_scene
     from ramvsnet.io.atomic import atomic_directory
     from ramvsnet.io.output_lock import output_lock
+    from ramvsnet.models.weights import read_config
 
     config = InferConfig() if config is None else config
     scene, out = Path(scene), Path(out)
@@ -155,17 +249,23 @@ def infer(scene: str | os.PathLike[str], out: str | os.PathLike[str], config: In
         raise InputError("infer", "predictor", "has no weights file to record in run.json; load it with "
                                                "ramvsnet.load(path)")
     device = resolve_device(config.device) if predictor is None else None
+    _check_scene_and_out(scene, out)
+    if predictor is None:
+        weights = config.weights if config.weights is not None else bundled_weights(config.model or "ramvsnet")
+        asked = config.model if config.weights is not None else None  # without --weights it picks the bundled ones
+        _check_model_options(asked, config.theta, weights, _network_name(read_config(weights)))
+    else:  # a loaded predictor runs instead of config.model
+        weights = Path(predictor.weights)
+        _check_model_options(None, config.theta, weights, _network_name(predictor.model.config))
     with output_lock(out):  # a second infer on the same out fails here instead of losing one result
-        if out.exists() and not config.overwrite:
-            raise InputError(out, "", "already exists; pass --overwrite to replace it")
+        _check_destination(out, config.overwrite)
         folder = load_scene_folder(scene)
         if predictor is None:
-            weights = config.weights if config.weights is not None else bundled_weights(config.model)
             network, busy = _loaded_predictor(weights, device)
         else:
-            weights, network, busy = Path(predictor.weights), predictor, nullcontext()
+            network, busy = predictor, nullcontext()
         model = network.model
-        name = "ramvsnet" if model.config.distance_branch else "casmvsnet"
+        name = _network_name(model.config)
         with busy, atomic_directory(out) as tmp:
             try:
                 info = infer_scene(folder, model, weights, tmp, replace(config, card=dict(network.card)), name)
