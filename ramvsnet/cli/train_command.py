@@ -52,7 +52,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="continue RUN_DIR/checkpoint.safetensors exactly (its stored config is used)")
     parser.add_argument("--overwrite", action="store_true",
                         help="start afresh in a RUN_DIR that already holds a run (its checkpoint, weights, card and "
-                             "log are deleted first); without it, or --resume, such a RUN_DIR is refused")
+                             "log are replaced when the new run writes its first checkpoint); without it, or "
+                             "--resume, such a RUN_DIR is refused")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a config field (repeatable; see the keys below); not with --resume")
     parser.add_argument("--max-steps", type=int, default=None, metavar="N",
@@ -74,9 +75,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def previous_run_files(out: Path) -> list[Path]:
     """The files of an earlier training run in ``out`` (checkpoint first), which a fresh run would replace."""
     from ramvsnet.training.checkpoint import CHECKPOINT_NAME
-    from ramvsnet.training.loop import CARD_NAME, LOG_NAME, WEIGHTS_NAME
+    from ramvsnet.training.loop import CARD_NAME, CONFIG_NAME, LOG_NAME, WEIGHTS_NAME
 
-    names = (CHECKPOINT_NAME, WEIGHTS_NAME, CARD_NAME, LOG_NAME, "config.json")
+    names = (CHECKPOINT_NAME, WEIGHTS_NAME, CARD_NAME, LOG_NAME, CONFIG_NAME)
     return [out / name for name in names if (out / name).is_file()]
 
 
@@ -101,9 +102,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--set", "", "cannot change the config of a resumed run (its checkpoint's is used)")
     if args.max_steps is not None and args.max_steps < 1:
         raise InputError("--max-steps", "", f"must be a positive integer, got {args.max_steps}")
-    if args.overwrite:
-        for path in previous:
-            path.unlink(missing_ok=True)  # missing_ok: under torchrun every rank runs this
+    # --overwrite: the earlier run's files are replaced when the new run writes its first checkpoint (train removes
+    # the log, weights and card then), so a run that fails before that leaves the earlier one as it was.
     result = train(TrainRequest(
         config=config, model_config=model_config, data=list(args.data), out=args.out, resume=args.resume,
         max_steps=args.max_steps, rerun=args.rerun, device=args.device, progress=not args.quiet,

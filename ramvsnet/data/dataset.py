@@ -18,7 +18,7 @@ from torch import Tensor
 from torch.utils.data import Dataset
 
 from ramvsnet.data.batch import MVSBatch
-from ramvsnet.data.scene_folder import SceneFolder
+from ramvsnet.data.scene_folder import SceneFolder, SceneView
 from ramvsnet.data.transforms import (
     SIZE_MULTIPLE,
     ViewArrays,
@@ -31,7 +31,7 @@ from ramvsnet.data.transforms import (
 )
 from ramvsnet.errors import InputError
 
-__all__ = ["DatasetConfig", "MVSDataset", "MVSSample", "collate_samples", "select_sources"]
+__all__ = ["DatasetConfig", "MVSDataset", "MVSSample", "collate_samples", "require_valid_depth", "select_sources"]
 
 #: Extra seed word of the generator that draws an item's view count (``DatasetConfig.min_views``).
 _VIEW_COUNT_STREAM = 0x5649_4557
@@ -152,7 +152,9 @@ class MVSDataset(Dataset):
         reference_views: optional subset of reference view ids per scene name (default: every view).
 
     Raises:
-        InputError: "train" mode on a scene without GT depth for every view; a reference view without sources.
+        InputError: "train" mode on a scene without GT depth for every view; a reference view without sources;
+            in "train" mode, when an item is read, a reference GT depth map without any valid pixel
+            (:func:`require_valid_depth`).
 
     In "train" mode call :meth:`set_epoch` before each epoch (with ``persistent_workers=False``, the default,
     workers get the updated copy; with persistent workers they keep the epoch they started with).
@@ -220,6 +222,8 @@ class MVSDataset(Dataset):
                                      depth=view.load_depth() if is_ref else None,
                                      textureless=view.load_textureless() if is_ref else None,
                                      boundary=view.load_boundary() if is_ref else None))
+        if self.config.mode == "train":
+            require_valid_depth(scene.views[ids[0]], arrays[0].depth)
         arrays = self._fit(arrays, scene.image_size, rng)
         ref_view, ref = scene.views[ids[0]], arrays[0]
         depth_min, depth_max = ref_view.cam.depth_range
@@ -258,6 +262,20 @@ class MVSDataset(Dataset):
         else:
             top, left = center_crop_origin(cover, target)
         return [crop_view(resize_view(a, *cover), top, left, *target) for a in arrays]
+
+
+def require_valid_depth(view: SceneView, depth: np.ndarray | None) -> None:
+    """InputError naming the view's GT depth file when ``depth`` (its map on the image grid, 0 where unknown) has
+    no valid pixel: training on it would give a loss of 0 and teach nothing.
+
+    The training dataset calls it on the full map of each reference view it reads, before the crop (a crop may
+    legitimately miss the GT), so the check costs no extra read: a large dataset is not scanned up front, and a
+    bad map stops the run the first time it is used.
+    """
+    if depth is not None and not np.any(depth > 0):
+        source = view.depth_path if view.depth_path is not None else f"view {view.view_id}"
+        raise InputError(source, "depth", "has no valid GT pixel (every value is 0, negative, NaN or masked out); "
+                                          "training needs GT depth in every view")
 
 
 def _zoomed(cover: tuple[int, int], native: tuple[int, int], zoom: float) -> tuple[int, int]:

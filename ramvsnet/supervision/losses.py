@@ -25,6 +25,7 @@ of DTU's range), so the loss still reads in millimetres on DTU-like items and λ
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -32,6 +33,7 @@ import torch
 from torch import Tensor
 
 from ramvsnet.data.batch import MVSBatch
+from ramvsnet.errors import InputError
 from ramvsnet.models.outputs import MVSOutput, StageOutput
 from ramvsnet.supervision.sided_distance import distance_to_target, sided_distance_patch
 from ramvsnet.supervision.targets import StageTarget, stage_target
@@ -60,6 +62,29 @@ class LossConfig:
     distance_units: Literal["scene", "tanh"] = "scene"
     depth_weighting: Literal["none", "inverse_depth"] = "none"
     reference_depth: float = 700.0
+
+    def __post_init__(self) -> None:
+        """InputError(``"LossConfig"``, field) for a value the loss cannot use (caught here, not at the first
+        step that needs it): a patch size that is not a positive odd integer, stage weights or λ that are not
+        finite numbers ≥ 0, or stage weights that are all 0 (nothing would be trained). The number of stage
+        weights is checked against the model by :func:`ramvsnet.training.config.check_loss_fits_model`."""
+        src = "LossConfig"
+        patch = self.patch_size
+        if isinstance(patch, bool) or not isinstance(patch, int) or patch < 1 or patch % 2 == 0:
+            raise InputError(src, "patch_size", f"must be a positive odd integer (the paper: 5), got {patch!r}")
+        weights = self.stage_weights
+        if not isinstance(weights, (tuple, list)) or not all(_is_number(w) and w >= 0 for w in weights):
+            raise InputError(src, "stage_weights", f"must be a list of finite numbers ≥ 0, got {weights!r}")
+        if not any(w > 0 for w in weights):
+            raise InputError(src, "stage_weights", f"needs at least one weight > 0, got {list(weights)!r}")
+        self.stage_weights = tuple(float(w) for w in weights)
+        if not _is_number(self.distance_weight) or self.distance_weight < 0:
+            raise InputError(src, "distance_weight", f"must be a finite number ≥ 0, got {self.distance_weight!r}")
+
+
+def _is_number(value: object) -> bool:
+    """True for a finite int or float (not a bool)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 @dataclass

@@ -25,7 +25,8 @@ from ramvsnet.io.json_object import parse_json_object
 from ramvsnet.models.config import ModelConfig
 from ramvsnet.supervision.losses import LossConfig
 
-__all__ = ["AmpMode", "TrainConfig", "apply_overrides", "config_to_json", "config_from_json", "parse_override"]
+__all__ = ["AmpMode", "TrainConfig", "apply_overrides", "check_loss_fits_model", "config_to_json", "config_from_json",
+           "parse_override"]
 
 AmpMode = Literal["auto", "bf16", "fp16", "off"]
 _AMP_MODES = ("auto", "bf16", "fp16", "off")
@@ -292,7 +293,21 @@ def apply_overrides(train: TrainConfig, model: ModelConfig, overrides: list[str]
             if exc.source == "--set" and exc.field != name:
                 raise
             raise InputError("--set", key, exc.message) from None  # the key as typed, e.g. model.theta
+    check_loss_fits_model(train, model, "--set")
     return train, model
+
+
+def check_loss_fits_model(train: TrainConfig, model: ModelConfig, source: str = "TrainConfig") -> None:
+    """InputError(``source``, ``loss.stage_weights``) unless the loss has one stage weight per stage of the model.
+
+    The two configs are valid on their own; this is the check across them, made before a run writes anything
+    (the loss would otherwise fail at the first step).
+    """
+    stages = len(model.num_hypotheses)
+    weights = train.loss.stage_weights
+    if len(weights) != stages:
+        raise InputError(source, "loss.stage_weights", f"has {len(weights)} weights {list(weights)} but the model "
+                                                       f"has {stages} stages (one weight per stage, coarse to fine)")
 
 
 def config_to_json(config: TrainConfig) -> str:

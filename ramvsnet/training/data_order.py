@@ -19,7 +19,10 @@ from ramvsnet.data.dtu_training import load_dtu_training
 from ramvsnet.data.scene_folder import SceneFolder, load_scene_folder
 from ramvsnet.errors import InputError
 
-__all__ = ["epoch_order", "load_training_scenes", "rank_micro_batches", "steps_per_epoch"]
+__all__ = ["check_crop_fits", "epoch_order", "load_training_scenes", "rank_micro_batches", "steps_per_epoch"]
+
+#: Crop sides are multiples of this (``TrainConfig.crop_height``, ``crop_width``).
+_CROP_MULTIPLE = 32
 
 
 def load_training_scenes(paths: list[Path]) -> list[SceneFolder]:
@@ -41,6 +44,29 @@ def load_training_scenes(paths: list[Path]) -> list[SceneFolder]:
                                            "(Rectified/) nor a folder of scene folders")
             scenes.extend(load_scene_folder(p) for p in children)
     return scenes
+
+
+def check_crop_fits(scenes: list[SceneFolder], crop: tuple[int, int], source: str = "--set") -> None:
+    """InputError(``source``, ``crop_height`` or ``crop_width``) unless the (H, W) ``crop`` fits in the images of
+    every scene.
+
+    A crop larger than a scene's images would be cut from an enlarged copy: the network would train on
+    interpolated pixels at a scale it never meets at inference, and an absurd size (100000) exhausts memory in the
+    resize. So crops larger than the native images are refused, naming the smallest scene and the largest crop
+    that fits.
+    """
+    if not scenes:
+        return
+    for axis, name in enumerate(("crop_height", "crop_width")):
+        smallest = min(scenes, key=lambda scene: scene.image_size[axis])
+        limit = smallest.image_size[axis]
+        if crop[axis] > limit:
+            height, width = smallest.image_size
+            fits = limit // _CROP_MULTIPLE * _CROP_MULTIPLE
+            hint = (f"choose {name} ≤ {fits} (a multiple of {_CROP_MULTIPLE})" if fits
+                    else f"no multiple of {_CROP_MULTIPLE} fits")
+            raise InputError(source, name, f"{crop[axis]} is larger than the training images of {smallest.name} "
+                                           f"({height}×{width}, H×W), which crops are cut from; {hint}")
 
 
 def steps_per_epoch(num_items: int, global_batch: int, source: str = "--data") -> int:

@@ -6,6 +6,7 @@ A run folder holds::
     RUN/log.jsonl                one JSON line per optimiser step (step, epoch, lr, loss, per-stage terms, skips)
     RUN/model.safetensors        the final weights (ramvsnet.models.weights format, card in its metadata)
     RUN/card.json                the same card: command, seeds, steps, wall time, machine, metrics
+    RUN/config.json              the train and model configs (written with the first checkpoint)
 
 ``max_steps`` stops the run after that many optimiser steps in total (a checkpoint is written; the export only
 when the schedule is complete or ``export_on_stop``). Resuming continues from the checkpoint's step with the
@@ -36,8 +37,14 @@ from ramvsnet.models.cascade import CascadeMVSNet
 from ramvsnet.models.config import ModelConfig
 from ramvsnet.models.weights import save_weights
 from ramvsnet.training.checkpoint import CHECKPOINT_NAME, Checkpoint, load_checkpoint, save_checkpoint
-from ramvsnet.training.config import TrainConfig, config_to_json
-from ramvsnet.training.data_order import epoch_order, load_training_scenes, rank_micro_batches, steps_per_epoch
+from ramvsnet.training.config import TrainConfig, check_loss_fits_model, config_to_json
+from ramvsnet.training.data_order import (
+    check_crop_fits,
+    epoch_order,
+    load_training_scenes,
+    rank_micro_batches,
+    steps_per_epoch,
+)
 from ramvsnet.training.distributed import (
     DistributedContext,
     broadcast_module_state,
@@ -52,6 +59,7 @@ from ramvsnet.training.step import StepResult, optimisation_step
 __all__ = ["StepRecord", "TrainRequest", "TrainResult", "check_train_outputs", "train"]
 
 LOG_NAME = "log.jsonl"
+CONFIG_NAME = "config.json"
 WEIGHTS_NAME = "model.safetensors"
 CARD_NAME = "card.json"
 
@@ -214,6 +222,39 @@ def _initialise(core: CascadeMVSNet, path: Path) -> dict[str, Any]:
             "ignored_tensors": sorted(set(tensors) - set(own))}
 
 
+def _start_run_folder(out: Path, config: TrainConfig, model_config: ModelConfig) -> None:
+    """Makes ``out`` the folder of a fresh run, just before its first checkpoint: the files of an earlier run that
+    the new one would not replace (log, weights, card) are removed and ``config.json`` is written.
+
+    Done only once the first optimiser steps have succeeded, so a run that fails before (a config or data error,
+    out of memory) leaves ``out`` as it was: a rerun of the command is not refused as "already holds a training
+    run", and an ``--overwrite`` that fails keeps the earlier run.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    for name in (LOG_NAME, WEIGHTS_NAME, CARD_NAME):
+        (out / name).unlink(missing_ok=True)
+    text = json.dumps({"train": json.loads(config_to_json(config)), "model": json.loads(model_config.to_json())},
+                      indent=2) + "\n"
+    with atomic_path(out / CONFIG_NAME) as tmp:
+        tmp.write_text(text)
+
+
+_WORKER_ERROR_PREFIX = f"{InputError.__module__}.{InputError.__qualname__}: "
+
+
+def _next_batch(iterator: Any) -> Any:
+    """``next(iterator)`` of a DataLoader; an InputError raised in a worker process (which torch re-raises as a
+    RuntimeError holding the worker's traceback) is raised again as the InputError's one line."""
+    try:
+        return next(iterator)
+    except RuntimeError as error:
+        lines = [line for line in str(error).splitlines() if line.startswith(_WORKER_ERROR_PREFIX)]
+        if not lines:
+            raise
+        source, _, message = lines[-1][len(_WORKER_ERROR_PREFIX):].partition(": ")
+        raise InputError(source, "", message) from None
+
+
 def _append_log(path: Path, records: list[StepRecord]) -> None:
     with path.open("a") as handle:
         for record in records:
@@ -256,10 +297,13 @@ def check_train_outputs(out: str | Path, rerun: str | Path | None = None) -> Non
     """InputError naming the path unless the run folder ``out`` (and the recording ``rerun``) can be written.
 
     Nothing is created; :func:`train` calls it before any work, the command line before it deletes anything.
+    ``rerun`` must end in ``.rrd`` (a Rerun recording of the training curves, as ``ramvsnet record`` writes).
     """
     check_output_folder(out, "--out")
     if rerun is not None:
         check_output_file(rerun, "--rerun")
+        if Path(rerun).suffix != ".rrd":  # as ``ramvsnet record`` says
+            raise InputError(rerun, "", "the recording must end in .rrd")
 
 
 def train(request: TrainRequest) -> TrainResult:
@@ -267,7 +311,10 @@ def train(request: TrainRequest) -> TrainResult:
 
     Raises:
         InputError: an ``out`` or ``rerun`` that cannot be written, unreadable data or checkpoint, a scene without
-            GT depth, too few items for one batch.
+            GT depth, too few items for one batch, stage weights that do not fit the model's stages, a crop larger
+            than the training images; once training runs, a GT depth map with no valid pixel (at its first use).
+            All but the last are raised before anything is written; nothing is written to ``out`` before the first
+            checkpoint.
     """
     check_train_outputs(request.out, request.rerun)
     ctx = init_distributed(request.device)
@@ -286,7 +333,9 @@ def _train(request: TrainRequest, ctx: DistributedContext) -> TrainResult:
     model_config = resumed.model_config if resumed else request.model_config
     precision = resolve_precision(config.amp, ctx.device)
 
+    check_loss_fits_model(config, model_config)
     scenes = load_training_scenes([Path(p) for p in request.data])
+    check_crop_fits(scenes, (config.crop_height, config.crop_width))
     dataset = MVSDataset(scenes, DatasetConfig(num_views=config.num_views, height=config.crop_height,
                                                width=config.crop_width, mode="train", max_zoom=config.max_zoom,
                                                seed=config.seed, min_views=config.min_views))
@@ -316,15 +365,10 @@ def _train(request: TrainRequest, ctx: DistributedContext) -> TrainResult:
     init_info: dict[str, Any] | None = resumed.extra.get("init") if resumed is not None else None
     if resumed is None and request.init_weights is not None:
         init_info = _initialise(core, Path(request.init_weights))
-    if ctx.is_main:
-        out.mkdir(parents=True, exist_ok=True)
-        if resumed is None:
-            log_path.unlink(missing_ok=True)
-            (out / "config.json").write_text(json.dumps({"train": json.loads(config_to_json(config)),
-                                                         "model": json.loads(model_config.to_json())},
-                                                        indent=2) + "\n")
-        else:
-            _truncate_log(log_path, step)
+    if ctx.is_main and resumed is not None:
+        _truncate_log(log_path, step)
+    # A fresh run writes nothing to ``out`` until its first checkpoint (see _start_run_folder).
+    folder_started = resumed is not None
 
     rerun = None
     if request.rerun is not None and ctx.is_main:
@@ -338,9 +382,13 @@ def _train(request: TrainRequest, ctx: DistributedContext) -> TrainResult:
     started = time.perf_counter()
 
     def write_checkpoint() -> None:
+        nonlocal folder_started
         broadcast_module_state(core, ctx)
         if not ctx.is_main:
             return
+        if not folder_started:
+            _start_run_folder(out, config, model_config)
+            folder_started = True
         _append_log(log_path, pending)
         pending.clear()
         epoch_now, position = divmod(step, per_epoch)
@@ -367,7 +415,7 @@ def _train(request: TrainRequest, ctx: DistributedContext) -> TrainResult:
                                 num_workers=config.num_workers, pin_memory=ctx.device.type == "cuda")
             iterator = iter(loader)
             for _ in range(position, last_in_epoch):
-                micro = [next(iterator).to(ctx.device) for _ in range(config.grad_accumulation)]
+                micro = [_next_batch(iterator).to(ctx.device) for _ in range(config.grad_accumulation)]
                 lr = learning_rate(config, step, per_epoch)
                 set_learning_rate(optimizer, lr)
                 result: StepResult = optimisation_step(model, optimizer, micro, config.loss,
@@ -397,6 +445,9 @@ def _train(request: TrainRequest, ctx: DistributedContext) -> TrainResult:
                 bar.update(1)
                 if step % config.checkpoint_every == 0 or step == stop_at or step % per_epoch == 0:
                     write_checkpoint()
+    except BaseException:
+        bar.leave = False  # the error's one line is what remains on the terminal, not a half-full bar
+        raise
     finally:
         bar.close()
         if rerun is not None:
