@@ -2,9 +2,10 @@
 
 Each subcommand module defines ``register(subparsers)`` which adds its parser and sets ``func`` to a callable taking
 the parsed namespace and returning an exit status. User mistakes raise :class:`ramvsnet.errors.InputError`; they are
-printed as one line on stderr and exit with status 2. SIGTERM is turned into an interrupt (:class:`Terminated`, a
-KeyboardInterrupt), so the writers' clean-up runs as on Ctrl-C: no temporary folder or lock is left behind; the
-command exits with 143 (130 for Ctrl-C).
+printed as one line on stderr and exit with status 2; so is, as a last line of defence, an OS error that says an
+output cannot be written (read-only, no permission, no space left: :data:`DESTINATION_ERRNOS`). SIGTERM is turned
+into an interrupt (:class:`Terminated`, a KeyboardInterrupt), so the writers' clean-up runs as on Ctrl-C: no
+temporary folder or lock is left behind; the command exits with 143 (130 for Ctrl-C).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from collections.abc import Sequence
 
 from ramvsnet import __version__
 from ramvsnet.errors import InputError
+from ramvsnet.io.atomic import WRITE_ERRNOS
 
 # Subcommand modules, in the order ``--help`` lists them. A module that is not written yet is skipped.
 COMMAND_MODULES = (
@@ -35,6 +37,11 @@ COMMAND_MODULES = (
     "replay",
     "demo",
 )
+
+
+#: OS errors reported like user mistakes (one line, exit 2) when a command lets one through: the destination is at
+#: fault, not the program (read-only, no permission, no space left; the writers' own set).
+DESTINATION_ERRNOS = WRITE_ERRNOS
 
 
 class Terminated(KeyboardInterrupt):
@@ -95,7 +102,14 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def _os_error_line(error: OSError) -> str:
+    """``<file>: <reason>`` for an OS error (just the reason when it names no file)."""
+    reason = error.strerror or str(error)
+    return reason if error.filename is None else f"{error.filename}: {reason}"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the console script on ``argv`` (``sys.argv[1:]`` by default) and return its exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(only=requested_command(argv))
     args = parser.parse_args(argv)
@@ -117,6 +131,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except InputError as error:
         print(f"ramvsnet {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:
+        if error.errno not in DESTINATION_ERRNOS:
+            raise
+        print(f"ramvsnet {args.command}: error: {_os_error_line(error)}", file=sys.stderr)
         return 2
     except Terminated:
         print(f"ramvsnet {args.command}: terminated", file=sys.stderr)

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ramvsnet.cli.options import add_quiet_flag
+from ramvsnet.cli.options import accept_negative_numbers, add_quiet_flag
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -31,6 +31,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--theta", type=str, help="comma list, e.g. 0.1,0.2,0.5,1.0: θ ablation (re-fuse, fuse, "
                         "DTU metrics per θ; needs volumes/)")
     add_quiet_flag(parser)
+    accept_negative_numbers(parser)  # --ground-plane 0 0 1 -6.4e2
     parser.set_defaults(func=run)
 
 

@@ -22,8 +22,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
+def _check_host(host: str) -> None:
+    """InputError naming ``--host`` unless ``host`` is an address of this machine (checked before the ports, whose
+    check would otherwise blame ``--port`` for an address that cannot be bound at all)."""
+    from workbench.network import check_port_free
+
+    check_port_free(host, 0, "--host")
+
+
 def run(args: argparse.Namespace) -> int:
     from workbench.replay import ReplayConfig, serve_recording
+
+    _check_host(args.host)
 
     def announce(url: str) -> None:
         print(f"serving {args.recording} at {url} (Ctrl-C to stop)", flush=True)

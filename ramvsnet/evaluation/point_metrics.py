@@ -20,6 +20,7 @@ is not part of this: the alignment is used as given.
 from __future__ import annotations
 
 import json
+import math
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -189,14 +190,47 @@ class CropVolume:
 
 
 def read_crop_volume(path: Path) -> CropVolume:
-    """Read a Tanks and Temples ``*.json`` crop file (open3d SelectionPolygonVolume layout)."""
+    """Read a Tanks and Temples ``*.json`` crop file (open3d SelectionPolygonVolume layout).
+
+    Raises:
+        InputError: naming ``path``: not a JSON object with ``orthogonal_axis``, ``bounding_polygon``, ``axis_min``
+            and ``axis_max``; or, naming the field, a crop that keeps nothing: a polygon of fewer than 3 (x, y, z)
+            points or of no area across ``orthogonal_axis``, non-finite numbers, or ``axis_min`` ≥ ``axis_max``.
+    """
     try:
         data = json.loads(Path(path).read_text())
         axis = {"x": 0, "y": 1, "z": 2}[str(data["orthogonal_axis"]).lower()]
-        return CropVolume(np.asarray(data["bounding_polygon"], dtype=np.float64), axis, float(data["axis_min"]),
-                          float(data["axis_max"]))
+        polygon = np.asarray(data["bounding_polygon"], dtype=np.float64)
+        low, high = float(data["axis_min"]), float(data["axis_max"])
     except (OSError, ValueError, KeyError, TypeError) as error:
         raise InputError(path, "", f"not a crop volume file ({error})") from None
+    _check_crop_polygon(path, polygon, axis)
+    _check_crop_extent(path, low, high)
+    return CropVolume(polygon, axis, low, high)
+
+
+def _check_crop_polygon(path: Path, polygon: np.ndarray, axis: int) -> None:
+    """InputError naming ``bounding_polygon`` unless it is (P ≥ 3, 3) finite points that do not all lie on one line
+    across ``axis`` (such a polygon encloses nothing and crops every point away)."""
+    if polygon.ndim != 2 or polygon.shape[1] != 3 or len(polygon) < 3:
+        raise InputError(path, "bounding_polygon", f"needs at least 3 points of 3 coordinates (x, y, z), got shape "
+                                                   f"{polygon.shape}")
+    if not np.isfinite(polygon).all():
+        raise InputError(path, "bounding_polygon", "holds a non-finite coordinate")
+    across = np.delete(polygon, axis, axis=1)  # (P, 2): the coordinates the polygon test uses
+    spread = np.linalg.svd(across - across.mean(axis=0), compute_uv=False)
+    if not spread[1] > 1e-12 * max(float(spread[0]), 1e-300):
+        raise InputError(path, "bounding_polygon", "encloses no area across orthogonal_axis (its points are on one "
+                                                   "line): it would crop every point away")
+
+
+def _check_crop_extent(path: Path, low: float, high: float) -> None:
+    """InputError naming ``axis_min``/``axis_max`` unless both are finite and ``low`` < ``high``."""
+    for field, value in (("axis_min", low), ("axis_max", high)):
+        if not math.isfinite(value):
+            raise InputError(path, field, f"must be a finite number, got {value}")
+    if not low < high:
+        raise InputError(path, "axis_min", f"{low:g} is not below axis_max {high:g}: the crop would keep no point")
 
 
 @dataclass(frozen=True)

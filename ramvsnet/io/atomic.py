@@ -5,20 +5,35 @@ system; same suffix, so writers that choose a format from the suffix, like ``cv2
 success the temporary path replaces the target; on an exception (a SIGTERM included: the command line turns it
 into an interrupt) it is removed and the target is left as it was. Temporary names carry their writer's pid
 (:mod:`ramvsnet.io.temp_names`), and each write first sweeps those of writers that were killed (SIGKILL).
+
+A destination that cannot take the output (a read-only or full file system, a folder of another user) is a user
+problem, not a bug: the OS error raised while creating, writing or renaming the temporary becomes an
+:class:`~ramvsnet.errors.InputError` naming the final path and the OS reason (the temporary is still removed).
 """
 
 from __future__ import annotations
 
+import errno
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from ramvsnet.errors import InputError
 from ramvsnet.io.temp_names import is_stale, owned_prefix, sweep_stale
 
-__all__ = ["atomic_directory", "atomic_path", "default_dir_mode", "default_file_mode"]
+__all__ = ["WRITE_ERRNOS", "atomic_directory", "atomic_path", "default_dir_mode", "default_file_mode",
+           "destination_error"]
+
+#: OS errors that say the destination cannot take an output: a read-only file system, no permission, no space left.
+WRITE_ERRNOS = frozenset({errno.EROFS, errno.EACCES, errno.EPERM, errno.ENOSPC, errno.EDQUOT})
+#: Errors that are the destination's whatever file they name (reading never runs out of space).
+_SPACE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT})
+#: How writers built on Rust (safetensors) report an OS error: only in their message, ``... (os error 28)``.
+_FOREIGN_OS_ERROR = re.compile(r"\(os error (\d+)\)")
 
 
 def _umask() -> int:
@@ -49,22 +64,35 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
     Yields:
         The temporary path, with the same suffix as ``path``.
+
+    Raises:
+        InputError: naming ``path``: it is a folder, its folder cannot be created, or the temporary cannot be
+            created, written or renamed for a reason in :data:`WRITE_ERRNOS` (read-only, no permission, no space
+            left).
     """
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    sweep_stale(target.parent, f".{target.stem}.tmp-", target.suffix)
-    fd, tmp_name = tempfile.mkstemp(prefix=owned_prefix(f".{target.stem}.tmp-"), suffix=target.suffix,
-                                    dir=target.parent)
-    os.close(fd)
+    if target.is_dir():
+        raise InputError(target, "", "is a folder, not a file; remove or rename it")
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        sweep_stale(target.parent, f".{target.stem}.tmp-", target.suffix)
+        fd, tmp_name = tempfile.mkstemp(prefix=owned_prefix(f".{target.stem}.tmp-"), suffix=target.suffix,
+                                        dir=target.parent)
+        os.close(fd)
+    except OSError as error:
+        raise _cannot_write(target, error) from None
     tmp = Path(tmp_name)
     try:
         yield tmp
         # mkstemp makes 0600 files (and some writers recreate the file): outputs get the usual permissions.
         os.chmod(tmp, default_file_mode())
         os.replace(tmp, target)
-    except BaseException:
+    except BaseException as error:
         tmp.unlink(missing_ok=True)
-        raise
+        reason = destination_error(error, target.parent)
+        if reason is None:
+            raise
+        raise _cannot_write(target, reason) from None
 
 
 @contextmanager
@@ -81,11 +109,18 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
 
     Yields:
         The temporary folder (created, empty).
+
+    Raises:
+        InputError: naming ``path`` (or the file under it that failed): the folder cannot be created, or writing
+            into it fails for a reason in :data:`WRITE_ERRNOS`.
     """
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    _sweep_directory_leftovers(target)
-    tmp = Path(tempfile.mkdtemp(prefix=owned_prefix(f"{target.name}.tmp-"), dir=target.parent))
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        _sweep_directory_leftovers(target)
+        tmp = Path(tempfile.mkdtemp(prefix=owned_prefix(f"{target.name}.tmp-"), dir=target.parent))
+    except OSError as error:
+        raise _cannot_write(target, error) from None
     old: Path | None = None
     try:
         yield tmp
@@ -97,11 +132,18 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
             os.replace(tmp, target)
         else:
             os.replace(tmp, target)
-    except BaseException:
+    except BaseException as error:
         shutil.rmtree(tmp, ignore_errors=True)
         if old is not None and not target.exists() and (old / target.name).exists():
             os.replace(old / target.name, target)  # interrupted between the two renames: the old output stays
-        raise
+        renamed = _moved_to_target(error, tmp, target) if isinstance(error, InputError) else None
+        if renamed is not None:
+            raise renamed from None
+        reason = destination_error(error, tmp)
+        if reason is None:
+            raise
+        failed = _final_path(reason.filename, tmp, target) if reason.filename is not None else None
+        raise _cannot_write(failed or target, reason) from None
     finally:
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
@@ -120,3 +162,57 @@ def _sweep_directory_leftovers(target: Path) -> None:
         if not target.exists() and kept.is_dir() and is_stale(old.name, old_prefix):
             os.replace(kept, target)  # killed between its two renames: the previous output comes back
     sweep_stale(target.parent, old_prefix)
+
+
+def destination_error(error: BaseException, folder: Path) -> OSError | None:
+    """The OS error in ``error`` that says an output in ``folder`` cannot be written, or None when it is another error.
+
+    An ``OSError`` counts when its errno is in :data:`WRITE_ERRNOS` and it names no file, a file in ``folder`` or
+    ``folder`` itself (a permission error on an input read meanwhile is the input's); a full disk counts whatever it
+    names. A writer that reports the OS error only in its message (safetensors: ``... (os error 28)``) counts for
+    the same errnos.
+    """
+    if isinstance(error, OSError):
+        if error.errno not in WRITE_ERRNOS:
+            return None
+        if error.errno in _SPACE_ERRNOS or error.filename is None or _inside(error.filename, folder):
+            return error
+        return None
+    if isinstance(error, InputError) or not isinstance(error, Exception):  # already reported, or an interrupt
+        return None
+    match = _FOREIGN_OS_ERROR.search(str(error))
+    if match is None or int(match.group(1)) not in WRITE_ERRNOS:
+        return None
+    code = int(match.group(1))
+    return OSError(code, os.strerror(code))
+
+
+def _inside(name: object, folder: Path) -> bool:
+    """True when the path ``name`` is ``folder`` or lies under it."""
+    try:
+        path = Path(os.path.abspath(os.fsdecode(name)))  # type: ignore[arg-type]
+    except TypeError:
+        return False
+    folder = Path(os.path.abspath(folder))
+    return path == folder or folder in path.parents
+
+
+def _cannot_write(target: Path, error: OSError) -> InputError:
+    """The InputError for an output ``target`` the file system refused: the path and the OS reason."""
+    return InputError(target, "", f"cannot be written ({error.strerror or error})")
+
+
+def _moved_to_target(error: InputError, tmp: Path, target: Path) -> InputError | None:
+    """``error`` naming the final path of the file it names inside the temporary folder ``tmp`` (which is gone);
+    None when it names something else."""
+    final = _final_path(error.source, tmp, target)
+    return None if final is None else InputError(final, error.field, error.message)
+
+
+def _final_path(name: object, tmp: Path, target: Path) -> Path | None:
+    """Where the path ``name`` inside the temporary folder ``tmp`` would have been once renamed onto ``target``;
+    None when ``name`` is not inside ``tmp``."""
+    if not _inside(name, tmp):
+        return None
+    inner = os.path.relpath(os.path.abspath(os.fsdecode(name)), os.path.abspath(tmp))  # type: ignore[arg-type]
+    return target / inner

@@ -219,6 +219,30 @@ def _check_frame(gt: np.ndarray, cameras: list[tuple[np.ndarray, np.ndarray]], s
                                      "is it in another unit or frame?")
 
 
+def _read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(V, 3) vertices and (F, 3) faces of the triangle mesh PLY ``path``.
+
+    Raises:
+        InputError: naming ``path``: it cannot be read as a PLY, or it holds no faces (a point cloud).
+    """
+    from ramvsnet.pointcloud.ply import load_ply
+
+    geometry = load_ply(path)
+    faces = getattr(geometry, "faces", None)
+    if faces is None:
+        kind = type(geometry).__name__
+        raise InputError(path, "", f"has no faces (it reads as a {kind}); expected a triangle mesh")
+    return np.asarray(geometry.vertices), np.asarray(faces)
+
+
+def _check_metrics_writable(path: Path) -> None:
+    """InputError naming ``path`` (RUN/metrics.json) unless it can be written: checked before any metric is
+    computed, so that a folder in its place or a read-only run fails at once."""
+    from ramvsnet.io.output_path import check_output_file
+
+    check_output_file(path, "RUN")
+
+
 def evaluate(run: str | os.PathLike[str], config: EvalConfig | None = None) -> EvalResult:
     """Scores the run folder ``run`` against its scene's ground truth and writes RUN/metrics.json.
 
@@ -228,7 +252,9 @@ def evaluate(run: str | os.PathLike[str], config: EvalConfig | None = None) -> E
         InputError: a malformed option file; not a run folder; no scene (run.json names none and no ``gt``); a
             scene without any ground truth, or not the run's scene (views, image size or cameras differ; see
             :mod:`ramvsnet.evaluation.gt_match`); GT points in another unit or frame than the cameras; ``thetas``
-            without GT points or cached volumes.
+            without GT points or cached volumes; an unreadable mesh PLY or one without faces (RUN/mesh.ply,
+            RUN/mesh_tsdf.ply, the scene's gt/mesh.ply); RUN/metrics.json that cannot be written (a folder, a
+            read-only run).
     """
     from ramvsnet.data.scene_folder import load_scene_folder
     from ramvsnet.evaluation.alignment_file import read_alignment
@@ -255,7 +281,9 @@ def evaluate(run: str | os.PathLike[str], config: EvalConfig | None = None) -> E
     config = EvalConfig() if config is None else config
     alignment = read_alignment(config.alignment) if config.alignment is not None else None
     obs = read_observability_mask(config.obs_mask) if config.obs_mask is not None else None
+    crop = read_crop_volume(config.crop) if config.crop is not None else None
     run_folder = RunFolder.open(Path(run))
+    _check_metrics_writable(run_folder.metrics_path)
     info = run_folder.info()
     gt_root = config.gt if config.gt is not None else Path(info.scene)
     if not str(gt_root):
@@ -264,7 +292,6 @@ def evaluate(run: str | os.PathLike[str], config: EvalConfig | None = None) -> E
     check_scene_has_gt(scene, info)  # before any metric: a scene without GT, or another scene, is one line
     check_gt_matches_run(run_folder, info, scene)
     plane = None if config.ground_plane is None else np.asarray(config.ground_plane, dtype=np.float64)
-    crop = read_crop_volume(config.crop) if config.crop is not None else None
 
     blocks: dict[str, Any] = {"depth": run_depth_metrics([(run_folder, scene)])}
     if info.save_volumes:
@@ -283,16 +310,12 @@ def evaluate(run: str | os.PathLike[str], config: EvalConfig | None = None) -> E
         blocks["points_dtu"] = dtu_metrics(pred, gt_points, obs, plane, config.downsample, config.max_dist)
         blocks["points_tanks"] = tanks_metrics(pred, gt_points, config.tau, alignment=alignment, crop=crop)
     if scene.gt_mesh_path is not None:
-        import trimesh
-
-        gt_mesh = trimesh.load(scene.gt_mesh_path, process=False)
+        gt_mesh = _read_mesh(scene.gt_mesh_path)
         for name in ("mesh", "mesh_tsdf"):
             path = run_folder.root / f"{name}.ply"
             if path.is_file():
-                pred_mesh = trimesh.load(path, process=False)
-                blocks[name] = mesh_metrics(np.asarray(pred_mesh.vertices), np.asarray(pred_mesh.faces),
-                                            np.asarray(gt_mesh.vertices), np.asarray(gt_mesh.faces),
-                                            max_dist=config.max_dist)
+                pred_mesh = _read_mesh(path)
+                blocks[name] = mesh_metrics(*pred_mesh, *gt_mesh, max_dist=config.max_dist)
     if config.thetas:
         if gt_points is None:
             raise InputError(gt_root, "gt/points.ply", "the θ ablation needs GT points")

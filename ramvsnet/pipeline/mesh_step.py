@@ -22,7 +22,7 @@ if TYPE_CHECKING:
     from ramvsnet.pointcloud.run_views import RunViews
 
 __all__ = ["BYTES_PER_VOXEL", "TSDF_BYTES_PER_CUBE_VOXEL", "DistanceSource", "MeshConfig", "MeshPlan", "MeshResult",
-           "distance_scales", "integrated_distance", "mesh", "mesh_memory", "plan_mesh"]
+           "distance_scales", "integrated_distance", "mesh", "mesh_memory", "plan_mesh", "sdf_scale_planes"]
 
 #: Peak bytes per grid voxel of the distance mesh: the float32 distance and weight, and marching cubes'
 #: copies (measured: 1.04 GB at 8.0M voxels, 1.36 GB at 33.5M, so about 13 bytes a voxel over a fixed ~0.9 GB).
@@ -134,24 +134,62 @@ class MeshResult:
     smooth_voxels: float = 0.0
 
 
-def distance_scales(stages: Sequence[StageVolumes], model_config: object) -> tuple[float, float, float]:
+def sdf_scale_planes(model_config: object, source: str | os.PathLike[str] = "run.json") -> float:
+    """τ, run.json's ``model_config.sdf_scale_planes`` (in hypothesis spacings), checked.
+
+    Args:
+        model_config: run.json's ``model_config`` (a dict; anything else falls back to the default τ).
+        source: the run.json it came from, for the message.
+
+    Returns:
+        τ, a finite number > 0; ``ModelConfig``'s default when run.json does not record it.
+
+    Raises:
+        InputError: naming ``source`` and ``model_config.sdf_scale_planes``: not a number (text, null, a list),
+            not finite, or ≤ 0 (S = tanh(dist / τ) would flip or divide by zero, and the mesh come out wrong).
+    """
+    from ramvsnet.models.config import ModelConfig
+
+    default = ModelConfig().sdf_scale_planes
+    if not isinstance(model_config, dict) or "sdf_scale_planes" not in model_config:
+        return default
+    value = model_config["sdf_scale_planes"]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise InputError(source, "model_config.sdf_scale_planes", f"must be a positive number of hypothesis "
+                                                                  f"spacings (τ, {default:g} by default), got "
+                                                                  f"{_as_json(value)}")
+    return float(value)
+
+
+def _as_json(value: object) -> str:
+    """``value`` as run.json spells it (``null``, ``"ten"``), or its repr when it is not JSON."""
+    import json
+
+    try:
+        return json.dumps(value)
+    except (TypeError, ValueError):
+        return repr(value)
+
+
+def distance_scales(stages: Sequence[StageVolumes], model_config: object,
+                    source: str | os.PathLike[str] = "run.json") -> tuple[float, float, float]:
     """(spacing, truncation, τ) of a run's last-stage volumes.
 
     Args:
         stages: every view's last-stage volumes (``hypotheses`` (D, H, W) depths).
         model_config: run.json's ``model_config`` (a dict; anything else falls back to the default τ).
+        source: the run.json ``model_config`` came from, for the message.
 
     Returns:
         The median hypothesis spacing (scene units), the truncation spacing × D / 2 (scene units) and τ =
-        ``sdf_scale_planes`` in spacings (``ModelConfig``'s default when run.json does not record it).
-    """
-    from ramvsnet.models.config import ModelConfig
+        :func:`sdf_scale_planes`.
 
+    Raises:
+        InputError: from :func:`sdf_scale_planes`.
+    """
     spacing = float(np.median([np.median(s.hypotheses[1] - s.hypotheses[0]) for s in stages]))
     truncation = spacing * stages[0].hypotheses.shape[0] / 2
-    default = ModelConfig().sdf_scale_planes
-    scale = float(model_config.get("sdf_scale_planes", default)) if isinstance(model_config, dict) else default
-    return spacing, truncation, scale
+    return spacing, truncation, sdf_scale_planes(model_config, source)
 
 
 @dataclass(frozen=True)
@@ -190,7 +228,8 @@ def plan_mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> 
 
     Raises:
         InputError: not a run folder, no volumes (infer without ``save_volumes``), no distance volumes with
-            ``config.distance`` ``"network"`` (a casmvsnet run), or volumes that do not match the depth maps.
+            ``config.distance`` ``"network"`` (a casmvsnet run), volumes that do not match the depth maps, or
+            run.json's ``model_config.sdf_scale_planes`` not a positive number.
     """
     from ramvsnet.inference.run_folder import RunFolder
     from ramvsnet.meshing.voxel_grid import grid_around
@@ -200,6 +239,8 @@ def plan_mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> 
     config = MeshConfig() if config is None else config
     run_folder = RunFolder.open(Path(run))
     info = run_folder.info()
+    run_json = run_folder.root / "run.json"
+    sdf_scale_planes(info.model_config, run_json)  # before any volume is read: a bad τ fails at once
     views = load_run_views(run_folder)
     stages = []
     for view in info.view_ids:
@@ -213,7 +254,7 @@ def plan_mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> 
             raise InputError(run_folder.volumes_path(view), "hypo", f"shape {last.hypotheses.shape} does not match "
                                                                     f"the depth maps {views.depths.shape[1:]}")
         stages.append(last)
-    spacing, truncation, scale = distance_scales(stages, info.model_config)
+    spacing, truncation, scale = distance_scales(stages, info.model_config, run_json)
     cloud = fuse_views(views, progress=False)
     points = cloud.points if len(cloud.points) else _depth_points(views)
     grid = grid_around(points, config.voxel if config.voxel is not None else spacing, 2 * truncation,

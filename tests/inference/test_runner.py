@@ -204,9 +204,11 @@ def test_infer_computes_each_views_features_once_and_the_same_depths(tiny_weight
 
 
 def test_a_failed_write_stops_infer_and_leaves_no_run(odd_scene: Path, tiny_weights: dict[str, Path],
-                                                       tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Writes run beside the next forward; a write that fails (here the second view's image) still stops the
-    command with its error, and nothing is left under the output name or beside it."""
+                                                       tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    """Writes run beside the next forward; a write that fails (here the second view's image, disk full) still
+    stops the command, as one line naming the run and exit 2, and nothing is left under the output name or
+    beside it."""
     from ramvsnet.inference import runner
 
     calls = []
@@ -219,8 +221,9 @@ def test_a_failed_write_stops_infer_and_leaves_no_run(odd_scene: Path, tiny_weig
         return real(path, image)
 
     monkeypatch.setattr(runner, "write_image", failing)
-    with pytest.raises(OSError, match="No space left"):
-        _infer(odd_scene, tmp_path / "run", tiny_weights["ramvsnet"])
+    assert _infer(odd_scene, tmp_path / "run", tiny_weights["ramvsnet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "No space left on device" in err[0] and str(tmp_path / "run") in err[0]
     assert len(calls) == 2
     assert list(tmp_path.iterdir()) == []
 
