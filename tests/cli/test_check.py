@@ -9,6 +9,7 @@ import pytest
 from ramvsnet.cli import main
 from ramvsnet.io.images import write_image
 from ramvsnet.io.pfm import write_pfm
+from tests.outputs import assert_check_refuses
 from tests.scene_factory import write_plane_scene
 
 
@@ -71,12 +72,7 @@ def test_bad_scene_exits_2_with_one_line(tmp_path: Path, capsys: pytest.CaptureF
     root = write_plane_scene(tmp_path / "scene")
     breakage, file_name, text = BREAKAGES[name]
     breakage(root)
-    assert main(["check", str(root)]) == 2
-    captured = capsys.readouterr()
-    lines = captured.err.strip().splitlines()
-    assert len(lines) == 1, captured.err
-    assert lines[0].startswith("ramvsnet check: error: ") and file_name in lines[0] and text in lines[0]
-    assert "Traceback" not in captured.err and captured.out == ""
+    assert_check_refuses(capsys, main(["check", str(root)]), file_name, text)
 
 
 def test_cam_file_with_bom_is_accepted(plane_scene: Path, capsys: pytest.CaptureFixture[str]) -> None:

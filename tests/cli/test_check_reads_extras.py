@@ -11,6 +11,7 @@ import pytest
 
 from ramvsnet.cli import main
 from ramvsnet.pointcloud.ply import write_points
+from tests.outputs import assert_check_refuses
 from tests.scene_factory import write_plane_scene
 
 
@@ -67,12 +68,7 @@ def test_broken_scene_exits_2_with_one_line(tmp_path: Path, capsys: pytest.Captu
     root = _with_gt(write_plane_scene(tmp_path / "scene"))
     breakage, file_name, text = BREAKAGES[name]
     breakage(root)
-    assert main(["check", str(root)]) == 2
-    captured = capsys.readouterr()
-    lines = captured.err.strip().splitlines()
-    assert len(lines) == 1, captured.err
-    assert lines[0].startswith("ramvsnet check: error: ") and file_name in lines[0] and text in lines[0], lines[0]
-    assert "Traceback" not in captured.err and captured.out == ""
+    assert_check_refuses(capsys, main(["check", str(root)]), file_name, text)
 
 
 def test_check_and_infer_agree_on_a_view_without_sources(tmp_path: Path) -> None:

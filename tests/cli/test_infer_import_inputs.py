@@ -14,6 +14,7 @@ from ramvsnet.inference.run_folder import RunFolder
 from ramvsnet.models.cascade import CascadeMVSNet
 from ramvsnet.models.config import ModelConfig
 from ramvsnet.models.weights import save_weights
+from tests.outputs import folder_snapshot, one_error_line
 from tests.scene_factory import write_plane_scene
 
 TINY = dict(num_hypotheses=(8, 4, 4))
@@ -38,41 +39,30 @@ def _infer(scene: Path, out: Path, weights: Path, *extra: str) -> int:
                  "--precision", "fp32", "--device", "cpu", "--quiet", *extra])
 
 
-def _snapshot(folder: Path) -> dict[str, bytes]:
-    """Every file under ``folder`` (relative path → bytes) and every folder (→ b"<dir>")."""
-    return {str(p.relative_to(folder)): (p.read_bytes() if p.is_file() else b"<dir>") for p in folder.rglob("*")}
-
-
-def _one_line(capsys: pytest.CaptureFixture[str]) -> str:
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1, err
-    return err[0]
-
-
 def test_overwrite_never_replaces_the_scene_folder(scene: Path, tiny_weights: dict[str, Path], tmp_path: Path,
                                                    capsys: pytest.CaptureFixture[str]) -> None:
     copy = shutil.copytree(scene, tmp_path / "s1")
-    before = _snapshot(copy)
+    before = folder_snapshot(copy)
     assert _infer(copy, copy, tiny_weights["ramvsnet"], "--overwrite") == 2
-    line = _one_line(capsys)
+    line = one_error_line(capsys)
     assert str(copy) in line and "scene folder" in line and "Traceback" not in line
-    assert _snapshot(copy) == before
+    assert folder_snapshot(copy) == before
 
 
 def test_out_around_the_scene_is_refused_and_a_run_inside_it_is_not(scene: Path, tiny_weights: dict[str, Path],
                                                                      tmp_path: Path,
                                                                      capsys: pytest.CaptureFixture[str]) -> None:
     copy = shutil.copytree(scene, tmp_path / "parent" / "s1")
-    before = _snapshot(tmp_path / "parent")
+    before = folder_snapshot(tmp_path / "parent")
     out = tmp_path / "parent"
     assert _infer(copy, out, tiny_weights["ramvsnet"], "--overwrite") == 2
-    line = _one_line(capsys)
+    line = one_error_line(capsys)
     assert line.startswith(f"ramvsnet infer: error: {out}: ") and "contains the scene" in line
-    assert _snapshot(tmp_path / "parent") == before  # no run, no lock file left in the scene
-    scene_files = _snapshot(copy)
+    assert folder_snapshot(tmp_path / "parent") == before  # no run, no lock file left in the scene
+    scene_files = folder_snapshot(copy)
     for extra in ((), ("--overwrite",)):  # a run folder inside the scene, written and then replaced
         assert _infer(copy, copy / "runs" / "ra", tiny_weights["ramvsnet"], *extra) == 0
-    after = {name: data for name, data in _snapshot(copy).items() if not name.startswith("runs")}
+    after = {name: data for name, data in folder_snapshot(copy).items() if not name.startswith("runs")}
     assert after == scene_files and (copy / "runs" / "ra" / "run.json").is_file()
 
 
@@ -84,12 +74,12 @@ def test_overwrite_refuses_an_unrelated_folder_and_another_scene(scene: Path, ti
     (notes / "notes.txt").write_text("keep\n")
     other = shutil.copytree(scene, tmp_path / "other_scene")
     for folder, says in ((notes, "not a ramvsnet run folder (no run.json)"), (other, "not a ramvsnet run folder")):
-        before = _snapshot(folder)
+        before = folder_snapshot(folder)
         for extra in ((), ("--overwrite",)):
             assert _infer(scene, folder, tiny_weights["ramvsnet"], *extra) == 2
-            line = _one_line(capsys)
+            line = one_error_line(capsys)
             assert str(folder) in line and says in line and "pass --overwrite" not in line
-        assert _snapshot(folder) == before
+        assert folder_snapshot(folder) == before
 
 
 def test_overwrite_replaces_a_run_folder_and_an_empty_folder(scene: Path, tiny_weights: dict[str, Path],
@@ -99,7 +89,7 @@ def test_overwrite_replaces_a_run_folder_and_an_empty_folder(scene: Path, tiny_w
     assert _infer(scene, run, tiny_weights["ramvsnet"]) == 0
     capsys.readouterr()
     assert _infer(scene, run, tiny_weights["ramvsnet"]) == 2
-    assert "already exists; pass --overwrite" in _one_line(capsys)
+    assert "already exists; pass --overwrite" in one_error_line(capsys)
     (run / "points.ply").write_bytes(b"derived from the run")  # what fuse adds: replaced with the run
     assert _infer(scene, run, tiny_weights["ramvsnet"], "--overwrite") == 0
     assert RunFolder.open(run).info().view_ids == [0] and not (run / "points.ply").exists()
@@ -115,7 +105,7 @@ def test_a_model_that_contradicts_the_weights_is_refused(scene: Path, tiny_weigh
                                                          asked: str, held: str) -> None:
     out = tmp_path / "run"
     assert _infer(scene, out, tiny_weights[held], "--model", asked) == 2
-    line = _one_line(capsys)
+    line = one_error_line(capsys)
     assert str(tiny_weights[held]) in line and f"holds {held} weights" in line and f"--model {asked}" in line
     assert not out.exists()
 
@@ -124,6 +114,6 @@ def test_theta_is_refused_for_casmvsnet_weights(scene: Path, tiny_weights: dict[
                                                 capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "run"
     assert _infer(scene, out, tiny_weights["casmvsnet"], "--theta", "0.5") == 2
-    line = _one_line(capsys)
+    line = one_error_line(capsys)
     assert line.startswith("ramvsnet infer: error: --theta: ") and "casmvsnet" in line
     assert not out.exists()

@@ -18,6 +18,7 @@ from ramvsnet.importers.cascade_stereo import import_cascade_stereo
 from ramvsnet.importers.colmap_export import ColmapScene, export_colmap
 from ramvsnet.io.cam_file import MAX_DEPTH_NUM, read_cam_file
 from ramvsnet.models.weights import load_model
+from tests.outputs import folder_snapshot, one_error_line
 from tests.scene_factory import write_plane_scene
 
 CHECKPOINT = Path(__file__).resolve().parents[1] / "fixtures" / "cascade_stereo" / "casmvsnet_random.ckpt"
@@ -35,16 +36,6 @@ def _import(model: Path, images: Path, out: Path, *extra: str) -> int:
     return main(["import", "colmap", str(model), "--images", str(images), "--out", str(out), "--quiet", *extra])
 
 
-def _snapshot(folder: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(folder)): (p.read_bytes() if p.is_file() else b"<dir>") for p in folder.rglob("*")}
-
-
-def _one_line(capsys: pytest.CaptureFixture[str]) -> str:
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1, err
-    return err[0]
-
-
 def _project(colmap: ColmapScene, root: Path) -> Path:
     """A COLMAP project folder: images/, sparse/0/ with the model, database.db."""
     project = root / "proj"
@@ -57,14 +48,14 @@ def _project(colmap: ColmapScene, root: Path) -> Path:
 def test_a_colmap_project_is_never_replaced(colmap: ColmapScene, tmp_path: Path,
                                             capsys: pytest.CaptureFixture[str]) -> None:
     project = _project(colmap, tmp_path)
-    before = _snapshot(project)
+    before = folder_snapshot(project)
     for extra in ((), ("--overwrite",)):
         assert _import(project / "sparse" / "0", project / "images", project, *extra) == 2
-        line = _one_line(capsys)
+        line = one_error_line(capsys)
         assert f"error: {project}: contains the COLMAP model folder" in line and "--overwrite" not in line
     assert _import(project / "sparse" / "0", project / "images", project / "images", "--overwrite") == 2
-    assert f"{project / 'images'}: is the COLMAP images folder" in _one_line(capsys)
-    assert _snapshot(project) == before
+    assert f"{project / 'images'}: is the COLMAP images folder" in one_error_line(capsys)
+    assert folder_snapshot(project) == before
 
 
 def test_a_folder_that_merely_has_images_is_not_a_scene(colmap: ColmapScene, tmp_path: Path,
@@ -72,11 +63,11 @@ def test_a_folder_that_merely_has_images_is_not_a_scene(colmap: ColmapScene, tmp
     other = tmp_path / "other"
     shutil.copytree(colmap.images, other / "images")
     (other / "notes.txt").write_text("keep\n")
-    before = _snapshot(other)
+    before = folder_snapshot(other)
     assert _import(colmap.model, colmap.images, other, "--overwrite") == 2
-    line = _one_line(capsys)
+    line = one_error_line(capsys)
     assert f"{other}: is not empty and is not a scene folder" in line and "--overwrite" not in line
-    assert _snapshot(other) == before
+    assert folder_snapshot(other) == before
 
 
 def test_a_scene_folder_is_replaced_with_overwrite(colmap: ColmapScene, tmp_path: Path,
@@ -85,7 +76,7 @@ def test_a_scene_folder_is_replaced_with_overwrite(colmap: ColmapScene, tmp_path
     assert _import(colmap.model, colmap.images, out, "--depth-num", "16") == 0
     capsys.readouterr()
     assert _import(colmap.model, colmap.images, out) == 2
-    assert "already holds a scene (use --overwrite to replace it)" in _one_line(capsys)
+    assert "already holds a scene (use --overwrite to replace it)" in one_error_line(capsys)
     assert _import(colmap.model, colmap.images, out, "--overwrite") == 0
     assert read_cam_file(out / "cams" / "00000000_cam.txt").depth_num == 192
 
@@ -100,12 +91,12 @@ def _points3d_keeping(colmap: ColmapScene, root: Path, keep: slice) -> Path:
     return model
 
 
-def test_a_points3d_without_the_observed_points_is_one_line(colmap: ColmapScene, tmp_path: Path,
+def test_a_points3d_without_the_observed_points_isone_error_line(colmap: ColmapScene, tmp_path: Path,
                                                             capsys: pytest.CaptureFixture[str]) -> None:
     model = _points3d_keeping(colmap, tmp_path, slice(0, 0))  # header only, as in known-pose workflows
     out = tmp_path / "out"
     assert _import(model, colmap.images, out) == 2
-    line = _one_line(capsys)
+    line = one_error_line(capsys)
     assert f"{model / 'points3D.txt'}: image " in line and "holds none of the" in line and "depth range" in line
     assert "KeyError" not in line and not out.exists()
 
@@ -127,7 +118,7 @@ def test_depth_num_has_the_cam_readers_bound(colmap: ColmapScene, tmp_path: Path
                                              capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "out"
     assert _import(colmap.model, colmap.images, out, "--depth-num", str(MAX_DEPTH_NUM + 1)) == 2
-    line = _one_line(capsys)
+    line = one_error_line(capsys)
     assert line.startswith("ramvsnet import: error: --depth-num: ") and str(MAX_DEPTH_NUM) in line
     assert not out.exists() and not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
     assert _import(colmap.model, colmap.images, out, "--depth-num", str(MAX_DEPTH_NUM)) == 0
@@ -154,7 +145,7 @@ def test_an_existing_weights_file_needs_overwrite(tmp_path: Path, capsys: pytest
     written = out.read_bytes()
     capsys.readouterr()
     assert main(command) == 2
-    assert _one_line(capsys) == f"ramvsnet import: error: {out}: already exists; pass --overwrite to replace it"
+    assert one_error_line(capsys) == f"ramvsnet import: error: {out}: already exists; pass --overwrite to replace it"
     assert out.read_bytes() == written
     assert main([*command, "--overwrite"]) == 0
     load_model(out)
