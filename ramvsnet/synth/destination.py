@@ -19,8 +19,10 @@ STAGING_PREFIX = ".ramvsnet-staging-"
 
 
 def is_scene_folder(path: Path) -> bool:
-    """True when ``path`` looks like a scene folder (has ``pair.txt``, ``cams/`` or ``images/``)."""
-    return path.is_dir() and any((path / name).exists() for name in ("pair.txt", "cams", "images"))
+    """True when ``path`` looks like a scene folder: it has ``pair.txt`` or ``cams/`` (a damaged scene that lost
+    one of them still counts, so ``--overwrite`` can restore it). ``images/`` alone does not: a COLMAP project or a
+    photo folder has one too, and ``--overwrite`` would delete it."""
+    return path.is_dir() and any((path / name).exists() for name in ("pair.txt", "cams"))
 
 
 def check_scene_destination(out: Path, overwrite: bool) -> None:

@@ -268,3 +268,21 @@ def test_nothing_half_written_on_failure(tmp_path: Path, monkeypatch: pytest.Mon
     with pytest.raises(RuntimeError):
         generate_scenes(out, TINY, 2)
     assert [p.name for p in out.iterdir()] == ["keep.txt"]
+
+
+def test_overwrite_never_replaces_a_folder_that_only_has_images(tmp_path: Path,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    """A COLMAP project (images/, sparse/, database.db) is not a scene: ``sample --overwrite`` refuses to replace
+    it, as one line, and leaves it as it was."""
+    from ramvsnet.cli import main
+
+    project = tmp_path / "proj"
+    (project / "images").mkdir(parents=True)
+    (project / "sparse" / "0").mkdir(parents=True)
+    (project / "images" / "a.jpg").write_bytes(b"jpeg")
+    (project / "database.db").write_bytes(b"db")
+    before = sorted(str(p.relative_to(project)) for p in project.rglob("*"))
+    assert main(["sample", "demo", str(project), "--overwrite"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a scene folder" in err[0], err
+    assert sorted(str(p.relative_to(project)) for p in project.rglob("*")) == before
