@@ -130,24 +130,32 @@ def _network_name(config: ModelConfig) -> str:
     return "ramvsnet" if config.distance_branch else "casmvsnet"
 
 
-def _check_model_options(model: str | None, theta: float | None, weights: Path, name: str) -> None:
-    """Refuse a ``--model`` that the weights file contradicts, and ``--theta`` for a network without θ-fusion.
+def _theta_fusion_options(config: InferConfig) -> dict[str, object]:
+    """The θ-fusion options ``config`` sets, by their command-line names (None: the weights' own)."""
+    given = {"--theta": config.theta, "--fusion-stages": config.fusion_stages,
+             "--fusion-fallback": config.fusion_fallback, "--min-kept-mass": config.min_kept_mass}
+    return {option: value for option, value in given.items() if value is not None}
+
+
+def _check_model_options(model: str | None, fusion_options: dict[str, object], weights: Path, name: str) -> None:
+    """Refuse a ``--model`` that the weights file contradicts, and θ-fusion options for a network without θ-fusion.
 
     Args:
         model: the model asked for alongside an explicit weights file (``--model`` with ``--weights``), or None.
-        theta: ``--theta``, or None.
+        fusion_options: the θ-fusion options given (:func:`_theta_fusion_options`).
         weights: the weights file that is to run.
         name: the model those weights hold (:func:`_network_name`).
 
     Raises:
-        InputError: naming the weights file and both models, or ``--theta``.
+        InputError: naming the weights file and both models, or the first θ-fusion option given.
     """
     if model is not None and model != name:
         raise InputError(weights, "", f"holds {name} weights, but --model {model} was given; drop --model "
                                       f"(the weights choose the network) or pass {name} weights")
-    if name == "casmvsnet" and theta is not None:
-        raise InputError("--theta", "", f"does not apply: {weights} holds casmvsnet weights (no distance branch, "
-                                        "no θ-fusion); run without --theta")
+    if name == "casmvsnet" and fusion_options:
+        option = next(iter(fusion_options))
+        raise InputError(option, "", f"does not apply: {weights} holds casmvsnet weights (no distance branch, "
+                                     f"no θ-fusion); run without {option}")
 
 
 def _check_scene_and_out(scene: Path, out: Path) -> None:
@@ -253,10 +261,10 @@ def infer(scene: str | os.PathLike[str], out: str | os.PathLike[str], config: In
     if predictor is None:
         weights = config.weights if config.weights is not None else bundled_weights(config.model or "ramvsnet")
         asked = config.model if config.weights is not None else None  # without --weights it picks the bundled ones
-        _check_model_options(asked, config.theta, weights, _network_name(read_config(weights)))
+        _check_model_options(asked, _theta_fusion_options(config), weights, _network_name(read_config(weights)))
     else:  # a loaded predictor runs instead of config.model
         weights = Path(predictor.weights)
-        _check_model_options(None, config.theta, weights, _network_name(predictor.model.config))
+        _check_model_options(None, _theta_fusion_options(config), weights, _network_name(predictor.model.config))
     with output_lock(out):  # a second infer on the same out fails here instead of losing one result
         _check_destination(out, config.overwrite)
         folder = load_scene_folder(scene)

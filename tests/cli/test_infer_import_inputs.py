@@ -110,10 +110,13 @@ def test_a_model_that_contradicts_the_weights_is_refused(scene: Path, tiny_weigh
     assert not out.exists()
 
 
-def test_theta_is_refused_for_casmvsnet_weights(scene: Path, tiny_weights: dict[str, Path], tmp_path: Path,
-                                                capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize("option", [("--theta", "0.5"), ("--fusion-stages", "last"), ("--fusion-fallback", "drop"),
+                                    ("--min-kept-mass", "0.01")])
+def test_theta_fusion_options_are_refused_for_casmvsnet_weights(scene: Path, tiny_weights: dict[str, Path],
+                                                               tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                               option: tuple[str, str]) -> None:
     out = tmp_path / "run"
-    assert _infer(scene, out, tiny_weights["casmvsnet"], "--theta", "0.5") == 2
+    assert _infer(scene, out, tiny_weights["casmvsnet"], *option) == 2
     line = one_error_line(capsys)
-    assert line.startswith("ramvsnet infer: error: --theta: ") and "casmvsnet" in line
+    assert line.startswith(f"ramvsnet infer: error: {option[0]}: ") and "casmvsnet" in line
     assert not out.exists()
