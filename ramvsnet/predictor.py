@@ -16,6 +16,9 @@ between view 0 and view 1) unless
 
 from __future__ import annotations
 
+import math
+import numbers
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -31,6 +34,7 @@ from ramvsnet.inference.edge_merge import RunMaps, depth_edges, merge_at_edges, 
 from ramvsnet.inference.planes import default_planes, epipolar_length_px, parse_planes
 from ramvsnet.inference.run_folder import StageVolumes
 from ramvsnet.inference.runner import final_maps, on_run_grid, pad_images, stage_volumes
+from ramvsnet.io.cam_file import _check_extrinsic, _check_intrinsic
 from ramvsnet.models.cascade import STAGE_STRIDES, CascadeMVSNet
 from ramvsnet.models.tiling import checked_budget
 
@@ -63,7 +67,7 @@ class Prediction:
         confidence: (H, W) float32 photometric confidence in [0, 1].
         kept_mass: (H, W) float32 probability mass of the planes θ-fusion kept, or None without a distance branch.
         stages: the three stages, coarse to fine.
-        theta: the θ applied.
+        theta: the θ applied, or None for a network without θ-fusion (casmvsnet).
         planes: hypotheses per stage.
     """
 
@@ -71,35 +75,148 @@ class Prediction:
     confidence: np.ndarray
     kept_mass: np.ndarray | None
     stages: tuple[StagePrediction, ...]
-    theta: float
+    theta: float | None
     planes: tuple[int, ...]
 
 
-def _as_tensor(value: Any, name: str, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+_SOURCE = "Predictor.predict"
+
+#: Integer image dtypes accepted, and the value each one's full white is.
+_IMAGE_SCALES = {torch.uint8: 255.0, torch.uint16: 65535.0}
+
+
+def _shown(value: object) -> str:
+    """``repr(value)``, shortened to 40 characters for an error message."""
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _stacked_views(value: list | tuple, name: str) -> np.ndarray:
+    """A list or tuple of per-view arrays (numpy or torch) stacked into one array; InputError when the views'
+    shapes differ."""
+    views = [item.detach().cpu().numpy() if isinstance(item, torch.Tensor) else np.asarray(item) for item in value]
+    shapes = sorted({view.shape for view in views})
+    if len(shapes) > 1:
+        raise InputError(_SOURCE, name, f"the views must share one size, got shapes {', '.join(map(str, shapes))}")
+    return np.stack(views) if views else np.asarray(views)
+
+
+def _raw_tensor(value: Any, name: str) -> torch.Tensor:
+    """``value`` (a numpy array, a torch tensor, or a list of per-view ones) as a CPU tensor of its own dtype."""
     if isinstance(value, torch.Tensor):
-        tensor = value.detach().cpu()
-    else:
-        try:
-            tensor = torch.from_numpy(np.ascontiguousarray(value))
-        except (TypeError, ValueError):
-            raise InputError("Predictor.predict", name, f"must be a numpy array or a torch tensor, got "
-                                                      f"{type(value).__name__}") from None
-    if tensor.dtype == torch.uint8 and dtype.is_floating_point:
-        return tensor.to(dtype) / 255.0
-    return tensor.to(dtype)
+        return value.detach().cpu()
+    if isinstance(value, (list, tuple)) and any(isinstance(item, (np.ndarray, torch.Tensor)) for item in value):
+        value = _stacked_views(value, name)
+    try:
+        array = np.ascontiguousarray(value)
+        return torch.from_numpy(array)
+    except (TypeError, ValueError):
+        if isinstance(value, (list, tuple)):
+            _stacked_views(value, name)  # raises for views of different shapes
+        raise InputError(_SOURCE, name, f"must be a numpy array or a torch tensor, got "
+                                        f"{type(value).__name__}") from None
+
+
+def _as_tensor(value: Any, name: str, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """``value`` as a CPU tensor of ``dtype`` (cameras: numbers as they are)."""
+    return _raw_tensor(value, name).to(dtype)
+
+
+def _image_values(tensor: torch.Tensor) -> torch.Tensor:
+    """Images of any accepted dtype as float32 in [0, 1]: uint8 / 255, uint16 / 65535, floats as they are;
+    InputError for other dtypes and for floats that are not finite or outside [0, 1]."""
+    if tensor.dtype in _IMAGE_SCALES:
+        return tensor.to(torch.float32) / _IMAGE_SCALES[tensor.dtype]
+    if not tensor.dtype.is_floating_point:
+        raise InputError(_SOURCE, "images", f"must be uint8, uint16 or floating point in [0, 1], got "
+                                            f"{str(tensor.dtype).removeprefix('torch.')}")
+    values = tensor.to(torch.float32)
+    if not bool(torch.isfinite(values).all()):
+        raise InputError(_SOURCE, "images", "must be finite")
+    if values.numel() and float(values.min()) < 0.0:
+        raise InputError(_SOURCE, "images", f"must not be negative, got a minimum of {float(values.min()):g}")
+    if values.numel() and float(values.max()) > 1.0:
+        raise InputError(_SOURCE, "images", f"floating-point images must lie in [0, 1], got a maximum of "
+                                            f"{float(values.max()):g}; divide 0..255 images by 255 (or pass uint8)")
+    return values
 
 
 def _images(images: Any) -> torch.Tensor:
-    """(V, H, W, 3) or (V, 3, H, W), uint8 or float in [0, 1] → (V, 3, H, W) float32."""
-    tensor = _as_tensor(images, "images")
+    """(V, H, W, 3) or (V, 3, H, W), uint8, uint16 or float in [0, 1] → (V, 3, H, W) float32 in [0, 1], V ≥ 2."""
+    tensor = _raw_tensor(images, "images")
     if tensor.dim() != 4 or 3 not in (tensor.shape[1], tensor.shape[-1]):
-        raise InputError("Predictor.predict", "images", f"must be (V, H, W, 3) or (V, 3, H, W), got "
-                                                        f"{tuple(tensor.shape)}")
+        raise InputError(_SOURCE, "images", f"must be (V, H, W, 3) or (V, 3, H, W), got {tuple(tensor.shape)}")
+    if tensor.shape[0] < 2:
+        raise InputError(_SOURCE, "images", f"needs V ≥ 2 views (the reference and at least one source), "
+                                            f"got {tensor.shape[0]}")
     if tensor.shape[1] != 3:
         tensor = tensor.permute(0, 3, 1, 2)
-    if not bool(torch.isfinite(tensor).all()):
-        raise InputError("Predictor.predict", "images", "must be finite")
-    return tensor.contiguous()
+    return _image_values(tensor).contiguous()
+
+
+def _check_view(check: Callable[[str, np.ndarray], None], name: str, view: int, matrix: np.ndarray) -> None:
+    """Run one of the cam-file reader's checks (:mod:`ramvsnet.io.cam_file`) on view ``view``'s ``matrix``,
+    re-raising its InputError as ``Predictor.predict: <name>: view <view>: <what is wrong>``."""
+    try:
+        check(name, matrix)
+    except InputError as error:
+        raise InputError(_SOURCE, name, f"view {view}: {error.message}") from None
+
+
+def _check_cameras(intrinsics: torch.Tensor, extrinsics: torch.Tensor) -> None:
+    """Refuse (V, 3, 3) ``intrinsics`` and (V, 4, 4) ``extrinsics`` that are not finite, or that a cam file would
+    not hold (singular K or last row other than ``0 0 1``; R not a rotation, last row other than ``0 0 0 1``), or
+    with a focal length that is not positive."""
+    for name, tensor in (("intrinsics", intrinsics), ("extrinsics", extrinsics)):
+        if not bool(torch.isfinite(tensor).all()):
+            raise InputError(_SOURCE, name, "cameras must be finite")
+    for view, (k, e) in enumerate(zip(intrinsics.double().numpy(), extrinsics.double().numpy())):
+        _check_view(_check_intrinsic, "intrinsics", view, k)
+        if k[0, 0] <= 0 or k[1, 1] <= 0:
+            raise InputError(_SOURCE, "intrinsics", f"view {view}: focal lengths must be > 0, got fx {k[0, 0]:g} "
+                                                    f"and fy {k[1, 1]:g}")
+        _check_view(_check_extrinsic, "extrinsics", view, e)
+
+
+def _checked_planes(planes: object) -> tuple[int, int, int] | None:
+    """``planes`` as three plane counts by ``--planes``'s rules (:func:`ramvsnet.inference.planes.parse_planes`:
+    integers, each in its range, bools refused), from a sequence of three integers or an ``"N1,N2,N3"`` string;
+    None stays None."""
+    if planes is None:
+        return None
+    if isinstance(planes, str):
+        text = planes
+    else:
+        if isinstance(planes, (np.ndarray, torch.Tensor)):
+            planes = planes.tolist()
+        if not isinstance(planes, (list, tuple)) or len(planes) != 3:
+            raise InputError(_SOURCE, "planes", f"must be three plane counts (N1, N2, N3) or 'N1,N2,N3', got "
+                                                f"{_shown(planes)}")
+        if any(isinstance(p, (bool, np.bool_)) or not isinstance(p, numbers.Integral) for p in planes):
+            raise InputError(_SOURCE, "planes", f"plane counts must be integers, got {_shown(planes)}")
+        text = ",".join(str(int(p)) for p in planes)
+    try:
+        return parse_planes(text, "planes")
+    except InputError as error:
+        raise InputError(_SOURCE, "planes", error.message) from None
+
+
+def _checked_theta(theta: object) -> float | None:
+    """``theta`` as a float in (0, 1] (bools and non-numbers refused); None stays None."""
+    if theta is None:
+        return None
+    if isinstance(theta, (bool, np.bool_)) or not isinstance(theta, numbers.Real) \
+            or not (math.isfinite(float(theta)) and 0.0 < float(theta) <= 1.0):
+        raise InputError(_SOURCE, "theta", f"must be a number in (0, 1], got {_shown(theta)}")
+    return float(theta)
+
+
+def _checked_factor(upscale: object) -> int:
+    """``upscale`` as an upscale factor (:func:`ramvsnet.inference.config.checked_upscale`), any integer type
+    (numpy's included, bools refused)."""
+    if isinstance(upscale, numbers.Integral) and not isinstance(upscale, (bool, np.bool_)):
+        upscale = int(upscale)
+    return checked_upscale(upscale, _SOURCE, "upscale")
 
 
 def _enlarged(images: torch.Tensor, intrinsics: torch.Tensor, factor: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -153,12 +270,17 @@ class Predictor:
                 upscale_at: str = "all") -> Prediction:
         """Depth of view 0 from V ≥ 2 views.
 
+        Every argument is checked before any work: a mistake raises :class:`ramvsnet.errors.InputError` naming it
+        (``Predictor.predict: intrinsics: view 2: ...``). The cameras must be what a cam file may hold
+        (:mod:`ramvsnet.io.cam_file`), with positive focal lengths.
+
         Args:
-            images: (V, H, W, 3) or (V, 3, H, W), uint8 or float in [0, 1]; view 0 is the reference.
+            images: (V, H, W, 3) or (V, 3, H, W), uint8, uint16 or float in [0, 1] (a list of per-view arrays of one
+                size is stacked); view 0 is the reference.
             intrinsics: (V, 3, 3) pixel intrinsics (pixel centres at integer coordinates).
             extrinsics: (V, 4, 4) world→camera, scene units.
             depth_range: (depth_min, depth_max) of the reference view, scene units.
-            theta: θ override in (0, 1]; None = the weights'.
+            theta: θ override in (0, 1]; None = the weights'. Refused for a network without θ-fusion (casmvsnet).
             planes: (N1, N2, N3) or "N1,N2,N3"; None = the default for this depth range (at ``upscale`` times the
                 images' size).
             precision: "auto", "bf16" or "fp32".
@@ -172,30 +294,26 @@ class Predictor:
         """
         imgs = _images(images)
         v, _, height, width = imgs.shape
-        factor = checked_upscale(upscale, "Predictor.predict", "upscale")
-        region = checked_upscale_at(upscale_at, "Predictor.predict", "upscale_at")
+        factor = _checked_factor(upscale)
+        region = checked_upscale_at(upscale_at, _SOURCE, "upscale_at")
         if region == "edges" and factor == 1:
-            raise InputError("Predictor.predict", "upscale_at", "'edges' needs upscale 2 or more")
+            raise InputError(_SOURCE, "upscale_at", "'edges' needs upscale 2 or more")
         k = _as_tensor(intrinsics, "intrinsics")
         e = _as_tensor(extrinsics, "extrinsics")
         if tuple(k.shape) != (v, 3, 3):
-            raise InputError("Predictor.predict", "intrinsics", f"must be ({v}, 3, 3), got {tuple(k.shape)}")
+            raise InputError(_SOURCE, "intrinsics", f"must be ({v}, 3, 3), got {tuple(k.shape)}")
         if tuple(e.shape) != (v, 4, 4):
-            raise InputError("Predictor.predict", "extrinsics", f"must be ({v}, 4, 4), got {tuple(e.shape)}")
-        if not (bool(torch.isfinite(k).all()) and bool(torch.isfinite(e).all())):
-            raise InputError("Predictor.predict", "intrinsics", "cameras must be finite")
+            raise InputError(_SOURCE, "extrinsics", f"must be ({v}, 4, 4), got {tuple(e.shape)}")
+        _check_cameras(k, e)
         try:
             lo, hi = (float(x) for x in depth_range)
         except (TypeError, ValueError):
-            raise InputError("Predictor.predict", "depth_range", f"must be (min, max), got {depth_range!r}") from None
-        if isinstance(planes, str):
-            planes = parse_planes(planes, "planes")
-        elif planes is not None:
-            planes = parse_planes(",".join(str(int(p)) for p in planes), "planes")
+            raise InputError(_SOURCE, "depth_range", f"must be (min, max), got {depth_range!r}") from None
+        planes = _checked_planes(planes)
         if precision not in ("auto", "bf16", "fp32"):
-            raise InputError("Predictor.predict", "precision", f"must be auto, bf16 or fp32, got {precision!r}")
-        budget = checked_budget(stage_memory_mb, "Predictor.predict", "stage_memory_mb")
-        applied = self._trained.theta if theta is None else float(theta)
+            raise InputError(_SOURCE, "precision", f"must be auto, bf16 or fp32, got {precision!r}")
+        budget = checked_budget(stage_memory_mb, _SOURCE, "stage_memory_mb")
+        applied = self._theta(_checked_theta(theta))
         self.model.stage_memory_mb = budget
         self.model.inference_precision = precision  # type: ignore[assignment]
         results = [self._forward(imgs, k, e, (lo, hi), f, planes, applied)
@@ -204,7 +322,19 @@ class Predictor:
         if region == "edges":
             maps, stages = _merged(results[0][:2], results[1][:2])
         return Prediction(depth=maps.depth, confidence=maps.confidence, kept_mass=maps.kept_mass, stages=stages,
-                          theta=applied, planes=used)
+                          theta=applied if self._trained.fusion else None, planes=used)
+
+    def _theta(self, theta: float | None) -> float:
+        """The θ to run with: ``theta``, or the weights' own when None; InputError for a ``theta`` given to a
+        network without θ-fusion (``infer --theta`` refuses it the same way)."""
+        if theta is None:
+            return self._trained.theta
+        if not self._trained.fusion:
+            held = f"{self.weights} holds" if self.weights is not None else "the model has"
+            what = ("casmvsnet weights (no distance branch, no θ-fusion)" if not self._trained.distance_branch
+                    else "weights without θ-fusion (fusion off)")
+            raise InputError(_SOURCE, "theta", f"does not apply: {held} {what}; call predict without theta")
+        return theta
 
     def _forward(self, imgs: torch.Tensor, k: torch.Tensor, e: torch.Tensor, depth_range: tuple[float, float],
                  factor: int, planes: tuple[int, int, int] | None, theta: float
