@@ -5,11 +5,14 @@ Importing this module is light (no torch); checking a config imports the model's
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
+from ramvsnet.config_checks import check_field_types, check_value
 from ramvsnet.errors import InputError
 
-__all__ = ["MAX_UPSCALE", "UPSCALE_REGIONS", "InferenceConfig", "checked_upscale", "checked_upscale_at"]
+__all__ = ["INFERENCE_OPTIONS", "MAX_UPSCALE", "SELF_CHECKED_FIELDS", "UPSCALE_REGIONS", "InferenceConfig",
+           "checked_planes", "checked_upscale", "checked_upscale_at"]
 
 #: The largest ``--upscale``: the forward's time and memory grow with its square.
 MAX_UPSCALE = 4
@@ -37,6 +40,31 @@ def checked_upscale_at(value: object, source: str, name: str) -> str:
         shown = shown if len(shown) <= 40 else shown[:37] + "..."
         raise InputError(source, name, f"must be one of {', '.join(UPSCALE_REGIONS)}, got {shown}")
     return value
+
+
+#: The option each field of :class:`InferenceConfig` is named by in errors (``progress`` and ``card`` have none).
+INFERENCE_OPTIONS: Mapping[str, str] = {
+    "num_views": "--views", "theta": "--theta", "fusion_stages": "--fusion-stages", "max_size": "--max-size",
+    "save_volumes": "--save-volumes", "precision": "--precision", "views": "--only", "planes": "--planes",
+    "fusion_fallback": "--fusion-fallback", "min_kept_mass": "--min-kept-mass", "stage_memory_mb": "--stage-memory-mb",
+    "upscale": "--upscale", "upscale_at": "--upscale-at",
+}
+#: Fields whose own checker refuses a value of the wrong type, with its own message.
+SELF_CHECKED_FIELDS = frozenset({"upscale", "upscale_at", "stage_memory_mb"})
+
+
+def checked_planes(value: object, source: str = "--planes") -> tuple[int, int, int] | None:
+    """``value`` as three plane counts: None, ``"N1,N2,N3"`` or a sequence of three integers, each in
+    [MIN_PLANES, MAX_PLANES] (:func:`ramvsnet.inference.planes.parse_planes`); InputError naming ``source``
+    otherwise."""
+    from ramvsnet.inference.planes import parse_planes
+
+    if value is None:
+        return None
+    if isinstance(value, str):
+        return parse_planes(value, source)
+    check_value(value, tuple[int, ...], source)
+    return parse_planes(",".join(str(int(p)) for p in value), source)  # type: ignore[attr-defined]
 
 
 @dataclass(frozen=True)
@@ -71,14 +99,16 @@ class InferenceConfig:
         min_kept_mass: ε of the guarded rule in [0, 1) (``ModelConfig.fusion_min_kept_mass``), or None for the
             model's own (``--min-kept-mass``).
         planes: hypotheses per stage (N1, N2, N3), each 2-256, or None for the default derived from the weights'
-            card (``--planes``; :func:`ramvsnet.inference.planes.default_planes`).
+            card (``--planes``; :func:`ramvsnet.inference.planes.default_planes`); given as a list or as the
+            string "N1,N2,N3", it is stored as the tuple.
         card: the weights' card (for the default plane counts); empty keeps the trained counts.
         stage_memory_mb: MiB one stage's cost volume, U-Net and heads may take at once, or None (no limit): larger
             stages run in row tiles with halos, same depths, slower (``--stage-memory-mb``;
             ``ramvsnet/models/tiling.py``).
 
     Raises:
-        InputError: on construction, for a value the command line refuses, naming its option.
+        InputError: on construction, for a value the command line refuses or one not of the field's type (a string
+            for a number, a float for a count, a string for a flag), naming its option.
     """
 
     num_views: int = 5
@@ -97,12 +127,30 @@ class InferenceConfig:
     upscale_at: str = "all"
     card: dict = field(default_factory=dict, compare=False, repr=False)
 
+    def _option_names(self) -> Mapping[str, str]:
+        """Field name → the option its errors name (a field not in it is named by its field name)."""
+        return INFERENCE_OPTIONS
+
+    def _self_checked_fields(self) -> frozenset[str]:
+        """Fields left out of the type checks: their own checkers refuse a wrong type, with their own messages."""
+        return SELF_CHECKED_FIELDS
+
+    def _check_types(self) -> None:
+        """Refuse a field value not of the field's declared type (before the range checks, which assume it); the
+        plane counts, also accepted as "N1,N2,N3", are stored as a tuple.
+
+        Raises:
+            InputError: naming the field's option.
+        """
+        object.__setattr__(self, "planes", checked_planes(self.planes, self._option_names()["planes"]))
+        check_field_types(self, self._option_names(), skip=self._self_checked_fields())
+
     def __post_init__(self) -> None:
-        from ramvsnet.inference.planes import parse_planes
         from ramvsnet.models.cascade import SIZE_MULTIPLE
         from ramvsnet.models.config import FUSION_FALLBACKS, FUSION_STAGES
         from ramvsnet.models.tiling import checked_budget
 
+        self._check_types()
         if self.num_views < 2:
             raise InputError("--views", "", f"needs at least 2 views (a reference and a source), got {self.num_views}")
         if self.theta is not None and not 0.0 < self.theta <= 1.0:
@@ -120,8 +168,6 @@ class InferenceConfig:
                              f"must be one of {FUSION_FALLBACKS}, got {self.fusion_fallback!r}")
         if self.min_kept_mass is not None and not 0.0 <= self.min_kept_mass < 1.0:
             raise InputError("--min-kept-mass", "", f"must lie in [0, 1), got {self.min_kept_mass}")
-        if self.planes is not None:
-            parse_planes(",".join(str(p) for p in self.planes))
         checked_budget(self.stage_memory_mb, "--stage-memory-mb", "")
         if self.precision not in ("auto", "bf16", "fp32"):
             raise InputError("--precision", "", f"must be auto, bf16 or fp32, got {self.precision!r}")

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ramvsnet.config_checks import check_field_types
 from ramvsnet.errors import InputError
 
 if TYPE_CHECKING:
@@ -30,6 +31,11 @@ if TYPE_CHECKING:
     from ramvsnet.inference.run_folder import RunFolder
 
 __all__ = ["EvalConfig", "EvalResult", "ThetaRow", "evaluate"]
+
+#: The option each field of :class:`EvalConfig` is named by in errors (``progress`` has none).
+_EVAL_OPTIONS = {"gt": "--gt", "tau": "--tau", "downsample": "--downsample", "max_dist": "--max-dist",
+                 "obs_mask": "--obs-mask", "ground_plane": "--ground-plane", "alignment": "--alignment",
+                 "crop": "--crop", "thetas": "--theta"}
 
 
 @dataclass(frozen=True)
@@ -51,7 +57,8 @@ class EvalConfig:
         progress: a progress bar over the θ ablation's values when stderr is a terminal (``--quiet``: off).
 
     Raises:
-        InputError: on construction, for a value the command line refuses, naming its option.
+        InputError: on construction, for a value the command line refuses or one not of the field's type (a string
+            for a number or a path, a number for a list), naming its option.
     """
 
     gt: Path | None = None
@@ -66,6 +73,7 @@ class EvalConfig:
     progress: bool = False
 
     def __post_init__(self) -> None:
+        check_field_types(self, _EVAL_OPTIONS)
         # written so that NaN fails every test (a comparison with NaN is False)
         for name in ("gt", "obs_mask", "alignment", "crop"):
             if getattr(self, name) is not None:

@@ -8,12 +8,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from ramvsnet.config_checks import check_field_types
 from ramvsnet.errors import InputError
 
 if TYPE_CHECKING:
     from ramvsnet.pointcloud.fusion import FusedCloud, FusionConfig
 
 __all__ = ["FuseConfig", "FuseResult", "fuse"]
+
+#: The option each field of :class:`FuseConfig` is named by in errors (``progress`` has none).
+_FUSE_OPTIONS = {"theta": "--theta", "min_confidence": "--conf", "min_views": "--min-views",
+                 "max_reproj_px": "--reproj", "max_rel_depth": "--rel-depth", "num_sources": "--sources",
+                 "dynamic": "--dynamic"}
 
 
 @dataclass(frozen=True)
@@ -32,7 +38,8 @@ class FuseConfig:
         progress: show a progress bar (``--quiet`` turns it off).
 
     Raises:
-        InputError: on construction, for a value the command line refuses, naming its option.
+        InputError: on construction, for a value the command line refuses or one not of the field's type (a string
+            for a number, a float for a count, a string for a flag), naming its option.
     """
 
     theta: float | None = None
@@ -45,6 +52,7 @@ class FuseConfig:
     progress: bool = True
 
     def __post_init__(self) -> None:
+        check_field_types(self, _FUSE_OPTIONS)
         # written so that NaN fails every test (a comparison with NaN is False)
         if self.theta is not None and not 0 < self.theta <= 1:
             raise InputError("--theta", "", f"must lie in (0, 1], got {self.theta:g}")

@@ -7,12 +7,13 @@ import logging
 import os
 import threading
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ramvsnet.errors import InputError
-from ramvsnet.inference.config import InferenceConfig
+from ramvsnet.inference.config import INFERENCE_OPTIONS, InferenceConfig
 
 if TYPE_CHECKING:
     from ramvsnet.inference.run_folder import RunInfo
@@ -24,6 +25,10 @@ _log = logging.getLogger(__name__)
 #: What a scene folder holds and a run folder never does (its ground truth and provenance): an ``--out`` holding one
 #: of them is not replaced, even with ``--overwrite``.
 _SCENE_ONLY_ENTRIES = ("scene.json", "depths", "gt", "sfm", "regions")
+
+#: The option each field of :class:`InferConfig` is named by in errors.
+_INFER_OPTIONS: Mapping[str, str] = {**INFERENCE_OPTIONS, "model": "--model", "weights": "--weights",
+                                     "overwrite": "--overwrite"}
 
 __all__ = ["InferConfig", "InferResult", "infer"]
 
@@ -48,7 +53,8 @@ class InferConfig(InferenceConfig):
             (with its run.json), never a scene folder or any other folder.
 
     Raises:
-        InputError: on construction, for a value the command line refuses, naming its option.
+        InputError: on construction, for a value the command line refuses or one not of the field's type, naming its
+            option.
     """
 
     model: str | None = None
@@ -56,19 +62,27 @@ class InferConfig(InferenceConfig):
     device: str = "auto"
     overwrite: bool = False
 
+    def _option_names(self) -> Mapping[str, str]:
+        """Field name → the option its errors name (a field not in it is named by its field name)."""
+        return _INFER_OPTIONS
+
+    def _self_checked_fields(self) -> frozenset[str]:
+        """Fields left out of the type checks: the runner's, and ``device`` (:func:`ramvsnet.devices.resolve_device`
+        takes a ``torch.device`` too)."""
+        return super()._self_checked_fields() | {"device"}
+
     def __post_init__(self) -> None:
         from ramvsnet.devices import resolve_device
         from ramvsnet.inference.bundled import MODEL_NAMES
 
+        self._check_types()  # before the conversions below, which assume the declared types
         resolve_device(self.device)  # checked before any work
         if self.model is not None and self.model not in MODEL_NAMES:
             raise InputError("--model", "", f"must be one of {', '.join(MODEL_NAMES)}, got {self.model!r}")
         if self.weights is not None:
             object.__setattr__(self, "weights", Path(self.weights))
-        if self.planes is not None:
-            object.__setattr__(self, "planes", tuple(self.planes))
         if self.views is not None:
-            views = tuple(self.views)
+            views = tuple(int(view) for view in self.views)  # numpy integers as ints
             if not views:
                 raise InputError("--only", "", "needs at least one view id")
             repeated = sorted({view for view in views if views.count(view) > 1})

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
+from ramvsnet.config_checks import check_field_types
 from ramvsnet.errors import InputError
 
 if TYPE_CHECKING:
@@ -41,6 +42,10 @@ SMOOTH_BYTES_PER_VOXEL = 16
 DistanceSource = Literal["network", "depth"]
 #: The largest ``--smooth`` σ, in hypothesis spacings.
 MAX_SMOOTH_SPACINGS = 8.0
+#: The option each field of :class:`MeshConfig` is named by in errors (``tsdf``, which ``--no-tsdf`` turns off, and
+#: ``progress`` by their field names).
+_MESH_OPTIONS = {"voxel": "--voxel", "max_voxels": "--max-voxels", "all_pixels": "--all-pixels",
+                 "aggregate": "--aggregate", "distance": "--distance", "smooth": "--smooth"}
 
 
 def _physical_memory() -> int | None:
@@ -75,7 +80,8 @@ class MeshConfig:
             ``--smooth``). The default, 1.1, is about 0.7 voxels on the 8M-voxel grid of a 20-view 256×320 scene.
 
     Raises:
-        InputError: on construction, for a value the command line refuses, naming its option.
+        InputError: on construction, for a value the command line refuses or one not of the field's type (a string
+            for a number, a float for a count, a string for a flag), naming its option.
     """
 
     voxel: float | None = None
@@ -88,6 +94,7 @@ class MeshConfig:
     smooth: float = 1.1
 
     def __post_init__(self) -> None:
+        check_field_types(self, _MESH_OPTIONS)
         if self.voxel is not None and not (math.isfinite(self.voxel) and self.voxel > 0):
             raise InputError("--voxel", "", f"must be a finite voxel edge > 0 (scene units), got {self.voxel:g}")
         if self.aggregate not in ("median", "mean"):
