@@ -34,7 +34,7 @@ from ramvsnet.inference.edge_merge import RunMaps, depth_edges, merge_at_edges, 
 from ramvsnet.inference.planes import default_planes, epipolar_length_px, parse_planes
 from ramvsnet.inference.run_folder import StageVolumes
 from ramvsnet.inference.runner import final_maps, on_run_grid, pad_images, stage_volumes
-from ramvsnet.io.cam_file import _check_extrinsic, _check_intrinsic
+from ramvsnet.io.cam_file import check_extrinsic, check_intrinsic
 from ramvsnet.models.cascade import STAGE_STRIDES, CascadeMVSNet
 from ramvsnet.models.tiling import checked_budget
 
@@ -165,17 +165,14 @@ def _check_view(check: Callable[[str, np.ndarray], None], name: str, view: int, 
 
 def _check_cameras(intrinsics: torch.Tensor, extrinsics: torch.Tensor) -> None:
     """Refuse (V, 3, 3) ``intrinsics`` and (V, 4, 4) ``extrinsics`` that are not finite, or that a cam file would
-    not hold (singular K or last row other than ``0 0 1``; R not a rotation, last row other than ``0 0 0 1``), or
-    with a focal length that is not positive."""
+    not hold (singular K, a focal length that is not positive or a last row other than ``0 0 1``; R not a rotation,
+    a last row other than ``0 0 0 1``)."""
     for name, tensor in (("intrinsics", intrinsics), ("extrinsics", extrinsics)):
         if not bool(torch.isfinite(tensor).all()):
             raise InputError(_SOURCE, name, "cameras must be finite")
     for view, (k, e) in enumerate(zip(intrinsics.double().numpy(), extrinsics.double().numpy())):
-        _check_view(_check_intrinsic, "intrinsics", view, k)
-        if k[0, 0] <= 0 or k[1, 1] <= 0:
-            raise InputError(_SOURCE, "intrinsics", f"view {view}: focal lengths must be > 0, got fx {k[0, 0]:g} "
-                                                    f"and fy {k[1, 1]:g}")
-        _check_view(_check_extrinsic, "extrinsics", view, e)
+        _check_view(check_intrinsic, "intrinsics", view, k)
+        _check_view(check_extrinsic, "extrinsics", view, e)
 
 
 def _checked_planes(planes: object) -> tuple[int, int, int] | None:

@@ -120,29 +120,27 @@ def _zero_last_row(k, e):
     e[1, 3] = 0.0
 
 
-@pytest.mark.parametrize("spoil, field, match, cam_file_refuses", [
-    (_zero_focal, "intrinsics", "singular", True),
-    (_transposed_k, "intrinsics", "last row must be '0 0 1'", True),
-    (_negative_fx, "intrinsics", "focal lengths must be > 0", False),
-    (_negative_fy, "intrinsics", "focal lengths must be > 0", False),
-    (_scaled_rotation, "extrinsics", "not a rotation", True),
-    (_reflection, "extrinsics", "not a rotation", True),
-    (_zero_last_row, "extrinsics", "last row must be '0 0 0 1'", True),
+@pytest.mark.parametrize("spoil, field, match", [
+    (_zero_focal, "intrinsics", "singular"),
+    (_transposed_k, "intrinsics", "last row must be '0 0 1'"),
+    (_negative_fx, "intrinsics", "focal lengths must be > 0"),
+    (_negative_fy, "intrinsics", "focal lengths must be > 0"),
+    (_scaled_rotation, "extrinsics", "not a rotation"),
+    (_reflection, "extrinsics", "not a rotation"),
+    (_zero_last_row, "extrinsics", "last row must be '0 0 0 1'"),
 ])
-def test_cameras_are_checked_per_view_as_cam_files_are(predictor, stubbed, tmp_path, spoil, field, match,
-                                                        cam_file_refuses):
+def test_cameras_are_checked_per_view_as_cam_files_are(predictor, stubbed, tmp_path, spoil, field, match):
     images, k, e = _inputs()
     spoil(k, e)
     with pytest.raises(InputError, match=match) as info:
         predictor.predict(images, k, e, DEPTH_RANGE)
     assert (info.value.source, info.value.field) == ("Predictor.predict", field)
     assert info.value.message.startswith("view 1: ")
-    if cam_file_refuses:  # the same camera in a cam file: the reader's own words
-        path = tmp_path / "00000001_cam.txt"
-        write_cam_file(path, CamFile(e[1], k[1], DEPTH_RANGE[0], 1.0, 192, DEPTH_RANGE[1]))
-        with pytest.raises(InputError) as read:
-            read_cam_file(path)
-        assert info.value.message == f"view 1: {read.value.message}"
+    path = tmp_path / "00000001_cam.txt"  # the same camera in a cam file: the reader's own words
+    write_cam_file(path, CamFile(e[1], k[1], DEPTH_RANGE[0], 1.0, 192, DEPTH_RANGE[1]))
+    with pytest.raises(InputError) as read:
+        read_cam_file(path)
+    assert info.value.message == f"view 1: {read.value.message}"
 
 
 def test_valid_float32_and_torch_cameras_pass(predictor, stubbed):

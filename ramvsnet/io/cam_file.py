@@ -34,7 +34,7 @@ import numpy as np
 from ramvsnet.errors import InputError
 from ramvsnet.io.atomic import atomic_path
 
-__all__ = ["DEFAULT_DEPTH_NUM", "CamFile", "read_cam_file", "write_cam_file"]
+__all__ = ["DEFAULT_DEPTH_NUM", "CamFile", "check_extrinsic", "check_intrinsic", "read_cam_file", "write_cam_file"]
 
 #: Number of depth planes assumed when a cam file gives only DEPTH_MIN and DEPTH_INTERVAL (DTU).
 DEFAULT_DEPTH_NUM = 192
@@ -137,7 +137,9 @@ def _matrix(path: Path, field: str, lines: list[str], rows: int) -> np.ndarray:
     return values.reshape(rows, rows)
 
 
-def _check_extrinsic(path: Path, extrinsic: np.ndarray) -> None:
+def check_extrinsic(path: str | Path, extrinsic: np.ndarray) -> None:
+    """Refuse a (4, 4) world-to-camera matrix whose last row is not ``0 0 0 1`` or whose R is not a rotation
+    (InputError naming ``path``, field ``extrinsic``)."""
     if not np.allclose(extrinsic[3], [0.0, 0.0, 0.0, 1.0], atol=1e-6):
         got = " ".join(f"{x:g}" for x in extrinsic[3])
         raise InputError(path, "extrinsic", f"last row must be '0 0 0 1', got '{got}'")
@@ -146,13 +148,18 @@ def _check_extrinsic(path: Path, extrinsic: np.ndarray) -> None:
         raise InputError(path, "extrinsic", "the 3×3 rotation part is not a rotation (orthonormal, det +1)")
 
 
-def _check_intrinsic(path: Path, intrinsic: np.ndarray) -> None:
+def check_intrinsic(path: str | Path, intrinsic: np.ndarray) -> None:
+    """Refuse a (3, 3) K whose last row is not ``0 0 1``, that is singular, or whose focal lengths are not positive
+    (InputError naming ``path``, field ``intrinsic``)."""
     if not np.allclose(intrinsic[2], [0.0, 0.0, 1.0], atol=1e-6):
         got = " ".join(f"{x:g}" for x in intrinsic[2])
         raise InputError(path, "intrinsic", f"last row must be '0 0 1', got '{got}'")
     scale = max(float(np.abs(intrinsic[:2, :2]).max()), 1e-300)
     if abs(float(np.linalg.det(intrinsic))) <= 1e-9 * scale * scale:
         raise InputError(path, "intrinsic", "matrix is singular (focal length zero?)")
+    if intrinsic[0, 0] <= 0 or intrinsic[1, 1] <= 0:
+        raise InputError(path, "intrinsic", f"focal lengths must be > 0, got fx {intrinsic[0, 0]:g} and fy "
+                                            f"{intrinsic[1, 1]:g}")
 
 
 def _depth_line(path: Path, lines: list[str]) -> tuple[float, float, int | None, float | None]:
@@ -218,9 +225,9 @@ def read_cam_file(path: str | Path) -> CamFile:
     ext_at = _find_keyword(path, lines, "extrinsic", 0)
     int_at = _find_keyword(path, lines, "intrinsic", ext_at + 1)
     extrinsic = _matrix(path, "extrinsic", lines[ext_at + 1:int_at], 4)
-    _check_extrinsic(path, extrinsic)
+    check_extrinsic(path, extrinsic)
     intrinsic = _matrix(path, "intrinsic", lines[int_at + 1:int_at + 4], 3)
-    _check_intrinsic(path, intrinsic)
+    check_intrinsic(path, intrinsic)
     depth_min, interval, depth_num, depth_max = _depth_line(path, lines[int_at + 4:])
     return CamFile(extrinsic, intrinsic, depth_min, interval, depth_num, depth_max)
 
