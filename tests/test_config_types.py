@@ -158,3 +158,11 @@ def test_check_value_on_optional_and_paths() -> None:
         check_value(None, int, "--n")
     with pytest.raises(InputError, match="must be True or False"):
         check_value(1, bool, "--flag")
+
+
+def test_a_stage_memory_budget_given_as_a_string_is_stored_as_a_number() -> None:
+    """``--stage-memory-mb``'s checker takes "512" as the CLI does; the config keeps the number, not the string."""
+    from ramvsnet.inference.config import InferenceConfig
+
+    assert InferenceConfig(stage_memory_mb="512").stage_memory_mb == 512.0
+    assert InferenceConfig().stage_memory_mb is None

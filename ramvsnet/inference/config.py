@@ -168,6 +168,6 @@ class InferenceConfig:
                              f"must be one of {FUSION_FALLBACKS}, got {self.fusion_fallback!r}")
         if self.min_kept_mass is not None and not 0.0 <= self.min_kept_mass < 1.0:
             raise InputError("--min-kept-mass", "", f"must lie in [0, 1), got {self.min_kept_mass}")
-        checked_budget(self.stage_memory_mb, "--stage-memory-mb", "")
+        object.__setattr__(self, "stage_memory_mb", checked_budget(self.stage_memory_mb, "--stage-memory-mb", ""))
         if self.precision not in ("auto", "bf16", "fp32"):
             raise InputError("--precision", "", f"must be auto, bf16 or fp32, got {self.precision!r}")
