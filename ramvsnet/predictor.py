@@ -373,5 +373,8 @@ def load(name_or_path: str | Path = "ramvsnet", device: str = "auto") -> Predict
     from ramvsnet.inference.bundled import MODEL_NAMES, bundled_weights
     from ramvsnet.models.weights import load_model, read_card
 
-    path = bundled_weights(str(name_or_path)) if str(name_or_path) in MODEL_NAMES else Path(name_or_path)
+    name = str(name_or_path)
+    path = bundled_weights(name) if name in MODEL_NAMES else Path(name_or_path)
+    if name not in MODEL_NAMES and not path.exists() and not path.suffix:  # a mistyped name, not a file path
+        raise InputError(name, "", f"no such weights file, and not a bundled model (one of {', '.join(MODEL_NAMES)})")
     return Predictor(load_model(path, device=resolve_device(device, "device")), weights=path, card=read_card(path))

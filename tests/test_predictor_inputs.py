@@ -246,3 +246,14 @@ def test_upscale_refuses_non_integers(predictor, stubbed, upscale):
     with pytest.raises(InputError) as info:
         predictor.predict(images, k, e, DEPTH_RANGE, upscale=upscale)
     assert (info.value.source, info.value.field) == ("Predictor.predict", "upscale")
+
+
+def test_load_names_what_it_was_given(tmp_path):
+    """A folder is not a weights file, and a mistyped model name lists the bundled ones."""
+    with pytest.raises(InputError, match="is a folder, not a weights file"):
+        ramvsnet.load(tmp_path, device="cpu")
+    with pytest.raises(InputError, match="not a bundled model .*ramvsnet") as info:
+        ramvsnet.load("RAMVSNet", device="cpu")
+    assert info.value.source == "RAMVSNet"
+    with pytest.raises(InputError, match="weights file does not exist"):
+        ramvsnet.load(tmp_path / "missing.safetensors", device="cpu")

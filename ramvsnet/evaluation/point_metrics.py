@@ -87,6 +87,8 @@ def read_observability_mask(path: Path) -> ObservabilityMask:
             be 3-D, the origin 3 finite numbers, the resolution one finite number > 0.
     """
     path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "", "no such file" if not path.exists() else "is not a file")
     mat = path.suffix.lower() == ".mat"
     names = ("ObsMask", "BB", "Res") if mat else ("mask", "origin", "resolution")
     try:

@@ -61,6 +61,9 @@ def save_weights_and_card(model: CascadeMVSNet, path: str | Path, card: dict[str
 
 
 def _read(path: Path, with_tensors: bool) -> tuple[dict[str, str], dict[str, torch.Tensor]]:
+    if path.is_dir():
+        raise InputError(str(path), "", "is a folder, not a weights file (a training run's weights are "
+                                        "RUN/model.safetensors)")
     if not path.is_file():
         raise InputError(str(path), "", "weights file does not exist")
     try:

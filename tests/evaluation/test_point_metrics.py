@@ -99,3 +99,13 @@ def test_crop_volume_is_open3d_selection_polygon_volume(tmp_path: Path) -> None:
     inside = read_crop_volume(crop_file).contains(points)
     assert 0 < inside.sum() < len(points)
     np.testing.assert_array_equal(np.flatnonzero(inside), np.sort(kept))
+
+
+def test_a_missing_observability_mask_says_so(tmp_path: Path) -> None:
+    from ramvsnet.evaluation.point_metrics import read_observability_mask
+
+    with pytest.raises(InputError, match="no such file") as info:
+        read_observability_mask(tmp_path / "nope.mat")
+    assert info.value.source == str(tmp_path / "nope.mat")
+    with pytest.raises(InputError, match="is not a file"):
+        read_observability_mask(tmp_path)
