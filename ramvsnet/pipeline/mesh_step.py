@@ -321,7 +321,10 @@ def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshR
     surface = extract_surface(distance)
     if len(surface.faces) == 0:
         first = run_folder.volumes_path(run_folder.info().view_ids[0])
-        raise InputError(first, "sdf", "the distance volumes have no zero crossing inside the grid; no surface")
+        coarse = grid.voxel > 2 * plan.truncation  # the surface's band is narrower than one voxel
+        hint = (f"; the {grid.voxel:.4g}-unit voxels are coarser than the distance band (±{plan.truncation:.4g}): "
+                "pass a smaller --voxel or a larger --max-voxels" if coarse else "")
+        raise InputError(first, "sdf", f"the distance volumes have no zero crossing inside the grid; no surface{hint}")
     write_mesh(run_folder.mesh_path, surface)
     tsdf_path, tsdf = None, None
     if config.tsdf:

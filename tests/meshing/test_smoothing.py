@@ -151,3 +151,12 @@ def test_mesh_decompresses_only_the_volumes_it_uses(tmp_path) -> None:
             mesh(run, config)
         full = trimesh.load(run / "mesh.ply", process=False)
         np.testing.assert_array_equal(np.asarray(selective.vertices), np.asarray(full.vertices))
+
+
+def test_a_grid_too_coarse_for_a_surface_names_the_voxel_options(tmp_path, capsys) -> None:
+    """Voxels far coarser than the distance band leave no zero crossing: the one line says which options help."""
+    run = write_run(tmp_path / "run", make_rig(4, 32, 40), volumes=True)
+    assert main(["mesh", str(run), "--voxel", "1000000", "--quiet", "--no-tsdf"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no zero crossing" in err[0] and "--voxel" in err[0] and "--max-voxels" in err[0], err
+    assert not (run / "mesh.ply").exists()
