@@ -27,19 +27,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def _check_output(run: Path) -> None:
-    """Before any work: InputError unless RUN/points.ply can be written (a read-only run, a folder in its place);
-    a RUN that is not a folder is left to ``fuse``, which says what is wrong with it."""
-    from ramvsnet.io.output_path import check_output_file
-
-    if run.is_dir():
-        check_output_file(run / "points.ply", "RUN")
-
-
 def run(args: argparse.Namespace) -> int:
     from ramvsnet.pipeline import FuseConfig, fuse
 
-    _check_output(args.run)
     config = FuseConfig(theta=args.theta, min_confidence=args.conf, min_views=args.min_views,
                         max_reproj_px=args.reproj, max_rel_depth=args.rel_depth, num_sources=args.sources,
                         dynamic=args.dynamic, progress=not args.quiet)

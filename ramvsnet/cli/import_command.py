@@ -38,7 +38,7 @@ sfm/<id>.npy: float32 (M, 3) rows (u, v, depth): each observed SfM point project
 when the scene has no GT depth.
 
 The scene is built next to OUT and renamed into place when complete. An existing OUT is refused unless it is an
-empty folder, or a scene folder (cams/, images/ and pair.txt) and --overwrite is given; any other folder (a COLMAP
+empty folder, or a scene folder (with cams/ or pair.txt) and --overwrite is given; any other folder (a COLMAP
 project, say) is never replaced, and OUT may not be or contain MODEL_DIR or IMAGES_DIR.
 """
 
@@ -79,7 +79,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     colmap.add_argument("--undistort", action="store_true",
                         help="undistort non-pinhole cameras with pycolmap first (default: refuse them)")
     colmap.add_argument("--overwrite", action="store_true",
-                        help="replace an existing scene folder at --out (only a scene folder: cams/, images/, "
+                        help="replace an existing scene folder at --out (only a scene folder, with cams/ or "
                              "pair.txt; never a folder holding the model or the images)")
     add_quiet_flag(colmap)
     colmap.set_defaults(func=run_colmap)

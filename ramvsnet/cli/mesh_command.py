@@ -41,20 +41,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def _check_outputs(run: Path, tsdf: bool) -> None:
-    """Before the integration: InputError unless RUN/mesh.ply (and RUN/mesh_tsdf.ply with ``tsdf``) can be written
-    (a read-only run, a folder in their place); a RUN that is not a folder is left to ``mesh``."""
-    from ramvsnet.io.output_path import check_output_file
-
-    if run.is_dir():
-        for name in ("mesh.ply", "mesh_tsdf.ply") if tsdf else ("mesh.ply",):
-            check_output_file(run / name, "RUN")
-
-
 def run(args: argparse.Namespace) -> int:
     from ramvsnet.pipeline import MeshConfig, mesh
 
-    _check_outputs(args.run, tsdf=not args.no_tsdf)
     config = MeshConfig(voxel=args.voxel, max_voxels=args.max_voxels, all_pixels=args.all_pixels,
                         tsdf=not args.no_tsdf, progress=not args.quiet, aggregate=args.aggregate,
                         distance=args.distance, smooth=args.smooth)

@@ -87,9 +87,6 @@ _COPY_SUFFIXES = {".png": ".png", ".jpg": ".jpg", ".jpeg": ".jpg"}
 #: Called as ``progress(1, number of views)`` after each view is written.
 Progress = Callable[[int, int], None]
 
-#: What makes a folder a scene folder that ``--overwrite`` may replace (docs/FOLDERS.md): all of them.
-_SCENE_FOLDERS, _SCENE_FILES = ("cams", "images"), ("pair.txt",)
-
 _log = logging.getLogger(__name__)
 
 
@@ -503,13 +500,6 @@ def _fill(folder: Path, model: ColmapModel, plan: ImportPlan, config: ColmapImpo
     (folder / "scene.json").write_text(_scene_json(model, plan, config, files, original), encoding="utf-8")
 
 
-def _is_replaceable_scene(folder: Path) -> bool:
-    """True when ``folder`` is a scene folder (``cams/``, ``images/`` and ``pair.txt`` all there): a COLMAP project
-    or any other folder that merely has an ``images/`` is not one."""
-    return all((folder / name).is_dir() for name in _SCENE_FOLDERS) and \
-        all((folder / name).is_file() for name in _SCENE_FILES)
-
-
 def check_destination(out: Path, model_dir: Path, images_dir: Path, overwrite: bool) -> None:
     """Refuse an ``out`` that holds the import's inputs, or exists and is not an empty folder or (with
     ``overwrite``) a scene folder.
@@ -524,23 +514,15 @@ def check_destination(out: Path, model_dir: Path, images_dir: Path, overwrite: b
             non-empty folder that is no scene folder (a COLMAP project, say), or a scene folder without
             ``overwrite``.
     """
+    from ramvsnet.synth.destination import check_scene_destination
+
     out_real = out.resolve()
     for what, given in (("model folder", model_dir), ("images folder (--images)", images_dir)):
         if Path(given).resolve().is_relative_to(out_real):
             held = "is" if Path(given).resolve() == out_real else "contains"
             raise InputError(out, "", f"{held} the COLMAP {what} {given}, an input of this import; choose an --out "
                                       "outside the COLMAP project")
-    if not (out.exists() or out.is_symlink()):
-        return
-    if not out.is_dir():
-        raise InputError(out, "", "exists and is not a folder; choose another --out")
-    if not any(out.iterdir()):
-        return
-    if not _is_replaceable_scene(out):
-        raise InputError(out, "", "is not empty and is not a scene folder (cams/, images/ and pair.txt); refusing "
-                                  "to replace it: choose a new or empty folder for --out")
-    if not overwrite:
-        raise InputError(out, "", "already holds a scene (use --overwrite to replace it)")
+    check_scene_destination(out, overwrite)  # what synth and sample may replace: a scene folder, with overwrite
 
 
 def import_colmap(model_dir: str | Path, images_dir: str | Path, out: str | Path,

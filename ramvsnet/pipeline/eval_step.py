@@ -243,14 +243,6 @@ def _read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(geometry.vertices), np.asarray(faces)
 
 
-def _check_metrics_writable(path: Path) -> None:
-    """InputError naming ``path`` (RUN/metrics.json) unless it can be written: checked before any metric is
-    computed, so that a folder in its place or a read-only run fails at once."""
-    from ramvsnet.io.output_path import check_output_file
-
-    check_output_file(path, "RUN")
-
-
 def evaluate(run: str | os.PathLike[str], config: EvalConfig | None = None) -> EvalResult:
     """Scores the run folder ``run`` against its scene's ground truth and writes RUN/metrics.json.
 
@@ -281,6 +273,7 @@ def evaluate(run: str | os.PathLike[str], config: EvalConfig | None = None) -> E
     from ramvsnet.evaluation.visibility import visibility_depth_metrics
     from ramvsnet.inference.run_folder import RunFolder
     from ramvsnet.io.atomic import atomic_path
+    from ramvsnet.io.output_path import check_output_file
     from ramvsnet.pointcloud.fusion import fuse_views
     from ramvsnet.pointcloud.ply import read_points
     from ramvsnet.pointcloud.refusion import refuse_view
@@ -291,7 +284,7 @@ def evaluate(run: str | os.PathLike[str], config: EvalConfig | None = None) -> E
     obs = read_observability_mask(config.obs_mask) if config.obs_mask is not None else None
     crop = read_crop_volume(config.crop) if config.crop is not None else None
     run_folder = RunFolder.open(Path(run))
-    _check_metrics_writable(run_folder.metrics_path)
+    check_output_file(run_folder.metrics_path, "RUN")  # before any metric: a folder there, a read-only run
     info = run_folder.info()
     gt_root = config.gt if config.gt is not None else Path(info.scene)
     if not str(gt_root):

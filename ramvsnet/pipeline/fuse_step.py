@@ -100,12 +100,14 @@ def fuse(run: str | os.PathLike[str], config: FuseConfig | None = None) -> FuseR
             passing the checks.
     """
     from ramvsnet.inference.run_folder import RunFolder
+    from ramvsnet.io.output_path import check_output_file
     from ramvsnet.pointcloud.fusion import fuse_views
     from ramvsnet.pointcloud.ply import write_points
     from ramvsnet.pointcloud.run_views import load_run_views
 
     config = FuseConfig() if config is None else config
     run_folder = RunFolder.open(Path(run))
+    check_output_file(run_folder.points_path, "RUN")  # before any work: a read-only run, a folder there
     theta = config.theta
     depth_of = None
     if theta is not None:  # θ re-fusion runs the network's rule in torch; plain fusion never imports torch

@@ -302,11 +302,16 @@ def mesh(run: str | os.PathLike[str], config: MeshConfig | None = None) -> MeshR
         InputError: what :func:`plan_mesh` raises, a grid whose :func:`mesh_memory` exceeds this machine's
             memory (naming ``--max-voxels``), or no zero crossing inside the grid.
     """
+    from ramvsnet.inference.run_folder import RunFolder
+    from ramvsnet.io.output_path import check_output_file
     from ramvsnet.meshing.smoothing import smooth_distance
     from ramvsnet.meshing.surface import extract_surface, write_mesh
     from ramvsnet.meshing.tsdf import tsdf_mesh
 
     config = MeshConfig() if config is None else config
+    outputs = RunFolder.open(Path(run))  # before the fusion and the integration: a read-only run, a folder there
+    for path in (outputs.mesh_path, outputs.root / "mesh_tsdf.ply") if config.tsdf else (outputs.mesh_path,):
+        check_output_file(path, "RUN")
     plan = plan_mesh(run, config)
     run_folder, views, cloud, grid = plan.run_folder, plan.views, plan.cloud, plan.grid
     memory = _physical_memory()

@@ -60,17 +60,14 @@ def load_run_views(run: RunFolder, depth_of: Callable[[int], np.ndarray] | None 
                                                             f"{len(info.view_ids)}")
 
     def load_view(view: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        depth = run.read_depth(view) if depth_of is None else depth_of(view)
+        depth = run.read_depth(view, size=size) if depth_of is None else depth_of(view)
         source = run.depth_path(view) if depth_of is None else run.volumes_path(view)  # where the depth came from
-        if depth.shape != size:
+        if depth.shape != size:  # the reader checks the map; a depth_of's depth is checked here
             raise InputError(source, "size", f"is {depth.shape[0]}×{depth.shape[1]}, run.json says "
                                              f"{size[0]}×{size[1]}")
         if not np.isfinite(depth).all():
             raise InputError(source, "depth", f"{int((~np.isfinite(depth)).sum())} non-finite values")
-        conf = run.read_confidence(view)
-        if conf.shape != size:
-            raise InputError(run.confidence_path(view), "size", f"is {conf.shape[0]}×{conf.shape[1]}, expected "
-                                                                f"{size[0]}×{size[1]}")
+        conf = run.read_confidence(view, size=size)  # of run.json's size, or an InputError naming it
         image_path = run.image_path(view)
         if not image_path.is_file():
             raise InputError(image_path, "", "missing image of the run (colours for fusion)")

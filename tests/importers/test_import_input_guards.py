@@ -91,7 +91,7 @@ def _points3d_keeping(colmap: ColmapScene, root: Path, keep: slice) -> Path:
     return model
 
 
-def test_a_points3d_without_the_observed_points_isone_error_line(colmap: ColmapScene, tmp_path: Path,
+def test_a_points3d_without_the_observed_points_is_one_line(colmap: ColmapScene, tmp_path: Path,
                                                             capsys: pytest.CaptureFixture[str]) -> None:
     model = _points3d_keeping(colmap, tmp_path, slice(0, 0))  # header only, as in known-pose workflows
     out = tmp_path / "out"

@@ -15,17 +15,12 @@ from ramvsnet.io.pfm import read_pfm, write_pfm
 from ramvsnet.supervision.losses import LossConfig
 from ramvsnet.training.loop import TrainRequest, train
 from ramvsnet.training.presets import build_model_config, get_preset
+from tests.outputs import one_error_line
 
 
 def _train_argv(scene: Path, out: Path, *extra: str) -> list[str]:
     return ["train", "--preset", "tiny", "--data", str(scene), "--out", str(out), "--max-steps", "2", "--quiet",
             *extra]
-
-
-def _one_error_line(capsys: pytest.CaptureFixture[str]) -> str:
-    err = capsys.readouterr().err.strip()
-    assert "\n" not in err and "Traceback" not in err, err
-    return err
 
 
 def _blank_depths(scene: Path, value: float) -> None:
@@ -49,7 +44,7 @@ def test_bad_set_values_exit_2_before_anything_is_written(tiny_scene, tmp_path, 
     out = tmp_path / "run"
     argv = _train_argv(tiny_scene, out, *[arg for o in overrides for arg in ("--set", o)])
     assert main(argv) == 2
-    err = _one_error_line(capsys)
+    err = one_error_line(capsys)
     assert f"--set: {key}: " in err and text in err
     assert not out.exists()
 
@@ -74,7 +69,7 @@ def test_gt_depth_without_a_valid_pixel_is_refused(tiny_scene, tmp_path, capsys,
     _blank_depths(tiny_scene, value)
     out = tmp_path / "run"
     assert main(_train_argv(tiny_scene, out)) == 2
-    err = _one_error_line(capsys)
+    err = one_error_line(capsys)
     assert ".pfm: depth: has no valid GT pixel" in err and str(tiny_scene / "depths") in err
     assert not out.exists()
 
@@ -82,20 +77,20 @@ def test_gt_depth_without_a_valid_pixel_is_refused(tiny_scene, tmp_path, capsys,
 def test_gt_depth_check_reaches_the_cli_from_a_worker_process(tiny_scene, tmp_path, capsys):
     _blank_depths(tiny_scene, 0.0)
     assert main(_train_argv(tiny_scene, tmp_path / "run", "--set", "num_workers=1")) == 2
-    assert ".pfm: depth: has no valid GT pixel" in _one_error_line(capsys)
+    assert ".pfm: depth: has no valid GT pixel" in one_error_line(capsys)
 
 
 def test_one_empty_depth_map_among_good_ones_is_named(tiny_scene, tmp_path, capsys):
     bad = tiny_scene / "depths" / "00000001.pfm"
     write_pfm(bad, np.zeros_like(read_pfm(bad)))
     assert main(_train_argv(tiny_scene, tmp_path / "run", "--max-steps", "6")) == 2  # the last wins
-    assert str(bad) in _one_error_line(capsys)
+    assert str(bad) in one_error_line(capsys)
 
 
 def test_rerun_needs_an_rrd_file(tiny_scene, tmp_path, capsys):
     out = tmp_path / "run"
     assert main(_train_argv(tiny_scene, out, "--rerun", str(tmp_path / "x.txt"))) == 2
-    err = _one_error_line(capsys)
+    err = one_error_line(capsys)
     assert "x.txt: the recording must end in .rrd" in err
     assert not out.exists() and not (tmp_path / "x.txt").exists()
 
@@ -125,5 +120,5 @@ def test_failed_overwrite_keeps_the_earlier_run(tiny_scene, tmp_path, capsys):
     _blank_depths(tiny_scene, 0.0)
     capsys.readouterr()
     assert main(_train_argv(tiny_scene, out, "--overwrite")) == 2
-    assert "no valid GT pixel" in _one_error_line(capsys)
+    assert "no valid GT pixel" in one_error_line(capsys)
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
