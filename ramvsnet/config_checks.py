@@ -24,13 +24,13 @@ from pathlib import Path
 
 from ramvsnet.errors import InputError
 
-__all__ = ["check_field_types", "check_value", "field_types"]
+__all__ = ["check_field_types", "check_value", "field_types", "shown"]
 
 #: The longest repr of a wrong value an error shows.
 _SHOWN_CHARS = 40
 
 
-def _shown(value: object) -> str:
+def shown(value: object) -> str:
     """``repr(value)``, cut to :data:`_SHOWN_CHARS` characters."""
     text = repr(value)
     return text if len(text) <= _SHOWN_CHARS else text[:_SHOWN_CHARS - 3] + "..."
@@ -118,17 +118,17 @@ def _scalar_problem(value: object, kind: object) -> str | None:
         wrong, expected = not isinstance(value, (str, os.PathLike)), "a path (a str or os.PathLike)"
     else:
         return None
-    return f"must be {expected}, got {_shown(value)}" if wrong else None
+    return f"must be {expected}, got {shown(value)}" if wrong else None
 
 
 def _sequence_problem(value: object, element: type) -> str | None:
     """Why ``value`` is not a sequence of ``element`` (int or float), or None when it is one."""
     expected = f"must be a list or tuple of {'integers' if element is int else 'numbers'}"
     if not _is_sequence(value):
-        return f"{expected}, got {_shown(value)}"
+        return f"{expected}, got {shown(value)}"
     for item in value:  # type: ignore[attr-defined]
         if _scalar_problem(item, element) is not None:
-            return f"{expected}, got {_shown(item)} in {_shown(value)}"
+            return f"{expected}, got {shown(item)} in {shown(value)}"
     return None
 
 

@@ -26,12 +26,13 @@ from typing import Any
 import numpy as np
 import torch
 
+from ramvsnet.config_checks import shown
 from ramvsnet.data.transforms import ViewArrays, enlarge_view
 from ramvsnet.errors import InputError
 from ramvsnet.geometry.stage_grid import stage_stride, to_stage_grid
 from ramvsnet.inference.config import checked_upscale, checked_upscale_at
 from ramvsnet.inference.edge_merge import RunMaps, depth_edges, merge_at_edges, merge_volumes_at_edges
-from ramvsnet.inference.planes import default_planes, epipolar_length_px, parse_planes
+from ramvsnet.inference.planes import default_planes, epipolar_length_px
 from ramvsnet.inference.run_folder import StageVolumes
 from ramvsnet.inference.runner import final_maps, on_run_grid, pad_images, stage_volumes
 from ramvsnet.io.cam_file import check_extrinsic, check_intrinsic
@@ -83,12 +84,6 @@ _SOURCE = "Predictor.predict"
 
 #: Integer image dtypes accepted, and the value each one's full white is.
 _IMAGE_SCALES = {torch.uint8: 255.0, torch.uint16: 65535.0}
-
-
-def _shown(value: object) -> str:
-    """``repr(value)``, shortened to 40 characters for an error message."""
-    text = repr(value)
-    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def _stacked_views(value: list | tuple, name: str) -> np.ndarray:
@@ -176,24 +171,15 @@ def _check_cameras(intrinsics: torch.Tensor, extrinsics: torch.Tensor) -> None:
 
 
 def _checked_planes(planes: object) -> tuple[int, int, int] | None:
-    """``planes`` as three plane counts by ``--planes``'s rules (:func:`ramvsnet.inference.planes.parse_planes`:
-    integers, each in its range, bools refused), from a sequence of three integers or an ``"N1,N2,N3"`` string;
-    None stays None."""
-    if planes is None:
-        return None
-    if isinstance(planes, str):
-        text = planes
-    else:
-        if isinstance(planes, (np.ndarray, torch.Tensor)):
-            planes = planes.tolist()
-        if not isinstance(planes, (list, tuple)) or len(planes) != 3:
-            raise InputError(_SOURCE, "planes", f"must be three plane counts (N1, N2, N3) or 'N1,N2,N3', got "
-                                                f"{_shown(planes)}")
-        if any(isinstance(p, (bool, np.bool_)) or not isinstance(p, numbers.Integral) for p in planes):
-            raise InputError(_SOURCE, "planes", f"plane counts must be integers, got {_shown(planes)}")
-        text = ",".join(str(int(p)) for p in planes)
+    """``planes`` as three plane counts by ``InferenceConfig``'s rules (:func:`ramvsnet.inference.config.
+    checked_planes`: ``"N1,N2,N3"`` or a sequence of three integers, each in its range), a tensor taken as its
+    list; None stays None."""
+    from ramvsnet.inference.config import checked_planes
+
+    if isinstance(planes, torch.Tensor):
+        planes = planes.tolist()
     try:
-        return parse_planes(text, "planes")
+        return checked_planes(planes, "planes")
     except InputError as error:
         raise InputError(_SOURCE, "planes", error.message) from None
 
@@ -204,7 +190,7 @@ def _checked_theta(theta: object) -> float | None:
         return None
     if isinstance(theta, (bool, np.bool_)) or not isinstance(theta, numbers.Real) \
             or not (math.isfinite(float(theta)) and 0.0 < float(theta) <= 1.0):
-        raise InputError(_SOURCE, "theta", f"must be a number in (0, 1], got {_shown(theta)}")
+        raise InputError(_SOURCE, "theta", f"must be a number in (0, 1], got {shown(theta)}")
     return float(theta)
 
 
